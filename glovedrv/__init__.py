@@ -1,0 +1,3 @@
+"""glovedrv: one webcam as a data glove (see README.md)."""
+
+__version__ = "0.1.0"

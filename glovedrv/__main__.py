@@ -1,0 +1,5 @@
+import sys
+
+from glovedrv.cli.main import main
+
+sys.exit(main())

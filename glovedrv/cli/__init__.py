@@ -1,0 +1,1 @@
+"""The ``glovedrv`` command line: one module per subcommand (see main.COMMANDS)."""

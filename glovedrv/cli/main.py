@@ -1,0 +1,86 @@
+"""``glovedrv`` entry point: argparse subcommands, one module each.
+
+Each module in :data:`COMMANDS` defines ``register(subparsers)``, which adds its
+parser and sets ``func`` to a callable taking the parsed namespace and
+returning an exit status. Errors derived from GlovedrvError print one line on
+stderr and exit 2; anything else prints one line and exits 1 (``--debug`` for
+the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from glovedrv import __version__
+from glovedrv.errors import GlovedrvError
+
+COMMANDS: tuple[str, ...] = (
+    "run",
+    "render",
+    "estimate",
+    "tables",
+    "bench",
+    "listen",
+    "status",
+    "plugins",
+    "profile",
+    "setup",
+    "service",
+)
+
+log = logging.getLogger("glovedrv")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="glovedrv",
+        description="One webcam as a data glove: finger joint angles from the back of the hand.",
+    )
+    parser.add_argument("--version", action="version", version=f"glovedrv {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"glovedrv.cli.cmd_{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"glovedrv.cli.cmd_{name}":
+                continue  # command not built yet in this checkout
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GlovedrvError as e:
+        if args.debug:
+            raise
+        print(f"glovedrv {args.command}: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as e:  # noqa: BLE001 - last-resort one-line report
+        if args.debug:
+            raise
+        print(f"glovedrv {args.command}: internal error: {type(e).__name__}: {e} (rerun with --debug)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

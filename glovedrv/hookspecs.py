@@ -1,0 +1,89 @@
+"""Every hook glovedrv calls, prefixed ``glovedrv_`` (see docs/plugins.md).
+
+Components are collected at start-up through *register-callback* hooks: the
+host passes ``register(name, factory)``; the plugin calls it once per component
+it provides. Per-frame work then calls the built objects directly, never
+through pluggy. Built-in components are plugins too (``glovedrv/builtin/``),
+registered through exactly these hooks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import pluggy
+
+if TYPE_CHECKING:
+    from glovedrv.interfaces import CaptureSource, FeatureExtractor, Sink
+    from glovedrv.profile.models import CameraProfile, HandProfile
+
+PROJECT = "glovedrv"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@dataclass(frozen=True)
+class ComponentContext:
+    """What a component factory gets: the active profiles and free-form settings."""
+
+    hand: HandProfile
+    camera: CameraProfile
+    settings: Mapping[str, Any] = field(default_factory=dict)
+
+
+SourceFactory = Callable[[str, ComponentContext], "CaptureSource"]  # (spec after "scheme:", ctx)
+SinkFactory = Callable[[str, ComponentContext], "Sink"]  # (full sink URL, ctx)
+ExtractorFactory = Callable[[ComponentContext], "FeatureExtractor"]
+StrategyFactory = Callable[[ComponentContext], Any]  # -> an occlusion strategy (glovedrv.estimation)
+Register = Callable[[str, Any], None]
+
+
+# ---------------------------------------------------------------- registration (start-up)
+
+@hookspec
+def glovedrv_register_sources(register: Register) -> None:
+    """Register capture sources: ``register(scheme, factory)``.
+
+    Called once at start-up, before any source is opened. ``scheme`` is the part
+    of ``--source`` before the first ``:`` (``synthetic``, ``camera``, ``video``,
+    ``images``); ``factory(spec, ctx)`` gets the rest of the string and returns a
+    :class:`~glovedrv.interfaces.CaptureSource` (not yet opened).
+
+    :param register: callback taking ``(scheme: str, factory: SourceFactory)``.
+    """
+
+
+@hookspec
+def glovedrv_register_sinks(register: Register) -> None:
+    """Register output sinks: ``register(scheme, factory)``.
+
+    Called once at start-up. ``scheme`` is the URL scheme of ``--sink``
+    (``udp``, ``osc``, ``hid``, ``opengloves``); ``factory(url, ctx)`` returns a
+    :class:`~glovedrv.interfaces.Sink` (not yet opened).
+
+    :param register: callback taking ``(scheme: str, factory: SinkFactory)``.
+    """
+
+
+@hookspec
+def glovedrv_register_feature_extractors(register: Register) -> None:
+    """Register front ends that turn frames into features: ``register(name, factory)``.
+
+    Called once at start-up; ``factory(ctx)`` returns a
+    :class:`~glovedrv.interfaces.FeatureExtractor`.
+
+    :param register: callback taking ``(name: str, factory: ExtractorFactory)``.
+    """
+
+
+@hookspec
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Register strategies that estimate fingers (visible or hidden): ``register(name, factory)``.
+
+    Called once at start-up, and again when a profile is switched;
+    ``factory(ctx)`` returns an occlusion strategy (see ``glovedrv.estimation``).
+
+    :param register: callback taking ``(name: str, factory: StrategyFactory)``.
+    """

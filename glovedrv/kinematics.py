@@ -1,0 +1,256 @@
+"""Forward kinematics of the hand model (METHOD.md §1-3), vectorised over poses.
+
+Modified Denavit-Hartenberg (Craig): ``T_{i-1,i} = RotX(alpha_{i-1}) TransX(a_{i-1})
+RotZ(theta_i) TransZ(d_i)``; all d are 0 in the thesis's tables.
+
+Long fingers (Table 2.3), rows (alpha, a, theta)::
+
+    1: 180 deg, 0,   mp_abd - 90 deg
+    2: -90 deg, 0,   mp_flex
+    3:   0,     L3,  pip
+    4:   0,     L2,  dip
+    5:   0,     L1,  0            (fingertip)
+
+Thumb (Table 2.4, rows 1 and 2 carrying the joints that make the chain agree
+with the closed form eq. 2.5 -- see docs/kinematics.md)::
+
+    1:  90 deg, 0,   cm_radial
+    2:  90 deg, 0,   cm_palmar - 90 deg
+    3: -90 deg, L03, mp
+    4:   0,     L02, ip
+    5:   0,     L01, 0            (thumb tip)
+
+In each finger's base frame the straight finger lies along +y, flexion turns
+it toward +z (the palm side) and, for long fingers, positive ``mp_abd`` toward
++x (the thumb side). The profile places each base frame in the hand frame by
+``base_mm`` and ``base_splay_deg``; a left hand is the mirror image (x -> -x).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
+from glovedrv.profile.models import HandProfile
+
+JointsMm = npt.NDArray[np.float64]  # (N, 5, 4, 3), hand frame, mm: per finger base, 2nd, 3rd joint, tip
+
+_FINGER_ALPHA = np.radians([180.0, -90.0, 0.0, 0.0, 0.0])
+_THUMB_ALPHA = np.radians([90.0, 90.0, -90.0, 0.0, 0.0])
+
+JOINT_POINT_NAMES: dict[str, tuple[str, str, str, str]] = {
+    f: (("cm", "mp", "ip", "tip") if f == "thumb" else ("mp", "pip", "dip", "tip")) for f in FINGERS
+}
+
+
+def _rot_x_const(alpha: float) -> npt.NDArray[np.float64]:
+    c, s = np.cos(alpha), np.sin(alpha)
+    m = np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    m[np.abs(m) < 1e-15] = 0.0
+    return m
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    """Arrays derived once from a profile for fast FK (right-hand canonical form)."""
+
+    lengths: npt.NDArray[np.float64]  # (5, 3): per finger [L3, L2, L1] (thumb: L03, L02, L01)
+    radii: npt.NDArray[np.float64]  # (5, 3), same order
+    base_pos: npt.NDArray[np.float64]  # (5, 3) canonical (right-hand) hand frame
+    base_rot: npt.NDArray[np.float64]  # (5, 3, 3) base-frame -> hand-frame rotation
+    mirror: bool  # left hand: mirror x of every output point
+
+    @classmethod
+    def from_profile(cls, prof: HandProfile) -> "HandGeometry":
+        lengths = np.zeros((5, 3))
+        radii = np.zeros((5, 3))
+        pos = np.zeros((5, 3))
+        rot = np.zeros((5, 3, 3))
+        mirror = prof.hand == "left"
+        for i, f in enumerate(FINGERS):
+            g = getattr(prof.fingers, f)
+            if f == "thumb":
+                lengths[i] = [g.lengths_mm.metacarpal, g.lengths_mm.proximal, g.lengths_mm.distal]
+                radii[i] = [g.radii_mm.metacarpal, g.radii_mm.proximal, g.radii_mm.distal]
+            else:
+                lengths[i] = [g.lengths_mm.proximal, g.lengths_mm.middle, g.lengths_mm.distal]
+                radii[i] = [g.radii_mm.proximal, g.radii_mm.middle, g.radii_mm.distal]
+            p = np.asarray(g.base_mm, dtype=float)
+            if mirror:
+                p = p * [-1.0, 1.0, 1.0]
+            pos[i] = p
+            s = np.radians(g.base_splay_deg)
+            y_b = np.array([-np.sin(s), np.cos(s), 0.0])  # rest direction, tilted toward the thumb (-x)
+            if f == "thumb":
+                x_b = np.array([0.0, 0.0, -1.0])  # palmar
+                z_b = np.cross(x_b, y_b)  # across the palm, toward the fingers
+            else:
+                z_b = np.array([0.0, 0.0, -1.0])  # flexion toward the palm
+                x_b = np.cross(y_b, z_b)  # abduction toward the thumb
+            rot[i] = np.stack([x_b, y_b, z_b], axis=1)
+        return cls(lengths, radii, pos, rot, mirror)
+
+
+def _chain(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64], theta: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Origins of frames 0..5 of a batch of modified-DH chains.
+
+    ``alpha``: (5,) radians; ``a``: (..., 5) mm; ``theta``: (..., 5) radians.
+    Returns (..., 6, 3): frame 0 (base) origin, then frames 1..5.
+    """
+    batch = theta.shape[:-1]
+    rmat = np.broadcast_to(np.eye(3), (*batch, 3, 3)).copy()
+    p = np.zeros((*batch, 3))
+    out = np.empty((*batch, 6, 3))
+    out[..., 0, :] = 0.0
+    c_all, s_all = np.cos(theta), np.sin(theta)
+    for i in range(5):
+        # translation a_{i-1} along the previous frame's x (RotX leaves x unchanged)
+        if np.any(a[..., i] != 0):
+            p = p + rmat[..., :, 0] * a[..., i, None]
+        if alpha[i] != 0.0:
+            rmat = rmat @ _rot_x_const(alpha[i])
+        c, s = c_all[..., i, None], s_all[..., i, None]
+        col0 = rmat[..., :, 0] * c + rmat[..., :, 1] * s
+        col1 = rmat[..., :, 1] * c - rmat[..., :, 0] * s
+        rmat = np.stack([col0, col1, rmat[..., :, 2]], axis=-1)
+        out[..., i + 1, :] = p
+    return out
+
+
+def dh_finger_tips_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Long-finger chains in their base frames.
+
+    ``angles``: (..., 4) degrees [mp_flex, mp_abd, pip, dip]; ``lengths``: (..., 3) [L3, L2, L1].
+    Returns (..., 4, 3): MP, PIP, DIP, tip in the base frame.
+    """
+    t = np.radians(angles)
+    zeros = np.zeros(t.shape[:-1])
+    theta = np.stack([t[..., MP_ABD] - np.pi / 2, t[..., MP_FLEX], t[..., PIP], t[..., DIP], zeros], axis=-1)
+    lengths = np.broadcast_to(lengths, (*t.shape[:-1], 3))
+    a = np.stack([zeros, zeros, lengths[..., 0], lengths[..., 1], lengths[..., 2]], axis=-1)
+    o = _chain(_FINGER_ALPHA, a, theta)
+    return o[..., [0, 3, 4, 5], :]
+
+
+def dh_thumb_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Thumb chain in its base frame: (..., 4) degrees [cm_palmar, cm_radial, mp, ip] -> (..., 4, 3) CM, MP, IP, tip."""
+    t = np.radians(angles)
+    zeros = np.zeros(t.shape[:-1])
+    theta = np.stack([t[..., CM_RADIAL], t[..., CM_PALMAR] - np.pi / 2, t[..., T_MP], t[..., T_IP], zeros], axis=-1)
+    lengths = np.broadcast_to(lengths, (*t.shape[:-1], 3))
+    a = np.stack([zeros, zeros, lengths[..., 0], lengths[..., 1], lengths[..., 2]], axis=-1)
+    o = _chain(_THUMB_ALPHA, a, theta)
+    return o[..., [0, 3, 4, 5], :]
+
+
+FK_CHUNK = 4096  # poses per block: keeps the temporaries in cache (memory traffic dominates FK)
+
+
+def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = None) -> JointsMm:
+    """Every joint and fingertip in the hand frame (fast path of the DH chains).
+
+    ``angles_deg``: (5, 4) or (N, 5, 4). Returns (5, 4, 3) or (N, 5, 4, 3): per
+    finger its base joint (MP / thumb CM), the next two joints, and the tip.
+    ``out`` may be a preallocated (N, 5, 4, 3) float64 array to fill.
+
+    Long fingers: rows 1-2 (RotX(180) RotZ(abd - 90) RotX(-90)) map the plane
+    point (u, v) of rows 3-5 to (sin(abd) u, cos(abd) u, v) in the base frame.
+    Thumb: rows 1-2 and row 3's RotX(-90) map the plane point (u, v), measured
+    along the metacarpal (u) and toward its flexion side (v), to u x2 + v m2
+    with x2 = (cos r sin p, cos p, sin r sin p), m2 = (-sin r, 0, cos r).
+    Both agree with :func:`forward_reference` (the generic matrix product) to
+    1e-12 mm; tests check it.
+    """
+    a = np.asarray(angles_deg, dtype=float)
+    single = a.ndim == 2
+    if single:
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (5, 4):
+        raise ValueError(f"angles must have shape (N, 5, 4) or (5, 4), got {np.shape(angles_deg)}")
+    n = a.shape[0]
+    if out is None:
+        out = np.empty((n, 5, 4, 3))
+    elif out.shape != (n, 5, 4, 3):
+        raise ValueError(f"out must have shape {(n, 5, 4, 3)}, got {out.shape}")
+    for s in range(0, n, FK_CHUNK):
+        _forward_block(a[s:s + FK_CHUNK], geom, out[s:s + FK_CHUNK])
+    if geom.mirror:
+        out[..., 0] *= -1.0
+    return out[0] if single else out
+
+
+def _forward_block(a: npt.NDArray[np.float64], geom: HandGeometry, pts: npt.NDArray[np.float64]) -> None:
+    n = a.shape[0]
+    t = np.radians(a)
+    lf = geom.lengths
+    rb = geom.base_rot  # (5, 3, 3): columns are the base frame's axes in the hand frame
+    # plane angles: long fingers mp, mp + pip, mp + pip + dip; thumb 0, mp, mp + ip
+    ang = np.empty((n, 5, 3))
+    ang[:, 1:, 0] = t[:, 1:, MP_FLEX]
+    ang[:, 1:, 1] = ang[:, 1:, 0] + t[:, 1:, PIP]
+    ang[:, 1:, 2] = ang[:, 1:, 1] + t[:, 1:, DIP]
+    ang[:, 0, 0] = 0.0
+    ang[:, 0, 1] = t[:, 0, T_MP]
+    ang[:, 0, 2] = ang[:, 0, 1] + t[:, 0, T_IP]
+    u = np.cumsum(lf * np.cos(ang), axis=2)  # (n, 5, 3): 2nd joint, 3rd joint, tip
+    v = np.cumsum(lf * np.sin(ang), axis=2)
+    du = np.empty((n, 5, 3))  # hand-frame direction of the plane's u axis
+    dv = np.empty((n, 5, 3))
+    ab = t[:, 1:, MP_ABD, None]
+    du[:, 1:] = np.sin(ab) * rb[1:, :, 0] + np.cos(ab) * rb[1:, :, 1]
+    dv[:, 1:] = rb[1:, :, 2]
+    r, p = t[:, 0, CM_RADIAL, None], t[:, 0, CM_PALMAR, None]
+    cr, sr, sp = np.cos(r), np.sin(r), np.sin(p)
+    du[:, 0] = cr * sp * rb[0, :, 0] + np.cos(p) * rb[0, :, 1] + sr * sp * rb[0, :, 2]
+    dv[:, 0] = cr * rb[0, :, 2] - sr * rb[0, :, 0]
+    pts[:, :, 0, :] = geom.base_pos
+    for k in range(3):  # per coordinate: (n, 5, 3) products, no 4-D temporaries
+        comp = u * du[:, :, k, None]
+        comp += v * dv[:, :, k, None]
+        comp += geom.base_pos[:, k, None]
+        pts[:, :, 1:, k] = comp
+
+
+def forward_reference(angles_deg: AnglesDeg, geom: HandGeometry) -> JointsMm:
+    """:func:`forward` through the generic modified-DH matrix product (slow; for tests)."""
+    a = np.asarray(angles_deg, dtype=float)
+    single = a.ndim == 2
+    if single:
+        a = a[None]
+    pts = np.empty((a.shape[0], 5, 4, 3))
+    pts[:, 0] = dh_thumb_base(a[:, 0], geom.lengths[0])
+    pts[:, 1:] = dh_finger_tips_base(a[:, 1:], geom.lengths[1:])
+    pts = np.einsum("fij,nfkj->nfki", geom.base_rot, pts) + geom.base_pos[None, :, None, :]
+    if geom.mirror:
+        pts[..., 0] *= -1.0
+    return pts[0] if single else pts
+
+
+# ---------------------------------------------------------------- closed forms
+
+def closed_form_finger_tip(mp_flex: npt.ArrayLike, mp_abd: npt.ArrayLike, pip: npt.ArrayLike,
+                           lengths: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """eq. 2.4: fingertip relative to the MP joint (base frame), with DIP = 2/3 PIP."""
+    t3, t4, t2 = (np.radians(np.asarray(v, dtype=float)) for v in (mp_flex, mp_abd, pip))
+    l3, l2, l1 = np.moveaxis(np.asarray(lengths, dtype=float), -1, 0)
+    r = l1 * np.cos(t3 + 5 / 3 * t2) + l2 * np.cos(t3 + t2) + l3 * np.cos(t3)
+    z = l1 * np.sin(t3 + 5 / 3 * t2) + l2 * np.sin(t3 + t2) + l3 * np.sin(t3)
+    return np.stack([np.sin(t4) * r, np.cos(t4) * r, z], axis=-1)
+
+
+def closed_form_thumb_tip(cm_palmar: npt.ArrayLike, cm_radial: npt.ArrayLike, mp: npt.ArrayLike,
+                          lengths: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """eq. 2.5: thumb tip relative to the CM joint (base frame), with IP = 4/3 MP."""
+    t3, t4, t2 = (np.radians(np.asarray(v, dtype=float)) for v in (cm_palmar, cm_radial, mp))
+    l3, l2, l1 = np.moveaxis(np.asarray(lengths, dtype=float), -1, 0)
+    c4, s4, s3, c3 = np.cos(t4), np.sin(t4), np.sin(t3), np.cos(t3)
+    a7 = 7 / 3 * t2
+    x = (l1 * (c4 * s3 * np.cos(a7) - s4 * np.sin(a7)) + l2 * (c4 * s3 * np.cos(t2) - s4 * np.sin(t2))
+         + l3 * c4 * s3)
+    y = (l1 * np.cos(a7) + l2 * np.cos(t2) + l3) * c3
+    z = (l1 * (s4 * s3 * np.cos(a7) + c4 * np.sin(a7)) + l2 * (s4 * s3 * np.cos(t2) + c4 * np.sin(t2))
+         + l3 * s4 * s3)
+    return np.stack([x, y, z], axis=-1)

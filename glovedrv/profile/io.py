@@ -1,0 +1,199 @@
+"""Loading, validating and atomically writing profiles and other YAML inputs.
+
+Every failure becomes one :class:`~glovedrv.errors.ProfileError` whose message
+names the file and the key: ``profiles/x.yaml: fingers.index.lengths_mm.proximal:
+must be > 0 (got -3.0)``. YAML is read with ``yaml.safe_load`` only.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from glovedrv.errors import ProfileError
+from glovedrv.profile.models import CameraProfile, HandProfile
+
+log = logging.getLogger(__name__)
+
+M = TypeVar("M", bound=BaseModel)
+
+MAX_PROFILE_BYTES = 4 * 1024 * 1024  # refuse absurd files before parsing them
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def builtin_profiles_dir() -> Path:
+    """Directory of the built-in profiles (``profiles/`` at the project root)."""
+    env = os.environ.get("GLOVEDRV_PROFILES_DIR")
+    return Path(env) if env else REPO_ROOT / "profiles"
+
+
+def user_store_dir() -> Path:
+    """The user's profile store: ``$GLOVEDRV_HOME`` or ``$XDG_CONFIG_HOME/glovedrv``."""
+    env = os.environ.get("GLOVEDRV_HOME")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(xdg) / "glovedrv"
+
+
+def read_yaml(path: str | os.PathLike[str]) -> Any:
+    """Parse a YAML file safely; errors name the file (and line, for syntax errors)."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except FileNotFoundError:
+        raise ProfileError("file not found", path=str(p)) from None
+    except OSError as e:
+        raise ProfileError(f"cannot read ({e.strerror})", path=str(p)) from None
+    if size > MAX_PROFILE_BYTES:
+        raise ProfileError(f"file is {size} bytes, over the {MAX_PROFILE_BYTES}-byte limit", path=str(p))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ProfileError(f"cannot read as UTF-8 text ({e})", path=str(p)) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "YAML"
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ProfileError(f"{where}: invalid YAML ({problem})", path=str(p)) from None
+
+
+def _key_of(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _describe(err: dict[str, Any]) -> str:
+    kind = err.get("type", "")
+    msg = str(err.get("msg", "invalid"))
+    if kind == "extra_forbidden":
+        return "unknown key (check the spelling; see docs/profiles.md)"
+    if kind == "missing":
+        return "required key is missing"
+    got = err.get("input")
+    if isinstance(got, (int, float, str, bool)) or got is None:
+        return f"{msg[0].lower()}{msg[1:]} (got {got!r})"
+    return msg[0].lower() + msg[1:]
+
+
+def validate(model: type[M], data: Any, *, path: str) -> M:
+    """Validate ``data`` into ``model``; the first error becomes a ProfileError."""
+    if not isinstance(data, dict):
+        raise ProfileError(
+            f"expected a mapping of keys at the top level, got {type(data).__name__}", path=path
+        )
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        errs = e.errors()
+        first = errs[0]
+        loc = tuple(p for p in first.get("loc", ()) if not (isinstance(p, str) and p.startswith("function-")))
+        more = f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""
+        raise ProfileError(_describe(dict(first)) + more, path=path, key=_key_of(loc)) from None
+
+
+def resolve(name_or_path: str | os.PathLike[str], kind: str = "hands") -> Path:
+    """A profile name (user store, then built-ins) or a path -> an existing file.
+
+    ``kind`` is the store subdirectory: ``hands`` or ``cameras``.
+    """
+    s = str(name_or_path)
+    p = Path(s)
+    if p.suffix in (".yaml", ".yml") or os.sep in s or p.exists():
+        if not p.exists():
+            raise ProfileError("file not found", path=s)
+        return p
+    from glovedrv.profile.store import check_name  # local import: store imports io
+
+    check_name(s)
+    candidates = [user_store_dir() / kind / f"{s}.yaml", builtin_profiles_dir() / f"{s}.yaml"]
+    for c in candidates:
+        if c.exists():
+            return c
+    raise ProfileError(
+        f"no profile named {s!r} (looked in {candidates[0].parent} and {candidates[1].parent}; "
+        "`glovedrv profile list` shows what exists)",
+        path=s,
+    )
+
+
+def load_hand_profile(name_or_path: str | os.PathLike[str]) -> HandProfile:
+    p = resolve(name_or_path, "hands")
+    prof = validate(HandProfile, read_yaml(p), path=str(p))
+    _check_hand_semantics(prof, str(p))
+    return prof
+
+
+def load_camera_profile(name_or_path: str | os.PathLike[str]) -> CameraProfile:
+    p = resolve(name_or_path, "cameras")
+    return validate(CameraProfile, read_yaml(p), path=str(p))
+
+
+def _check_hand_semantics(prof: HandProfile, path: str) -> None:
+    """Checks beyond the schema: values that are valid alone but not together."""
+    import numpy as np
+
+    for f in ("thumb", "index", "middle", "ring", "little"):
+        g = getattr(prof.fingers, f)
+        if not np.all(np.isfinite(g.base_mm)):
+            raise ProfileError("must be finite numbers", path=path, key=f"fingers.{f}.base_mm")
+    outline = np.asarray(prof.palm.outline_mm, dtype=float)
+    if not np.all(np.isfinite(outline)):
+        raise ProfileError("must be finite numbers", path=path, key="palm.outline_mm")
+
+
+def dump_yaml(data: Any) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=100)
+
+
+def profile_to_dict(model: BaseModel) -> dict[str, Any]:
+    return model.model_dump(mode="json")
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write ``text`` to ``path`` so a crash leaves either the old or the new file, whole.
+
+    Temp file in the same directory, fsync, ``os.replace``, then fsync the directory.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:
+        dfd = os.open(p.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:  # pragma: no cover - some filesystems refuse directory fsync
+        pass
+
+
+def save_profile(model: BaseModel, path: str | os.PathLike[str]) -> None:
+    """Write a profile atomically as YAML."""
+    atomic_write_text(path, dump_yaml(profile_to_dict(model)))

@@ -1,0 +1,231 @@
+"""The hand and camera profile schemas (strict: unknown keys and wrong types are errors).
+
+The on-disk format is documented in ``docs/profiles.md``; every field here is
+listed there with its unit and default. Models are frozen; derive a changed
+profile with ``model_copy(update=...)`` or :func:`glovedrv.profile.scale.scaled`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+SCHEMA_VERSION = 1
+
+PosLen = Annotated[float, Field(gt=0)]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+Bgr = Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)]
+Hsv = Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class FingerSegments(_Strict):
+    """Lengths or radii of a long finger's phalanges (L_i3, L_i2, L_i1), mm."""
+
+    proximal: PosLen
+    middle: PosLen
+    distal: PosLen  # DIP joint to fingertip
+
+
+class ThumbSegments(_Strict):
+    """Lengths or radii of the thumb's links (L03, L02, L01), mm."""
+
+    metacarpal: PosLen  # CM to MP
+    proximal: PosLen  # MP to IP
+    distal: PosLen  # IP to tip
+
+
+class FingerGeometry(_Strict):
+    lengths_mm: FingerSegments
+    radii_mm: FingerSegments
+    base_mm: Vec3  # MP joint centre in the hand frame
+    base_splay_deg: float = 0.0  # rest direction in the palm plane, from +y toward the thumb
+
+
+class ThumbGeometry(_Strict):
+    lengths_mm: ThumbSegments
+    radii_mm: ThumbSegments
+    base_mm: Vec3  # CM joint centre in the hand frame
+    base_splay_deg: float = 35.0  # rest direction of the metacarpal, from +y toward the thumb side
+
+
+class Fingers(_Strict):
+    thumb: ThumbGeometry
+    index: FingerGeometry
+    middle: FingerGeometry
+    ring: FingerGeometry
+    little: FingerGeometry
+
+
+class Palm(_Strict):
+    outline_mm: Annotated[list[Vec2], Field(min_length=3)]  # polygon in the hand-frame xy plane
+    thickness_mm: PosLen  # back of hand (z = back_z_mm) to palm surface
+    back_z_mm: float = 0.0  # z of the back-of-hand surface in the hand frame
+
+
+def _check_range(name: str, r: list[float]) -> None:
+    if r[0] > r[1]:
+        raise ValueError(f"{name}: min {r[0]} > max {r[1]} (write [min, max])")
+
+
+class ThumbLimits(_Strict):
+    cm_palmar: Range = [0.0, 90.0]
+    cm_radial: Range = [0.0, 60.0]
+    mp: Range = [0.0, 60.0]
+    ip: Range = [0.0, 80.0]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "ThumbLimits":
+        for k in ("cm_palmar", "cm_radial", "mp", "ip"):
+            _check_range(k, getattr(self, k))
+        return self
+
+
+class FingerLimits(_Strict):
+    mp_flex: Range = [0.0, 90.0]
+    mp_abd: Range = [-25.0, 25.0]
+    pip: Range = [0.0, 100.0]
+    dip: Range = [0.0, 80.0]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "FingerLimits":
+        for k in ("mp_flex", "mp_abd", "pip", "dip"):
+            _check_range(k, getattr(self, k))
+        return self
+
+
+class Limits(_Strict):
+    """Joint ranges (METHOD.md Table 2.2), degrees."""
+
+    thumb: ThumbLimits = ThumbLimits()
+    index: FingerLimits = FingerLimits()
+    middle: FingerLimits = FingerLimits()
+    ring: FingerLimits = FingerLimits()
+    little: FingerLimits = FingerLimits()
+
+
+class AbductionNarrowing(_Strict):
+    """eq. 2.1: |mp_abd| <= max_abd - slope * (mp_flex - start), for mp_flex >= start."""
+
+    start_deg: float = 60.0
+    slope: Annotated[float, Field(ge=0)] = 0.5
+
+
+Cubic3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Cubic4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+
+
+class Synergies(_Strict):
+    """Joint synergies (METHOD.md §2), with where each constant came from.
+
+    - ``dip_per_pip``: eq. 2.2, DIP = k * PIP (thesis: 2/3).
+    - ``ip_per_mp``: eq. 2.3, thumb IP = k * MP (thesis: 4/3).
+    - ``mp_from_pip``: eq. 3.3, MP = a PIP^3 + b PIP^2 + c PIP (coefficients [a, b, c]).
+    - ``thumb_mp_from_cm``: eq. 4.6, thumb MP = a CM^3 + b CM^2 + c CM.
+    - ``thumb_radial_from_total``: eq. 4.8, CM radial = a T^3 + b T^2 + c T + d.
+    """
+
+    dip_per_pip: Annotated[float, Field(ge=0)] = 2.0 / 3.0
+    ip_per_mp: Annotated[float, Field(ge=0)] = 4.0 / 3.0
+    mp_from_pip: Cubic3 = [-0.00012, 0.018, 0.3]
+    thumb_mp_from_cm: Cubic3 = [1.8107e-4, -0.024444, 1.4]
+    thumb_radial_from_total: Cubic4 = [0.0, 0.0, 0.15, 10.0]
+    source: str = "placeholders (docs/synergies.md)"
+
+
+class ArucoMarker(_Strict):
+    dictionary: str = "DICT_4X4_50"
+    id: Annotated[int, Field(ge=0)] = 0
+    side_mm: PosLen = 30.0
+    center_mm: Vec3 = [0.0, 0.0, 0.0]  # marker centre in the hand frame (on the back of the hand)
+
+
+class HsvRange(_Strict):
+    """OpenCV HSV bounds (H 0..179, S and V 0..255); low H > high H wraps around red."""
+
+    low: Hsv
+    high: Hsv
+
+
+class TipMarker(_Strict):
+    color_bgr: Bgr  # the marker's nominal colour (what the renderer paints)
+    hsv_range: HsvRange | None = None  # learned by setup; None = derived from color_bgr
+
+
+class TipMarkers(_Strict):
+    radius_mm: PosLen = 7.0
+    thumb: TipMarker = TipMarker(color_bgr=[255, 0, 255])  # magenta
+    index: TipMarker = TipMarker(color_bgr=[0, 200, 0])  # green
+    middle: TipMarker = TipMarker(color_bgr=[255, 60, 0])  # blue
+    ring: TipMarker = TipMarker(color_bgr=[255, 255, 0])  # cyan
+    little: TipMarker = TipMarker(color_bgr=[0, 230, 255])  # yellow
+
+
+class Markers(_Strict):
+    aruco: ArucoMarker = ArucoMarker()
+    tips: TipMarkers = TipMarkers()
+
+
+class Skin(_Strict):
+    color_bgr: Bgr = [120, 150, 205]
+
+
+class Anthropometry(_Strict):
+    hand_length_mm: PosLen  # wrist crease to middle fingertip
+    hand_breadth_mm: PosLen  # across the metacarpal heads
+    source: str = ""
+
+
+class HandProfile(_Strict):
+    """A user's hand: geometry, ranges, synergies and markers (docs/profiles.md)."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    kind: Literal["hand"] = "hand"
+    name: str
+    hand: Literal["right", "left"]
+    description: str = ""
+    anthropometry: Anthropometry
+    fingers: Fingers
+    palm: Palm
+    limits_deg: Limits = Limits()
+    abduction_narrowing: AbductionNarrowing = AbductionNarrowing()
+    synergies: Synergies = Synergies()
+    markers: Markers = Markers()
+    skin: Skin = Skin()
+    tables: str | None = None  # table-set directory (relative to the profile file) or None
+
+
+class Intrinsics(_Strict):
+    fx: PosLen
+    fy: PosLen
+    cx: float
+    cy: float
+
+
+class CameraProfile(_Strict):
+    """A camera: resolution, intrinsics, distortion (docs/profiles.md)."""
+
+    schema_version: Literal[1] = SCHEMA_VERSION
+    kind: Literal["camera"] = "camera"
+    name: str
+    description: str = ""
+    resolution: Annotated[list[Annotated[int, Field(gt=0)]], Field(min_length=2, max_length=2)]
+    fps: PosLen = 30.0
+    intrinsics: Intrinsics
+    distortion: Annotated[list[float], Field(max_length=14)] = [0.0, 0.0, 0.0, 0.0, 0.0]
+    device: str | int | None = None  # default device for `--source camera`
+    calibrated: bool = False
+
+    @property
+    def width(self) -> int:
+        return self.resolution[0]
+
+    @property
+    def height(self) -> int:
+        return self.resolution[1]
