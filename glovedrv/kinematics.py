@@ -149,12 +149,15 @@ def dh_thumb_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float
 FK_CHUNK = 4096  # poses per block: keeps the temporaries in cache (memory traffic dominates FK)
 
 
-def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = None) -> JointsMm:
+def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = None,
+            dtype: type = np.float64) -> JointsMm:
     """Every joint and fingertip in the hand frame (fast path of the DH chains).
 
     ``angles_deg``: (5, 4) or (N, 5, 4). Returns (5, 4, 3) or (N, 5, 4, 3): per
     finger its base joint (MP / thumb CM), the next two joints, and the tip.
-    ``out`` may be a preallocated (N, 5, 4, 3) float64 array to fill.
+    ``out`` may be a preallocated (N, 5, 4, 3) array to fill. ``dtype=np.float32``
+    computes in single precision (about 10x faster trigonometry; error < 1e-3 mm),
+    meant for bulk rendering and table generation; the default is exact float64.
 
     Long fingers: rows 1-2 (RotX(180) RotZ(abd - 90) RotX(-90)) map the plane
     point (u, v) of rows 3-5 to (sin(abd) u, cos(abd) u, v) in the base frame.
@@ -164,7 +167,7 @@ def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = No
     Both agree with :func:`forward_reference` (the generic matrix product) to
     1e-12 mm; tests check it.
     """
-    a = np.asarray(angles_deg, dtype=float)
+    a = np.asarray(angles_deg, dtype=dtype)
     single = a.ndim == 2
     if single:
         a = a[None]
@@ -172,7 +175,7 @@ def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = No
         raise ValueError(f"angles must have shape (N, 5, 4) or (5, 4), got {np.shape(angles_deg)}")
     n = a.shape[0]
     if out is None:
-        out = np.empty((n, 5, 4, 3))
+        out = np.empty((n, 5, 4, 3), dtype=dtype)
     elif out.shape != (n, 5, 4, 3):
         raise ValueError(f"out must have shape {(n, 5, 4, 3)}, got {out.shape}")
     for s in range(0, n, FK_CHUNK):
@@ -184,11 +187,13 @@ def forward(angles_deg: AnglesDeg, geom: HandGeometry, out: JointsMm | None = No
 
 def _forward_block(a: npt.NDArray[np.float64], geom: HandGeometry, pts: npt.NDArray[np.float64]) -> None:
     n = a.shape[0]
+    dt = a.dtype
     t = np.radians(a)
-    lf = geom.lengths
-    rb = geom.base_rot  # (5, 3, 3): columns are the base frame's axes in the hand frame
+    lf = geom.lengths.astype(dt)
+    rb = geom.base_rot.astype(dt)  # (5, 3, 3): columns are the base frame's axes in the hand frame
+    base = geom.base_pos.astype(dt)
     # plane angles: long fingers mp, mp + pip, mp + pip + dip; thumb 0, mp, mp + ip
-    ang = np.empty((n, 5, 3))
+    ang = np.empty((n, 5, 3), dtype=dt)
     ang[:, 1:, 0] = t[:, 1:, MP_FLEX]
     ang[:, 1:, 1] = ang[:, 1:, 0] + t[:, 1:, PIP]
     ang[:, 1:, 2] = ang[:, 1:, 1] + t[:, 1:, DIP]
@@ -197,8 +202,8 @@ def _forward_block(a: npt.NDArray[np.float64], geom: HandGeometry, pts: npt.NDAr
     ang[:, 0, 2] = ang[:, 0, 1] + t[:, 0, T_IP]
     u = np.cumsum(lf * np.cos(ang), axis=2)  # (n, 5, 3): 2nd joint, 3rd joint, tip
     v = np.cumsum(lf * np.sin(ang), axis=2)
-    du = np.empty((n, 5, 3))  # hand-frame direction of the plane's u axis
-    dv = np.empty((n, 5, 3))
+    du = np.empty((n, 5, 3), dtype=dt)  # hand-frame direction of the plane's u axis
+    dv = np.empty((n, 5, 3), dtype=dt)
     ab = t[:, 1:, MP_ABD, None]
     du[:, 1:] = np.sin(ab) * rb[1:, :, 0] + np.cos(ab) * rb[1:, :, 1]
     dv[:, 1:] = rb[1:, :, 2]
@@ -206,11 +211,11 @@ def _forward_block(a: npt.NDArray[np.float64], geom: HandGeometry, pts: npt.NDAr
     cr, sr, sp = np.cos(r), np.sin(r), np.sin(p)
     du[:, 0] = cr * sp * rb[0, :, 0] + np.cos(p) * rb[0, :, 1] + sr * sp * rb[0, :, 2]
     dv[:, 0] = cr * rb[0, :, 2] - sr * rb[0, :, 0]
-    pts[:, :, 0, :] = geom.base_pos
+    pts[:, :, 0, :] = base
     for k in range(3):  # per coordinate: (n, 5, 3) products, no 4-D temporaries
         comp = u * du[:, :, k, None]
         comp += v * dv[:, :, k, None]
-        comp += geom.base_pos[:, k, None]
+        comp += base[:, k, None]
         pts[:, :, 1:, k] = comp
 
 

@@ -133,14 +133,21 @@ def resolve(name_or_path: str | os.PathLike[str], kind: str = "hands") -> Path:
 
 def load_hand_profile(name_or_path: str | os.PathLike[str]) -> HandProfile:
     p = resolve(name_or_path, "hands")
-    prof = validate(HandProfile, read_yaml(p), path=str(p))
+    prof = validate(HandProfile, _upgraded(read_yaml(p), "hand", str(p)), path=str(p))
     _check_hand_semantics(prof, str(p))
     return prof
 
 
 def load_camera_profile(name_or_path: str | os.PathLike[str]) -> CameraProfile:
     p = resolve(name_or_path, "cameras")
-    return validate(CameraProfile, read_yaml(p), path=str(p))
+    return validate(CameraProfile, _upgraded(read_yaml(p), "camera", str(p)), path=str(p))
+
+
+def _upgraded(data: Any, kind: str, path: str) -> Any:
+    """Older schema versions upgraded in memory; newer ones refused (profile/migrate.py)."""
+    from glovedrv.profile.migrate import upgrade
+
+    return upgrade(data, kind=kind, path=path)[0]
 
 
 def _check_hand_semantics(prof: HandProfile, path: str) -> None:

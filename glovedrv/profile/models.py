@@ -182,6 +182,53 @@ class Anthropometry(_Strict):
     source: str = ""
 
 
+class ContinuationSettings(_Strict):
+    """METHOD.md §5 (docs/temporal.md): history length and the ill-posedness test of the correlation cubics."""
+
+    history_frames: Annotated[int, Field(ge=4, le=64)] = 8  # n: frames kept per finger
+    min_frames: Annotated[int, Field(ge=2, le=64)] = 4  # fewer -> continuation gives no answer
+    equal_tol_deg: Annotated[float, Field(ge=0)] = 0.05  # a frame this close to the previous is not added
+    min_joint_std_deg: Annotated[float, Field(ge=0)] = 1.5  # a joint varying less is "fixed" (Fig. 2.9)
+    min_abs_correlation: Annotated[float, Field(ge=0, le=1)] = 0.7  # |Pearson r| below -> uncorrelated (Fig. 2.8)
+    max_condition: Annotated[float, Field(gt=1)] = 1.0e6  # normal-matrix condition number above -> ill-posed
+    max_age_s: Annotated[float, Field(gt=0)] = 1.0  # hidden longer than this -> history stale
+    max_extrapolation_s: Annotated[float, Field(gt=0)] = 0.25  # cubics are not evaluated farther ahead
+
+
+class ShadowSettings(_Strict):
+    """METHOD.md §6 (docs/temporal.md): occluders and the pattern-4 IK acceptance."""
+
+    ik_accept_mm: Annotated[float, Field(gt=0)] = 12.0  # IK tip within this of the ray point -> accepted
+    margin_mm: Annotated[float, Field(ge=0)] = 0.0  # added to every capsule radius
+    own_finger: bool = False  # also count the finger's own proximal/middle phalanges (thesis: False)
+    palm: bool = False  # also count the palm slab as an occluder (thesis: False)
+
+
+class FilterSettings(_Strict):
+    """One Euro output filter (Casiez et al. 2012), per joint, in degrees and seconds."""
+
+    enabled: bool = True
+    min_cutoff_hz: Annotated[float, Field(gt=0)] = 1.5
+    beta: Annotated[float, Field(ge=0)] = 0.05  # cutoff increase per deg/s of joint speed
+    d_cutoff_hz: Annotated[float, Field(gt=0)] = 1.0
+
+
+class HoldSettings(_Strict):
+    """Hand left the frame (no marker): hold the last pose, confidence decaying, then report no hand."""
+
+    half_life_s: Annotated[float, Field(gt=0)] = 0.15
+    no_hand_after_s: Annotated[float, Field(gt=0)] = 0.5
+
+
+class TemporalSettings(_Strict):
+    """Hidden fingers over time and output smoothing (glovedrv.temporal, docs/temporal.md)."""
+
+    continuation: ContinuationSettings = ContinuationSettings()
+    shadow: ShadowSettings = ShadowSettings()
+    filter: FilterSettings = FilterSettings()
+    hold: HoldSettings = HoldSettings()
+
+
 class HandProfile(_Strict):
     """A user's hand: geometry, ranges, synergies and markers (docs/profiles.md)."""
 
@@ -199,6 +246,7 @@ class HandProfile(_Strict):
     markers: Markers = Markers()
     skin: Skin = Skin()
     tables: str | None = None  # table-set directory (relative to the profile file) or None
+    temporal: TemporalSettings = TemporalSettings()  # glovedrv.temporal settings (docs/temporal.md)
 
 
 class Intrinsics(_Strict):
