@@ -87,3 +87,45 @@ def glovedrv_register_occlusion_strategies(register: Register) -> None:
 
     :param register: callback taking ``(name: str, factory: StrategyFactory)``.
     """
+
+
+# ---------------------------------------------------------------- lifecycle (daemon)
+#
+# The daemon calls these once per event, one implementation at a time: an
+# implementation that raises is logged with its plugin's name and the others
+# still run (glovedrv.plugins.call_lifecycle). None of them is firstresult;
+# return values are ignored. They run on the daemon's main thread, so keep them
+# short: a slow one delays the stream.
+
+@hookspec
+def glovedrv_startup(ctx: ComponentContext) -> None:
+    """The daemon has opened its source and sinks and is about to process the first frame.
+
+    Called once per ``glovedrv run``, after ``glovedrv_profile_loaded(reason="start")``.
+
+    :param ctx: the active profiles and settings.
+    """
+
+
+@hookspec
+def glovedrv_profile_loaded(ctx: ComponentContext, reason: str) -> None:
+    """A hand/camera profile pair became active.
+
+    Called at start-up (``reason="start"``), after SIGHUP or a ``reload`` control
+    command (``"reload"``) and after a ``switch`` control command (``"switch"``).
+    Not called when a reload fails: the old profiles stay active.
+
+    :param ctx: the newly active profiles and settings.
+    :param reason: ``"start"``, ``"reload"`` or ``"switch"``.
+    """
+
+
+@hookspec
+def glovedrv_shutdown(reason: str) -> None:
+    """The daemon has stopped: threads joined, sinks flushed and closed, source closed.
+
+    Called once, last, even when the run ended by an error.
+
+    :param reason: why it stopped: ``"frames"``, ``"duration"``, ``"source ended"``,
+        ``"signal SIGTERM"``, ``"control stop"``, ``"error: ..."``.
+    """

@@ -7,7 +7,7 @@ Internally a hand's angles are a ``(5, 4) float64`` array in degrees, rows in
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 import numpy.typing as npt

@@ -64,7 +64,7 @@ class HandGeometry:
     mirror: bool  # left hand: mirror x of every output point
 
     @classmethod
-    def from_profile(cls, prof: HandProfile) -> "HandGeometry":
+    def from_profile(cls, prof: HandProfile) -> HandGeometry:
         lengths = np.zeros((5, 3))
         radii = np.zeros((5, 3))
         pos = np.zeros((5, 3))
@@ -94,7 +94,8 @@ class HandGeometry:
         return cls(lengths, radii, pos, rot, mirror)
 
 
-def _chain(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64], theta: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+def _chain(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
+           theta: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Origins of frames 0..5 of a batch of modified-DH chains.
 
     ``alpha``: (5,) radians; ``a``: (..., 5) mm; ``theta``: (..., 5) radians.

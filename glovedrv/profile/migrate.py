@@ -100,13 +100,13 @@ def upgrade(data: Any, *, kind: str, path: str) -> tuple[Any, int]:
     original = version_of(data, path=path)
     if original > SCHEMA_VERSION:
         raise ProfileError(
-            f"schema_version {original} was written by a newer glovedrv (this one reads up to "
+            f"version {original} was written by a newer glovedrv (this one reads up to "
             f"{SCHEMA_VERSION}); upgrade glovedrv to use this profile",
             path=path, key="schema_version",
         )
     if original < OLDEST_SUPPORTED:
         raise ProfileError(
-            f"schema_version {original} is older than the oldest supported ({OLDEST_SUPPORTED})",
+            f"version {original} is older than the oldest supported ({OLDEST_SUPPORTED})",
             path=path, key="schema_version",
         )
     if original == SCHEMA_VERSION:

@@ -81,7 +81,7 @@ class ThumbLimits(_Strict):
     ip: Range = [0.0, 80.0]
 
     @model_validator(mode="after")
-    def _ordered(self) -> "ThumbLimits":
+    def _ordered(self) -> ThumbLimits:
         for k in ("cm_palmar", "cm_radial", "mp", "ip"):
             _check_range(k, getattr(self, k))
         return self
@@ -94,7 +94,7 @@ class FingerLimits(_Strict):
     dip: Range = [0.0, 80.0]
 
     @model_validator(mode="after")
-    def _ordered(self) -> "FingerLimits":
+    def _ordered(self) -> FingerLimits:
         for k in ("mp_flex", "mp_abd", "pip", "dip"):
             _check_range(k, getattr(self, k))
         return self

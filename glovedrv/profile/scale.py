@@ -13,8 +13,8 @@ from __future__ import annotations
 from glovedrv.profile.models import (
     Anthropometry,
     FingerGeometry,
-    FingerSegments,
     Fingers,
+    FingerSegments,
     HandProfile,
     Palm,
     ThumbGeometry,
@@ -113,7 +113,7 @@ def scaled(prof: HandProfile, hand_length_mm: float, hand_breadth_mm: float, *, 
     kl = hand_length_mm / prof.anthropometry.hand_length_mm
     kb = hand_breadth_mm / prof.anthropometry.hand_breadth_mm
     data = prof.model_dump(mode="python")
-    for f, g in data["fingers"].items():
+    for g in data["fingers"].values():
         g["lengths_mm"] = {k: _r(v * kl) for k, v in g["lengths_mm"].items()}
         g["radii_mm"] = {k: _r(v * kb) for k, v in g["radii_mm"].items()}
         x, y, z = g["base_mm"]

@@ -1,0 +1,161 @@
+"""Capture source: a folder of still images (PNG/JPEG/BMP), in natural sort order.
+
+``images:DIR`` plays every image in ``DIR`` once (``images:FILE`` plays one). Unreadable
+images and images of the wrong size are skipped, counted (``skipped``) and logged; the
+source never raises mid-stream. If the folder holds the renderer's ground truth
+(``truth.jsonl``, one object per frame with a ``frame`` key), each frame carries its truth.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from glovedrv.errors import CaptureError
+from glovedrv.interfaces import SourceState
+from glovedrv.profile.models import CameraProfile
+from glovedrv.types import Frame
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+TRUTH_FILES = ("truth.jsonl", "truth.json")
+
+
+def frame_problem(image: Any, size: tuple[int, int] | None) -> str | None:
+    """Why ``image`` is not a usable frame (``size`` = expected (width, height)), or None."""
+    if not isinstance(image, np.ndarray):
+        return f"not an image ({type(image).__name__})"
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        return f"expected 8-bit 3-channel BGR, got {image.dtype} with shape {image.shape}"
+    if size is not None and (image.shape[1], image.shape[0]) != tuple(size):
+        return f"frame is {image.shape[1]}x{image.shape[0]}, the camera profile expects {size[0]}x{size[1]}"
+    return None
+
+
+def natural_key(name: str) -> list[Any]:
+    """``frame_2.png`` before ``frame_10.png``."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def list_images(path: Path) -> list[Path]:
+    return sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
+                  key=lambda p: natural_key(p.name))
+
+
+def load_truth(folder: Path) -> dict[str, dict[str, Any]]:
+    """``{frame file name: truth}`` from a truth.jsonl beside the images (empty if none or unreadable)."""
+    for name in TRUTH_FILES:
+        p = folder / name
+        if not p.is_file():
+            continue
+        out: dict[str, dict[str, Any]] = {}
+        try:
+            with p.open(encoding="utf-8") as fh:
+                for line in fh:
+                    line = line.strip()
+                    if line:
+                        obj = json.loads(line)
+                        if isinstance(obj, dict) and "frame" in obj:
+                            out[str(obj["frame"])] = obj
+        except (OSError, ValueError) as e:
+            log.warning("%s: ignoring ground truth (%s)", p, e)
+            return {}
+        return out
+    return {}
+
+
+class ImageFolderSource:
+    """interfaces.CaptureSource over still images; timestamps are ``index / fps`` (camera profile fps)."""
+
+    def __init__(self, path: str | Path, camera: CameraProfile | None = None, *, fps: float | None = None,
+                 loop: bool = False) -> None:
+        self.path = Path(path).expanduser()
+        self.name = f"images:{path}"
+        self.camera = camera
+        self.fps = float(fps or (camera.fps if camera is not None else 30.0))
+        self.loop = loop
+        self.skipped = 0  # unreadable or wrong-size images
+        self._files: list[Path] = []
+        self._truth: dict[str, dict[str, Any]] = {}
+        self._i = 0
+        self._seq = 0
+        self._pass_delivered = 0
+        self._visited = 0
+        self._state = SourceState.CLOSED
+
+    @property
+    def state(self) -> SourceState:
+        return self._state
+
+    @property
+    def files(self) -> list[Path]:
+        return list(self._files)
+
+    def open(self) -> None:
+        self._state = SourceState.OPENING
+        p = self.path
+        if not p.exists():
+            self._state = SourceState.FAILED
+            raise CaptureError(f"images {p}: no such file or directory")
+        if p.is_dir():
+            self._files = list_images(p)
+            if not self._files:
+                self._state = SourceState.FAILED
+                raise CaptureError(f"images {p}: no {'/'.join(s[1:] for s in IMAGE_SUFFIXES)} files in this folder")
+            self._truth = load_truth(p)
+        elif p.suffix.lower() in IMAGE_SUFFIXES:
+            self._files = [p]
+            self._truth = load_truth(p.parent)
+        else:
+            self._state = SourceState.FAILED
+            raise CaptureError(f"images {p}: not an image file ({', '.join(IMAGE_SUFFIXES)}) or folder")
+        self._i = 0
+        self._seq = 0
+        self._pass_delivered = 0
+        self._visited = 0
+        self._state = SourceState.STREAMING
+        log.info("%s: %d images", self.name, len(self._files))
+
+    def read(self, timeout_s: float = 1.0) -> Frame | None:
+        if self._state is not SourceState.STREAMING:
+            return None
+        size = (self.camera.width, self.camera.height) if self.camera is not None else None
+        while True:
+            if self._i >= len(self._files):
+                if not self.loop or self._pass_delivered == 0:  # a loop with no readable image ends too
+                    self._state = SourceState.ENDED
+                    return None
+                self._i = 0
+                self._pass_delivered = 0
+            f = self._files[self._i]
+            self._i += 1
+            idx = self._visited  # files visited so far (skipped ones and loops too): the timestamp clock
+            self._visited += 1
+            img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+            problem = "cannot be read as an image" if img is None else frame_problem(img, size)
+            if problem:
+                self.skipped += 1
+                log.warning("%s: skipping %s: %s", self.name, f.name, problem)
+                continue
+            frame = Frame(image=img, seq=self._seq, timestamp_ns=int(round(idx * 1e9 / self.fps)), source=self.name,
+                          truth=self._truth.get(f.name), name=f.name)
+            self._seq += 1
+            self._pass_delivered += 1
+            return frame
+
+    def close(self) -> None:
+        self._state = SourceState.CLOSED
+
+    def __enter__(self) -> ImageFolderSource:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

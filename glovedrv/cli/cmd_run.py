@@ -1,0 +1,123 @@
+"""``glovedrv run``: the daemon (docs/daemon.md)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from typing import Any
+
+from glovedrv.errors import UsageError
+
+log = logging.getLogger("glovedrv.daemon")  # the daemon's logger: INFO is shown by default
+
+DEFAULT_SINK = "udp://127.0.0.1:9301"
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "run", help="run the daemon: capture, estimate, stream to sinks",
+        description="Capture frames on their own thread, estimate the 20 joint angles, send every estimate "
+                    "to each sink. Stops on SIGINT/SIGTERM, --frames or --duration; SIGHUP reloads the profile.",
+    )
+    p.add_argument("--profile", help="hand profile name or file (default: the current one, else default_right)")
+    p.add_argument("--camera", help="camera profile name or file (default: the current one, else webcam_640x480)")
+    p.add_argument("--source", default="synthetic",
+                   help="synthetic[:MOTION], camera:INDEX_OR_PATH, video:PATH, images:DIR (default synthetic)")
+    p.add_argument("--sink", action="append", metavar="URL",
+                   help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, hid:..., opengloves:PATH, console: "
+                        f"(repeatable; default {DEFAULT_SINK}; 'none' for no sink)")
+    p.add_argument("--frames", type=int, metavar="N", help="stop after N estimates")
+    p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this many seconds")
+    p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR (or GLOVEDRV_PLUGINS_DIR)")
+    p.add_argument("--stats-interval", type=float, default=5.0, metavar="SECONDS",
+                   help="log a statistics line this often (0 = never; default 5)")
+    p.add_argument("--no-realtime", action="store_true",
+                   help="synthetic source: render as fast as possible instead of at the camera's fps")
+    p.add_argument("--no-loop", action="store_true", help="synthetic source: play the motion once, then stop")
+    p.add_argument("--pipeline", choices=("estimator", "truth"), default="estimator",
+                   help="'truth' echoes the synthetic ground truth instead of estimating (diagnostics, benchmarks)")
+    p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
+    p.add_argument("--no-control", action="store_true", help="do not open the control socket")
+    p.set_defaults(func=run)
+
+
+def _positive(name: str, v: float | None) -> None:
+    if v is not None and v <= 0:
+        raise UsageError(f"{name} must be > 0 (got {v})")
+
+
+def default_profile_names() -> tuple[str, str]:
+    """The store's current hand/camera selection, or the built-in defaults."""
+    try:
+        from glovedrv.profile.store import ProfileStore
+
+        sel = ProfileStore().current()
+        return sel.hand, sel.camera
+    except (ImportError, AttributeError):
+        return "default_right", "webcam_640x480"
+
+
+def load_profiles(profile: str, camera: str) -> tuple[Any, Any]:
+    from glovedrv.profile.io import load_camera_profile, load_hand_profile
+
+    return load_hand_profile(profile), load_camera_profile(camera)
+
+
+def make_pipeline(kind: str, ctx: Any, registry: Any) -> Any:
+    if kind == "truth":
+        from glovedrv.daemon.truth import TruthPipeline
+
+        return TruthPipeline(ctx.hand.hand)
+    try:
+        from glovedrv.pipeline import build_pipeline
+    except ModuleNotFoundError as e:
+        if e.name == "glovedrv.pipeline":
+            raise UsageError("the estimation pipeline (glovedrv.pipeline) is not part of this checkout; "
+                             "use --pipeline truth with the synthetic source") from None
+        raise
+    return build_pipeline(ctx, registry)
+
+
+def run(args: argparse.Namespace) -> int:
+    from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.plugins import collect, get_plugin_manager
+
+    _positive("--frames", args.frames)
+    _positive("--duration", args.duration)
+    if args.stats_interval < 0:
+        raise UsageError(f"--stats-interval must be >= 0 (got {args.stats_interval})")
+    if args.verbose == 0:  # the periodic statistics line is INFO: show it unless asked to be quiet
+        logging.getLogger("glovedrv.daemon").setLevel(logging.INFO)
+    urls = args.sink or [DEFAULT_SINK]
+    urls = [u for u in urls if u != "none"]
+
+    pm = get_plugin_manager(plugins_dir=args.plugins_dir)
+    registry = collect(pm)
+    dp, dc = default_profile_names()
+    current = {"profile": args.profile or dp, "camera": args.camera or dc}
+    settings = {"loop": not args.no_loop, "realtime": not args.no_realtime}
+    hand, cam = load_profiles(current["profile"], current["camera"])
+    ctx = ComponentContext(hand, cam, settings)
+    source = registry.source(args.source, ctx)
+    sinks = [registry.sink(u, ctx) for u in urls]
+    pipeline = make_pipeline(args.pipeline, ctx, registry)
+
+    def reloader(profile: str | None, camera: str | None) -> Components:
+        p, c = profile or current["profile"], camera or current["camera"]
+        h, cm = load_profiles(p, c)
+        new_ctx = ComponentContext(h, cm, settings)
+        new_pipeline = make_pipeline(args.pipeline, new_ctx, registry)
+        new_source = registry.source(args.source, new_ctx) if camera else None
+        current.update(profile=p, camera=c)
+        return Components(new_ctx, new_pipeline, new_source)
+
+    config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
+                          control_path=None if args.no_control else socket_path(args.instance))
+    daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
+    with daemon, daemon.signal_handlers():
+        log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",
+                 hand.name, cam.name)
+        reason = daemon.run()
+    logging.getLogger("glovedrv.daemon").info("%s", daemon.stats_line())
+    return 1 if reason == "source failed" else 0

@@ -1,0 +1,193 @@
+"""The local control channel: a Unix socket speaking JSON lines (docs/daemon.md).
+
+The socket lives in ``$GLOVEDRV_RUNTIME_DIR`` or ``$XDG_RUNTIME_DIR/glovedrv``
+(fallback ``/tmp/glovedrv-<uid>``), a directory of mode 0700; the socket itself
+is mode 0600 and a peer with another uid is refused (SO_PEERCRED). One request
+per line, one JSON answer per line::
+
+    {"cmd": "status"}                       -> {"ok": true, "status": {...}}
+    {"cmd": "reload"}                       -> {"ok": true} | {"ok": false, "error": "..."}
+    {"cmd": "switch", "profile": "P", "camera": "C"}   (either key may be left out)
+    {"cmd": "stop"}                         -> {"ok": true}
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import stat
+import struct
+import threading
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from glovedrv.errors import GlovedrvError, UsageError
+
+log = logging.getLogger(__name__)
+
+MAX_LINE = 64 * 1024
+DEFAULT_INSTANCE = "glovedrv"
+Handler = Callable[[Mapping[str, Any]], dict[str, Any]]
+
+
+class ControlUnavailable(GlovedrvError):
+    """No daemon answers on the control socket."""
+
+
+def runtime_dir(environ: Mapping[str, str] | None = None) -> Path:
+    env = os.environ if environ is None else environ
+    if env.get("GLOVEDRV_RUNTIME_DIR"):
+        return Path(env["GLOVEDRV_RUNTIME_DIR"])
+    if env.get("XDG_RUNTIME_DIR"):
+        return Path(env["XDG_RUNTIME_DIR"]) / "glovedrv"
+    return Path(f"/tmp/glovedrv-{os.getuid()}")
+
+
+def socket_path(instance: str = DEFAULT_INSTANCE, environ: Mapping[str, str] | None = None) -> Path:
+    if not instance.replace("-", "").replace("_", "").isalnum() or len(instance) > 40:
+        raise UsageError(f"--instance {instance!r}: use letters, digits, '-' or '_' (at most 40)")
+    return runtime_dir(environ) / f"{instance}.sock"
+
+
+def _secure_dir(d: Path) -> None:
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = d.stat()
+    if st.st_uid != os.getuid():
+        raise UsageError(f"{d}: runtime directory belongs to uid {st.st_uid}, not you; set GLOVEDRV_RUNTIME_DIR")
+    if stat.S_IMODE(st.st_mode) & 0o077:
+        os.chmod(d, 0o700)
+
+
+def _peer_uid(conn: socket.socket) -> int | None:
+    try:
+        creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return None
+    return struct.unpack("3i", creds)[1]
+
+
+class ControlServer:
+    """Serves control requests on its own thread; ``handler(request) -> answer`` does the work."""
+
+    def __init__(self, path: Path, handler: Handler) -> None:
+        self.path = Path(path)
+        self.handler = handler
+        self._sock: socket.socket | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def start(self) -> None:
+        _secure_dir(self.path.parent)
+        if self.path.exists() or self.path.is_symlink():
+            try:
+                request({"cmd": "status"}, path=self.path, timeout_s=1.0)
+            except ControlUnavailable:
+                self.path.unlink()  # stale socket from a daemon that died
+            else:
+                raise UsageError(f"{self.path}: another glovedrv daemon is running (stop it with "
+                                 "`glovedrv status --stop`, or start this one with --instance NAME)")
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        old = os.umask(0o177)
+        try:
+            sock.bind(str(self.path))
+        finally:
+            os.umask(old)
+        os.chmod(self.path, 0o600)
+        sock.listen(4)
+        sock.settimeout(0.25)
+        self._sock = sock
+        self._thread = threading.Thread(target=self._serve, name="glovedrv-control", daemon=True)
+        self._thread.start()
+        log.info("control socket %s", self.path)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+
+    def __enter__(self) -> ControlServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _serve(self) -> None:
+        assert self._sock is not None
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._sock.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            with conn:
+                try:
+                    self._handle(conn)
+                except Exception as e:  # noqa: BLE001 - a bad client must not kill the channel
+                    log.warning("control: request failed: %s", e)
+
+    def _handle(self, conn: socket.socket) -> None:
+        uid = _peer_uid(conn)
+        if uid is not None and uid not in (os.getuid(), 0):
+            log.warning("control: refused a connection from uid %d", uid)
+            return
+        conn.settimeout(15.0)
+        buf = b""
+        while True:
+            chunk = conn.recv(4096)
+            if not chunk:
+                return
+            buf += chunk
+            if len(buf) > MAX_LINE and b"\n" not in buf:
+                conn.sendall(b'{"ok": false, "error": "request line too long"}\n')
+                return
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                if line.strip():
+                    conn.sendall((json.dumps(self._answer(line)) + "\n").encode())
+
+    def _answer(self, line: bytes) -> dict[str, Any]:
+        try:
+            req = json.loads(line)
+        except ValueError as e:
+            return {"ok": False, "error": f"not JSON: {e}"}
+        if not isinstance(req, dict) or not isinstance(req.get("cmd"), str):
+            return {"ok": False, "error": 'expected an object with "cmd"'}
+        try:
+            return self.handler(req)
+        except GlovedrvError as e:
+            return {"ok": False, "error": str(e)}
+
+
+def request(req: Mapping[str, Any], *, path: Path, timeout_s: float = 15.0) -> dict[str, Any]:
+    """Send one request and return the answer; :class:`ControlUnavailable` when nobody listens."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    sock.settimeout(timeout_s)
+    with sock:
+        try:
+            sock.connect(str(path))
+        except (FileNotFoundError, ConnectionRefusedError) as e:
+            raise ControlUnavailable(f"no daemon running ({path}: {e.strerror}); start one with `glovedrv run`"
+                                     ) from None
+        sock.sendall((json.dumps(dict(req)) + "\n").encode())
+        buf = b""
+        while b"\n" not in buf:
+            try:
+                chunk = sock.recv(65536)
+            except TimeoutError:
+                raise ControlUnavailable(f"{path}: the daemon did not answer within {timeout_s:.0f} s") from None
+            if not chunk:
+                raise ControlUnavailable(f"{path}: the daemon closed the connection without an answer")
+            buf += chunk
+    return json.loads(buf.split(b"\n", 1)[0])

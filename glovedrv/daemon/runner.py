@@ -1,0 +1,392 @@
+"""The daemon: capture thread -> latest-frame slot -> pipeline -> one worker per sink.
+
+Use it as a context manager (it owns the source, the sink workers, the capture
+thread and the control socket) and call :meth:`Daemon.run`, which blocks until
+``--frames``/``--duration`` is reached, the source ends, or :meth:`Daemon.stop`
+is called (SIGINT/SIGTERM, the ``stop`` control command). See docs/daemon.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from glovedrv import __version__
+from glovedrv.daemon.capture import CapturedFrame, CaptureThread
+from glovedrv.daemon.control import ControlServer
+from glovedrv.daemon.sinkworker import SinkPolicy, SinkWorker
+from glovedrv.daemon.slot import LatestSlot
+from glovedrv.daemon.stats import RateMeter, Window
+from glovedrv.errors import CaptureError, GlovedrvError
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.interfaces import CaptureSource, Sink
+from glovedrv.plugins import call_lifecycle
+from glovedrv.types import Estimate, Frame
+
+log = logging.getLogger(__name__)
+
+
+class Pipeline(Protocol):
+    """What the daemon needs from ``glovedrv.pipeline.build_pipeline(ctx, registry)``."""
+
+    def process(self, frame: Frame) -> Estimate: ...
+
+    def reset(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class Components:
+    """What a reload/switch produces: new context and pipeline, and a new source when the camera changed."""
+
+    ctx: ComponentContext
+    pipeline: Pipeline
+    source: CaptureSource | None = None
+
+
+Reloader = Callable[[str | None, str | None], Components]  # (profile or None, camera or None) -> Components
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    frames: int | None = None  # stop after this many estimates
+    duration_s: float | None = None  # stop after this many seconds
+    stats_interval_s: float = 5.0  # periodic stats log line (0 = off)
+    control_path: Path | None = None  # Unix control socket (None = no control channel)
+    sink_policy: SinkPolicy = SinkPolicy()
+    pipeline_reset_after: int = 3  # consecutive pipeline errors before pipeline.reset()
+
+
+class Daemon:
+    """The run loop. ``pipeline`` is injected (tests pass a double); sinks are built, not yet opened."""
+
+    def __init__(self, source: CaptureSource, pipeline: Pipeline, sinks: Sequence[Sink], *,
+                 ctx: ComponentContext | None = None, config: DaemonConfig = DaemonConfig(),
+                 pm: Any = None, reloader: Reloader | None = None) -> None:
+        self.source = source
+        self.pipeline = pipeline
+        self.ctx = ctx
+        self.config = config
+        self.pm = pm
+        self.reloader = reloader
+        self.workers = [SinkWorker(s, config.sink_policy) for s in sinks]
+        self.slot: LatestSlot[CapturedFrame] = LatestSlot()
+        self.capture: CaptureThread | None = None
+        self.control: ControlServer | None = None
+        self.stop_reason = ""
+        self._stop_evt = threading.Event()
+        self._actions: list[tuple[str, dict[str, Any], Future]] = []
+        self._actions_lock = threading.Lock()
+        self._started_ns = 0
+        self._entered = False
+        self.processed = 0
+        self.pipeline_errors = 0
+        self.last_pipeline_error = ""
+        self.reloads = 0
+        self._consecutive_errors = 0
+        self._dropped_base = 0
+        self.fps = RateMeter()
+        self.pipeline_ms = Window()
+        self.wait_ms = Window()  # capture arrival -> pipeline start (hand-off age)
+        self.ready_ms = Window()  # capture timestamp -> estimate ready (before the sinks)
+        self.stage_ms: dict[str, Window] = {}
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def __enter__(self) -> Daemon:
+        try:
+            self.source.open()
+        except BaseException as e:
+            with contextlib.suppress(Exception):
+                self.pipeline.close()
+            if isinstance(e, GlovedrvError) or not isinstance(e, Exception):
+                raise
+            raise CaptureError(f"source {getattr(self.source, 'name', '?')}: open failed: "
+                               f"{type(e).__name__}: {e}") from e
+        self._entered = True
+        try:
+            for w in self.workers:
+                w.start()
+            if self.config.control_path is not None:
+                self.control = ControlServer(self.config.control_path, self.handle_control)
+                self.control.start()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        self._started_ns = time.monotonic_ns()
+        if self.ctx is not None:
+            call_lifecycle(self.pm, "glovedrv_profile_loaded", ctx=self.ctx, reason="start")
+            call_lifecycle(self.pm, "glovedrv_startup", ctx=self.ctx)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if not self._entered:
+            return
+        self._entered = False
+        if not self.stop_reason:
+            self.stop_reason = "error" if exc and exc[0] is not None else "closed"
+        if self.control is not None:
+            self.control.stop()
+        self._stop_capture()
+        for w in self.workers:
+            w.stop()
+        with contextlib.suppress(Exception):
+            self.pipeline.close()
+        try:
+            self.source.close()
+        except Exception as e:  # noqa: BLE001
+            log.warning("source %s: close raised %s", getattr(self.source, "name", "?"), e)
+        self._fail_pending_actions("daemon stopped")
+        call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
+        log.info("stopped (%s) after %d estimates", self.stop_reason, self.processed)
+
+    def _start_capture(self) -> None:
+        self.capture = CaptureThread(self.source, self.slot)
+        self.capture.start()
+
+    def _stop_capture(self) -> None:
+        if self.capture is not None:
+            self.capture.stop()
+            self.capture.join(2.0)
+            if self.capture.is_alive():
+                log.warning("capture thread for %s did not stop within 2 s (blocked in read)", self.source.name)
+
+    def stop(self, reason: str = "stopped") -> None:
+        """Ask the loop to stop (thread- and signal-safe); the first reason given is kept."""
+        if not self.stop_reason:
+            self.stop_reason = reason
+        self._stop_evt.set()
+
+    @contextlib.contextmanager
+    def signal_handlers(self) -> Iterator[None]:
+        """SIGINT/SIGTERM stop the daemon (a second SIGINT aborts); SIGHUP reloads the profile."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def on_stop(signum: int, _frame: Any) -> None:
+            if self._stop_evt.is_set() and signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            self.stop(f"signal {signal.Signals(signum).name}")
+
+        def on_hup(_signum: int, _frame: Any) -> None:
+            self.request("reload", {})
+
+        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+        signal.signal(signal.SIGINT, on_stop)
+        signal.signal(signal.SIGTERM, on_stop)
+        signal.signal(signal.SIGHUP, on_hup)
+        try:
+            yield
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    # ---------------------------------------------------------------- the loop
+
+    def run(self) -> str:
+        """Process frames until a stop condition; returns the stop reason."""
+        if not self._entered:
+            raise RuntimeError("use the Daemon as a context manager: `with Daemon(...) as d: d.run()`")
+        cfg = self.config
+        if self.capture is None:
+            self._start_capture()  # started here, not in __enter__, so frame 0 does not wait for run()
+        next_stats = self._started_ns + int(cfg.stats_interval_s * 1e9) if cfg.stats_interval_s > 0 else None
+        deadline = self._started_ns + int(cfg.duration_s * 1e9) if cfg.duration_s else None
+        while not self._stop_evt.is_set():
+            self._run_actions()
+            item = self.slot.take(0.05)
+            now = time.monotonic_ns()
+            if item is not None:
+                self._process(item)
+                if cfg.frames and self.processed >= cfg.frames:
+                    self.stop("frames")
+            elif self.capture is not None and self.capture.finished.is_set() and not len(self.slot):
+                self.stop("source failed" if self.capture.failed else "source ended")
+            if deadline is not None and now >= deadline:
+                self.stop("duration")
+            if next_stats is not None and now >= next_stats:
+                log.info("%s", self.stats_line())
+                next_stats = now + int(cfg.stats_interval_s * 1e9)
+        return self.stop_reason
+
+    def _process(self, item: CapturedFrame) -> None:
+        t0 = time.monotonic_ns()
+        self.wait_ms.add((t0 - item.arrival_ns) / 1e6)
+        try:
+            est = self.pipeline.process(item.frame)
+        except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
+            self.pipeline_errors += 1
+            self._consecutive_errors += 1
+            self.last_pipeline_error = f"{type(e).__name__}: {e}".splitlines()[0]
+            if self._consecutive_errors == 1 or self.pipeline_errors % 100 == 0:
+                log.error("pipeline raised on frame %d (%d errors so far; frame skipped): %s",
+                          item.frame.seq, self.pipeline_errors, self.last_pipeline_error,
+                          exc_info=log.isEnabledFor(logging.DEBUG))
+            if self._consecutive_errors == self.config.pipeline_reset_after:
+                with contextlib.suppress(Exception):
+                    self.pipeline.reset()
+            return
+        t1 = time.monotonic_ns()
+        self._consecutive_errors = 0
+        out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
+        for w in self.workers:
+            w.submit(out)
+        self.processed += 1
+        self.fps.tick(t1)
+        self.pipeline_ms.add((t1 - t0) / 1e6)
+        self.ready_ms.add((t1 - item.capture_ns) / 1e6)
+        for k, v in est.timings_ms.items():
+            win = self.stage_ms.get(k)
+            if win is None:
+                win = self.stage_ms[k] = Window()
+            win.add(v)
+
+    # ---------------------------------------------------------------- control
+
+    def request(self, cmd: str, args: dict[str, Any]) -> Future:
+        """Queue a ``reload``/``switch``/``enable_sinks`` action for the loop thread; returns its Future."""
+        fut: Future = Future()
+        with self._actions_lock:
+            self._actions.append((cmd, args, fut))
+        return fut
+
+    def _run_actions(self) -> None:
+        if not self._actions:
+            return
+        with self._actions_lock:
+            actions, self._actions = self._actions, []
+        for cmd, args, fut in actions:
+            try:
+                fut.set_result(self._do_reload(cmd, args.get("profile"), args.get("camera")))
+            except Exception as e:  # noqa: BLE001
+                fut.set_result({"ok": False, "error": f"{type(e).__name__}: {e}"})
+
+    def _fail_pending_actions(self, why: str) -> None:
+        with self._actions_lock:
+            actions, self._actions = self._actions, []
+        for _cmd, _args, fut in actions:
+            fut.set_result({"ok": False, "error": why})
+
+    def _do_reload(self, cmd: str, profile: str | None, camera: str | None) -> dict[str, Any]:
+        self._restart_disabled_sinks()
+        if self.reloader is None:
+            return {"ok": False, "error": "this daemon was started without a profile loader"}
+        try:
+            comps = self.reloader(profile, camera)
+        except Exception as e:  # noqa: BLE001 - a broken profile keeps the old one
+            msg = str(e) if isinstance(e, GlovedrvError) else f"{type(e).__name__}: {e}"
+            log.error("%s failed, keeping the current profile: %s", cmd, msg)
+            return {"ok": False, "error": msg}
+        old = self.pipeline
+        self.pipeline = comps.pipeline
+        self.ctx = comps.ctx
+        with contextlib.suppress(Exception):
+            old.close()
+        if comps.source is not None:
+            self._swap_source(comps.source)
+        self.reloads += 1
+        reason = "switch" if cmd == "switch" else "reload"
+        log.info("%s: profile %s, camera %s", reason, comps.ctx.hand.name, comps.ctx.camera.name)
+        call_lifecycle(self.pm, "glovedrv_profile_loaded", ctx=comps.ctx, reason=reason)
+        return {"ok": True, "profile": comps.ctx.hand.name, "camera": comps.ctx.camera.name}
+
+    def _swap_source(self, new: CaptureSource) -> None:
+        self._stop_capture()
+        self._dropped_base += self.slot.dropped
+        old = self.source
+        with contextlib.suppress(Exception):
+            old.close()
+        try:
+            new.open()
+        except Exception as e:  # noqa: BLE001
+            log.error("new source %s failed to open (%s); reopening %s", getattr(new, "name", "?"), e, old.name)
+            old.open()
+            new = old
+        self.source = new
+        self.slot = LatestSlot()
+        self._start_capture()
+
+    def _restart_disabled_sinks(self) -> None:
+        for i, w in enumerate(self.workers):
+            if w.state == "disabled":
+                w.stop()
+                nw = SinkWorker(w.sink, self.config.sink_policy)
+                nw.start()
+                self.workers[i] = nw
+                log.info("sink %s re-enabled", w.name)
+
+    def handle_control(self, req: dict[str, Any]) -> dict[str, Any]:
+        """Answer one control request (called on the control thread)."""
+        cmd = req.get("cmd")
+        if cmd == "status":
+            return {"ok": True, "status": self.status()}
+        if cmd == "stop":
+            self.stop("control stop")
+            return {"ok": True}
+        if cmd in ("reload", "switch"):
+            args = {k: req.get(k) for k in ("profile", "camera")}
+            if cmd == "switch" and not any(args.values()):
+                return {"ok": False, "error": 'switch needs "profile" and/or "camera"'}
+            fut = self.request(cmd, args if cmd == "switch" else {})
+            try:
+                return fut.result(timeout=10.0)
+            except TimeoutError:
+                return {"ok": False, "error": "the daemon did not apply the request within 10 s"}
+        return {"ok": False, "error": f"unknown command {cmd!r} (status, reload, switch, stop)"}
+
+    # ---------------------------------------------------------------- statistics
+
+    def status(self) -> dict[str, Any]:
+        now = time.monotonic_ns()
+        cap = self.capture
+        src: dict[str, Any] = {"name": getattr(self.source, "name", "?")}
+        with contextlib.suppress(Exception):
+            src["state"] = self.source.state.value
+        if cap is not None:
+            src.update(frames=cap.frames, fps=round(cap.fps.rate(now), 2), errors=cap.errors,
+                       dropped=self._dropped_base + self.slot.dropped, last_error=cap.last_error,
+                       read_ms=cap.read_ms.summary())
+        ctx = self.ctx
+        return {
+            "version": __version__, "pid": os.getpid(),
+            "uptime_s": round((now - self._started_ns) / 1e9, 3) if self._started_ns else 0.0,
+            "running": not self._stop_evt.is_set(), "stop_reason": self.stop_reason,
+            "profile": ctx.hand.name if ctx is not None else None,
+            "camera": ctx.camera.name if ctx is not None else None,
+            "reloads": self.reloads,
+            "source": src,
+            "pipeline": {"estimates": self.processed, "fps": round(self.fps.rate(now), 2),
+                         "errors": self.pipeline_errors, "last_error": self.last_pipeline_error,
+                         "ms": self.pipeline_ms.summary(), "wait_ms": self.wait_ms.summary(),
+                         "stages_ms": {k: w.summary() for k, w in dict(self.stage_ms).items()}},
+            "ready_latency_ms": self.ready_ms.summary(),
+            "sinks": [w.status() for w in self.workers],
+        }
+
+    def stats_line(self) -> str:
+        now = time.monotonic_ns()
+        cap = self.capture
+        cap_fps = cap.fps.rate(now) if cap is not None else 0.0
+        dropped = self._dropped_base + self.slot.dropped
+        p = self.pipeline_ms.summary()
+        parts = [f"{self.fps.rate(now):.1f} fps (capture {cap_fps:.1f}, dropped {dropped})",
+                 f"pipeline p50 {p['p50']:.2f} ms" if p else "pipeline -"]
+        if self.pipeline_errors:
+            parts.append(f"{self.pipeline_errors} pipeline errors")
+        for w in self.workers:
+            lat = w.latency_ms.summary()
+            lat_s = f" latency p50 {lat['p50']:.2f}/p99 {lat['p99']:.2f} ms" if lat else ""
+            parts.append(f"{w.name} {w.state} {w.sent} sent{lat_s}")
+        return "; ".join(parts)

@@ -1,0 +1,145 @@
+"""One worker thread per sink, fed through a latest-wins slot, with failure isolation.
+
+A sink that blocks only delays itself: the daemon's loop puts each estimate into
+every worker's slot and moves on; a worker that is still busy finds only the
+newest estimate when it gets back (older ones are counted as ``dropped``).
+
+A sink whose ``open`` or ``send`` raises is logged with its name, closed, and
+retried after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``
+(estimates in the meantime are ``skipped``); after ``max_failures`` consecutive
+failures it is disabled (state ``disabled``) until a ``reload``. A success resets
+the count.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from glovedrv.daemon.slot import LatestSlot
+from glovedrv.daemon.stats import Window
+from glovedrv.interfaces import Sink
+from glovedrv.types import Estimate
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SinkPolicy:
+    max_failures: int = 5  # consecutive failures before the sink is disabled
+    backoff_s: float = 0.5  # first retry delay; doubles each failure
+    backoff_max_s: float = 8.0
+    stop_timeout_s: float = 2.0  # how long stop() waits for a blocked send
+
+
+class SinkWorker:
+    """Owns one sink: opens it, sends the newest estimate, isolates its failures, closes it."""
+
+    def __init__(self, sink: Sink, policy: SinkPolicy = SinkPolicy()) -> None:
+        self.sink = sink
+        self.name = str(getattr(sink, "name", type(sink).__name__))
+        self.policy = policy
+        self.slot: LatestSlot[Estimate] = LatestSlot()
+        self.state = "starting"  # starting | ok | backoff | disabled | closed | abandoned
+        self.sent = 0
+        self.skipped = 0  # estimates not sent because the sink was in backoff
+        self.failures = 0
+        self.consecutive = 0
+        self.last_error = ""
+        self.send_ms = Window()
+        self.latency_ms = Window()  # capture timestamp -> send() returned
+        self._opened = False
+        self._retry_at_ns = 0
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"glovedrv-sink[{self.name}]", daemon=True)
+
+    @property
+    def dropped(self) -> int:
+        return self.slot.dropped
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def submit(self, estimate: Estimate) -> None:
+        """Hand the newest estimate to the worker; never blocks."""
+        if self.state not in ("disabled", "closed", "abandoned"):
+            self.slot.put(estimate)
+
+    def stop(self) -> None:
+        """Send what is pending (flush), close the sink, join; abandon a sink blocked past the timeout."""
+        self._stopping.set()
+        self.slot.close()
+        if self._thread.is_alive():
+            self._thread.join(self.policy.stop_timeout_s)
+        if self._thread.is_alive():
+            self.state = "abandoned"
+            log.warning("sink %s: still blocked after %.1f s at shutdown; abandoned", self.name,
+                        self.policy.stop_timeout_s)
+            return
+        self.state = "closed" if self.state != "disabled" else "disabled"
+
+    def _fail(self, what: str, e: BaseException) -> None:
+        self.failures += 1
+        self.consecutive += 1
+        self.last_error = f"{what}: {type(e).__name__}: {e}".splitlines()[0]
+        self._close_quietly()
+        if self.consecutive >= self.policy.max_failures:
+            self.state = "disabled"
+            log.error("sink %s: disabled after %d failures in a row (last: %s); `glovedrv status --reload` "
+                      "re-enables it", self.name, self.consecutive, self.last_error)
+            return
+        delay = min(self.policy.backoff_s * 2 ** (self.consecutive - 1), self.policy.backoff_max_s)
+        self._retry_at_ns = time.monotonic_ns() + int(delay * 1e9)
+        self.state = "backoff"
+        log.warning("sink %s: %s (failure %d/%d, retrying in %.1f s)", self.name, self.last_error,
+                    self.consecutive, self.policy.max_failures, delay)
+
+    def _close_quietly(self) -> None:
+        if self._opened:
+            self._opened = False
+            try:
+                self.sink.close()
+            except Exception as e:  # noqa: BLE001
+                log.debug("sink %s: close raised %s", self.name, e)
+
+    def _run(self) -> None:
+        try:
+            while True:
+                est = self.slot.take(0.25)
+                if est is None:
+                    if self._stopping.is_set():
+                        return
+                    continue
+                if self.state == "disabled":
+                    return
+                if self.state == "backoff" and time.monotonic_ns() < self._retry_at_ns:
+                    self.skipped += 1
+                    continue
+                if not self._opened:
+                    try:
+                        self.sink.open()
+                    except Exception as e:  # noqa: BLE001
+                        self._fail("open", e)
+                        continue
+                    self._opened = True
+                t0 = time.monotonic_ns()
+                try:
+                    self.sink.send(est)
+                except Exception as e:  # noqa: BLE001
+                    self._fail("send", e)
+                    continue
+                t1 = time.monotonic_ns()
+                self.sent += 1
+                self.consecutive = 0
+                self.state = "ok"
+                self.send_ms.add((t1 - t0) / 1e6)
+                self.latency_ms.add((t1 - est.timestamp_ns) / 1e6)
+        finally:
+            self._close_quietly()
+
+    def status(self) -> dict:
+        return {"name": self.name, "state": self.state, "sent": self.sent, "dropped": self.dropped,
+                "skipped": self.skipped, "failures": self.failures, "last_error": self.last_error,
+                "send_ms": self.send_ms.summary(), "latency_ms": self.latency_ms.summary()}

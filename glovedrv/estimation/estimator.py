@@ -1,0 +1,222 @@
+"""The estimator: one frame's :class:`~glovedrv.types.Features` -> an :class:`~glovedrv.types.Estimate`.
+
+```python
+est = Estimator(hand, camera, tables=load_tables(dir, hand))   # built-in strategies
+estimate = est.estimate(features)                               # all 20 angles, per-finger source
+```
+
+The combiner decides who estimates what. :class:`PlanCombiner` walks a plan of
+steps; each step gives one strategy the fingers it selects that no earlier step
+answered. The default plan (METHOD.md §4, §9, §7-8)::
+
+    ik            visible fingers
+    aspect_table  the thumb, if hidden
+    table         hidden long fingers (after the thumb, which gives T)
+    hold          anything left (the previous estimate, or a relaxed pose)
+
+A visible finger that ``ik`` declines (its tip far outside the model's reach) is
+treated as hidden by later steps. Other strategies (``continuation``, ``shadow``,
+...) are added by inserting steps (docs/estimation.md) or by passing a whole
+different :class:`~glovedrv.estimation.strategy.Combiner`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import types
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from glovedrv.errors import TableError
+from glovedrv.estimation.strategy import Combiner, EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.estimation.tables import TableSet, load_tables
+from glovedrv.joints import FINGERS, MP_ABD, MP_FLEX
+from glovedrv.kinematics import HandGeometry
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.synergy import limit_arrays
+from glovedrv.types import Estimate, Features, FingerState
+
+log = logging.getLogger(__name__)
+
+HISTORY_FRAMES = 30  # estimates kept for strategies (continuation needs the recent past)
+
+When = Literal["visible", "hidden", "any"]
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """Give ``strategy`` the fingers (rows of ``fingers``) that are still unanswered and match ``when``."""
+
+    strategy: str
+    when: When = "any"
+    fingers: tuple[int, ...] = (0, 1, 2, 3, 4)
+
+
+DEFAULT_PLAN: tuple[PlanStep, ...] = (
+    PlanStep("ik", "visible"),
+    PlanStep("aspect_table", "hidden", (0,)),
+    PlanStep("table", "hidden", (1, 2, 3, 4)),
+    PlanStep("hold", "any"),
+)
+
+
+class PlanCombiner:
+    """Runs a plan of :class:`PlanStep` s; the default combiner."""
+
+    def __init__(self, plan: Sequence[PlanStep] = DEFAULT_PLAN) -> None:
+        self.plan = tuple(plan)
+
+    def reset(self) -> None:
+        pass
+
+    def combine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
+        answers: dict[int, FingerAnswer] = {}
+        declined: set[int] = set()
+        visible = ctx.features.tip_visible
+        live = EstimationContext(ctx.features, ctx.hand, ctx.geom, ctx.camera, types.MappingProxyType(answers),
+                                 ctx.history, ctx.tables, ctx.settings)
+        for step in self.plan:
+            strat = strategies.get(step.strategy)
+            if strat is None:
+                continue
+            todo = [i for i in step.fingers if i not in answers and (
+                step.when == "any" or (step.when == "visible") == (bool(visible[i]) and i not in declined))]
+            if not todo:
+                continue
+            got = strat.estimate(live, todo)
+            for i in todo:
+                a = got.get(i)
+                if a is None:
+                    declined.add(i)
+                else:
+                    answers[i] = a
+        return answers
+
+
+class Estimator:
+    """Features -> Estimate with a set of strategies and a combiner (see the module docstring).
+
+    ``strategies``: name -> strategy; None builds the built-ins. ``tables``: a
+    :class:`TableSet`, a table-set directory, or None (then hidden fingers are held).
+    ``settings``: options for the built-in strategies (docs/estimation.md).
+    """
+
+    def __init__(self, hand: HandProfile, camera: CameraProfile,
+                 strategies: Mapping[str, OcclusionStrategy] | Sequence[OcclusionStrategy] | None = None,
+                 combiner: Combiner | None = None, *, tables: TableSet | str | Path | None = None,
+                 settings: Mapping[str, Any] | None = None, history_frames: int = HISTORY_FRAMES) -> None:
+        self.hand, self.camera = hand, camera
+        self.settings = dict(settings or {})
+        self.geom = HandGeometry.from_profile(hand)
+        if isinstance(tables, (str, Path)):
+            tables = load_tables(tables, hand)
+        self.tables = tables
+        if strategies is None:
+            strategies = builtin_strategies(hand, self.settings)
+        if not isinstance(strategies, Mapping):
+            strategies = {s.name: s for s in strategies}
+        self.strategies: dict[str, OcclusionStrategy] = dict(strategies)
+        self.combiner: Combiner = combiner or PlanCombiner()
+        self.history: deque[Estimate] = deque(maxlen=history_frames)
+        lo, hi = limit_arrays(hand)
+        self._lo, self._hi = lo, hi
+        n = hand.abduction_narrowing
+        self._narrow = (n.start_deg, n.slope)
+        self._mid_abd = 0.5 * (lo[1:, MP_ABD] + hi[1:, MP_ABD])
+        if self.tables is None:
+            log.warning("no table set for hand profile %r: hidden fingers are held, not estimated "
+                        "(build one: glovedrv tables build --profile %s)", hand.name, hand.name)
+
+    def reset(self) -> None:
+        """Forget the history and every strategy's state (new sequence)."""
+        self.history.clear()
+        self.combiner.reset()
+        for s in self.strategies.values():
+            s.reset()
+
+    def context(self, features: Features) -> EstimationContext:
+        return EstimationContext(features, self.hand, self.geom, self.camera, {}, tuple(self.history),
+                                 self.tables, self.settings)
+
+    def estimate(self, features: Features) -> Estimate:
+        t0 = time.perf_counter()
+        answers = self.combiner.combine(self.context(features), self.strategies)
+        angles = np.empty((5, 4))
+        states: dict[str, FingerState] = {}
+        vis = features.tip_visible
+        rest = None
+        for i, f in enumerate(FINGERS):
+            a = answers.get(i)
+            if a is None:  # a combiner that left a finger out: hold it
+                if rest is None:
+                    rest = self.history[-1].angles_deg if self.history else np.zeros((5, 4))
+                angles[i] = rest[i]
+                states[f] = FingerState(bool(vis[i]), "hold", 0.0)
+            else:
+                angles[i] = a.angles_deg
+                states[f] = FingerState(bool(vis[i]), a.source, min(max(float(a.confidence), 0.0), 1.0))
+        angles = self._clamp(angles)
+        m = features.marker
+        est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
+                       angles_deg=angles, wrist=m.wrist() if m is not None else None, fingers=states,
+                       hand_present=m is not None or bool(self.history),
+                       timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
+        self.history.append(est)
+        return est
+
+    def _clamp(self, a: np.ndarray) -> np.ndarray:
+        a = np.where(np.isfinite(a), a, self._lo)  # never emit NaN
+        a = np.minimum(np.maximum(a, self._lo), self._hi)
+        start, slope = self._narrow
+        shrink = slope * np.maximum(a[1:, MP_FLEX] - start, 0.0)
+        alo = np.minimum(self._lo[1:, MP_ABD] + shrink, self._mid_abd)
+        ahi = np.maximum(self._hi[1:, MP_ABD] - shrink, self._mid_abd)
+        a[1:, MP_ABD] = np.minimum(np.maximum(a[1:, MP_ABD], alo), ahi)
+        return a
+
+
+def builtin_strategies(hand: HandProfile, settings: Mapping[str, Any] | None = None) -> dict[str, OcclusionStrategy]:
+    """The four built-in strategies, built directly (the plugin path builds the same ones)."""
+    from glovedrv.estimation.strategies import AspectTableStrategy, HoldStrategy, IKStrategy, TableStrategy
+
+    s = settings or {}
+    out: dict[str, OcclusionStrategy] = {}
+    for cls in (IKStrategy, AspectTableStrategy, TableStrategy, HoldStrategy):
+        obj = cls(hand, s)
+        out[obj.name] = obj
+    return out
+
+
+def find_tables(hand: HandProfile, explicit: str | Path | None = None, *,
+                profile_dir: str | Path | None = None) -> TableSet | None:
+    """The table set for ``hand``: ``explicit`` (must load), else the profile's ``tables`` key
+    (relative to ``profile_dir``), else the user store's ``tables/<name>/``, else the built-in
+    set shipped for the default profiles (``glovedrv/data/tables/<name>/``). None if none exists."""
+    if explicit is not None:
+        return load_tables(explicit, hand)
+    cands: list[Path] = []
+    if hand.tables:
+        p = Path(hand.tables).expanduser()
+        if not p.is_absolute() and profile_dir is not None:
+            p = Path(profile_dir) / p
+        cands.append(p)
+    try:
+        from glovedrv.profile.store import ProfileStore
+
+        cands.append(ProfileStore().table_dir(hand.name))
+    except Exception:  # noqa: BLE001 - a name the store refuses just has no stored tables
+        pass
+    cands.append(Path(__file__).resolve().parents[1] / "data" / "tables" / hand.name)
+    for c in cands:
+        if (c / "tables.yaml").is_file():
+            try:
+                return load_tables(c, hand)
+            except TableError as e:
+                log.warning("%s", e)
+    return None

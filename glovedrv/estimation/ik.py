@@ -1,0 +1,386 @@
+"""Inverse kinematics of the visible long fingers (METHOD.md §4), vectorised over fingers.
+
+Two steps, as the thesis describes them:
+
+1. **The 3-D tip** (:func:`select_goal`). The tip lies on the camera ray through
+   its marker's pixel and must be reachable by the finger. The reachable set is a
+   volume (3 DoF: MP flexion, PIP, MP abduction, with DIP = k PIP), so the ray
+   crosses it along a segment: the depth is ambiguous. We resolve it with the
+   synergy: the tip is taken where the ray meets the *synergy surface* (MP =
+   eq. 3.3 of PIP, DIP = eq. 2.2, any abduction), a surface of revolution about
+   the finger base's z axis. It is found exactly in the meridian plane: for each
+   point (u_k, v_k) of the synergy profile curve, the ray meets the plane
+   z = v_k at one point whose distance from the axis must equal u_k; sign changes
+   of that residual along the curve are the crossings. Several crossings: the one
+   nearest the previous frame's tip, else the least flexed. No crossing (the tip is
+   beyond the model's reach, e.g. a real finger a little longer than the profile's):
+   the ray point nearest the surface.
+2. **The joints** reaching that point: :func:`solve_analytic` (closed form for
+   abduction and MP, a Newton solve of the 1-D distance equation for PIP) or
+   :func:`solve_ccd` (CCD exactly as §4: per joint from the tip's parent to the
+   root, damped, clamped to the ranges and eq. 2.1, undone when worse; DIP follows
+   PIP by eq. 2.2 in every update). ``tools/bench_ik.py`` compares the two.
+
+Frames: every point here is in a finger's *base frame* (kinematics.py: straight
+finger along +y, flexion toward +z, positive abduction toward +x), mm; angles are
+degrees at the boundary, radians inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.joints import DIP, MP_ABD, MP_FLEX, PIP
+from glovedrv.kinematics import HandGeometry
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.synergy import limit_arrays, poly
+
+Arr = npt.NDArray[np.float64]
+
+PROFILE_STEP_DEG = 0.5  # PIP step of the tabulated synergy curve (the crossing is interpolated between samples)
+JUMP_TOL_MM = 15.0  # a residual jump larger than this between curve samples is the axis wrap, not a crossing
+ABD_TOL_MM = 2.0  # crossings this far (sideways) outside the abduction range still count (then clamped)
+
+
+# ---------------------------------------------------------------- rays
+
+def pixel_rays_cam(pixels: Arr, camera: CameraProfile) -> Arr:
+    """Unit camera-frame directions (N, 3) of the rays through ``pixels`` (N, 2), undistorted."""
+    px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+    k = camera.intrinsics
+    dist = np.asarray(camera.distortion, dtype=float)
+    if np.any(dist != 0.0):
+        kmat = np.array([[k.fx, 0, k.cx], [0, k.fy, k.cy], [0, 0, 1.0]])
+        xy = cv2.undistortPoints(px.reshape(-1, 1, 2), kmat, dist).reshape(-1, 2)
+    else:
+        xy = np.column_stack([(px[:, 0] - k.cx) / k.fx, (px[:, 1] - k.cy) / k.fy])
+    d = np.column_stack([xy, np.ones(len(xy))])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def rays_to_base(dirs_cam: Arr, rotation: Arr, position_mm: Arr, geom: HandGeometry,
+                 rows: npt.NDArray[np.intp]) -> tuple[Arr, Arr]:
+    """Camera rays (camera centre, ``dirs_cam`` (F, 3)) -> origins and directions (F, 3) in each
+    finger's base frame (``rows``: FINGERS rows). ``rotation``/``position_mm``: hand -> camera."""
+    r = np.asarray(rotation, dtype=float)
+    o_h = -(r.T @ np.asarray(position_mm, dtype=float))  # camera centre in the hand frame
+    d_h = dirs_cam @ r  # = (R^T d^T)^T
+    if geom.mirror:  # canonical (right-hand) frame: mirror x
+        o_h = o_h * np.array([-1.0, 1.0, 1.0])
+        d_h = d_h * np.array([-1.0, 1.0, 1.0])
+    rb = geom.base_rot[rows]  # (F, 3, 3): columns = base axes in the hand frame
+    o_b = np.einsum("fi,fij->fj", o_h[None, :] - geom.base_pos[rows], rb)
+    d_b = np.einsum("fi,fij->fj", d_h, rb)
+    return o_b, d_b
+
+
+def base_to_hand(points_b: Arr, geom: HandGeometry, rows: npt.NDArray[np.intp]) -> Arr:
+    """Base-frame points (F, 3) of fingers ``rows`` -> hand frame (mirrored for a left hand)."""
+    p = np.einsum("fij,fj->fi", geom.base_rot[rows], points_b) + geom.base_pos[rows]
+    if geom.mirror:
+        p = p * np.array([-1.0, 1.0, 1.0])
+    return p
+
+
+def hand_to_base(points_h: Arr, geom: HandGeometry, rows: npt.NDArray[np.intp]) -> Arr:
+    p = np.asarray(points_h, dtype=float)
+    if geom.mirror:
+        p = p * np.array([-1.0, 1.0, 1.0])
+    return np.einsum("fi,fij->fj", p - geom.base_pos[rows], geom.base_rot[rows])
+
+
+# ---------------------------------------------------------------- the finger model
+
+@dataclass(frozen=True)
+class FingerModel:
+    """Per long finger (rows 1..4 -> index 0..3 here) arrays for IK, derived once from a profile."""
+
+    lengths: Arr  # (4, 3) [L3, L2, L1] mm
+    k_dip: float  # eq. 2.2 DIP / PIP
+    lo: Arr  # (4, 4) joint lower limits, deg, FINGER_JOINTS order
+    hi: Arr  # (4, 4)
+    narrow_start: float  # eq. 2.1
+    narrow_slope: float
+    pip_grid: Arr  # (K,) deg
+    mp_grid: Arr  # (4, K) deg, MP on the synergy
+    u_grid: Arr  # (4, K) mm, synergy curve in the finger plane (along the straight finger)
+    v_grid: Arr  # (4, K) mm, toward the palm
+    abd_lim_grid: Arr  # (4, K, 2) deg, eq. 2.1 abduction bounds at the synergy MP
+    d2_grid: Arr  # (4, J) squared MP-to-tip distance at PIP = 0, 1, .., (decreasing)
+
+    @classmethod
+    def from_profile(cls, prof: HandProfile, geom: HandGeometry) -> FingerModel:
+        lo, hi = limit_arrays(prof)
+        k = float(prof.synergies.dip_per_pip)
+        pip_hi = float(hi[1:, PIP].max())
+        pip = np.arange(0.0, pip_hi + 1e-9, PROFILE_STEP_DEG)
+        mp = np.clip(poly(prof.synergies.mp_from_pip, pip)[None, :], lo[1:, MP_FLEX, None], hi[1:, MP_FLEX, None])
+        pipf = np.clip(pip[None, :], lo[1:, PIP, None], hi[1:, PIP, None])
+        dip = np.clip(k * pipf, lo[1:, DIP, None], hi[1:, DIP, None])
+        u, v = plane_tip(np.radians(mp), np.radians(pipf), np.radians(dip), geom.lengths[1:, :, None])
+        n = prof.abduction_narrowing
+        shrink = n.slope * np.maximum(mp - n.start_deg, 0.0)
+        alo = np.minimum(lo[1:, MP_ABD, None] + shrink, 0.5 * (lo[1:, MP_ABD, None] + hi[1:, MP_ABD, None]))
+        ahi = np.maximum(hi[1:, MP_ABD, None] - shrink, alo)
+        pj = np.radians(np.arange(0.0, pip_hi + 1e-9, 1.0))
+        d2 = _dist2(pj[None, :], geom.lengths[1:, :, None], k)
+        return cls(geom.lengths[1:].copy(), k, lo[1:].copy(), hi[1:].copy(), n.start_deg, n.slope,
+                   pip, mp, u, v, np.stack([alo, ahi], axis=-1), d2)
+
+    def abd_bounds(self, mp_deg: Arr, idx: npt.NDArray[np.intp]) -> tuple[Arr, Arr]:
+        """eq. 2.1 bounds (deg) for fingers ``idx`` (0..3) at MP flexion ``mp_deg``."""
+        shrink = self.narrow_slope * np.maximum(mp_deg - self.narrow_start, 0.0)
+        lo, hi = self.lo[idx, MP_ABD], self.hi[idx, MP_ABD]
+        mid = 0.5 * (lo + hi)
+        return np.minimum(lo + shrink, mid), np.maximum(hi - shrink, mid)
+
+
+def _split(lengths: Arr) -> tuple[Arr, Arr, Arr]:
+    """[L3, L2, L1] of (..., 3) lengths, or of (F, 3, 1) lengths (broadcasting over a trailing axis)."""
+    if lengths.ndim == 3:
+        return lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    return lengths[..., 0], lengths[..., 1], lengths[..., 2]
+
+
+def plane_tip(m: Arr, p: Arr, d: Arr, lengths: Arr) -> tuple[Arr, Arr]:
+    """Tip in the finger plane (u along the straight finger, v toward the palm); radians."""
+    l3, l2, l1 = _split(lengths)
+    a2, a3 = m + p, m + p + d
+    return (l3 * np.cos(m) + l2 * np.cos(a2) + l1 * np.cos(a3),
+            l3 * np.sin(m) + l2 * np.sin(a2) + l1 * np.sin(a3))
+
+
+def _dist2(p: Arr, lengths: Arr, k: float) -> Arr:
+    """Squared MP-to-tip distance with DIP = k PIP (independent of MP), p radians."""
+    l3, l2, l1 = _split(lengths)
+    return (l3 * l3 + l2 * l2 + l1 * l1 + 2 * l3 * l2 * np.cos(p) + 2 * l3 * l1 * np.cos((1 + k) * p)
+            + 2 * l2 * l1 * np.cos(k * p))
+
+
+def finger_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
+    """Tip (..., 3) in the base frame for (..., 4) [mp_flex, mp_abd, pip, dip] degrees, lengths (..., 3)."""
+    t = np.radians(angles_deg)
+    u, v = plane_tip(t[..., MP_FLEX], t[..., PIP], t[..., DIP], lengths)
+    ab = t[..., MP_ABD]
+    return np.stack([np.sin(ab) * u, np.cos(ab) * u, v], axis=-1)
+
+
+# ---------------------------------------------------------------- step 1: the 3-D tip
+
+@dataclass(frozen=True)
+class Goal:
+    """Where IK aims, per finger (F,): base-frame point, whether the ray met the synergy surface."""
+
+    point: Arr  # (F, 3) base frame, mm
+    hit: npt.NDArray[np.bool_]  # (F,) the ray crosses the synergy surface
+    miss_mm: Arr  # (F,) ray-to-surface distance when it does not (0 when hit)
+    pip_deg: Arr  # (F,) PIP of the synergy point (a good IK start)
+    abd_deg: Arr  # (F,)
+
+
+def select_goal(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
+                prev_tip: Arr | None = None) -> Goal:
+    """The tip point on each ray (``o``, ``d``: (F, 3) base frame; ``idx``: fingers 0..3).
+
+    ``prev_tip`` (F, 3) base frame, NaN rows where unknown: chooses among several crossings.
+    """
+    u_g, v_g = model.u_grid[idx], model.v_grid[idx]  # (F, K)
+    dz = d[:, 2:3]
+    dz = np.where(np.abs(dz) < 1e-9, 1e-9, dz)
+    t = (v_g - o[:, 2:3]) / dz
+    x = o[:, 0:1] + t * d[:, 0:1]
+    y = o[:, 1:2] + t * d[:, 1:2]
+    s = np.where(y >= 0.0, 1.0, -1.0)
+    e = s * np.hypot(x, y) - u_g
+    abd = np.degrees(np.arctan2(s * x, s * y))
+    lim = model.abd_lim_grid[idx]  # (F, K, 2)
+    side = np.abs(u_g + e) * np.abs(np.sin(np.radians(abd - np.clip(abd, lim[..., 0], lim[..., 1]))))
+    ok_abd = (side <= ABD_TOL_MM) & (t > 0)  # near the axis the abduction is ill-defined: judge in mm
+    e0, e1 = e[:, :-1], e[:, 1:]
+    cross = (e0 * e1 <= 0.0) & (np.abs(e0 - e1) < JUMP_TOL_MM) & ok_abd[:, :-1] & ok_abd[:, 1:]
+    denom = e0 - e1
+    frac = np.where(np.abs(denom) > 1e-12, e0 / np.where(denom == 0, 1.0, denom), 0.0)
+    frac = np.clip(frac, 0.0, 1.0)
+    tc = t[:, :-1] + frac * (t[:, 1:] - t[:, :-1])
+    f_n = len(idx)
+    hit = cross.any(axis=1)
+    if prev_tip is not None:
+        pts = o[:, None, :] + tc[..., None] * d[:, None, :]
+        dist = np.linalg.norm(pts - prev_tip[:, None, :], axis=-1)
+        score = np.where(np.isnan(dist), np.arange(cross.shape[1])[None, :], dist)
+    else:
+        score = np.broadcast_to(np.arange(cross.shape[1], dtype=float)[None, :], cross.shape)
+    k = np.argmin(np.where(cross, score, np.inf), axis=1)
+    rows = np.arange(f_n)
+    fr = frac[rows, k]
+    tk = tc[rows, k]
+    point = o + tk[:, None] * d
+    pip = model.pip_grid[k] + fr * PROFILE_STEP_DEG
+    abd_k = abd[rows, k] + fr * (abd[rows, np.minimum(k + 1, abd.shape[1] - 1)] - abd[rows, k])
+    miss = np.zeros(f_n)
+    if not hit.all():
+        m = ~hit
+        pm, pp, pa = _nearest_on_surface(model, idx[m], o[m], d[m])
+        point[m], miss[m], pip[m], abd_k[m] = pm, pp, pa[:, 0], pa[:, 1]
+    return Goal(point, hit, miss, pip, abd_k)
+
+
+def _nearest_on_surface(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
+                        ) -> tuple[Arr, Arr, Arr]:
+    """For rays that miss the synergy surface: the ray point nearest it (coarse grid).
+
+    Returns points (M, 3), distances (M,), [pip, abd] (M, 2) of the nearest surface sample.
+    """
+    sub = slice(None, None, 4)
+    u, v = model.u_grid[idx][:, sub], model.v_grid[idx][:, sub]  # (M, K')
+    pipg = model.pip_grid[sub]
+    a = np.linspace(0.0, 1.0, 11)
+    lim = model.abd_lim_grid[idx][:, sub]  # (M, K', 2)
+    abd = lim[..., 0, None] + a * (lim[..., 1, None] - lim[..., 0, None])  # (M, K', 11) deg
+    ab = np.radians(abd)
+    sp = np.stack([np.sin(ab) * u[..., None], np.cos(ab) * u[..., None],
+                   np.broadcast_to(v[..., None], ab.shape)], axis=-1)  # (M, K', 11, 3)
+    rel = sp - o[:, None, None, :]
+    along = np.einsum("mkjc,mc->mkj", rel, d)
+    perp = rel - along[..., None] * d[:, None, None, :]
+    dist = np.linalg.norm(perp, axis=-1)
+    dist = np.where(along > 0, dist, np.inf)
+    flat = dist.reshape(len(idx), -1).argmin(axis=1)
+    kk, jj = np.unravel_index(flat, dist.shape[1:])
+    rows = np.arange(len(idx))
+    point = o + along[rows, kk, jj][:, None] * d
+    return point, dist[rows, kk, jj], np.column_stack([pipg[kk], abd[rows, kk, jj]])
+
+
+# ---------------------------------------------------------------- step 2a: closed form + Newton
+
+def solve_analytic(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, newton_steps: int = 3,
+                   ) -> tuple[Arr, Arr]:
+    """Joints reaching base-frame points ``goal`` (F, 3) under DIP = k PIP.
+
+    Abduction and the finger plane come in closed form from the goal's direction;
+    PIP from the MP-to-tip distance (independent of MP) by Newton's method on
+    D^2(PIP) = |goal|^2 started from a tabulated inverse; then MP from the angle
+    of the goal in the plane. Out-of-range results are clamped (MP first, then PIP
+    re-fitted for the clamped MP on a 1-degree grid). Returns angles (F, 4) deg
+    [mp_flex, mp_abd, pip, dip] and the residual tip error (F,) mm.
+    """
+    g = np.asarray(goal, dtype=float)
+    lengths = model.lengths[idx]
+    k = model.k_dip
+    s = np.where(g[:, 1] >= 0.0, 1.0, -1.0)
+    abd = np.arctan2(s * g[:, 0], s * g[:, 1])
+    u = s * np.hypot(g[:, 0], g[:, 1])
+    v = g[:, 2]
+    dd2 = u * u + v * v
+    d2g = model.d2_grid[idx]  # (F, J), decreasing with PIP
+    j = np.clip((d2g > dd2[:, None]).sum(axis=1), 1, d2g.shape[1] - 1)
+    rows = np.arange(len(idx))
+    lo_d, hi_d = d2g[rows, j], d2g[rows, j - 1]
+    p = np.radians((j - 1) + np.clip((hi_d - dd2) / np.where(hi_d > lo_d, hi_d - lo_d, 1.0), 0.0, 1.0))
+    l3, l2, l1 = lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    for _ in range(newton_steps):
+        f = _dist2(p, lengths, k) - dd2
+        df = -2 * (l3 * l2 * np.sin(p) + l3 * l1 * (1 + k) * np.sin((1 + k) * p) + l2 * l1 * k * np.sin(k * p))
+        p = p - f / np.where(np.abs(df) > 1e-9, df, -1e-9)
+    p_lo, p_hi = np.radians(model.lo[idx, PIP]), np.radians(model.hi[idx, PIP])
+    p = np.clip(p, p_lo, p_hi)
+    u0, v0 = plane_tip(np.zeros_like(p), p, k * p, lengths)
+    m = np.arctan2(v, u) - np.arctan2(v0, u0)
+    m = (m + np.pi) % (2 * np.pi) - np.pi
+    m_lo, m_hi = np.radians(model.lo[idx, MP_FLEX]), np.radians(model.hi[idx, MP_FLEX])
+    mc = np.clip(m, m_lo, m_hi)
+    clamped = mc != m
+    if clamped.any():  # MP at a limit: the PIP that brings the tip nearest the goal
+        c = np.flatnonzero(clamped)
+        pg = np.radians(np.arange(0.0, 101.0))[None, :]
+        pg = np.clip(pg, p_lo[c, None], p_hi[c, None])
+        uu, vv = plane_tip(mc[c, None], pg, k * pg, lengths[c][:, :, None])
+        best = np.argmin((uu - u[c, None]) ** 2 + (vv - v[c, None]) ** 2, axis=1)
+        p[c] = pg[np.arange(len(c)), best]
+    mp_deg = np.degrees(mc)
+    alo, ahi = model.abd_bounds(mp_deg, idx)
+    abd_deg = np.clip(np.degrees(abd), alo, ahi)
+    pip_deg = np.degrees(p)
+    dip_deg = np.clip(k * pip_deg, model.lo[idx, DIP], model.hi[idx, DIP])
+    ang = np.column_stack([mp_deg, abd_deg, pip_deg, dip_deg])
+    err = np.linalg.norm(finger_tip_base(ang, lengths) - g, axis=1)
+    return ang, err
+
+
+# ---------------------------------------------------------------- step 2b: CCD (§4)
+
+def solve_ccd(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, init_deg: Arr | None = None,
+              max_iter: int = 30, tol_mm: float = 0.1, max_step_deg: float = 30.0) -> tuple[Arr, Arr, Arr]:
+    """CCD IK exactly as METHOD.md §4, vectorised over fingers.
+
+    Per iteration, for each joint from the tip's parent to the root -- PIP (DIP
+    follows by eq. 2.2), MP flexion, MP abduction -- the joint turns by the angle
+    from E = e - c to G = g - c about its axis, damped (at most ``max_step_deg``;
+    PIP's step is divided by the tip's angular rate about PIP with the coupled DIP,
+    1 + k (E.w)/|E|^2, w the distal link, so the tip does not overshoot G), clamped
+    to the ranges and eq. 2.1, and undone where the tip ends farther from g.
+    Returns angles (F, 4) deg, residual (F,) mm, iterations used (F,).
+    """
+    g = np.asarray(goal, dtype=float)
+    f_n = len(idx)
+    lengths = model.lengths[idx]
+    l3, l1 = lengths[:, 0], lengths[:, 2]
+    k = model.k_dip
+    if init_deg is None:
+        ang = np.zeros((f_n, 4))
+    else:
+        ang = np.array(init_deg, dtype=float, copy=True)
+    ang = _clamp_finger(model, idx, ang)
+    step = np.radians(max_step_deg)
+    err = np.linalg.norm(finger_tip_base(ang, lengths) - g, axis=1)
+    iters = np.zeros(f_n, dtype=int)
+    for _ in range(max_iter):
+        active = err >= tol_mm
+        if not active.any():
+            break
+        iters += active
+        for joint in (PIP, MP_FLEX, MP_ABD):
+            t = np.radians(ang)
+            ab, m, p = t[:, MP_ABD], t[:, MP_FLEX], t[:, PIP]
+            du = np.stack([np.sin(ab), np.cos(ab), np.zeros(f_n)], axis=1)
+            dv = np.array([0.0, 0.0, 1.0])
+            e = finger_tip_base(ang, lengths)
+            if joint == MP_ABD:
+                axis = np.broadcast_to(np.array([0.0, 0.0, -1.0]), (f_n, 3))
+                c = np.zeros((f_n, 3))
+            else:
+                axis = np.stack([np.cos(ab), -np.sin(ab), np.zeros(f_n)], axis=1)  # du x dv
+                c = np.zeros((f_n, 3)) if joint == MP_FLEX else l3[:, None] * (np.cos(m)[:, None] * du
+                                                                                 + np.sin(m)[:, None] * dv)
+            ev, gv = e - c, g - c
+            ev = ev - np.sum(ev * axis, axis=1, keepdims=True) * axis
+            gv = gv - np.sum(gv * axis, axis=1, keepdims=True) * axis
+            phi = np.arctan2(np.sum(np.cross(ev, gv) * axis, axis=1), np.sum(ev * gv, axis=1))
+            if joint == PIP:
+                a3 = m + p + np.radians(ang[:, DIP])
+                w = l1[:, None] * (np.cos(a3)[:, None] * du + np.sin(a3)[:, None] * dv)
+                rate = 1.0 + k * np.sum(ev * w, axis=1) / np.maximum(np.sum(ev * ev, axis=1), 1e-9)
+                phi = phi / np.where(rate > 0.2, rate, 0.2)
+            delta = np.degrees(np.clip(phi, -step, step))
+            trial = ang.copy()
+            trial[:, joint] += np.where(active, delta, 0.0)
+            if joint == PIP:
+                trial[:, DIP] = k * trial[:, PIP]
+            trial = _clamp_finger(model, idx, trial)
+            new_err = np.linalg.norm(finger_tip_base(trial, lengths) - g, axis=1)
+            better = new_err < err
+            ang = np.where(better[:, None], trial, ang)
+            err = np.where(better, new_err, err)
+    return ang, err, iters
+
+
+def _clamp_finger(model: FingerModel, idx: npt.NDArray[np.intp], ang: Arr) -> Arr:
+    a = np.clip(ang, model.lo[idx], model.hi[idx])
+    alo, ahi = model.abd_bounds(a[:, MP_FLEX], idx)
+    a[:, MP_ABD] = np.clip(a[:, MP_ABD], alo, ahi)
+    return a

@@ -1,0 +1,97 @@
+"""The occlusion-strategy interface: what a strategy gets, what it answers.
+
+A *strategy* estimates some fingers of one frame. The estimator's *combiner*
+decides which strategy runs for which fingers, in which order; each strategy
+sees the answers given so far this frame (``ctx.answers``), so a hidden-finger
+strategy can subtract the flexion of the fingers IK already solved.
+
+Strategies are plugins (hook ``glovedrv_register_occlusion_strategies``); the
+built-in ones are ``ik``, ``table``, ``aspect_table`` and ``hold``
+(``glovedrv/estimation/strategies.py``). See docs/estimation.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from glovedrv.estimation.tables import TableSet
+    from glovedrv.kinematics import HandGeometry
+    from glovedrv.profile.models import CameraProfile, HandProfile
+    from glovedrv.types import Estimate, Features
+
+FingerAngles = npt.NDArray[np.float64]  # (4,) degrees, one finger's joints in CONVENTIONS order
+
+
+@dataclass(frozen=True)
+class FingerAnswer:
+    """One finger's answer from one strategy.
+
+    ``angles_deg``: (4,) degrees in the finger's CONVENTIONS joint order (thumb:
+    cm_palmar, cm_radial, mp, ip; others: mp_flex, mp_abd, pip, dip). The
+    estimator clamps them to the profile's limits afterwards.
+    ``extra`` carries strategy-specific by-products (e.g. ``tip_mm``: the 3-D tip
+    IK aimed at, hand frame; ``residual_px``) for later strategies and debugging.
+    """
+
+    angles_deg: FingerAngles
+    source: str
+    confidence: float  # 0..1
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class EstimationContext:
+    """Everything a strategy may read for one frame (read-only).
+
+    ``answers``: fingers already solved this frame, by row in FINGERS order
+    (0 thumb .. 4 little). ``history``: recent past estimates, newest last.
+    ``tables``: the profile's table set, or None when none was found.
+    ``settings``: free-form options from the estimator's configuration.
+    """
+
+    features: Features
+    hand: HandProfile
+    geom: HandGeometry
+    camera: CameraProfile
+    answers: Mapping[int, FingerAnswer]
+    history: Sequence[Estimate]
+    tables: TableSet | None
+    settings: Mapping[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class OcclusionStrategy(Protocol):
+    """Estimates some fingers of one frame.
+
+    ``estimate`` returns answers only for the fingers it could estimate (a
+    subset of ``fingers``); the combiner gives the others to the next strategy.
+    ``reset`` forgets any per-sequence state (called on a new sequence / lost hand).
+    """
+
+    name: str
+
+    def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]: ...
+
+    def reset(self) -> None: ...
+
+
+@runtime_checkable
+class Combiner(Protocol):
+    """Decides which strategy estimates which finger, and merges their answers.
+
+    ``combine`` gets the frame's base context (``answers`` empty) and the
+    strategies by name; it returns answers for as many of the five fingers as
+    it can (the estimator holds the rest). Use ``dataclasses.replace(ctx,
+    answers=...)`` to pass the answers so far on to the next strategy.
+    """
+
+    def combine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
+        ...
+
+    def reset(self) -> None: ...

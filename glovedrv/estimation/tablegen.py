@@ -1,0 +1,245 @@
+"""Generating a table set from the hand model by rendering (the thesis's future work, §11).
+
+Poses are sampled along the grasp synergies (:func:`sample_poses`): a common
+four-finger PIP flexion with per-finger variation (or, for a share of the poses,
+independent per-finger flexion, so poses like "scissors" are covered), small MP
+abduction, a small scatter of DIP and MP about their synergies, the thumb's CM
+palmar angle uniform over its range (MP, IP, CM radial follow eq. 4.6, 2.3, 4.8, so
+T covers 0..230 deg), and a spread of wrist tilts, in-image rotations, distances
+and offsets. Each pose is rendered as a silhouette
+(``SyntheticCamera.render_silhouettes``) and measured with the front end's own
+``silhouette_features``; the samples are binned (:func:`bin_tables`) into
+
+- ``total_flexion``: per thumb total angle key (0, 10, .., 230 deg), (A, P) -> TF;
+- ``thumb_total``: per aspect key (step 0.1 over the aspect range seen), (A, P) -> T.
+
+A sample goes to the two keys bracketing its T (or aspect) with linear weights
+(the same weights eq. 3.4 uses to read them back); each key's table spans the
+central 99 % of its samples' A and P; a cell holds the weighted mean, empty cells
+take the mean of their neighbours (§7). Work is split into fixed chunks, each
+with its own seed, so the result does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv import __version__
+from glovedrv.estimation.tables import TableSet, TableStack, build_meta, fill_empty, make_stack
+from glovedrv.joints import DIP, MP_FLEX
+from glovedrv.pose import WristPose
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+CHUNK = 1000  # poses per work unit (each seeded from (seed, chunk index))
+SAMPLE_COLUMNS = ("area_mm2", "perimeter_mm", "aspect", "thumb_total_deg", "total_flexion_pt", "roll_deg",
+                  "pitch_deg", "yaw_deg", "distance_mm")
+
+
+@dataclass(frozen=True)
+class GenerationSettings:
+    """How a table set is generated (stored in tables.yaml ``generated``)."""
+
+    poses: int = 60_000
+    seed: int = 0
+    size: tuple[int, int] = (320, 240)  # render size; features are metric, so resolution barely matters
+    tilt_deg: float = 30.0  # roll and pitch uniform in +-this
+    yaw_deg: float = 30.0
+    distance_mm: tuple[float, float] = (250.0, 500.0)
+    offset_frac: float = 0.12  # x, y offset uniform in +-this x distance
+    independent_frac: float = 0.4  # share of poses with independent per-finger PIP
+    finger_spread_deg: float = 12.0  # sd of per-finger PIP about the common flexion
+    abd_sd_deg: float = 5.0
+    synergy_sd_deg: float = 5.0  # sd of DIP and MP about their synergies (real hands deviate)
+    thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
+    aspect_step: float = 0.1
+    area_cells: int = 16
+    perimeter_cells: int = 16
+    coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["thumb_keys_deg"] = [self.thumb_keys_deg[0], self.thumb_keys_deg[-1], len(self.thumb_keys_deg)]
+        return d
+
+
+def sample_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: GenerationSettings,
+                 ) -> tuple[Arr, list[WristPose]]:
+    """``n`` poses (n, 5, 4) on (and scattered about) the grasp synergies, and their wrists."""
+    common = rng.uniform(0.0, 100.0, n)
+    pip = np.clip(common[:, None] + rng.normal(0.0, s.finger_spread_deg, (n, 4)), 0.0, 100.0)
+    indep = rng.random(n) < s.independent_frac
+    pip[indep] = rng.uniform(0.0, 100.0, (int(indep.sum()), 4))
+    lo_cm, hi_cm = prof.limits_deg.thumb.cm_palmar
+    cm = rng.uniform(lo_cm, hi_cm, n)
+    a = grasp_pose(prof, pip, cm, abd=rng.normal(0.0, s.abd_sd_deg, (n, 4)))
+    a[:, 1:, DIP] += rng.normal(0.0, s.synergy_sd_deg, (n, 4))
+    a[:, 1:, MP_FLEX] += rng.normal(0.0, s.synergy_sd_deg, (n, 4))
+    a = clamp(fill_synergies(a, prof), prof)
+    rot = np.column_stack([rng.uniform(-s.tilt_deg, s.tilt_deg, n), rng.uniform(-s.tilt_deg, s.tilt_deg, n),
+                           rng.uniform(-s.yaw_deg, s.yaw_deg, n)])
+    dist = rng.uniform(s.distance_mm[0], s.distance_mm[1], n)
+    off = rng.uniform(-s.offset_frac, s.offset_frac, (n, 2)) * dist[:, None]
+    wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])),
+                        (float(rot[i, 0]), float(rot[i, 1]), float(rot[i, 2]))) for i in range(n)]
+    return a, wrists
+
+
+# ---------------------------------------------------------------- rendering (worker side)
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(prof_data: dict[str, Any], cam_data: dict[str, Any], settings: GenerationSettings) -> None:
+    from glovedrv.render import RenderOptions, SyntheticCamera
+
+    prof = HandProfile.model_validate(prof_data)
+    cam = CameraProfile.model_validate(cam_data)
+    sc = SyntheticCamera(prof, cam, RenderOptions(markers=True))
+    _WORKER.update(prof=prof, cam=sc, settings=settings, lens=sc.lens_for(settings.size))
+
+
+def _render_chunk(chunk: int) -> tuple[int, Arr]:
+    from glovedrv.features.silhouette import silhouette_features
+
+    prof: HandProfile = _WORKER["prof"]
+    s: GenerationSettings = _WORKER["settings"]
+    sc = _WORKER["cam"]
+    lens = _WORKER["lens"]
+    n = min(CHUNK, s.poses - chunk * CHUNK)
+    rng = np.random.default_rng([s.seed, chunk])
+    a, wrists = sample_poses(prof, n, rng, s)
+    masks = sc.render_silhouettes(a, wrists, s.size)
+    a_r = sc.rendered_angles(a)
+    centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
+    out = np.full((n, len(SAMPLE_COLUMNS)), np.nan)
+    out[:, 3] = thumb_total_deg(a_r)
+    out[:, 4] = total_flexion_pt(a_r, prof)
+    for i in range(n):
+        w = wrists[i]
+        f = silhouette_features(masks[i], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
+                                lens.cx, lens.cy)
+        out[i, 0:3] = (f.area_mm2, f.perimeter_mm, f.aspect)
+        out[i, 5:8] = w.rotation_deg
+        out[i, 8] = w.position_mm[2]
+    return chunk, out
+
+
+def render_samples(prof: HandProfile, cam: CameraProfile, s: GenerationSettings, workers: int | None = None,
+                   progress: Callable[[int], None] | None = None) -> Arr:
+    """Render and measure ``s.poses`` poses; (poses, 5) in :data:`SAMPLE_COLUMNS` order, pose order."""
+    n_chunks = (s.poses + CHUNK - 1) // CHUNK
+    workers = max(1, min(workers or os.cpu_count() or 1, n_chunks))
+    args = (prof.model_dump(mode="json"), cam.model_dump(mode="json"), s)
+    parts: dict[int, Arr] = {}
+    if workers == 1:
+        _init_worker(*args)
+        for c in range(n_chunks):
+            k, arr = _render_chunk(c)
+            parts[k] = arr
+            if progress:
+                progress(len(arr))
+    else:
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+        with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:
+            for k, arr in pool.imap_unordered(_render_chunk, range(n_chunks)):
+                parts[k] = arr
+                if progress:
+                    progress(len(arr))
+    return np.concatenate([parts[c] for c in range(n_chunks)])
+
+
+# ---------------------------------------------------------------- binning
+
+def _key_weights(x: Arr, keys: Arr) -> tuple[npt.NDArray[np.intp], Arr]:
+    """Lower bracketing key index and the upper key's weight (eq. 3.4's weights) for each x."""
+    xc = np.clip(x, keys[0], keys[-1])
+    j = np.clip(np.searchsorted(keys, xc, side="right") - 1, 0, len(keys) - 2)
+    return j, (xc - keys[j]) / (keys[j + 1] - keys[j])
+
+
+def bin_tables(kind: str, area: Arr, perimeter: Arr, key: Arr, value: Arr, keys: Arr,
+               s: GenerationSettings) -> TableStack:
+    """Bin samples into one table per key (see the module docstring)."""
+    j, w_hi = _key_weights(key, keys)
+    n_k, na, np_ = len(keys), s.area_cells, s.perimeter_cells
+    ax_a, ax_p = np.empty((n_k, na)), np.empty((n_k, np_))
+    vals, cnts = np.empty((n_k, na, np_)), np.empty((n_k, na, np_))
+    for k in range(n_k):
+        w = np.where(j == k, 1.0 - w_hi, 0.0) + np.where(j + 1 == k, w_hi, 0.0)
+        sel = w > 1e-9
+        if sel.sum() < 4:
+            raise ValueError(f"{kind}: key {keys[k]:g} has {int(sel.sum())} samples (generate more poses)")
+        aa, pp, vv, ww = area[sel], perimeter[sel], value[sel], w[sel]
+        a_lo, a_hi = np.percentile(aa, s.coverage)
+        p_lo, p_hi = np.percentile(pp, s.coverage)
+        if a_hi - a_lo < 1e-6:
+            a_hi = a_lo + 1.0
+        if p_hi - p_lo < 1e-6:
+            p_hi = p_lo + 1.0
+        ax_a[k], ax_p[k] = np.linspace(a_lo, a_hi, na), np.linspace(p_lo, p_hi, np_)
+        ia = np.clip(np.rint((aa - a_lo) / (a_hi - a_lo) * (na - 1)).astype(np.intp), 0, na - 1)
+        ip = np.clip(np.rint((pp - p_lo) / (p_hi - p_lo) * (np_ - 1)).astype(np.intp), 0, np_ - 1)
+        wsum = np.zeros((na, np_))
+        vsum = np.zeros((na, np_))
+        np.add.at(wsum, (ia, ip), ww)
+        np.add.at(vsum, (ia, ip), ww * vv)
+        mean = np.divide(vsum, wsum, out=np.zeros_like(vsum), where=wsum > 0)
+        vals[k] = fill_empty(mean, wsum)
+        cnts[k] = wsum
+    return make_stack(kind, keys.astype(float), ax_a, ax_p, vals, cnts)
+
+
+def aspect_keys(aspect: Arr, step: float) -> Arr:
+    lo, hi = np.percentile(aspect, [1.0, 99.0])
+    k0, k1 = np.floor(lo / step) * step, np.ceil(hi / step) * step
+    return np.round(np.arange(k0, k1 + step / 2, step), 6)
+
+
+@dataclass
+class BuildReport:
+    poses: int
+    valid: int
+    seconds: float
+    workers: int
+    sampled_fraction: dict[str, float] = field(default_factory=dict)
+
+
+def build_table_set(prof: HandProfile, cam: CameraProfile, s: GenerationSettings = GenerationSettings(),
+                    workers: int | None = None, progress: Callable[[int], None] | None = None,
+                    samples: Arr | None = None) -> tuple[TableSet, BuildReport, Arr]:
+    """Render, measure and bin a complete table set for ``prof``. Returns (set, report, samples)."""
+    t0 = time.perf_counter()
+    n_workers = max(1, min(workers or os.cpu_count() or 1, (s.poses + CHUNK - 1) // CHUNK))
+    if samples is None:
+        samples = render_samples(prof, cam, s, n_workers, progress)
+    ok = np.all(np.isfinite(samples), axis=1) & (samples[:, 0] > 0)
+    sm = samples[ok]
+    if len(sm) < 100:
+        raise ValueError(f"only {len(sm)} of {len(samples)} poses gave a silhouette (check the camera/wrist ranges)")
+    area, per, asp, tot, tf = (sm[:, i] for i in range(5))
+    tf_keys = np.asarray(s.thumb_keys_deg, dtype=float)
+    stacks = {"total_flexion": bin_tables("total_flexion", area, per, tot, tf, tf_keys, s),
+              "thumb_total": bin_tables("thumb_total", area, per, asp, tot, aspect_keys(asp, s.aspect_step), s)}
+    secs = time.perf_counter() - t0
+    gen = {"method": "render", "code_version": f"glovedrv {__version__}", "poses": int(s.poses),
+           "valid_poses": int(ok.sum()), "seed": int(s.seed), "camera": cam.name,
+           "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(secs, 2),
+           "settings": s.to_dict()}
+    meta = build_meta(prof.name, prof, "metric", gen, stacks)
+    rep = BuildReport(int(s.poses), int(ok.sum()), secs, n_workers,
+                      {k: round(v.sampled_fraction(), 3) for k, v in stacks.items()})
+    return TableSet(meta, stacks, None), rep, samples
+

@@ -1,0 +1,520 @@
+"""Table sets: the on-disk format, validation, and the look-ups of eq. 3.1 and eq. 3.4.
+
+A table set is a directory (docs/tables.md)::
+
+    tables.yaml   metadata: format and version, the hand profile and a hash of its
+                  geometry, normalisation and units, how it was generated
+    tables.npz    the arrays, per kind K: K__keys (n,), K__area (n, na),
+                  K__perimeter (n, np), K__values (n, na, np), K__counts (n, na, np)
+
+Kinds (METHOD.md §7-9):
+
+- ``total_flexion``: one (A, P) -> four-finger total flexion TF (0..400 pt) table
+  per thumb total angle T (the key, degrees);
+- ``thumb_total``: one (A, P) -> thumb total angle T (deg) table per aspect ratio.
+
+Axes are the *cell centres*, ascending and evenly spaced, per table. ``counts`` is
+the sample weight that fell in each cell; 0 marks a cell filled from its
+neighbours (§7), which lowers the confidence a look-up reports.
+
+Normalisation ``metric`` (what glovedrv generates): A in mm^2 (pixels x distance^2 /
+(fx fy)), P in mm (hull pixels x distance / f) -- independent of the camera, so a
+table set survives a camera switch. ``thesis``: the thesis's pixel x distance forms
+(A in px mm^2, P in px mm), used by the printed reference tables.
+
+Loading validates everything before anything is returned (no partial loads); every
+failure is a :class:`~glovedrv.errors.TableError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import bisect
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import tempfile
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+from pydantic import BaseModel, ConfigDict, Field
+
+from glovedrv.errors import ProfileError, TableError
+from glovedrv.profile.models import HandProfile
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+
+FORMAT = "glovedrv-tables"
+FORMAT_VERSION = 1
+META_FILE = "tables.yaml"
+ARRAYS_FILE = "tables.npz"
+KINDS: dict[str, tuple[str, str]] = {  # kind -> (key name, value name)
+    "total_flexion": ("thumb_total_deg", "total_flexion_pt"),
+    "thumb_total": ("aspect", "thumb_total_deg"),
+}
+ARRAY_NAMES = ("keys", "area", "perimeter", "values", "counts")
+MAX_META_BYTES = 1 << 20
+MAX_ARRAY_BYTES = 64 << 20  # per array, uncompressed
+MAX_TABLES = 1024
+MAX_CELLS = 1024  # per axis
+FULL_COUNT = 3.0  # sample weight at which a cell counts as fully trusted
+FILLED_QUALITY = 0.2  # a cell filled from neighbours is worth this much of a sampled one
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class KindMeta(_Strict):
+    key: str
+    value: str
+    tables: int = Field(ge=1, le=MAX_TABLES)
+    area_cells: int = Field(ge=2, le=MAX_CELLS)
+    perimeter_cells: int = Field(ge=2, le=MAX_CELLS)
+
+
+class Units(_Strict):
+    area: str
+    perimeter: str
+    total_flexion: str = "pt (0..400)"
+    thumb_total: str = "deg"
+    aspect: str = "1 (height / width)"
+
+
+class TableMeta(_Strict):
+    """``tables.yaml`` (docs/tables.md lists every key)."""
+
+    format: Literal["glovedrv-tables"] = FORMAT
+    format_version: Literal[1] = FORMAT_VERSION
+    name: str
+    hand_profile: str
+    hand: Literal["right", "left"] | None = None
+    geometry_hash: str | None = None
+    normalisation: Literal["metric", "thesis"]
+    units: Units
+    kinds: dict[str, KindMeta]
+    arrays_sha256: str | None = None
+    generated: dict[str, Any] = Field(default_factory=dict)
+
+
+def geometry_hash(prof: HandProfile) -> str:
+    """sha256 of everything in a hand profile that shapes its silhouettes and synergies."""
+    d = prof.model_dump(mode="json")
+    syn = dict(d["synergies"])
+    syn.pop("source", None)
+    keep = {"hand": d["hand"], "fingers": d["fingers"], "palm": d["palm"], "limits_deg": d["limits_deg"],
+            "abduction_narrowing": d["abduction_narrowing"], "synergies": syn,
+            "aruco_center_mm": d["markers"]["aruco"]["center_mm"]}
+    return "sha256:" + hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------- one kind: a stack of tables
+
+@dataclass(frozen=True)
+class TableStack:
+    """Tables of one kind on a grid of keys (C order, last key axis fastest).
+
+    ``key_axes``: names, the kind's own key first (``thumb_total_deg`` / ``aspect``),
+    optionally ``pitch_deg``, ``roll_deg`` (the wrist tilt the tables were made at).
+    ``key_grid``: one strictly increasing 1-D array per axis; n = product of their
+    lengths. ``area``/``perimeter``: (n, na) / (n, np) cell centres; ``values``,
+    ``counts``: (n, na, np).
+    """
+
+    kind: str
+    key_axes: tuple[str, ...]
+    key_grid: tuple[Arr, ...]
+    area: Arr
+    perimeter: Arr
+    values: Arr
+    counts: Arr
+
+    def __post_init__(self) -> None:
+        shape = tuple(len(g) for g in self.key_grid)
+        strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
+        # plain-Python copies for the per-frame scalar path (list indexing beats numpy scalars)
+        object.__setattr__(self, "_fast", ([g.tolist() for g in self.key_grid], strides,
+                                           self.area[:, 0].tolist(), (self.area[:, 1] - self.area[:, 0]).tolist(),
+                                           self.perimeter[:, 0].tolist(),
+                                           (self.perimeter[:, 1] - self.perimeter[:, 0]).tolist(),
+                                           self.values.tolist(), _quality(self.counts).tolist()))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.values.shape  # type: ignore[return-value]
+
+    @property
+    def key_shape(self) -> tuple[int, ...]:
+        return tuple(len(g) for g in self.key_grid)
+
+    @property
+    def keys(self) -> Arr:
+        """(n, d) the key tuple of every table, in table order."""
+        mesh = np.meshgrid(*self.key_grid, indexing="ij")
+        return np.stack([m.reshape(-1) for m in mesh], axis=-1)
+
+    # -- eq. 3.1, vectorised
+    def lookup_table(self, k: npt.ArrayLike, area: npt.ArrayLike, perimeter: npt.ArrayLike) -> tuple[Arr, Arr]:
+        """eq. 3.1 in table(s) ``k`` at (area, perimeter): bilinear between the four surrounding cell
+        centres (outside the centres: the border value). Returns (value, confidence), broadcast shape."""
+        k, a, p = np.broadcast_arrays(np.asarray(k, dtype=np.intp), np.asarray(area, float),
+                                      np.asarray(perimeter, float))
+        na, np_ = self.values.shape[1:]
+        a0, da = self.area[k, 0], self.area[k, 1] - self.area[k, 0]
+        p0, dp = self.perimeter[k, 0], self.perimeter[k, 1] - self.perimeter[k, 0]
+        fa_raw, fp_raw = (a - a0) / da, (p - p0) / dp
+        fa, fp = np.clip(fa_raw, 0.0, na - 1.0), np.clip(fp_raw, 0.0, np_ - 1.0)
+        i = np.minimum(fa.astype(np.intp), na - 2)
+        j = np.minimum(fp.astype(np.intp), np_ - 2)
+        s1, s2 = a0 + i * da, a0 + (i + 1) * da  # bracketing area centres
+        r1, r2 = p0 + j * dp, p0 + (j + 1) * dp  # bracketing perimeter centres
+        s, r = a0 + fa * da, p0 + fp * dp  # the (clamped) look-up point
+        v = self.values
+        tf00, tf01, tf10, tf11 = v[k, i, j], v[k, i, j + 1], v[k, i + 1, j], v[k, i + 1, j + 1]
+        w00 = (r2 - r) * (s2 - s)
+        w01 = (r - r1) * (s2 - s)
+        w10 = (r2 - r) * (s - s1)
+        w11 = (r - r1) * (s - s1)
+        den = (r2 - r1) * (s2 - s1)
+        val = (tf00 * w00 + tf01 * w01 + tf10 * w10 + tf11 * w11) / den
+        q = _quality(self.counts)
+        conf = (q[k, i, j] * w00 + q[k, i, j + 1] * w01 + q[k, i + 1, j] * w10 + q[k, i + 1, j + 1] * w11) / den
+        over = np.abs(fa_raw - fa) + np.abs(fp_raw - fp)  # cells beyond the table's edge
+        return val, conf / (1.0 + over)
+
+    # -- eq. 3.4, vectorised
+    def lookup(self, area: npt.ArrayLike, perimeter: npt.ArrayLike, *keys: npt.ArrayLike) -> tuple[Arr, Arr]:
+        """eq. 3.1 in the tables bracketing the keys, then eq. 3.4 linearly between them (multilinearly
+        when there are tilt axes). Keys outside the grid use its edge. One key per axis. -> (value, conf)."""
+        if len(keys) != len(self.key_grid):
+            raise ValueError(f"{self.kind}: expected {len(self.key_grid)} keys ({', '.join(self.key_axes)})")
+        arrs = np.broadcast_arrays(np.asarray(area, float), np.asarray(perimeter, float),
+                                   *(np.asarray(k, float) for k in keys))
+        a, p, kv = arrs[0], arrs[1], arrs[2:]
+        shape = self.key_shape
+        lows, highs = [], []
+        for g, x in zip(self.key_grid, kv, strict=True):
+            if len(g) == 1:
+                lows.append(np.zeros(a.shape, np.intp))
+                highs.append(np.zeros(a.shape))
+                continue
+            xc = np.clip(x, g[0], g[-1])
+            j = np.clip(np.searchsorted(g, xc, side="right") - 1, 0, len(g) - 2)
+            lows.append(j)
+            highs.append((xc - g[j]) / (g[j + 1] - g[j]))  # eq. 3.4: (T - alpha) / beta
+        strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
+        val = np.zeros(a.shape)
+        conf = np.zeros(a.shape)
+        for corner in itertools.product((0, 1), repeat=len(shape)):
+            if any(b and shape[ax] == 1 for ax, b in enumerate(corner)):
+                continue
+            flat = np.zeros(a.shape, np.intp)
+            w = np.ones(a.shape)
+            for ax, b in enumerate(corner):
+                flat = flat + (lows[ax] + b) * strides[ax]
+                w = w * (highs[ax] if b else 1.0 - highs[ax])
+            v, c = self.lookup_table(flat, a, p)
+            val += w * v
+            conf += w * c
+        return val, conf
+
+    # -- the same, for one point, in plain Python (the per-frame path; tests check it equals lookup)
+    def lookup1(self, area: float, perimeter: float, *keys: float) -> tuple[float, float]:
+        grid, strides = self._fast[0], self._fast[1]  # type: ignore[attr-defined]
+        terms: list[tuple[int, float]] = [(0, 1.0)]
+        for g, stride, x in zip(grid, strides, keys, strict=True):
+            n = len(g)
+            if n == 1:
+                continue
+            xc = min(max(x, g[0]), g[-1])
+            j = min(bisect.bisect_right(g, xc) - 1, n - 2)
+            wh = (xc - g[j]) / (g[j + 1] - g[j])
+            terms = [(f + (j + b) * stride, w * (wh if b else 1.0 - wh)) for f, w in terms for b in (0, 1)]
+        val = conf = 0.0
+        for f, w in terms:
+            if w > 0.0:
+                v, c = self._one(f, area, perimeter)
+                val += w * v
+                conf += w * c
+        return val, conf
+
+    def _one(self, k: int, area: float, perimeter: float) -> tuple[float, float]:
+        _, _, a0s, das, p0s, dps, vals, qual = self._fast  # type: ignore[attr-defined]
+        tk, qk = vals[k], qual[k]
+        na, np_ = len(tk), len(tk[0])
+        a0, da, p0, dp = a0s[k], das[k], p0s[k], dps[k]
+        fa_raw, fp_raw = (area - a0) / da, (perimeter - p0) / dp
+        fa, fp = min(max(fa_raw, 0.0), na - 1.0), min(max(fp_raw, 0.0), np_ - 1.0)
+        i, j = min(int(fa), na - 2), min(int(fp), np_ - 2)
+        ws, wr = fa - i, fp - j  # = (S - s1)/(s2 - s1), (R - r1)/(r2 - r1)
+        w00, w01, w10, w11 = (1 - wr) * (1 - ws), wr * (1 - ws), (1 - wr) * ws, wr * ws
+        r0, r1 = tk[i], tk[i + 1]
+        q0, q1 = qk[i], qk[i + 1]
+        val = r0[j] * w00 + r0[j + 1] * w01 + r1[j] * w10 + r1[j + 1] * w11
+        conf = q0[j] * w00 + q0[j + 1] * w01 + q1[j] * w10 + q1[j + 1] * w11
+        return val, conf / (1.0 + abs(fa_raw - fa) + abs(fp_raw - fp))
+
+    def sampled_fraction(self) -> float:
+        return float((self.counts > 0).mean())
+
+
+def _quality(counts: Arr) -> Arr:
+    return np.where(counts > 0, np.minimum(counts / FULL_COUNT, 1.0), FILLED_QUALITY)
+
+
+def fill_empty(values: Arr, counts: Arr, max_sweeps: int = 10_000) -> Arr:
+    """§7: each empty cell (count 0) takes the mean of its filled 4-neighbours; repeat until all are filled.
+
+    ``values``/``counts``: (na, np). A table with no sampled cell cannot be filled: ValueError.
+    """
+    v = np.array(values, dtype=float, copy=True)
+    have = np.asarray(counts) > 0
+    if not have.any():
+        raise ValueError("table has no sampled cell")
+    for _ in range(max_sweeps):
+        if have.all():
+            break
+        pv = np.pad(np.where(have, v, 0.0), 1)
+        ph = np.pad(have.astype(float), 1)
+        s = pv[:-2, 1:-1] + pv[2:, 1:-1] + pv[1:-1, :-2] + pv[1:-1, 2:]
+        c = ph[:-2, 1:-1] + ph[2:, 1:-1] + ph[1:-1, :-2] + ph[1:-1, 2:]
+        new = ~have & (c > 0)
+        v[new] = s[new] / c[new]
+        have = have | new
+    return v
+
+
+# ---------------------------------------------------------------- the set
+
+@dataclass(frozen=True)
+class TableSet:
+    meta: TableMeta
+    stacks: Mapping[str, TableStack]
+    path: Path | None = None
+
+    @property
+    def total_flexion(self) -> TableStack | None:
+        return self.stacks.get("total_flexion")
+
+    @property
+    def thumb_total(self) -> TableStack | None:
+        return self.stacks.get("thumb_total")
+
+    def feature_axes(self, sil: Any) -> tuple[float, float]:
+        """(A, P) of a :class:`~glovedrv.types.SilhouetteFeatures` in this set's normalisation."""
+        if self.meta.normalisation == "metric":
+            return float(sil.area_mm2), float(sil.perimeter_mm)
+        return float(sil.area_norm), float(sil.perimeter_norm)
+
+    def check_profile(self, prof: HandProfile, *, strict: bool = False) -> bool:
+        """True when the set was made for this profile's geometry; warn (or raise, ``strict``) otherwise."""
+        where = str(self.path / META_FILE) if self.path else self.meta.name
+        if self.meta.hand is not None and self.meta.hand != prof.hand:
+            raise TableError(f"{where}: hand: tables are for a {self.meta.hand} hand, the profile "
+                             f"{prof.name!r} is {prof.hand} (build tables for it: glovedrv tables build)")
+        if self.meta.geometry_hash is not None and self.meta.geometry_hash != geometry_hash(prof):
+            msg = (f"{where}: geometry_hash: tables were built for another geometry than profile {prof.name!r} "
+                   f"(rebuild: glovedrv tables build --profile {prof.name})")
+            if strict:
+                raise TableError(msg)
+            log.warning("%s", msg)
+            return False
+        return True
+
+
+def make_stack(kind: str, keys: Arr, area: Arr, perimeter: Arr, values: Arr, counts: Arr) -> TableStack:
+    arrays = {"keys": keys, "area": area, "perimeter": perimeter, "values": values, "counts": counts}
+    _check_stack(kind, {k: np.asarray(v) for k, v in arrays.items()}, "<memory>", None)
+    return TableStack(kind, *(np.asarray(arrays[n], dtype=float) for n in ARRAY_NAMES))
+
+
+def _err(path: str, key: str, msg: str) -> TableError:
+    return TableError(f"{path}: {key}: {msg}")
+
+
+def _check_stack(kind: str, arr: Mapping[str, np.ndarray], path: str, km: KindMeta | None) -> None:
+    for name in ARRAY_NAMES:
+        a = arr[name]
+        if a.dtype.kind not in "fiu":
+            raise _err(path, f"{kind}__{name}", f"must be numeric, got dtype {a.dtype}")
+        if not np.all(np.isfinite(a)):
+            raise _err(path, f"{kind}__{name}", "contains NaN or infinite values (regenerate the table set)")
+    keys, area, per, val, cnt = (arr[n] for n in ARRAY_NAMES)
+    if keys.ndim != 1 or not 1 <= len(keys) <= MAX_TABLES:
+        raise _err(path, f"{kind}__keys", f"must be 1-D with 1..{MAX_TABLES} entries, got shape {keys.shape}")
+    n = len(keys)
+    if area.ndim != 2 or per.ndim != 2 or area.shape[0] != n or per.shape[0] != n:
+        raise _err(path, f"{kind}__area", f"area/perimeter must be ({n}, cells), got {area.shape}, {per.shape}")
+    na, np_ = area.shape[1], per.shape[1]
+    if not (2 <= na <= MAX_CELLS and 2 <= np_ <= MAX_CELLS):
+        raise _err(path, f"{kind}__area", f"each axis needs 2..{MAX_CELLS} cells, got {na} x {np_}")
+    for name, a in (("values", val), ("counts", cnt)):
+        if a.shape != (n, na, np_):
+            raise _err(path, f"{kind}__{name}", f"must have shape {(n, na, np_)}, got {a.shape}")
+    if n > 1 and not np.all(np.diff(keys) > 0):
+        raise _err(path, f"{kind}__keys", "must be strictly increasing")
+    for name, ax in (("area", area), ("perimeter", per)):
+        d = np.diff(ax, axis=1)
+        if not np.all(d > 0) or not np.allclose(d, d[:, :1], rtol=1e-6, atol=0.0):
+            raise _err(path, f"{kind}__{name}", "cell centres must be strictly increasing and evenly spaced")
+    if np.any(cnt < 0):
+        raise _err(path, f"{kind}__counts", "must be >= 0")
+    if km is not None and (km.tables, km.area_cells, km.perimeter_cells) != (n, na, np_):
+        raise _err(path, f"kinds.{kind}", f"says {km.tables} x {km.area_cells} x {km.perimeter_cells} tables, "
+                   f"the arrays are {n} x {na} x {np_}")
+
+
+def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None = None, *,
+                strict: bool = False) -> TableSet:
+    """Load and validate a table set directory; with ``profile``, check it fits (see TableSet.check_profile)."""
+    d = Path(directory)
+    meta_p, arr_p = d / META_FILE, d / ARRAYS_FILE
+    if not d.is_dir():
+        raise TableError(f"{d}: not a table-set directory (build one: glovedrv tables build)")
+    for p in (meta_p, arr_p):
+        if not p.is_file():
+            raise TableError(f"{p}: file not found (a table set needs {META_FILE} and {ARRAYS_FILE})")
+    if meta_p.stat().st_size > MAX_META_BYTES:
+        raise TableError(f"{meta_p}: over {MAX_META_BYTES} bytes; not a table-set metadata file")
+    try:
+        raw = yaml.safe_load(meta_p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise TableError(f"{meta_p}: unreadable YAML ({str(e).splitlines()[0]})") from None
+    meta = _validate_meta(raw, str(meta_p))
+    arrays = _read_npz(arr_p, meta)
+    if meta.arrays_sha256 is not None:
+        digest = _sha256_file(arr_p)
+        if digest != meta.arrays_sha256:
+            raise _err(str(meta_p), "arrays_sha256", f"does not match {ARRAYS_FILE} (a partial write? rebuild "
+                       "the table set)")
+    stacks = {}
+    for kind, km in meta.kinds.items():
+        sub = {n: arrays[f"{kind}__{n}"] for n in ARRAY_NAMES}
+        _check_stack(kind, sub, str(arr_p), km)
+        stacks[kind] = TableStack(kind, *(np.asarray(sub[n], dtype=float) for n in ARRAY_NAMES))
+    ts = TableSet(meta, stacks, d)
+    if profile is not None:
+        ts.check_profile(profile, strict=strict)
+    return ts
+
+
+def _validate_meta(raw: Any, path: str) -> TableMeta:
+    if not isinstance(raw, dict):
+        raise TableError(f"{path}: expected a mapping of keys at the top level")
+    if raw.get("format") not in (None, FORMAT):
+        raise _err(path, "format", f"is {raw.get('format')!r}, not {FORMAT!r}")
+    if "format_version" in raw and raw["format_version"] != FORMAT_VERSION:
+        raise _err(path, "format_version", f"is {raw['format_version']!r}; this glovedrv reads version "
+                   f"{FORMAT_VERSION} (rebuild the tables with this version)")
+    try:
+        from glovedrv.profile.io import validate
+
+        meta = validate(TableMeta, raw, path=path)
+    except ProfileError as e:
+        raise TableError(str(e)) from None
+    for kind, km in meta.kinds.items():
+        if kind not in KINDS:
+            raise _err(path, f"kinds.{kind}", f"unknown kind (expected {', '.join(KINDS)})")
+        if (km.key, km.value) != KINDS[kind]:
+            raise _err(path, f"kinds.{kind}", f"key/value must be {KINDS[kind]}, got {(km.key, km.value)}")
+    if not meta.kinds:
+        raise _err(path, "kinds", "no tables listed")
+    return meta
+
+
+def _read_npz(p: Path, meta: TableMeta) -> dict[str, np.ndarray]:
+    expected = {f"{k}__{n}" for k in meta.kinds for n in ARRAY_NAMES}
+    try:
+        with zipfile.ZipFile(p) as zf:
+            infos = {i.filename.removesuffix(".npy"): i for i in zf.infolist()}
+            for name, info in infos.items():
+                if info.file_size > MAX_ARRAY_BYTES:
+                    raise _err(str(p), name, f"array of {info.file_size} bytes is over the "
+                               f"{MAX_ARRAY_BYTES}-byte limit")
+    except zipfile.BadZipFile:
+        raise TableError(f"{p}: not a valid .npz archive (rebuild the table set)") from None
+    missing = sorted(expected - set(infos))
+    if missing:
+        raise _err(str(p), missing[0], "array missing (the table set is incomplete; rebuild it)")
+    extra = sorted(set(infos) - expected)
+    if extra:
+        raise _err(str(p), extra[0], "unexpected array (not listed under kinds in tables.yaml)")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            return {name: z[name] for name in expected}
+    except (ValueError, OSError) as e:
+        raise TableError(f"{p}: cannot read arrays ({e})") from None
+
+
+def _sha256_file(p: Path) -> str:
+    h = hashlib.sha256()
+    with open(p, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return "sha256:" + h.hexdigest()
+
+
+def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
+    """Write a table set (arrays first, then the metadata carrying their hash), each file atomically."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {}
+    kinds = {}
+    for kind, st in ts.stacks.items():
+        for n in ARRAY_NAMES:
+            arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=np.float64)
+        n_t, na, np_ = st.shape
+        kinds[kind] = KindMeta(key=KINDS[kind][0], value=KINDS[kind][1], tables=n_t, area_cells=na,
+                               perimeter_cells=np_)
+    fd, tmp = tempfile.mkstemp(prefix=f".{ARRAYS_FILE}.", suffix=".tmp", dir=d)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, d / ARRAYS_FILE)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    meta = ts.meta.model_copy(update={"kinds": kinds, "arrays_sha256": _sha256_file(d / ARRAYS_FILE)})
+    from glovedrv.profile.io import atomic_write_text, dump_yaml
+
+    atomic_write_text(d / META_FILE, dump_yaml(meta.model_dump(mode="json")))
+    return d
+
+
+def build_meta(name: str, prof: HandProfile | None, normalisation: str, generated: Mapping[str, Any],
+               kinds: Mapping[str, TableStack]) -> TableMeta:
+    units = (Units(area="mm2", perimeter="mm") if normalisation == "metric"
+             else Units(area="px mm2 (pixel count x distance_mm^2)", perimeter="px mm (hull px x distance_mm)"))
+    km = {k: KindMeta(key=KINDS[k][0], value=KINDS[k][1], tables=s.shape[0], area_cells=s.shape[1],
+                      perimeter_cells=s.shape[2]) for k, s in kinds.items()}
+    return TableMeta(name=name, hand_profile=prof.name if prof else name, hand=prof.hand if prof else None,
+                     geometry_hash=geometry_hash(prof) if prof else None,
+                     normalisation=normalisation,  # type: ignore[arg-type]
+                     units=units, kinds=km, generated=_plain(dict(generated)))
+
+
+def _plain(x: Any) -> Any:
+    """numpy scalars/arrays -> plain YAML-safe Python values."""
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

@@ -1,0 +1,340 @@
+"""The thumb: joints from its total angle (eq. 4.7, §9) and IK for a visible thumb tip (§4).
+
+Thumb joint columns (CONVENTIONS): cm_palmar, cm_radial, mp, ip. IP follows MP
+by eq. 2.3 (IP = k MP, profile ``ip_per_mp``) everywhere here.
+
+- :func:`thumb_from_total`: T = IP + MP + CM palmar with MP = eq. 4.6(CM) and IP =
+  k MP is the cubic (1 + k)(a CM^3 + b CM^2 + c CM) + CM - T = 0 (eq. 4.7); its root
+  in the CM range (closed form, :func:`real_cubic_roots`) gives CM, then MP
+  (eq. 4.6), IP (eq. 2.3) and CM radial (eq. 4.8 of T).
+- :class:`ThumbModel`: IK. The tip's depth on the camera ray is resolved as for the
+  long fingers, by the synergy: the tip is taken on the surface swept by (CM
+  palmar, CM radial) with MP = eq. 4.6(CM) (``radial="solved"``, default: the
+  visible tip shows the radial angle), or by (CM palmar, MP) with CM radial =
+  eq. 4.8(T) (``radial="synergy"``). A coarse grid of that surface is projected
+  into the image and refined by Gauss-Newton on the reprojection error; the
+  surface point is the 3-D goal, which :func:`ThumbModel.solve_newton` (3 DoF,
+  damped least squares) or :func:`ThumbModel.solve_ccd` (§4 CCD) then reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, T_IP, T_MP
+from glovedrv.kinematics import HandGeometry
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.synergy import limit_arrays, poly
+
+Arr = npt.NDArray[np.float64]
+
+GRID_STEP_DEG = 3.0  # coarse surface grid for the visible-thumb search
+GN_STEPS = 4  # Gauss-Newton refinements of the grid's best point
+FD_DEG = 0.05  # finite-difference step of the Jacobians
+
+
+# ---------------------------------------------------------------- eq. 4.7
+
+def real_cubic_roots(a: float, b: float, c: float, d: float) -> list[float]:
+    """Real roots of a x^3 + b x^2 + c x + d (closed form; degrades to quadratic / linear)."""
+    if abs(a) < 1e-14:
+        if abs(b) < 1e-14:
+            return [] if abs(c) < 1e-14 else [-d / c]
+        disc = c * c - 4 * b * d
+        if disc < 0:
+            return []
+        r = math.sqrt(disc)
+        return sorted({(-c - r) / (2 * b), (-c + r) / (2 * b)})
+    b, c, d = b / a, c / a, d / a
+    p = c - b * b / 3.0
+    q = 2 * b ** 3 / 27.0 - b * c / 3.0 + d
+    shift = -b / 3.0
+    disc = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    if disc > 1e-15:
+        s = math.sqrt(disc)
+        return [math.copysign(abs(-q / 2 + s) ** (1 / 3), -q / 2 + s)
+                + math.copysign(abs(-q / 2 - s) ** (1 / 3), -q / 2 - s) + shift]
+    if abs(p) < 1e-14:
+        return [shift]
+    r = 2.0 * math.sqrt(-p / 3.0)
+    arg = max(-1.0, min(1.0, 3.0 * q / (p * r)))
+    phi = math.acos(arg) / 3.0
+    return sorted(r * math.cos(phi - 2 * math.pi * k / 3) + shift for k in range(3))
+
+
+@dataclass(frozen=True)
+class ThumbSynergy:
+    """The thumb's synergy constants and ranges from a profile (degrees)."""
+
+    mp_cubic: tuple[float, float, float]  # eq. 4.6 [a, b, c]
+    radial_cubic: tuple[float, float, float, float]  # eq. 4.8 [a, b, c, d]
+    k_ip: float  # eq. 2.3
+    lo: Arr  # (4,) thumb joint lower limits
+    hi: Arr  # (4,)
+
+    @classmethod
+    def from_profile(cls, prof: HandProfile) -> ThumbSynergy:
+        lo, hi = limit_arrays(prof)
+        s = prof.synergies
+        return cls(tuple(s.thumb_mp_from_cm), tuple(s.thumb_radial_from_total),  # type: ignore[arg-type]
+                   float(s.ip_per_mp), lo[0].copy(), hi[0].copy())
+
+    def mp(self, cm: npt.ArrayLike) -> Arr:
+        return np.clip(poly(list(self.mp_cubic), cm), self.lo[T_MP], self.hi[T_MP])
+
+    def ip(self, mp: npt.ArrayLike) -> Arr:
+        return np.clip(self.k_ip * np.asarray(mp, dtype=float), self.lo[T_IP], self.hi[T_IP])
+
+    def radial(self, total: npt.ArrayLike) -> Arr:
+        return np.clip(poly(list(self.radial_cubic), total), self.lo[CM_RADIAL], self.hi[CM_RADIAL])
+
+    def total(self, cm: npt.ArrayLike) -> Arr:
+        """T on the synergy as a function of CM palmar (with the clamps)."""
+        mp = self.mp(cm)
+        return np.asarray(cm, dtype=float) + mp + self.ip(mp)
+
+    def cm_from_total(self, total: float) -> float:
+        """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
+        a, b, c = self.mp_cubic
+        k1 = 1.0 + self.k_ip
+        lo, hi = float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR])
+        t_lo, t_hi = float(self.total(lo)), float(self.total(hi))
+        t = min(max(float(total), min(t_lo, t_hi)), max(t_lo, t_hi))
+        roots = [r for r in real_cubic_roots(k1 * a, k1 * b, k1 * c + 1.0, -t) if lo - 1e-6 <= r <= hi + 1e-6]
+        for r in roots:
+            r = min(max(r, lo), hi)
+            if abs(float(self.total(r)) - t) < 0.25:  # the clamps of MP / IP did not bite
+                return r
+        grid = np.linspace(lo, hi, 901)  # clamps bite: invert the monotone total numerically
+        tg = self.total(grid)
+        order = np.argsort(tg)
+        return float(np.interp(t, tg[order], grid[order]))
+
+
+def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
+    """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
+    cm = syn.cm_from_total(total_deg)
+    mp = float(syn.mp(cm))
+    ip = float(syn.ip(mp))
+    return np.array([cm, float(syn.radial(cm + mp + ip)), mp, ip])
+
+
+# ---------------------------------------------------------------- thumb FK in its base frame
+
+def thumb_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
+    """Thumb tip (..., 3) in the thumb base frame for (..., 4) degrees; lengths [L03, L02, L01]."""
+    t = np.radians(angles_deg)
+    cm, r, mp, ip = t[..., CM_PALMAR], t[..., CM_RADIAL], t[..., T_MP], t[..., T_IP]
+    l3, l2, l1 = lengths[0], lengths[1], lengths[2]
+    u = l3 + l2 * np.cos(mp) + l1 * np.cos(mp + ip)
+    v = l2 * np.sin(mp) + l1 * np.sin(mp + ip)
+    cr, sr, sp = np.cos(r), np.sin(r), np.sin(cm)
+    return np.stack([u * cr * sp - v * sr, u * np.cos(cm), u * sr * sp + v * cr], axis=-1)
+
+
+def thumb_frames(angles_deg: Arr, lengths: Arr) -> tuple[Arr, Arr]:
+    """Joint origins and axes (..., 5, 3) in the base frame: CM radial, CM palmar, MP, IP, tip.
+
+    The modified-DH chain of Table 2.4 (kinematics.py); axes[..., 4] is unused.
+    """
+    t = np.radians(angles_deg)
+    batch = t.shape[:-1]
+    theta = np.stack([t[..., CM_RADIAL], t[..., CM_PALMAR] - np.pi / 2, t[..., T_MP], t[..., T_IP],
+                      np.zeros(batch)], axis=-1)
+    alpha = np.radians([90.0, 90.0, -90.0, 0.0, 0.0])
+    a = [0.0, 0.0, lengths[0], lengths[1], lengths[2]]
+    rmat = np.broadcast_to(np.eye(3), (*batch, 3, 3)).copy()
+    p = np.zeros((*batch, 3))
+    origins = np.empty((*batch, 5, 3))
+    axes = np.empty((*batch, 5, 3))
+    for i in range(5):
+        p = p + rmat[..., :, 0] * a[i]
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        rx = np.array([[1.0, 0, 0], [0, ca, -sa], [0, sa, ca]])
+        rmat = rmat @ rx
+        c, s = np.cos(theta[..., i])[..., None], np.sin(theta[..., i])[..., None]
+        col0 = rmat[..., :, 0] * c + rmat[..., :, 1] * s
+        col1 = rmat[..., :, 1] * c - rmat[..., :, 0] * s
+        rmat = np.stack([col0, col1, rmat[..., :, 2]], axis=-1)
+        origins[..., i, :] = p
+        axes[..., i, :] = rmat[..., :, 2]
+    return origins, axes
+
+
+# ---------------------------------------------------------------- IK
+
+@dataclass(frozen=True)
+class ThumbIKResult:
+    angles_deg: Arr  # (4,)
+    goal_base: Arr  # (3,) base frame, mm
+    residual_px: float  # reprojection error of the synergy-surface point
+    tip_error_mm: float  # |IK tip - goal|
+
+
+class ThumbModel:
+    """Visible-thumb IK for one profile (see the module docstring)."""
+
+    def __init__(self, prof: HandProfile, geom: HandGeometry, radial: str = "solved") -> None:
+        if radial not in ("solved", "synergy"):
+            raise ValueError(f"radial must be 'solved' or 'synergy', got {radial!r}")
+        self.syn = ThumbSynergy.from_profile(prof)
+        self.radial_mode = radial
+        self.lengths = geom.lengths[0].copy()
+        self.rot = geom.base_rot[0].copy()
+        self.pos = geom.base_pos[0].copy()
+        self.mirror = geom.mirror
+        lo, hi = self.syn.lo, self.syn.hi
+        second = (CM_RADIAL if radial == "solved" else T_MP)
+        self.p_lo = np.array([lo[CM_PALMAR], lo[second]])
+        self.p_hi = np.array([hi[CM_PALMAR], hi[second]])
+        g0 = np.arange(self.p_lo[0], self.p_hi[0] + 1e-9, GRID_STEP_DEG)
+        g1 = np.arange(self.p_lo[1], self.p_hi[1] + 1e-9, GRID_STEP_DEG)
+        mesh = np.stack(np.meshgrid(g0, g1, indexing="ij"), axis=-1).reshape(-1, 2)
+        self.grid_params = mesh
+        self.grid_hand = self._to_hand(thumb_tip_base(self.angles(mesh), self.lengths))
+
+    def angles(self, params: Arr) -> Arr:
+        """Surface parameters (..., 2) -> thumb angles (..., 4) deg."""
+        params = np.asarray(params, dtype=float)
+        cm = params[..., 0]
+        if self.radial_mode == "solved":
+            mp = self.syn.mp(cm)
+            rad = params[..., 1]
+        else:
+            mp = params[..., 1]
+            rad = self.syn.radial(cm + mp + self.syn.ip(mp))
+        return np.stack([cm, rad, mp, self.syn.ip(mp)], axis=-1)
+
+    def _to_hand(self, pb: Arr) -> Arr:
+        p = pb @ self.rot.T + self.pos
+        if self.mirror:
+            p = p * np.array([-1.0, 1.0, 1.0])
+        return p
+
+    def _to_base(self, ph: Arr) -> Arr:
+        p = np.asarray(ph, dtype=float)
+        if self.mirror:
+            p = p * np.array([-1.0, 1.0, 1.0])
+        return (p - self.pos) @ self.rot
+
+    def _project(self, pb: Arr, r: Arr, t: Arr, k: tuple[float, float, float, float]) -> Arr:
+        pc = self._to_hand(pb) @ r.T + t
+        return np.stack([k[0] * pc[..., 0] / pc[..., 2] + k[2], k[1] * pc[..., 1] / pc[..., 2] + k[3]], axis=-1)
+
+    def solve_pixel(self, pixel: Arr, rotation: Arr, position_mm: Arr, camera: CameraProfile,
+                    solver: str = "newton") -> ThumbIKResult:
+        """IK for the thumb tip seen at ``pixel`` (u, v), given the hand pose (hand -> camera)."""
+        r = np.asarray(rotation, dtype=float)
+        t = np.asarray(position_mm, dtype=float)
+        ki = camera.intrinsics
+        k = (ki.fx, ki.fy, ki.cx, ki.cy)
+        px = np.asarray(pixel, dtype=float)
+        pc = self.grid_hand @ r.T + t
+        uv = np.stack([k[0] * pc[:, 0] / pc[:, 2] + k[2], k[1] * pc[:, 1] / pc[:, 2] + k[3]], axis=-1)
+        best = int(np.argmin(((uv - px) ** 2).sum(axis=1)))
+        q = self.grid_params[best].copy()
+        eye = np.array([[0.0, 0.0], [FD_DEG, 0.0], [0.0, FD_DEG]])
+        res = np.inf
+        for _ in range(GN_STEPS):
+            trial = q + eye
+            uvs = self._project(thumb_tip_base(self.angles(trial), self.lengths), r, t, k)
+            f0 = uvs[0] - px
+            res = float(np.hypot(f0[0], f0[1]))
+            if res < 0.05:
+                break
+            jac = (uvs[1:] - uvs[0]).T / FD_DEG  # (2, 2): d pixel / d param
+            jtj = jac.T @ jac + 1e-3 * np.eye(2)
+            q = np.clip(q - np.linalg.solve(jtj, jac.T @ f0), self.p_lo, self.p_hi)
+        ang = self.angles(q)
+        pb = thumb_tip_base(ang, self.lengths)
+        # the 3-D goal: the ray point nearest the surface point (the surface point itself when it projects exactly)
+        o_b = self._to_base(-(r.T @ t))
+        pix_dir = np.array([(px[0] - k[2]) / k[0], (px[1] - k[3]) / k[1], 1.0])
+        d_h = r.T @ pix_dir
+        if self.mirror:
+            d_h = d_h * np.array([-1.0, 1.0, 1.0])
+        d_b = d_h @ self.rot
+        d_b /= np.linalg.norm(d_b)
+        goal = o_b + float((pb - o_b) @ d_b) * d_b
+        if solver == "ccd":
+            ang2, err = self.solve_ccd(goal, init_deg=ang)
+        else:
+            ang2, err = self.solve_newton(goal, init_deg=ang)
+        return ThumbIKResult(ang2, goal, float(np.hypot(*(self._project(pb, r, t, k) - px))), err)
+
+    def _clamp(self, ang: Arr) -> Arr:
+        a = np.clip(ang, self.syn.lo, self.syn.hi)
+        a[..., T_IP] = self.syn.ip(a[..., T_MP])
+        if self.radial_mode == "synergy":
+            a[..., CM_RADIAL] = self.syn.radial(a[..., CM_PALMAR] + a[..., T_MP] + a[..., T_IP])
+        return a
+
+    def solve_newton(self, goal_base: Arr, init_deg: Arr | None = None, max_iter: int = 20,
+                     tol_mm: float = 0.05) -> tuple[Arr, float]:
+        """Damped least squares on (CM palmar, CM radial, MP) with IP = k MP to reach a base-frame point."""
+        g = np.asarray(goal_base, dtype=float)
+        ang = self._clamp(np.array([30.0, 20.0, 20.0, 0.0]) if init_deg is None else np.array(init_deg, float))
+        free = [CM_PALMAR, T_MP] + ([CM_RADIAL] if self.radial_mode == "solved" else [])
+        n = len(free)
+        steps = np.zeros((n + 1, 4))
+        for i, j in enumerate(free):
+            steps[i + 1, j] = FD_DEG
+        err = np.inf
+        lam = 1e-2
+        for _ in range(max_iter):
+            trial = self._clamp(ang + steps)
+            tips = thumb_tip_base(trial, self.lengths)
+            f0 = tips[0] - g
+            err = float(np.linalg.norm(f0))
+            if err < tol_mm:
+                break
+            jac = (tips[1:] - tips[0]).T / FD_DEG  # (3, n)
+            delta = np.linalg.solve(jac.T @ jac + lam * np.eye(n), -jac.T @ f0)
+            cand = ang.copy()
+            cand[free] += np.clip(delta, -20.0, 20.0)
+            cand = self._clamp(cand)
+            e2 = float(np.linalg.norm(thumb_tip_base(cand, self.lengths) - g))
+            if e2 < err:
+                ang, lam = cand, max(lam * 0.3, 1e-6)
+            else:
+                lam *= 10.0
+                if lam > 1e6:
+                    break
+        err = float(np.linalg.norm(thumb_tip_base(ang, self.lengths) - g))
+        return ang, err
+
+    def solve_ccd(self, goal_base: Arr, init_deg: Arr | None = None, max_iter: int = 30,
+                  tol_mm: float = 0.1, max_step_deg: float = 30.0) -> tuple[Arr, float]:
+        """§4 CCD for the thumb: MP (IP follows, damped by the tip's rate), CM palmar, CM radial."""
+        g = np.asarray(goal_base, dtype=float)
+        ang = self._clamp(np.array([30.0, 20.0, 20.0, 0.0]) if init_deg is None else np.array(init_deg, float))
+        err = float(np.linalg.norm(thumb_tip_base(ang, self.lengths) - g))
+        order = [(T_MP, 2), (CM_PALMAR, 1)] + ([(CM_RADIAL, 0)] if self.radial_mode == "solved" else [])
+        step = math.radians(max_step_deg)
+        for _ in range(max_iter):
+            if err < tol_mm:
+                break
+            for joint, frame in order:
+                origins, axes = thumb_frames(ang, self.lengths)
+                c, axis = origins[frame], axes[frame]
+                e = origins[4]
+                ev, gv = e - c, g - c
+                ev = ev - (ev @ axis) * axis
+                gv = gv - (gv @ axis) * axis
+                phi = math.atan2(float(np.cross(ev, gv) @ axis), float(ev @ gv))
+                if joint == T_MP:  # IP turns k times as much: divide by the tip's angular rate about MP
+                    w = origins[4] - origins[3]
+                    w = w - (w @ axis) * axis
+                    rate = 1.0 + self.syn.k_ip * float(ev @ w) / max(float(ev @ ev), 1e-9)
+                    phi /= max(rate, 0.2)
+                trial = ang.copy()
+                trial[joint] += math.degrees(max(-step, min(step, phi)))
+                trial = self._clamp(trial)
+                e2 = float(np.linalg.norm(thumb_tip_base(trial, self.lengths) - g))
+                if e2 < err:
+                    ang, err = trial, e2
+        return ang, err

@@ -1,0 +1,227 @@
+"""The back-of-hand ArUco marker: detection (ROI near the last position first, then the full
+frame) and the hand frame's pose from it (``solvePnP`` with ``SOLVEPNP_IPPE_SQUARE``).
+
+The marker's own axes are the hand axes (CONVENTIONS.md): its top edge (corners 0 -> 1 in
+OpenCV's order) runs along hand +x on the finger side (+y), its face normal is hand +z.
+The profile's ``markers.aruco.center_mm`` places the marker centre in the hand frame, so the
+hand origin is ``t_marker - R @ center_mm``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.errors import ProfileError, UsageError
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.types import MarkerPose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MarkerSettings:
+    roi_margin: float = 0.9  # ROI = corners' bounding box grown by this x its size on each side
+    roi_min_px: int = 48  # ... and at least this many pixels on each side
+    corner_refine: str = "edges"  # edges (line fit to the square's sides) | subpix | contour | apriltag | none
+    thresh_window_px: int = 11  # adaptive-threshold window of the fast pass (the fallback pass tries 3..23)
+    ambiguity_ratio: float = 1.6  # IPPE: prefer the pose nearer the last one when errors are this close
+
+    def __post_init__(self) -> None:
+        if self.corner_refine not in (*_REFINE, "edges"):
+            raise UsageError(f"front end setting marker.corner_refine={self.corner_refine!r}: "
+                             f"use edges or one of {', '.join(_REFINE)}")
+
+
+_REFINE = {
+    "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+    "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+    "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+    "none": cv2.aruco.CORNER_REFINE_NONE,
+}
+
+
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
+    code = getattr(cv2.aruco, name, None)
+    if not name.startswith("DICT_") or not isinstance(code, int):
+        raise ProfileError(f"unknown ArUco dictionary {name!r} (e.g. DICT_4X4_50)", key="markers.aruco.dictionary")
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+def camera_matrix(camera: CameraProfile, width: int | None = None) -> npt.NDArray[np.float64]:
+    """3x3 intrinsics; scaled when the frame is ``width`` pixels wide instead of the profile's."""
+    i = camera.intrinsics
+    k = 1.0 if width is None else width / camera.width
+    return np.array([[i.fx * k, 0.0, (i.cx + 0.5) * k - 0.5], [0.0, i.fy * k, (i.cy + 0.5) * k - 0.5],
+                     [0.0, 0.0, 1.0]])
+
+
+def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_modules: int = 6, n_t: int = 16,
+                         iters: int = 1, max_shift_px: float = 3.0) -> npt.NDArray[np.float64]:
+    """Corners of the black square as intersections of lines fitted to its four sides.
+
+    Along each side, ``n_t`` intensity profiles across the edge (bilinear samples every 0.5 px,
+    about +-0.7 module) locate the edge where the profile crosses the mid level between ink and
+    paper; a line is fitted per side and adjacent lines intersect in the corners. On blurred,
+    noisy renders this is ~10x more accurate than ``cornerSubPix`` (which is biased toward the
+    inside of an L corner) and cheaper than the AprilTag refinement; see docs/frontend.md.
+    Returns the input corners when a side lacks contrast or the result moves too far.
+    """
+    c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    c = c0
+    t = np.linspace(0.2, 0.8, n_t)
+    for _ in range(iters):
+        p1 = np.roll(c, -1, axis=0)
+        d = p1 - c
+        ln = np.hypot(d[:, 0], d[:, 1])
+        if (ln < 4).any():
+            return c0
+        u = d / ln[:, None]
+        nrm = np.stack([u[:, 1], -u[:, 0]], axis=1)
+        nrm[np.einsum("ij,ij->i", nrm, 0.5 * (c + p1) - c.mean(axis=0)) < 0] *= -1.0  # outward
+        w = max(1.5, min(4.0, 0.7 * float(ln.mean()) / n_modules))
+        s = np.arange(-w, w + 1e-9, 0.5)
+        base = c[:, None, :] + t[None, :, None] * d[:, None, :]  # (4, T, 2)
+        pts = (base[:, :, None, :] + s[None, None, :, None] * nrm[:, None, None, :]).reshape(4 * n_t, len(s), 2)
+        prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        lo, hi = prof[:, :2].mean(axis=1), prof[:, -2:].mean(axis=1)  # ink inside, paper outside
+        mid = 0.5 * (lo + hi)
+        idx = np.argmax(prof >= mid[:, None], axis=1)  # first sample at or above the mid level
+        rows = np.arange(prof.shape[0])
+        i0 = np.maximum(idx - 1, 0)
+        v0, v1 = prof[rows, i0], prof[rows, idx]
+        dv = v1 - v0
+        frac = np.where(dv > 0, (mid - v0) / np.where(dv > 0, dv, 1.0), 0.5)
+        wgt = (((hi - lo) > 25) & (idx > 0)).reshape(4, n_t).astype(np.float64)
+        n_ok = wgt.sum(axis=1)
+        if (n_ok < 4).any():
+            return c0
+        e = base + (s[i0] + 0.5 * frac).reshape(4, n_t)[..., None] * nrm[:, None, :]  # edge points
+        m = (e * wgt[..., None]).sum(axis=1) / n_ok[:, None]
+        q = (e - m[:, None, :]) * np.sqrt(wgt)[..., None]
+        ang = 0.5 * np.arctan2(2 * (q[..., 0] * q[..., 1]).sum(1), (q[..., 0] ** 2).sum(1) - (q[..., 1] ** 2).sum(1))
+        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        da, ma = np.roll(dirs, 1, axis=0), np.roll(m, 1, axis=0)  # corner k: side k-1 meets side k
+        det = da[:, 1] * dirs[:, 0] - da[:, 0] * dirs[:, 1]
+        if (np.abs(det) < 1e-6).any():
+            return c0
+        rhs = m - ma
+        a = (rhs[:, 1] * dirs[:, 0] - rhs[:, 0] * dirs[:, 1]) / det
+        new = ma + a[:, None] * da
+        if np.abs(new - c0).max() > max_shift_px:
+            return c0
+        c = new
+    return c
+
+
+class MarkerDetector:
+    """Replaceable marker stage: ``detect(gray, prev) -> MarkerPose | None``."""
+
+    def __init__(self, hand: HandProfile, camera: CameraProfile, settings: MarkerSettings | None = None) -> None:
+        self.settings = settings or MarkerSettings()
+        a = hand.markers.aruco
+        self.marker_id = a.id
+        self.center_mm = np.asarray(a.center_mm, dtype=np.float64)
+        s = a.side_mm / 2.0
+        self.object_points = np.array([[-s, s, 0.0], [s, s, 0.0], [s, -s, 0.0], [-s, -s, 0.0]])
+        dictionary = aruco_dictionary(a.dictionary)
+        self.n_modules = int(dictionary.markerSize) + 2  # cells across the black square
+        refine = _REFINE.get(self.settings.corner_refine, cv2.aruco.CORNER_REFINE_NONE)
+        # fast pass: one adaptive-threshold window (~5x cheaper than OpenCV's default 3..23 sweep);
+        # slow pass: the default sweep, when the fast one misses
+        fast, slow = cv2.aruco.DetectorParameters(), cv2.aruco.DetectorParameters()
+        w = self.settings.thresh_window_px | 1
+        fast.adaptiveThreshWinSizeMin = fast.adaptiveThreshWinSizeMax = max(3, w)
+        for p in (fast, slow):
+            p.cornerRefinementMethod = refine
+            p.minMarkerPerimeterRate = 0.02
+        self._detectors = (cv2.aruco.ArucoDetector(dictionary, fast), cv2.aruco.ArucoDetector(dictionary, slow))
+        self.camera = camera
+        self.dist = np.asarray(camera.distortion, dtype=np.float64)
+        self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None
+        self.last_search = ""  # "roi" or "full", for timings and tests
+
+    def _k(self, width: int) -> npt.NDArray[np.float64]:
+        if self._k_cache is None or self._k_cache[0] != width:
+            self._k_cache = (width, camera_matrix(self.camera, width))
+        return self._k_cache[1]
+
+    # ------------------------------------------------------------ detection
+
+    def _find(self, detector: cv2.aruco.ArucoDetector, img: npt.NDArray[np.uint8]) -> npt.NDArray[np.float64] | None:
+        corners, ids, _ = detector.detectMarkers(img)
+        if ids is None:
+            return None
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) == self.marker_id:
+                return c.reshape(4, 2).astype(np.float64)
+        return None
+
+    def find_corners(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+        """(4, 2) full-resolution corners in OpenCV order, or None.
+
+        Search order: the fast detector in an ROI around the previous corners, then on the full
+        frame, then the slow detector on the full frame.
+        """
+        c = self._search(gray, prev)
+        if c is not None and self.settings.corner_refine == "edges":
+            c = refine_corners_edges(gray, c, self.n_modules)
+        return c
+
+    def _search(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+        h, w = gray.shape
+        st = self.settings
+        fast, slow = self._detectors
+        if prev is not None:
+            lo, hi = prev.corners_px.min(axis=0), prev.corners_px.max(axis=0)
+            m = np.maximum((hi - lo) * st.roi_margin, st.roi_min_px)
+            x0, y0 = (int(max(0, v)) for v in lo - m)
+            x1, y1 = int(min(w, hi[0] + m[0])), int(min(h, hi[1] + m[1]))
+            if x1 - x0 > 16 and y1 - y0 > 16:
+                c = self._find(fast, gray[y0:y1, x0:x1])
+                if c is not None:
+                    self.last_search = "roi"
+                    return c + [x0, y0]
+        for name, det in (("full", fast), ("full-slow", slow)):
+            c = self._find(det, gray)
+            if c is not None:
+                self.last_search = name
+                return c
+        self.last_search = "none"
+        return None
+
+    # ------------------------------------------------------------ pose
+
+    def pose(self, corners: npt.NDArray[np.float64], width: int, prev: MarkerPose | None) -> MarkerPose | None:
+        k = self._k(width)
+        ok, rvecs, tvecs, errs = cv2.solvePnPGeneric(self.object_points, corners.reshape(4, 1, 2), k, self.dist,
+                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if not ok or not rvecs:
+            return None
+        errs = np.asarray(errs, dtype=np.float64).ravel()
+        best = int(np.argmin(errs))
+        rots = [cv2.Rodrigues(r)[0] for r in rvecs]
+        if prev is not None and len(rots) == 2:
+            other = 1 - best
+            if errs[other] <= max(errs[best] * self.settings.ambiguity_ratio, 0.3):
+                # near-frontal views are ambiguous (the two IPPE poses reproject almost equally):
+                # keep the one that continues the last pose
+                d = [np.trace(prev.rotation.T @ r) for r in rots]
+                best = int(np.argmax(d))
+        r = rots[best]
+        t_marker = tvecs[best].reshape(3)
+        if t_marker[2] <= 0:
+            return None
+        position = t_marker - r @ self.center_mm
+        return MarkerPose(rotation=r, position_mm=position, corners_px=corners, reprojection_error_px=float(errs[best]))
+
+    def detect(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None = None) -> MarkerPose | None:
+        corners = self.find_corners(gray, prev)
+        if corners is None:
+            return None
+        return self.pose(corners, gray.shape[1], prev)

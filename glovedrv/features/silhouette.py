@@ -1,0 +1,326 @@
+"""Hand silhouette: segmentation (skin colour model and/or background subtraction) and the
+METHOD.md §7/§9 features (area, convex-hull perimeter, aspect ratio).
+
+:func:`silhouette_features` is a pure function of a mask and an exact marker pose; the
+table generator calls it on rendered masks, the front end on segmented ones, so both sides
+of a table look-up measure the same way.
+
+Pixel conventions (docs/frontend.md): a mask pixel ``(u, v)`` is the unit square centred on
+``(u, v)``. The hull is taken over pixel centres, so its perimeter is that of the silhouette
+shrunk by half a pixel; ``+ pi`` (the Minkowski sum with a disc of radius 1/2) restores it and
+makes the figure nearly independent of the mask's resolution. Likewise h1 + h2 and w1 + w2
+get ``+ 1`` (half a pixel on each side).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.errors import UsageError
+from glovedrv.types import MaskBuffer, SilhouetteFeatures
+
+log = logging.getLogger(__name__)
+
+_EMPTY = SilhouetteFeatures(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float("nan"))
+
+
+@dataclass(frozen=True)
+class HullGeometry:
+    """What the aspect-ratio construction (eq. 4.1-4.2) found; for the overlay and tests.
+
+    All points in the mask's pixel coordinates.
+    """
+
+    hull_px: npt.NDArray[np.float64]  # (k, 2) hull vertices (pixel centres)
+    center_px: npt.NDArray[np.float64]  # (2,) projected marker centre
+    x_dir: npt.NDArray[np.float64]  # (2,) unit image direction of the marker's x axis
+    y_dir: npt.NDArray[np.float64]  # (2,) unit image direction of the marker's y axis
+    h_points_px: npt.NDArray[np.float64]  # (2, 2) farthest hull points each side of the x-axis line
+    w_points_px: npt.NDArray[np.float64]  # (2, 2) farthest hull points each side of the y-axis line
+    h_px: float  # h1 + h2 (+1 px), uncorrected
+    w_px: float  # w1 + w2 (+1 px), uncorrected
+
+
+def _axis_dirs(rotation: npt.NDArray[np.float64], c_cam: npt.NDArray[np.float64], fx: float, fy: float,
+               cx: float, cy: float) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64],
+                                               npt.NDArray[np.float64]]:
+    """Projected marker centre and the image directions of the marker's x and y axes there.
+
+    Uses the exact derivative of the projection at the centre (the tangent of the projected
+    axis line), so no point needs to lie in front of the camera but the centre.
+    """
+    z = c_cam[2]
+    center = np.array([fx * c_cam[0] / z + cx, fy * c_cam[1] / z + cy])
+    out = []
+    for k in (0, 1):
+        d = rotation[:, k]
+        # d/ds of (fx (X + s dX) / (Z + s dZ)) at s = 0
+        du = fx * (d[0] * z - c_cam[0] * d[2]) / (z * z)
+        dv = fy * (d[1] * z - c_cam[1] * d[2]) / (z * z)
+        n = math.hypot(du, dv)
+        out.append(np.array([du / n, dv / n]) if n > 1e-12 else np.array([1.0, 0.0] if k == 0 else [0.0, -1.0]))
+    return center, out[0], out[1]
+
+
+def _cos_pitch_roll(rotation: npt.NDArray[np.float64]) -> tuple[float, float]:
+    """|cos pitch|, |cos roll| of geometry.rotation_to_rpy_deg, without the degree round trip.
+
+    m = diag(1,-1,-1) R = Rz(yaw) Rx(pitch) Ry(roll): m[2,1] = sin pitch, and
+    (m[2,0], m[2,2]) = cos pitch (-sin roll, cos roll).
+    """
+    m20, m21, m22 = rotation[2, 0] * -1.0, rotation[2, 1] * -1.0, rotation[2, 2] * -1.0
+    sp = min(1.0, max(-1.0, m21))
+    cp = math.sqrt(max(0.0, 1.0 - sp * sp))
+    r = math.hypot(m20, m22)
+    cr = abs(m22) / r if r > 1e-12 else 1.0
+    return cp, cr
+
+
+def hull_geometry(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
+                  marker_center_mm: npt.ArrayLike, fx: float, fy: float, cx: float, cy: float,
+                  ) -> tuple[int, HullGeometry | None]:
+    """Pixel count and the hull / h-w construction of ``mask``; ``(0, None)`` for an empty mask."""
+    count = cv2.countNonZero(mask)
+    if count == 0:
+        return 0, None
+    # the hull of the outer contours' pixels is the hull of all pixels, ~20x cheaper to get
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    pts = contours[0] if len(contours) == 1 else np.concatenate(contours)
+    hull = cv2.convexHull(pts).reshape(-1, 2).astype(np.float64)
+    r = np.asarray(rotation, dtype=np.float64)
+    c_cam = r @ np.asarray(marker_center_mm, dtype=np.float64) + np.asarray(position_mm, dtype=np.float64)
+    if c_cam[2] <= 0:
+        raise ValueError(f"marker centre is behind the camera (z = {c_cam[2]:.1f} mm)")
+    center, xd, yd = _axis_dirs(r, c_cam, fx, fy, cx, cy)
+    rel = hull - center
+    # distance from the x-axis line: along its normal; from the y-axis line likewise
+    dh = rel @ np.array([-xd[1], xd[0]])
+    dw = rel @ np.array([-yd[1], yd[0]])
+    ih = (int(np.argmax(dh)), int(np.argmin(dh)))
+    iw = (int(np.argmax(dw)), int(np.argmin(dw)))
+    # a silhouette entirely on one side of the line still spans max - min (h1 + h2 with h2 < 0)
+    h = float(dh[ih[0]] - dh[ih[1]]) + 1.0
+    w = float(dw[iw[0]] - dw[iw[1]]) + 1.0
+    return count, HullGeometry(hull, center, xd, yd, hull[list(ih)], hull[list(iw)], h, w)
+
+
+def silhouette_features(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
+                        marker_center_mm: npt.ArrayLike, fx: float, fy: float, cx: float, cy: float,
+                        *, pixel_scale: float = 1.0) -> SilhouetteFeatures:
+    """METHOD.md §7 and §9 features of a hand silhouette.
+
+    :param mask: (h, w) uint8, non-zero = hand.
+    :param rotation: (3, 3) hand -> camera rotation.
+    :param position_mm: (3,) hand-frame origin in the camera frame, mm.
+    :param marker_center_mm: (3,) ArUco marker centre in the hand frame, mm; its camera z is the
+        "distance" of the normalisations and its axes draw the h / w lines.
+    :param fx, fy, cx, cy: pinhole intrinsics in the mask's pixel units.
+    :param pixel_scale: size of one mask pixel in output pixels (2 for a half-resolution mask of
+        a full-resolution frame), so ``*_px`` figures are in the frame's pixels.
+    :returns: area (px, px*d^2, mm^2), hull perimeter (px, px*d, mm), h1+h2, w1+w2 (px) and
+        aspect = (h / |cos pitch|) / (w / |cos roll|). An empty mask gives zeros and NaN aspect.
+    """
+    count, g = hull_geometry(mask, rotation, position_mm, marker_center_mm, fx, fy, cx, cy)
+    if g is None:
+        return _EMPTY
+    r = np.asarray(rotation, dtype=np.float64)
+    d = float((r[2] @ np.asarray(marker_center_mm, dtype=np.float64)) + float(np.asarray(position_mm)[2]))
+    s = float(pixel_scale)
+    area_px = count * s * s
+    per_px = (cv2.arcLength(g.hull_px.astype(np.float32).reshape(-1, 1, 2), True) + math.pi) * s
+    cp, cr = _cos_pitch_roll(r)
+    height = g.h_px / max(cp, 1e-6)
+    width = g.w_px / max(cr, 1e-6)
+    return SilhouetteFeatures(
+        area_px=area_px,
+        area_norm=area_px * d * d,
+        area_mm2=count * d * d / (fx * fy),
+        hull_perimeter_px=per_px,
+        perimeter_norm=per_px * d,
+        perimeter_mm=per_px / s * d / math.sqrt(fx * fy),
+        height_px=g.h_px * s,
+        width_px=g.w_px * s,
+        aspect=float(height / width),
+    )
+
+
+# ---------------------------------------------------------------- segmentation
+
+@dataclass(frozen=True)
+class SegmentationSettings:
+    """How the hand silhouette is segmented (docs/frontend.md).
+
+    ``mode``: ``color`` (skin colour model from the profile), ``background`` (difference from a
+    learned background image) or ``both`` (pixels passing either test; use ``and`` for both tests).
+    """
+
+    mode: str = "color"
+    hue_tol: int = 14  # OpenCV hue units (0..179) around the skin hue
+    sat_tol: float = 0.55  # saturation range: skin S x (1 -/+ sat_tol)
+    val_min: int = 35  # darker pixels are not skin (shadow, background)
+    bg_threshold: int = 30  # max |frame - background| over channels, 0..255
+    open_px: int = 0  # morphological opening kernel (0 = off)
+    close_px: int = 0  # morphological closing kernel (0 = off); it also bridges gaps between fingers
+    fill_holes_px: float = 12.0  # holes in the hand smaller than this (processing pixels) are noise: filled
+    keep: str = "marker"  # which component: "marker" (the one under the marker, else largest), "largest", "all"
+    edge_refine: bool = True  # re-decide the boundary pixels by local colour unmixing (removes threshold bias)
+    edge_window_px: int = 5  # box for the local inside / outside colour means (processing pixels)
+    edge_min_contrast: float = 12.0  # below this inside/outside colour distance the threshold result stays
+    edge_alpha: float = 0.5  # a boundary pixel is hand when the hand covers at least this share of it
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("color", "background", "both", "and"):
+            raise UsageError(f"front end setting segmentation.mode={self.mode!r}: use color, background, both or and")
+        if self.keep not in ("marker", "largest", "all"):
+            raise UsageError(f"front end setting segmentation.keep={self.keep!r}: use marker, largest or all")
+
+
+def skin_hsv_range(color_bgr: Any, s: SegmentationSettings) -> tuple[tuple[int, int, int], tuple[int, int, int], bool]:
+    """(low, high, wraps) HSV bounds around a skin colour; hue wraps around red when needed."""
+    h, sat, _ = (int(v) for v in cv2.cvtColor(np.uint8([[color_bgr]]), cv2.COLOR_BGR2HSV)[0, 0])
+    s_lo = int(max(0, sat * (1 - s.sat_tol)))
+    s_hi = int(min(255, sat * (1 + s.sat_tol) + 10))
+    h_lo, h_hi = h - s.hue_tol, h + s.hue_tol
+    wraps = h_lo < 0 or h_hi > 179
+    return (h_lo % 180, s_lo, s.val_min), (h_hi % 180, s_hi, 255), wraps
+
+
+def in_hsv_range(hsv: npt.NDArray[np.uint8], low: tuple[int, int, int], high: tuple[int, int, int],
+                 wraps: bool) -> MaskBuffer:
+    """cv2.inRange with hue wrap-around (low hue > high hue means ``H >= low or H <= high``)."""
+    if not wraps:
+        return cv2.inRange(hsv, low, high)
+    a = cv2.inRange(hsv, low, (179, high[1], high[2]))
+    b = cv2.inRange(hsv, (0, low[1], low[2]), high)
+    return cv2.bitwise_or(a, b)
+
+
+class Segmenter:
+    """Hand mask at the processing resolution: skin and/or foreground, plus the marker pixels."""
+
+    def __init__(self, skin_bgr: Any, settings: SegmentationSettings | None = None) -> None:
+        self.settings = settings or SegmentationSettings()
+        self._low, self._high, self._wraps = skin_hsv_range(skin_bgr, self.settings)
+        self.background: npt.NDArray[np.uint8] | None = None  # BGR at the processing resolution
+        s = self.settings
+        self._close = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s.close_px, s.close_px)) if s.close_px else None
+        self._open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (s.open_px, s.open_px)) if s.open_px else None
+
+    def set_background(self, bgr_small: npt.NDArray[np.uint8] | None) -> None:
+        self.background = None if bgr_small is None else bgr_small.copy()
+
+    def __call__(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
+                 extra: MaskBuffer | None = None, seed_px: tuple[float, float] | None = None) -> MaskBuffer:
+        """``extra``: pixels that are hand whatever their colour (marker pixels); ``seed_px``:
+        the projected marker centre (processing resolution) that picks the hand component."""
+        s = self.settings
+        masks = []
+        if s.mode in ("color", "both", "and"):
+            masks.append(in_hsv_range(hsv_small, self._low, self._high, self._wraps))
+        if s.mode in ("background", "both", "and"):
+            if self.background is None or self.background.shape != bgr_small.shape:
+                if s.mode == "background":
+                    raise UsageError("front end: segmentation.mode=background needs a background image "
+                                     "(FrontEnd.learn_background or settings background_image)")
+            else:
+                diff = cv2.absdiff(bgr_small, self.background)
+                fg = cv2.threshold(cv2.max(cv2.max(diff[..., 0], diff[..., 1]), diff[..., 2]), s.bg_threshold, 255,
+                                   cv2.THRESH_BINARY)[1]
+                masks.append(fg)
+        mask = masks[0]
+        if len(masks) == 2:
+            mask = cv2.bitwise_and(*masks) if s.mode == "and" else cv2.bitwise_or(*masks)
+        if extra is not None:
+            mask = cv2.bitwise_or(mask, extra)
+        if self._open is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
+        if self._close is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
+        if s.edge_refine:
+            mask = refine_edges(bgr_small, mask, s.edge_window_px, s.edge_min_contrast, s.edge_alpha)
+        if s.keep == "all":
+            return mask
+        return keep_component(mask, seed_px if s.keep == "marker" else None, s.fill_holes_px)
+
+
+_K3 = np.ones((3, 3), np.uint8)
+
+
+def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, min_contrast: float = 12.0,
+                 alpha: float = 0.5) -> MaskBuffer:
+    """Re-decide the pixels along the mask boundary by unmixing their colour.
+
+    A boundary pixel's colour is taken as a mix ``a * inside + (1 - a) * outside`` of the mean
+    colours of the sure-inside and sure-outside pixels near it; it is hand when ``a >= 0.5``, i.e.
+    when the hand covers at least half of it. This removes the bias of a fixed colour threshold
+    (which keeps pixels that are only partly skin) whatever the background, and costs ~0.2 ms
+    on a 320x240 mask since only a bounding box of the hand is filtered.
+    """
+    pts = cv2.findNonZero(mask)
+    if pts is None:
+        return mask
+    x, y, w, h = cv2.boundingRect(pts)
+    pad = window
+    H, W = mask.shape
+    x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
+    m = mask[y0:y1, x0:x1]
+    img = bgr[y0:y1, x0:x1].astype(np.float32)
+    inner = cv2.erode(m, _K3)
+    outer_m = cv2.dilate(m, _K3)
+    band = cv2.subtract(outer_m, inner)
+    ys, xs = np.nonzero(band)
+    if ys.size == 0:
+        return mask
+    # reference colours from the rings just inside and just outside the band (a shaded rim,
+    # a vignetted wall: the nearest pixels are the ones the boundary pixel is a mix of)
+    fi = cv2.subtract(inner, cv2.erode(inner, _K3)).astype(np.float32) * (1.0 / 255.0)
+    fo = cv2.subtract(cv2.dilate(outer_m, _K3), outer_m).astype(np.float32) * (1.0 / 255.0)
+    ksz = (window, window)
+    n_in = cv2.boxFilter(fi, -1, ksz, normalize=False)[ys, xs]
+    n_out = cv2.boxFilter(fo, -1, ksz, normalize=False)[ys, xs]
+    s_in = cv2.boxFilter(img * fi[..., None], -1, ksz, normalize=False)[ys, xs] / np.maximum(n_in, 1)[:, None]
+    s_out = cv2.boxFilter(img * fo[..., None], -1, ksz, normalize=False)[ys, xs] / np.maximum(n_out, 1)[:, None]
+    d = s_in - s_out
+    dd = (d * d).sum(axis=1)
+    ok = (n_in > 0) & (n_out > 0) & (dd >= min_contrast * min_contrast)
+    a = ((img[ys, xs] - s_out) * d).sum(axis=1) / np.maximum(dd, 1e-6)
+    out = mask.copy()
+    sub = out[y0:y1, x0:x1]
+    sub[ys[ok], xs[ok]] = np.where(a[ok] >= alpha, 255, 0).astype(np.uint8)
+    return out
+
+
+def keep_component(mask: MaskBuffer, seed_px: tuple[float, float] | None, fill_holes_px: float = 0.0) -> MaskBuffer:
+    """The connected component under ``seed_px`` (else the largest), its holes smaller than
+    ``fill_holes_px`` pixels filled (noise), larger ones (between touching fingers) kept."""
+    contours, hier = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return mask
+    outer = [i for i in range(len(contours)) if hier[0, i, 3] < 0]
+    pick = -1
+    if seed_px is not None and len(outer) > 1:
+        pt = (float(seed_px[0]), float(seed_px[1]))
+        for i in outer:
+            if cv2.pointPolygonTest(contours[i], pt, False) >= 0:
+                pick = i
+                break
+    if pick < 0:
+        pick = outer[0] if len(outer) == 1 else max(outer, key=lambda i: cv2.contourArea(contours[i]))
+    keep = np.zeros_like(mask)
+    cv2.drawContours(keep, contours, pick, 255, -1)
+    holes = [i for i in range(len(contours)) if hier[0, i, 3] == pick]
+    big = [contours[i] for i in holes if cv2.contourArea(contours[i]) >= fill_holes_px]
+    if len(big) == len(holes):
+        return cv2.bitwise_and(keep, mask)  # no hole to fill: the component as segmented
+    if not big:
+        return keep
+    hole_area = np.zeros_like(mask)
+    cv2.drawContours(hole_area, big, -1, 255, -1)
+    return cv2.bitwise_and(keep, cv2.bitwise_or(mask, cv2.bitwise_not(hole_area)))

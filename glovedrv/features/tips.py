@@ -1,0 +1,169 @@
+"""Fingertip colour markers: per-finger HSV thresholds, blobs on the processing-resolution
+image, spurious-blob rejection, and a sub-pixel centre from the full-resolution frame.
+
+Per finger the HSV range comes from the profile (``markers.tips.<finger>.hsv_range``, set by
+``glovedrv setup``) or is derived from ``color_bgr``: hue +- ``hue_tol``, saturation at least
+``sat_frac`` of the colour's, value at least ``val_frac`` of it (shading only darkens).
+
+Blob rejection: with the marker pose known, a tip disc of radius ``r_mm`` at a distance within
+``marker z +- depth_range_mm`` has a known pixel radius range; blobs whose area falls outside
+it are dropped. Among the rest, the blob nearest the finger's previous tip wins (within
+``track_px``), else the largest. A tip is visible only when a blob is kept, and a blob is kept
+only when enough of its disc shows (``min_fraction`` of the disc of its enclosing circle, or of
+the nearest plausible disc), so a sliver peeking past an occluder counts as hidden.
+
+Centre: the moments centroid of the full-resolution in-range pixels around the blob; when the
+blob is clearly cut (by an occluder or the image border), the enclosing circle's centre, which
+is the disc's centre whenever more than half of the disc shows.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.features.denoise import Prepared
+from glovedrv.features.silhouette import in_hsv_range
+from glovedrv.joints import FINGERS
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.types import MarkerPose
+
+log = logging.getLogger(__name__)
+
+HsvBounds = tuple[tuple[int, int, int], tuple[int, int, int], bool]  # low, high, hue wraps
+
+
+@dataclass(frozen=True)
+class TipSettings:
+    hue_tol: int = 10  # derived ranges: hue +- this (OpenCV units, 0..179)
+    sat_frac: float = 0.55  # derived ranges: S >= this x the colour's S
+    val_frac: float = 0.25  # derived ranges: V >= this x the colour's V
+    depth_range_mm: float = 160.0  # tips lie within marker z +- this
+    min_fraction: float = 0.35  # visible when the blob covers at least this share of its disc
+    cut_fill: float = 0.80  # fill of the enclosing circle below which the blob counts as cut
+    min_fill: float = 0.40  # blobs filling less of their enclosing circle are not tip markers
+    track_px: float = 40.0  # prefer the blob within this of the previous tip (full-res px)
+    min_area_px: float = 12.0  # absolute floor (full-res px) when no marker pose is known
+
+
+@dataclass(frozen=True)
+class TipResult:
+    tips_px: npt.NDArray[np.float64]  # (5, 2) full-res pixels, NaN where hidden
+    visible: npt.NDArray[np.bool_]  # (5,)
+    masks: list[npt.NDArray[np.uint8]]  # per finger in-range mask at processing resolution
+
+
+def derive_hsv_range(color_bgr: list[int] | tuple[int, ...], s: TipSettings) -> HsvBounds:
+    h, sat, val = (int(v) for v in cv2.cvtColor(np.uint8([[list(color_bgr)]]), cv2.COLOR_BGR2HSV)[0, 0])
+    lo = (h - s.hue_tol) % 180
+    hi = (h + s.hue_tol) % 180
+    return (lo, int(sat * s.sat_frac), int(val * s.val_frac)), (hi, 255, 255), lo > hi
+
+
+class TipDetector:
+    """Replaceable tips stage: ``detect(prepared, marker, prev_tips) -> TipResult``."""
+
+    def __init__(self, hand: HandProfile, camera: CameraProfile, settings: TipSettings | None = None) -> None:
+        self.settings = settings or TipSettings()
+        self.radius_mm = hand.markers.tips.radius_mm
+        self.ranges: list[HsvBounds] = []
+        for f in FINGERS:
+            m = getattr(hand.markers.tips, f)
+            if m.hsv_range is not None:
+                lo, hi = tuple(m.hsv_range.low), tuple(m.hsv_range.high)
+                self.ranges.append((lo, hi, lo[0] > hi[0]))  # type: ignore[arg-type]
+            else:
+                self.ranges.append(derive_hsv_range(m.color_bgr, self.settings))
+        self.f_px = math.sqrt(camera.intrinsics.fx * camera.intrinsics.fy)
+        self.cam_width = camera.width
+
+    def _radius_bounds(self, marker: MarkerPose | None, width: int) -> tuple[float, float]:
+        """Plausible tip disc radius range in full-res pixels."""
+        f = self.f_px * width / self.cam_width
+        if marker is None:
+            return math.sqrt(self.settings.min_area_px / math.pi), f * self.radius_mm / 60.0
+        z = marker.distance_mm
+        d = self.settings.depth_range_mm
+        return f * self.radius_mm / (z + d), f * self.radius_mm / max(z - d, 40.0)
+
+    def detect(self, prep: Prepared, marker: MarkerPose | None,
+               prev_tips: npt.NDArray[np.float64] | None = None) -> TipResult:
+        st = self.settings
+        k = prep.scale
+        r_lo, r_hi = self._radius_bounds(marker, prep.full.shape[1])
+        a_min = max(st.min_fraction * math.pi * r_lo * r_lo, st.min_area_px) / (k * k)  # small-image px
+        a_max = 1.3 * math.pi * (r_hi + k) ** 2 / (k * k)
+        tips = np.full((5, 2), np.nan)
+        vis = np.zeros(5, dtype=bool)
+        masks = []
+        for i in range(5):
+            lo, hi, wraps = self.ranges[i]
+            m = in_hsv_range(prep.hsv, lo, hi, wraps)
+            masks.append(m)
+            # contours, not connectedComponents: ~20x cheaper on these sparse masks
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            best = None
+            best_key = None
+            for c in contours:
+                x, y, w, h = cv2.boundingRect(c)
+                area = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0  # ~ pixel count
+                if not a_min <= area <= a_max:
+                    continue
+                (ex, ey), er = cv2.minEnclosingCircle(c)
+                fill = area / (math.pi * (er + 0.5) ** 2)
+                if fill < st.min_fill:
+                    continue  # bars, rings, clutter: not a disc nor most of one
+                centre = prep.to_full((ex, ey))
+                near = prev_tips is not None and bool(np.all(np.isfinite(prev_tips[i]))) and \
+                    float(np.hypot(*(centre - prev_tips[i]))) <= st.track_px
+                key = (near, fill >= st.cut_fill, area)  # tracked first, then whole discs, then the larger
+                if best_key is None or key > best_key:
+                    best, best_key = (x, y, w, h), key
+            if best is None:
+                continue
+            found = self._refine(prep, i, best, r_lo)
+            if found is not None:
+                tips[i] = found
+                vis[i] = True
+        return TipResult(tips, vis, masks)
+
+    def _refine(self, prep: Prepared, i: int, stat: tuple[int, int, int, int],
+                r_lo: float) -> npt.NDArray[np.float64] | None:
+        """Sub-pixel centre from the full-resolution pixels around one blob, or None when too little shows."""
+        k = prep.scale
+        x, y, w, h = stat
+        pad = 2
+        H, W = prep.full.shape[:2]
+        x0, y0 = max(0, (x - pad) * k), max(0, (y - pad) * k)
+        x1, y1 = min(W, (x + w + pad) * k), min(H, (y + h + pad) * k)
+        roi = prep.full[y0:y1, x0:x1]
+        hsv = cv2.cvtColor(roi, cv2.COLOR_BGR2HSV)
+        lo, hi, wraps = self.ranges[i]
+        m = in_hsv_range(hsv, lo, hi, wraps)
+        contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            return None
+        c = max(contours, key=cv2.contourArea)
+        blob = np.zeros_like(m)
+        cv2.drawContours(blob, [c], 0, 255, -1)
+        blob = cv2.bitwise_and(blob, m)
+        mom = cv2.moments(blob, True)
+        area = mom["m00"]
+        if area <= 0:
+            return None
+        (ex, ey), er = cv2.minEnclosingCircle(c)
+        er += 0.5  # pixel centres -> pixel edges
+        disc = math.pi * max(er, r_lo) ** 2
+        if area < self.settings.min_fraction * disc:
+            return None
+        fill = area / (math.pi * er * er)
+        touches_border = x0 + c[:, 0, 0].min() <= 0 or y0 + c[:, 0, 1].min() <= 0 or \
+            x0 + c[:, 0, 0].max() >= W - 1 or y0 + c[:, 0, 1].max() >= H - 1
+        if fill < self.settings.cut_fill and not touches_border:
+            return np.array([ex + x0, ey + y0])
+        return np.array([mom["m10"] / area + x0, mom["m01"] / area + y0])

@@ -1,0 +1,411 @@
+"""The plugin manager: built-ins, entry points and a plugin directory, one path for all.
+
+Modelled on pluggy's eggsample host and datasette (docs/plugins.md):
+
+- :func:`get_plugin_manager` adds the hook specs, registers every module of
+  :data:`DEFAULT_PLUGINS` (built-in plugins are plugins like any other), then the
+  setuptools entry points of group ``glovedrv``, then loose ``*.py`` files from a
+  plugin directory (``--plugins-dir`` / ``GLOVEDRV_PLUGINS_DIR``). A plugin is
+  blocked by name (``GLOVEDRV_BLOCK_PLUGINS=a,b`` or ``blocked=``).
+- Loading is isolated: a plugin that fails to import, whose hooks do not match
+  the specs, or that implements an unknown ``glovedrv_*`` hook is logged with its
+  name, recorded in :attr:`GlovedrvPluginManager.failures` and skipped; the rest
+  load. ``strict=True`` raises :class:`PluginError` instead (tests, ``plugins --strict``).
+- :func:`collect` calls the four register hooks *one implementation at a time*
+  (so a raising plugin is isolated and every component is attributed to the
+  plugin that registered it) and returns a :class:`Registry` of factories.
+  Duplicate names: the later registration wins with a warning. Order: built-ins,
+  then entry points, then the plugin directory; within that, ``trylast``
+  implementations run first (fallbacks) and ``tryfirst`` last (they win).
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import importlib.metadata
+import importlib.util
+import logging
+import os
+import sys
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType, ModuleType
+from typing import TYPE_CHECKING, Any
+
+import pluggy
+
+from glovedrv import hookspecs
+from glovedrv.errors import PluginError, UsageError
+
+if TYPE_CHECKING:
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.interfaces import CaptureSource, Sink
+
+log = logging.getLogger(__name__)
+
+ENTRY_POINT_GROUP = "glovedrv"
+ENV_PLUGINS_DIR = "GLOVEDRV_PLUGINS_DIR"
+ENV_BLOCK = "GLOVEDRV_BLOCK_PLUGINS"
+
+DEFAULT_PLUGINS: tuple[str, ...] = (
+    "glovedrv.builtin.capture_synthetic",
+    "glovedrv.builtin.capture_devices",
+    "glovedrv.builtin.features",
+    "glovedrv.builtin.sinks_net",
+    "glovedrv.builtin.sinks_console",
+    "glovedrv.builtin.sinks_hid",
+    "glovedrv.builtin.strategies",
+    "glovedrv.builtin.temporal",
+)
+
+DIR_MODULE_PREFIX = "glovedrv_plugins_dir."  # sys.modules name of a loose plugin file
+
+
+class Kind(enum.Enum):
+    """The four component kinds, with the register hook that collects each."""
+
+    SOURCE = "glovedrv_register_sources"
+    SINK = "glovedrv_register_sinks"
+    EXTRACTOR = "glovedrv_register_feature_extractors"
+    STRATEGY = "glovedrv_register_occlusion_strategies"
+
+    @property
+    def label(self) -> str:
+        return {"SOURCE": "source", "SINK": "sink", "EXTRACTOR": "extractor", "STRATEGY": "strategy"}[self.name]
+
+
+@dataclass(frozen=True)
+class PluginOrigin:
+    """Where a registered plugin came from (shown by ``glovedrv plugins``)."""
+
+    name: str
+    kind: str  # "builtin" | "entrypoint" | "file" | "inline"
+    location: str  # module name, "dist==version", or file path
+    version: str = ""
+
+    def describe(self) -> str:
+        if self.kind == "entrypoint":
+            return f"entry point ({self.location})"
+        if self.kind == "file":
+            return f"file {self.location}"
+        return f"{self.kind} {self.location}".strip()
+
+
+@dataclass(frozen=True)
+class PluginFailure:
+    """A plugin that did not load, or a hook implementation that raised."""
+
+    name: str
+    stage: str  # "import" | "register" | "validate" | a hook name
+    error: str
+
+
+class GlovedrvPluginManager(pluggy.PluginManager):
+    """A :class:`pluggy.PluginManager` that also remembers origins and load failures."""
+
+    def __init__(self) -> None:
+        super().__init__(hookspecs.PROJECT)
+        self.origins: dict[str, PluginOrigin] = {}
+        self.failures: list[PluginFailure] = []
+        self.strict = False
+
+    def register_plugin(self, plugin: object, origin: PluginOrigin) -> bool:
+        """Register and validate one plugin; isolate (or, when strict, raise) any failure."""
+        name = origin.name
+        if self.is_blocked(name):
+            log.info("plugin %s is blocked; not loaded", name)
+            return False
+        if self.has_plugin(name):
+            log.warning("plugin %s (%s) not loaded: a plugin of that name is already registered (%s)",
+                        name, origin.describe(), self.origins.get(name, origin).describe())
+            return False
+        try:
+            self.register(plugin, name=name)
+        except Exception as e:  # noqa: BLE001 - a broken third-party plugin must not stop the host
+            if self.get_plugin(name) is not None:
+                self.unregister(name=name)
+            self._fail(name, "register", e)
+            return False
+        for hook in self.get_hookcallers(plugin) or ():
+            if hook.has_spec() or not hook.name.startswith("glovedrv_"):
+                continue
+            impls = [i for i in hook.get_hookimpls() if i.plugin is plugin and not i.optionalhook]
+            if impls:
+                self.unregister(name=name)
+                self._fail(name, "validate", PluginError(f"unknown hook {hook.name!r} (a typo? see docs/plugins.md)"))
+                return False
+        self.origins[name] = origin
+        log.debug("plugin %s loaded from %s", name, origin.describe())
+        return True
+
+    def _fail(self, name: str, stage: str, error: BaseException) -> None:
+        msg = f"{type(error).__name__}: {error}".splitlines()[0]
+        self.failures.append(PluginFailure(name, stage, msg))
+        if self.strict:
+            raise PluginError(f"plugin {name}: {stage} failed: {msg}") from error
+        log.error("plugin %s: %s failed, skipped: %s", name, stage, msg)
+
+
+def blocked_from_env(environ: Mapping[str, str] | None = None) -> tuple[str, ...]:
+    raw = (environ if environ is not None else os.environ).get(ENV_BLOCK, "")
+    return tuple(p.strip() for p in raw.split(",") if p.strip())
+
+
+def _is_blocked(name: str, blocked: Iterable[str]) -> bool:
+    short = name.rsplit(".", 1)[-1]
+    return any(b in (name, short) for b in blocked)
+
+
+def get_plugin_manager(
+    *,
+    plugins_dir: str | os.PathLike[str] | None = None,
+    blocked: Iterable[str] = (),
+    load_entrypoints: bool = True,
+    load_builtins: bool = True,
+    strict: bool = False,
+    environ: Mapping[str, str] | None = None,
+) -> GlovedrvPluginManager:
+    """A fresh plugin manager with every hook spec and every available plugin registered.
+
+    :param plugins_dir: directory of loose ``*.py`` plugins (default ``$GLOVEDRV_PLUGINS_DIR``);
+        files whose name starts with ``_`` or ``.`` are ignored.
+    :param blocked: plugin names not to load, in addition to ``$GLOVEDRV_BLOCK_PLUGINS``.
+        A built-in may be named in full (``glovedrv.builtin.sinks_net``) or by its last part (``sinks_net``).
+    :param load_entrypoints: load the ``glovedrv`` entry-point group.
+    :param load_builtins: register :data:`DEFAULT_PLUGINS` (tests turn this off).
+    :param strict: raise :class:`PluginError` on the first load failure instead of skipping the plugin.
+    :param environ: environment to read (default ``os.environ``).
+    """
+    env = os.environ if environ is None else environ
+    pm = GlovedrvPluginManager()
+    pm.strict = strict
+    pm.add_hookspecs(hookspecs)
+    block = (*tuple(blocked), *blocked_from_env(env))
+    if load_builtins:
+        for modname in DEFAULT_PLUGINS:
+            if _is_blocked(modname, block):
+                log.info("built-in plugin %s is blocked; not loaded", modname)
+                continue
+            mod = _import_builtin(pm, modname)
+            if mod is not None:
+                pm.register_plugin(mod, PluginOrigin(modname, "builtin", modname))
+    if load_entrypoints:
+        _load_entrypoints(pm, block)
+    pdir = plugins_dir if plugins_dir is not None else env.get(ENV_PLUGINS_DIR) or None
+    if pdir:
+        _load_dir(pm, Path(pdir), block)
+    return pm
+
+
+def _import_builtin(pm: GlovedrvPluginManager, modname: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as e:
+        if e.name == modname:
+            log.debug("built-in plugin %s is not part of this checkout; skipped", modname)
+            return None
+        pm._fail(modname, "import", e)
+    except Exception as e:  # noqa: BLE001
+        pm._fail(modname, "import", e)
+    return None
+
+
+def _load_entrypoints(pm: GlovedrvPluginManager, block: tuple[str, ...]) -> None:
+    for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        if _is_blocked(ep.name, block):
+            log.info("entry-point plugin %s is blocked; not loaded", ep.name)
+            continue
+        dist = getattr(ep, "dist", None)
+        dist_name = dist.name if dist is not None else "?"
+        version = dist.version if dist is not None else ""
+        try:
+            plugin = ep.load()
+        except Exception as e:  # noqa: BLE001
+            pm._fail(ep.name, "import", e)
+            continue
+        pm.register_plugin(plugin, PluginOrigin(ep.name, "entrypoint", f"{dist_name}=={version}", version))
+
+
+def _load_dir(pm: GlovedrvPluginManager, pdir: Path, block: tuple[str, ...]) -> None:
+    if not pdir.is_dir():
+        raise PluginError(f"{pdir}: plugin directory not found (check --plugins-dir / {ENV_PLUGINS_DIR})")
+    for path in sorted(pdir.glob("*.py")):
+        name = path.stem
+        if name.startswith(("_", ".")):
+            continue
+        if _is_blocked(name, block):
+            log.info("plugin file %s is blocked; not loaded", path)
+            continue
+        modname = DIR_MODULE_PREFIX + name
+        try:
+            spec = importlib.util.spec_from_file_location(modname, path)
+            if spec is None or spec.loader is None:
+                raise ImportError(f"cannot load {path}")
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules[modname] = mod
+            spec.loader.exec_module(mod)
+        except Exception as e:  # noqa: BLE001
+            sys.modules.pop(modname, None)
+            pm._fail(name, "import", e)
+            continue
+        pm.register_plugin(mod, PluginOrigin(name, "file", str(path)))
+
+
+def register_inline(pm: GlovedrvPluginManager, plugin: object, name: str) -> bool:
+    """Register an object (class instance, module) as a plugin; for tests and embedding."""
+    return pm.register_plugin(plugin, PluginOrigin(name, "inline", type(plugin).__name__))
+
+
+# ---------------------------------------------------------------- collecting components
+
+@dataclass(frozen=True)
+class Registration:
+    kind: Kind
+    name: str
+    factory: Callable[..., Any]
+    plugin: str  # name of the plugin that registered it
+
+
+@dataclass(frozen=True)
+class Registry:
+    """Every component factory the plugins registered, by kind and name (read-only maps)."""
+
+    sources: Mapping[str, hookspecs.SourceFactory]
+    sinks: Mapping[str, hookspecs.SinkFactory]
+    extractors: Mapping[str, hookspecs.ExtractorFactory]
+    strategies: Mapping[str, hookspecs.StrategyFactory]
+    registrations: tuple[Registration, ...] = ()  # everything registered, in call order (incl. overridden)
+    failures: tuple[PluginFailure, ...] = ()
+    provided_by: Mapping[tuple[str, str], str] = field(default_factory=dict)  # (kind label, name) -> plugin
+
+    def by_plugin(self) -> dict[str, list[str]]:
+        """plugin name -> ``["sink udp", ...]`` of what it registered."""
+        out: dict[str, list[str]] = {}
+        for r in self.registrations:
+            out.setdefault(r.plugin, []).append(f"{r.kind.label} {r.name}")
+        return out
+
+    def source(self, spec: str, ctx: ComponentContext) -> CaptureSource:
+        """Build (not open) the capture source for ``--source SPEC`` (``scheme[:rest]``)."""
+        scheme, _, rest = spec.partition(":")
+        factory = self.sources.get(scheme)
+        if factory is None:
+            known = ", ".join(sorted(self.sources)) or "none (no capture plugin loaded)"
+            raise UsageError(f"--source {spec!r}: unknown source scheme {scheme!r} (available: {known})")
+        return factory(rest, ctx)
+
+    def sink(self, url: str, ctx: ComponentContext) -> Sink:
+        """Build (not open) the sink for ``--sink URL``; the scheme is the part before ``:``."""
+        scheme = url.partition(":")[0]
+        factory = self.sinks.get(scheme)
+        if factory is None:
+            known = ", ".join(sorted(self.sinks)) or "none (no sink plugin loaded)"
+            raise UsageError(f"--sink {url!r}: unknown sink scheme {scheme!r} (available: {known})")
+        return factory(url, ctx)
+
+
+def _ordered_impls(pm: pluggy.PluginManager, hook_name: str) -> list[pluggy.HookImpl]:
+    """Implementations in registration order, trylast first and tryfirst last ("last wins" order)."""
+    caller = getattr(pm.hook, hook_name, None)
+    if caller is None:
+        return []
+    # get_hookimpls() is already ordered: trylast, plain, tryfirst; each in registration order.
+    return [i for i in caller.get_hookimpls() if not (i.hookwrapper or i.wrapper)]
+
+
+def _call_impl(impl: pluggy.HookImpl, kwargs: Mapping[str, Any]) -> Any:
+    return impl.function(*(kwargs[a] for a in impl.argnames))
+
+
+def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
+    """Call the four register hooks and build the :class:`Registry`.
+
+    A hook implementation that raises is logged with its plugin's name and its
+    registrations from that call are discarded; the others still count. A
+    registration that is not ``(non-empty str, callable)`` is rejected the same way.
+    """
+    maps: dict[Kind, dict[str, Any]] = {k: {} for k in Kind}
+    provided: dict[tuple[str, str], str] = {}
+    regs: list[Registration] = []
+    failures: list[PluginFailure] = []
+    for kind in Kind:
+        for impl in _ordered_impls(pm, kind.value):
+            batch: list[Registration] = []
+
+            def register(name: str, factory: Any, _kind: Kind = kind, _plugin: str = impl.plugin_name,
+                         _batch: list[Registration] = batch) -> None:
+                if not isinstance(name, str) or not name or ":" in name:
+                    raise PluginError(f"{_kind.label} name must be a non-empty string without ':' (got {name!r})")
+                if not callable(factory):
+                    raise PluginError(f"{_kind.label} {name!r}: factory must be callable "
+                                      f"(got {type(factory).__name__})")
+                _batch.append(Registration(_kind, name, factory, _plugin))
+
+            try:
+                _call_impl(impl, {"register": register})
+            except Exception as e:  # noqa: BLE001 - isolate the plugin
+                failure = PluginFailure(impl.plugin_name, kind.value, f"{type(e).__name__}: {e}".splitlines()[0])
+                failures.append(failure)
+                log.error("plugin %s: %s raised, its registrations are ignored: %s",
+                          impl.plugin_name, kind.value, failure.error)
+                continue
+            for r in batch:
+                prev = provided.get((kind.label, r.name))
+                if prev is not None:
+                    log.warning("%s %r from plugin %s replaces the one from plugin %s",
+                                kind.label, r.name, r.plugin, prev)
+                maps[kind][r.name] = r.factory
+                provided[(kind.label, r.name)] = r.plugin
+                regs.append(r)
+    prior = tuple(getattr(pm, "failures", ()))
+    return Registry(
+        sources=MappingProxyType(maps[Kind.SOURCE]),
+        sinks=MappingProxyType(maps[Kind.SINK]),
+        extractors=MappingProxyType(maps[Kind.EXTRACTOR]),
+        strategies=MappingProxyType(maps[Kind.STRATEGY]),
+        registrations=tuple(regs),
+        failures=prior + tuple(failures),
+        provided_by=MappingProxyType(provided),
+    )
+
+
+def call_lifecycle(pm: pluggy.PluginManager | None, hook_name: str, **kwargs: Any) -> list[PluginFailure]:
+    """Call a lifecycle hook (``glovedrv_startup`` ...) one implementation at a time.
+
+    An implementation that raises is logged with its plugin's name; the others still
+    run. Returns the failures (empty when all went well).
+    """
+    if pm is None:
+        return []
+    failures: list[PluginFailure] = []
+    for impl in reversed(_ordered_impls(pm, hook_name)):  # pluggy's own order: tryfirst first
+        try:
+            _call_impl(impl, kwargs)
+        except Exception as e:  # noqa: BLE001
+            f = PluginFailure(impl.plugin_name, hook_name, f"{type(e).__name__}: {e}".splitlines()[0])
+            failures.append(f)
+            log.error("plugin %s: %s raised (ignored): %s", impl.plugin_name, hook_name, f.error)
+    return failures
+
+
+def hook_names() -> tuple[str, ...]:
+    """Names of every hook spec in :mod:`glovedrv.hookspecs` (for docs and tests)."""
+    return tuple(sorted(n for n in dir(hookspecs) if n.startswith("glovedrv_")
+                        and callable(getattr(hookspecs, n))))
+
+
+def plugin_table(pm: GlovedrvPluginManager, registry: Registry | None = None) -> list[dict[str, Any]]:
+    """One dict per loaded plugin: name, origin, version, hooks, components (``glovedrv plugins``)."""
+    registry = registry if registry is not None else collect(pm)
+    comps = registry.by_plugin()
+    rows: list[dict[str, Any]] = []
+    for name, plugin in pm.list_name_plugin():
+        if plugin is None:  # blocked
+            continue
+        origin = pm.origins.get(name, PluginOrigin(name, "inline", type(plugin).__name__))
+        hooks = sorted(h.name for h in (pm.get_hookcallers(plugin) or ()))
+        rows.append({"name": name, "origin": origin.kind, "location": origin.location,
+                     "version": origin.version, "hooks": hooks, "registers": comps.get(name, [])})
+    return rows

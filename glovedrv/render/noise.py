@@ -1,0 +1,80 @@
+"""Backgrounds and sensor effects (brightness, blur, gaussian noise), all seeded.
+
+Noise for frame ``seq`` comes from ``numpy.random.default_rng([seed, seq])``, so
+any frame of a sequence can be re-rendered alone and come out identical.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+U8 = npt.NDArray[np.uint8]
+
+PLAIN_TOP_BGR = (112, 108, 100)  # a matt grey-blue wall, darker than skin
+PLAIN_BOTTOM_BGR = (78, 74, 68)
+
+
+def plain_background(width: int, height: int) -> U8:
+    """A smooth vertical gradient with a soft vignette."""
+    t = np.linspace(0.0, 1.0, height, dtype=np.float32)[:, None, None]
+    top = np.array(PLAIN_TOP_BGR, np.float32)
+    bot = np.array(PLAIN_BOTTOM_BGR, np.float32)
+    img = top * (1 - t) + bot * t
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    r2 = ((xx - width / 2) / (0.75 * width)) ** 2 + ((yy - height / 2) / (0.75 * height)) ** 2
+    img = img * (1.0 - 0.25 * np.clip(r2, 0, 1))[..., None]
+    return np.ascontiguousarray(np.broadcast_to(img, (height, width, 3)).astype(np.uint8))
+
+
+def texture_background(width: int, height: int, seed: int) -> U8:
+    """A cluttered, seeded scene: muted shapes and lines over a textured wall (desk clutter stand-in).
+
+    Colours are kept muted (low saturation) so the fingertip markers stay the only
+    vivid colours, but skin-like tones do occur: skin segmentation has to cope.
+    """
+    rng = np.random.default_rng([seed, 0x7E47])
+    img = plain_background(width, height).astype(np.float32)
+    grain = rng.normal(0.0, 1.0, (max(1, height // 8), max(1, width // 8))).astype(np.float32)
+    grain = cv2.resize(grain, (width, height), interpolation=cv2.INTER_CUBIC)
+    img += 10.0 * grain[..., None]
+    canvas = np.clip(img, 0, 255).astype(np.uint8)
+    scale = max(width, height)
+    for _ in range(int(rng.integers(14, 22))):
+        grey = rng.uniform(40, 200)
+        tint = rng.uniform(-1, 1, 3) * rng.uniform(5, 35)
+        color = tuple(float(v) for v in np.clip(grey + tint, 0, 255))
+        kind = rng.integers(0, 3)
+        if kind == 0:
+            c = (int(rng.uniform(0, width)), int(rng.uniform(0, height)))
+            axes = (int(rng.uniform(0.03, 0.18) * scale), int(rng.uniform(0.03, 0.18) * scale))
+            cv2.ellipse(canvas, c, axes, float(rng.uniform(0, 180)), 0, 360, color, -1, cv2.LINE_AA)
+        elif kind == 1:
+            x, y = rng.uniform(-0.1, 1.0) * width, rng.uniform(-0.1, 1.0) * height
+            ww, hh = rng.uniform(0.05, 0.35) * scale, rng.uniform(0.05, 0.35) * scale
+            box = cv2.boxPoints(((x, y), (ww, hh), float(rng.uniform(0, 90))))
+            cv2.fillConvexPoly(canvas, np.rint(box).astype(np.int32), color, cv2.LINE_AA)
+        else:
+            p0 = (int(rng.uniform(0, width)), int(rng.uniform(0, height)))
+            p1 = (int(rng.uniform(0, width)), int(rng.uniform(0, height)))
+            cv2.line(canvas, p0, p1, color, int(rng.integers(1, max(2, scale // 80))), cv2.LINE_AA)
+    return cv2.GaussianBlur(canvas, (0, 0), 0.8)
+
+
+def sleeve_color(seed: int) -> tuple[float, float, float]:
+    return (70.0, 48.0, 40.0)  # dark navy knit
+
+
+def apply_sensor(img: U8, *, brightness: float, blur_px: float, noise_sigma: float, seed: int, seq: int) -> U8:
+    """Brightness gain, gaussian blur, then additive gaussian noise (in that order); returns a new or the same array."""
+    if brightness != 1.0:
+        img = cv2.convertScaleAbs(img, alpha=float(brightness))
+    if blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), float(blur_px))
+    if noise_sigma > 0:
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(seq) & 0xFFFFFFFF, 0x5E])
+        noise = rng.standard_normal(img.shape, dtype=np.float32)
+        noise *= float(noise_sigma)
+        img = cv2.add(img, noise, dtype=cv2.CV_8U)
+    return img

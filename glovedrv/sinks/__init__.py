@@ -1,0 +1,105 @@
+"""Output sinks: UDP (binary / JSON lines), OSC, virtual HID, OpenGloves.
+
+Each sink is a class with ``open()``, ``send(estimate)`` and ``close()``
+(:class:`glovedrv.interfaces.Sink`), built from a ``--sink`` URL by the factory
+its plugin registers (``glovedrv/builtin/sinks_*.py``). This module holds the
+URL helpers the network sinks share; it imports no sink.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import socket
+from dataclasses import dataclass
+from urllib.parse import parse_qs, urlsplit
+
+from glovedrv.errors import SinkError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_HOST = "127.0.0.1"
+
+
+@dataclass(frozen=True)
+class NetTarget:
+    """A parsed ``scheme://host:port?query`` sink URL."""
+
+    scheme: str
+    host: str
+    port: int
+    query: dict[str, str]
+
+    @property
+    def address(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{self.scheme}://{host}:{self.port}"
+
+
+def parse_net_url(url: str, *, scheme: str, default_port: int, allowed: tuple[str, ...]) -> NetTarget:
+    """Parse ``udp://HOST:PORT?k=v`` (host defaults to 127.0.0.1, port to ``default_port``).
+
+    Unknown query keys, repeated keys and bad ports are :class:`SinkError` naming the URL.
+    """
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError as e:
+        raise SinkError(f"--sink {url!r}: {e} (expected {scheme}://HOST:PORT)") from None
+    if parts.scheme != scheme:
+        raise SinkError(f"--sink {url!r}: expected a {scheme}:// URL")
+    if parts.path not in ("", "/"):
+        raise SinkError(f"--sink {url!r}: unexpected path {parts.path!r} (expected {scheme}://HOST:PORT)")
+    q = parse_qs(parts.query, keep_blank_values=True, strict_parsing=False)
+    query: dict[str, str] = {}
+    for k, vals in q.items():
+        if k not in allowed:
+            raise SinkError(f"--sink {url!r}: unknown option {k!r} (allowed: {', '.join(allowed)})")
+        if len(vals) != 1:
+            raise SinkError(f"--sink {url!r}: option {k!r} given more than once")
+        query[k] = vals[0]
+    if port == 0:
+        raise SinkError(f"--sink {url!r}: port 0 is not a destination")
+    return NetTarget(scheme, parts.hostname or DEFAULT_HOST, port or default_port, query)
+
+
+def is_loopback(host: str) -> bool:
+    """True when every address ``host`` resolves to is a loopback address."""
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        pass
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+    except OSError:
+        return False
+    addrs = {i[4][0] for i in infos}
+    return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
+
+
+def open_udp_socket(target: NetTarget, *, name: str) -> tuple[socket.socket, tuple]:
+    """A non-blocking UDP socket and the resolved destination; warns for non-loopback hosts."""
+    try:
+        infos = socket.getaddrinfo(target.host, target.port, type=socket.SOCK_DGRAM)
+    except OSError as e:
+        raise SinkError(f"{name}: cannot resolve host {target.host!r} ({e}); check the --sink URL") from None
+    family, stype, proto, _, addr = infos[0]
+    if not is_loopback(target.host):
+        log.warning("%s: sending to non-loopback address %s: hand data leaves this machine unencrypted "
+                    "(see SECURITY.md)", name, addr[0])
+    sock = socket.socket(family, stype, proto)
+    sock.setblocking(False)
+    return sock, addr
+
+
+def query_float(target: NetTarget, key: str, default: float, *, lo: float, hi: float) -> float:
+    raw = target.query.get(key)
+    if raw is None:
+        return default
+    try:
+        v = float(raw)
+    except ValueError:
+        raise SinkError(f"{target.address}: option {key}={raw!r} must be a number") from None
+    if not lo <= v <= hi:
+        raise SinkError(f"{target.address}: option {key}={raw!r} must be within {lo}..{hi}")
+    return v

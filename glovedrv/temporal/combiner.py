@@ -1,0 +1,127 @@
+"""The temporal combiner: per finger and per frame, which strategy's answer to use.
+
+Implements :class:`glovedrv.estimation.strategy.Combiner`. Each frame, fingers are put in groups and
+each group's strategies run in order on the fingers still unanswered (a strategy answers only those
+it can; later strategies see the earlier answers in ``ctx.answers``):
+
+1. **visible** tips (``features.tip_visible``): ``ik``.
+2. **recently hidden** tips -- hidden for at most ``max_age_s`` (profile ``temporal.continuation``)
+   and the hand silhouette's area and hull perimeter within ``silhouette_change`` (relative) of what
+   they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
+   then ``continuation`` alone. Right after a tip vanishes the motion is the best evidence.
+3. **stale** hidden tips (hidden longer, or the silhouette changed: the hand did something the
+   history cannot know): the per-frame tables, ``aspect_table`` (thumb) then ``table``; a posture
+   prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it.
+4. whatever is still unanswered: ``hold`` (the estimator's).
+
+Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
+``extra["why"]`` (``visible`` / ``recent`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
+registry does not have is skipped, so a policy may name optional ones.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CombinerPolicy:
+    """Strategy names per group, in the order tried (docs/temporal.md)."""
+
+    visible: tuple[str, ...] = ("ik",)
+    recent: tuple[str, ...] = ("shadow", "continuation")
+    stale: tuple[str, ...] = ("aspect_table", "table")
+    fallback: tuple[str, ...] = ("hold",)
+    silhouette_change: float = 0.12  # relative change of area or hull perimeter that makes history stale
+    max_age_s: float | None = None  # None: the profile's temporal.continuation.max_age_s
+
+
+THESIS_POLICY = CombinerPolicy()
+BEST_POLICY = CombinerPolicy(stale=("aspect_table", "posture", "table"))
+
+
+class TemporalCombiner:
+    """Stateful (last-visible times and silhouettes per finger); ``reset()`` on a new sequence."""
+
+    def __init__(self, policy: CombinerPolicy = THESIS_POLICY) -> None:
+        self.policy = policy
+        self.reset()
+
+    def reset(self) -> None:
+        self._t_seen: list[float | None] = [None] * 5
+        self._sil_seen: list[tuple[float, float] | None] = [None] * 5
+        self._t_last: float | None = None
+        self.last_groups: dict[int, str] = {}
+
+    def _silhouette(self, ctx: EstimationContext) -> tuple[float, float] | None:
+        s = ctx.features.silhouette
+        if s is None or not (s.area_mm2 > 0 and s.perimeter_mm > 0):
+            return None
+        return float(s.area_mm2), float(s.perimeter_mm)
+
+    def groups(self, ctx: EstimationContext) -> dict[int, str]:
+        """Classify the five fingers for this frame (and update the per-finger memory)."""
+        t = ctx.features.timestamp_ns / 1e9
+        if self._t_last is not None and t < self._t_last:
+            self.reset()
+        self._t_last = t
+        max_age = self.policy.max_age_s if self.policy.max_age_s is not None else \
+            ctx.hand.temporal.continuation.max_age_s
+        sil = self._silhouette(ctx)
+        vis = np.asarray(ctx.features.tip_visible, dtype=bool)
+        out: dict[int, str] = {}
+        for r in range(5):
+            if vis[r]:
+                self._t_seen[r], self._sil_seen[r] = t, sil
+                out[r] = "visible"
+                continue
+            seen, s0 = self._t_seen[r], self._sil_seen[r]
+            if seen is None or t - seen > max_age:
+                out[r] = "stale"
+            elif s0 is not None and sil is not None and max(abs(sil[0] / s0[0] - 1.0),
+                                                            abs(sil[1] / s0[1] - 1.0)) > self.policy.silhouette_change:
+                out[r] = "silhouette"
+            else:
+                out[r] = "recent"
+        self.last_groups = out
+        return out
+
+    def combine(self, ctx: EstimationContext,
+                strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
+        groups = self.groups(ctx)
+        answers: dict[int, FingerAnswer] = {}
+        stages: list[tuple[Sequence[str], list[int], str | None]] = [
+            (self.policy.visible, [r for r, g in groups.items() if g == "visible"], None),
+            (self.policy.recent, [r for r, g in groups.items() if g == "recent"], None),
+            (self.policy.stale, [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
+        ]
+        for names, rows, _ in stages:
+            self._run(ctx, strategies, names, rows, answers, groups)
+        # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables
+        left = [r for r in range(5) if r not in answers and groups[r] != "stale" and groups[r] != "silhouette"]
+        self._run(ctx, strategies, self.policy.stale, left, answers, groups)
+        left = [r for r in range(5) if r not in answers]
+        self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
+        return answers
+
+    def _run(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy], names: Sequence[str],
+             rows: list[int], answers: dict[int, FingerAnswer], why: Mapping[int, str]) -> None:
+        for name in names:
+            todo = [r for r in rows if r not in answers]
+            if not todo:
+                return
+            strat = strategies.get(name)
+            if strat is None:
+                continue
+            got = strat.estimate(replace(ctx, answers=dict(answers)), todo)
+            for r, ans in got.items():
+                if r in todo:
+                    answers[r] = replace(ans, extra={**ans.extra, "why": why.get(r, "")})

@@ -1,0 +1,293 @@
+"""Shadow space (METHOD.md §6): the regions other phalanges hide from the camera, and Table 2.5.
+
+A phalanx ``kd`` (finger k, link d) is a capsule: the segment between its two joint points (from
+:func:`glovedrv.kinematics.forward`, moved to the camera frame) with radius ``geom.radii[k, d]``
+(+ ``margin_mm``). Its shadow region ``S_kd`` is every point X such that the segment from the camera
+centre (the camera frame's origin) to X passes within the radius of the phalanx axis, at a point of
+the segment before X (the phalanx is nearer than X). :func:`in_shadow` tests many points against many
+capsules at once.
+
+The thesis counts only the phalanges of *other* fingers. Two optional occluders go beyond it
+(``ShadowSettings.own_finger``, ``.palm``): the finger's own proximal phalanx and the palm slab, which
+are what hide fingertips curled behind the hand in the dorsal view.
+
+:func:`shadow_step` applies Table 2.5 to a continuation fit (§5) and returns the pose to use and the
+pattern that chose it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.geometry import project
+from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.profile.models import CameraProfile, HandProfile, ShadowSettings
+from glovedrv.temporal.continuation import PAIR_X, PAIR_Y, SIDE, ContinuationFit
+from glovedrv.temporal.util import Limits, finger_points
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+# (row, target (3,) hand frame mm) -> (4,) degrees of that finger, or None
+IkSolver = Callable[[int, Arr], "Arr | None"]
+
+
+@dataclass(frozen=True)
+class Capsules:
+    """Occluding phalanges in the camera frame: ``a``, ``b`` (m, 3) mm axis ends, ``radius_mm`` (m,)."""
+
+    a: Arr
+    b: Arr
+    radius_mm: Arr
+    ids: tuple[tuple[int, int], ...]  # (finger row, link 0 proximal / 1 middle / 2 distal)
+
+    @property
+    def centres(self) -> Arr:
+        return 0.5 * (self.a + self.b)
+
+
+@dataclass(frozen=True)
+class View:
+    """One frame's geometry as the shadow test needs it."""
+
+    pose_deg: Arr  # (5, 4) degrees: every finger's pose in that frame
+    rotation: Arr  # (3, 3) hand -> camera
+    position_mm: Arr  # (3,) hand origin in the camera frame
+    _cache: dict[int, Arr] = field(default_factory=dict, compare=False, repr=False)
+
+    def joints(self, geom: HandGeometry, poses: Arr | None = None) -> Arr:
+        """(5, 4, 3) camera-frame joint points of ``pose_deg`` (cached), or (k, 5, 4, 3) for ``poses`` (k, 5, 4)."""
+        if poses is not None:
+            return forward(poses, geom) @ self.rotation.T + self.position_mm
+        got = self._cache.get(id(geom))
+        if got is None:
+            got = self._cache[id(geom)] = forward(self.pose_deg, geom) @ self.rotation.T + self.position_mm
+        return got
+
+    def finger(self, geom: HandGeometry, row: int, finger_poses: Arr) -> Arr:
+        """(k, 4, 3) camera-frame joints of finger ``row`` at each of ``finger_poses`` (k, 4)."""
+        return finger_points(geom, row, finger_poses) @ self.rotation.T + self.position_mm
+
+
+@dataclass(frozen=True)
+class ShadowResult:
+    angles_deg: Arr  # (4,) the finger's pose to use (clamped)
+    pattern: int  # 1..4 (Table 2.5)
+    action: str  # estimate | keep | history | reverse | ray | left_image
+
+
+def capsules(joints_cam: Arr, geom: HandGeometry, exclude_row: int, margin_mm: float = 0.0) -> Capsules:
+    """Every phalanx of the fingers other than ``exclude_row``; ``joints_cam`` (5, 4, 3)."""
+    rows = [r for r in range(5) if r != exclude_row]
+    a = joints_cam[rows][:, :3].reshape(-1, 3)
+    b = joints_cam[rows][:, 1:].reshape(-1, 3)
+    rad = geom.radii[rows].reshape(-1) + margin_mm
+    ids = tuple((r, d) for r in rows for d in range(3))
+    return Capsules(a, b, rad, ids)
+
+
+def segment_distances(p: Arr, a: Arr, b: Arr) -> tuple[Arr, Arr]:
+    """Closest approach of camera segments ``0 -> p`` (k, 3) and phalanx axes ``a -> b`` (m, 3), or
+    (k, m, 3) for a different set of axes per point.
+
+    Returns ``(distance (k, m) mm, s (k, m))`` where ``s`` in [0, 1] is the closest point's parameter
+    along ``0 -> p`` (Ericson, Real-Time Collision Detection, 5.1.9, vectorised).
+    """
+    if a.ndim == 2:
+        a, b = a[None], b[None]
+    d1 = p[:, None, :]  # (k, 1, 3), segment from the origin
+    d2 = b - a  # (1 or k, m, 3)
+    r = -a  # p1 - p2 with p1 = 0
+    aa = np.sum(d1 * d1, axis=-1)  # (k, 1)
+    e = np.sum(d2 * d2, axis=-1)  # (1, m)
+    f = np.sum(d2 * r, axis=-1)  # (1, m)
+    c = np.sum(d1 * r, axis=-1)  # (k, m)
+    bb = np.sum(d1 * d2, axis=-1)  # (k, m)
+    denom = aa * e - bb * bb
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(denom > 1e-12, np.clip((bb * f - c * e) / denom, 0.0, 1.0), 0.0)
+        t = (bb * s + f) / e
+        s = np.where(t < 0, np.clip(-c / aa, 0.0, 1.0), np.where(t > 1, np.clip((bb - c) / aa, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    diff = s[..., None] * d1 - (a + t[..., None] * d2)
+    return np.sqrt(np.einsum("kmi,kmi->km", diff, diff)), s
+
+
+def in_shadow(points_cam: Arr, caps: Capsules) -> Arr:
+    """(k,) bool: each camera-frame point lies in the shadow region of at least one capsule."""
+    pts = np.atleast_2d(np.asarray(points_cam, dtype=float))
+    if caps.a.shape[0] == 0:
+        return np.zeros(pts.shape[0], dtype=bool)
+    dist, s = segment_distances(pts, caps.a, caps.b)
+    return np.any((dist < caps.radius_mm[None]) & (s < 1.0 - 1e-9), axis=1)
+
+
+def _in_polygon(xy: Arr, poly: Arr) -> Arr:
+    """(k,) bool, crossing-number test of points (k, 2) in a polygon (m, 2)."""
+    x, y = xy[:, 0:1], xy[:, 1:2]
+    x1, y1 = poly[:, 0][None], poly[:, 1][None]
+    x2, y2 = np.roll(poly[:, 0], -1)[None], np.roll(poly[:, 1], -1)[None]
+    crosses = (y1 > y) != (y2 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+    return (np.sum(crosses & (x < xint), axis=1) % 2) == 1
+
+
+def behind_palm(points_cam: Arr, view: View, prof: HandProfile) -> Arr:
+    """(k,) bool: the camera segment to each point crosses a face of the palm slab before the point."""
+    pts = np.atleast_2d(points_cam)
+    rot = view.rotation
+    o_h = -rot.T @ view.position_mm  # camera centre in the hand frame
+    p_h = (pts - view.position_mm) @ rot  # points in the hand frame
+    poly = np.asarray(prof.palm.outline_mm, dtype=float)
+    if prof.hand == "left":
+        poly = poly * [-1.0, 1.0]
+    out = np.zeros(pts.shape[0], dtype=bool)
+    for z0 in (prof.palm.back_z_mm, prof.palm.back_z_mm - prof.palm.thickness_mm):
+        dz = p_h[:, 2] - o_h[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (z0 - o_h[2]) / dz
+        hit = o_h[None, :2] + s[:, None] * (p_h[:, :2] - o_h[None, :2])
+        ok = np.isfinite(s) & (s > 0) & (s < 1.0 - 1e-9)
+        out |= ok & _in_polygon(np.where(ok[:, None], hit, 0.0), poly)
+    return out
+
+
+class ShadowModel:
+    """Table 2.5 for one profile and camera; stateless (the caller supplies both frames' views)."""
+
+    def __init__(self, prof: HandProfile, camera: CameraProfile, geom: HandGeometry | None = None,
+                 ik: IkSolver | None = None, settings: ShadowSettings | None = None) -> None:
+        self.prof = prof
+        self.geom = geom or HandGeometry.from_profile(prof)
+        self.limits = Limits(prof)
+        self.cfg = settings or prof.temporal.shadow
+        k = camera.intrinsics
+        self.intr = (k.fx, k.fy, k.cx, k.cy)
+        if ik is None:
+            from glovedrv.temporal.ik import LocalIk
+
+            ik = LocalIk(prof, self.geom)
+        self.ik = ik
+        # per finger row: the capsule indices (row, link) of the occluders, in a flat 15-capsule layout
+        self._others = [np.array([q * 3 + d for q in range(5) if q != r for d in range(3)]) for r in range(5)]
+        self._radii = self.geom.radii.reshape(15) + self.cfg.margin_mm
+
+    # ------------------------------------------------------------ inside / outside
+
+    def tips_inside(self, rows: Sequence[int], view: View) -> Arr:
+        """(len(rows),) bool: the tips of fingers ``rows`` of ``view.pose_deg`` are in the shadow space of
+        the other fingers (own proximal phalanx / palm if configured)."""
+        j = view.joints(self.geom)
+        r = np.asarray(rows)
+        k = len(r)
+        a_all, b_all = j[:, :3].reshape(15, 3), j[:, 1:].reshape(15, 3)
+        occ = np.stack([self._others[q] for q in r])  # (k, 12)
+        if self.cfg.own_finger:
+            occ = np.concatenate([occ, (r * 3)[:, None]], axis=1)
+        tips = j[r, 3]
+        dist, s = segment_distances(tips, a_all[occ], b_all[occ])
+        inside = np.any((dist < self._radii[occ]) & (s < 1.0 - 1e-9), axis=1)
+        if self.cfg.palm:
+            inside |= behind_palm(tips, view, self.prof)
+        return inside if k else np.zeros(0, dtype=bool)
+
+    def inside(self, row: int, finger_poses: Arr, view: View) -> Arr:
+        """(k,) bool: the tip of finger ``row`` at each of ``finger_poses`` (k, 4) is in the shadow space of
+        ``view`` (the other fingers as in ``view.pose_deg``)."""
+        own = view.finger(self.geom, row, finger_poses)
+        return self._inside_own(row, own, view)
+
+    def _inside_own(self, row: int, own: Arr, view: View) -> Arr:
+        """Like :meth:`inside` with the finger's camera-frame joints ``own`` (k, 4, 3) already computed."""
+        j = view.joints(self.geom)
+        occ = self._others[row]
+        tips = own[:, 3]
+        dist, s = segment_distances(tips, j[:, :3].reshape(15, 3)[occ], j[:, 1:].reshape(15, 3)[occ])
+        inside = np.any((dist < self._radii[occ]) & (s < 1.0 - 1e-9), axis=1)
+        if self.cfg.own_finger:
+            d, s = segment_distances(tips, own[:, None, 0], own[:, None, 1])
+            inside |= (d[:, 0] < self._radii[row * 3]) & (s[:, 0] < 1.0 - 1e-9)
+        if self.cfg.palm:
+            inside |= behind_palm(tips, view, self.prof)
+        return inside
+
+    # ------------------------------------------------------------ Table 2.5
+
+    def step_many(self, fits: dict[int, ContinuationFit], t_now_s: float, t_prev_s: float, now: View, prev: View,
+                  motion_start_deg: dict[int, Arr]) -> dict[int, ShadowResult]:
+        """Table 2.5 for several hidden fingers at once.
+
+        ``now.pose_deg`` holds every finger's pose this frame with the hidden ones at their continuation
+        estimate (the fits evaluated at ``t_now_s``); ``prev.pose_deg`` the previous frame's output;
+        ``motion_start_deg[row]`` (4,) the finger's pose at the start of its history window.
+        """
+        rows = list(fits)
+        if not rows:
+            return {}
+        lim = self.limits
+        in_now = self.tips_inside(rows, now)
+        in_prev = self.tips_inside(rows, prev)
+        out: dict[int, ShadowResult] = {}
+        for k, r in enumerate(rows):
+            fit = fits[r]
+            prev_pose = lim.clamp_finger(r, prev.pose_deg[r])
+            est = now.pose_deg[r]
+            if in_now[k] and in_prev[k]:  # pattern 1: moving inside, or stopped
+                cols = [PAIR_X, SIDE, PAIR_Y]
+                step = est[cols] - prev_pose[cols]
+                motion = prev_pose[cols] - np.asarray(motion_start_deg[r], dtype=float)[cols]
+                out[r] = ShadowResult(prev_pose, 1, "keep") if float(step @ motion) < 0.0 else \
+                    ShadowResult(est.copy(), 1, "estimate")
+            elif in_now[k]:  # pattern 2: follows the polynomial
+                out[r] = ShadowResult(est.copy(), 2, "estimate")
+            elif in_prev[k]:  # pattern 3: slowed or stopped -> latest history time whose tip is inside
+                cands = lim.clamp_finger(r, fit.evaluate(fit.times_s[::-1]))
+                ok = self.inside(r, cands, now)
+                out[r] = ShadowResult(cands[int(np.argmax(ok))], 3, "history") if np.any(ok) else \
+                    ShadowResult(prev_pose, 3, "keep")
+            else:  # pattern 4: reversing, or the motion changed
+                back = lim.clamp_finger(r, fit.evaluate(t_prev_s - (t_now_s - t_prev_s)))
+                if bool(self.inside(r, back, now)[0]):
+                    out[r] = ShadowResult(back, 4, "reverse")
+                    continue
+                ray = self.ray_projection(r, prev_pose, now, prev)
+                out[r] = ShadowResult(ray, 4, "ray") if ray is not None else ShadowResult(prev_pose, 4, "left_image")
+        return out
+
+    def step(self, row: int, fit: ContinuationFit, t_now_s: float, t_prev_s: float, now: View, prev: View,
+             motion_start_deg: Arr) -> ShadowResult:
+        """Table 2.5 for one hidden finger ``row``; ``now.pose_deg[row]`` is replaced by the fit at ``t_now_s``."""
+        pose = now.pose_deg.copy()
+        pose[row] = self.limits.clamp_finger(row, fit.evaluate(t_now_s))
+        return self.step_many({row: fit}, t_now_s, t_prev_s, View(pose, now.rotation, now.position_mm), prev,
+                              {row: motion_start_deg})[row]
+
+    def ray_projection(self, row: int, prev_finger_deg: Arr, now: View, prev: View) -> Arr | None:
+        """Pattern 4's nearest-phalanx ray projection; None when no phalanx gives an IK fit ("left the image")."""
+        f_prev = prev.finger(self.geom, row, prev_finger_deg)[0, 3]  # F(n-1), camera frame
+        caps = capsules(now.joints(self.geom), self.geom, row)
+        centres = caps.centres  # P_kdc
+        uv = project(np.vstack([f_prev[None], centres]), *self.intr)
+        order = np.argsort(np.linalg.norm(uv[1:] - uv[0], axis=1), kind="stable")
+        v = centres[order]  # rays L = C + t v from the camera centre C = 0 toward each P_kdc, nearest first
+        t = (v @ f_prev) / np.einsum("ij,ij->i", v, v)
+        q_cam = t[:, None] * v
+        q_hand = (q_cam - now.position_mm) @ now.rotation  # = R^T (q - p)
+        solve_many = getattr(self.ik, "solve_many", None)
+        if solve_many is not None:
+            sols = np.asarray(solve_many(row, q_hand), dtype=float)
+        else:
+            sols = np.array([s if (s := self.ik(row, q)) is not None else np.full(4, np.nan) for q in q_hand])
+        ok = np.all(np.isfinite(sols), axis=1)
+        if not np.any(ok):
+            return None
+        sols = self.limits.clamp_finger(row, np.where(ok[:, None], sols, 0.0))
+        tips = now.finger(self.geom, row, sols)[:, 3]
+        good = ok & (np.linalg.norm(tips - q_cam, axis=1) <= self.cfg.ik_accept_mm)
+        return sols[int(np.argmax(good))] if np.any(good) else None

@@ -1,0 +1,84 @@
+"""Small helpers shared by the temporal strategies: per-finger clamping, camera-frame joints."""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.joints import MP_ABD, MP_FLEX, AnglesDeg
+from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.profile.models import HandProfile
+from glovedrv.synergy import abduction_bounds, limit_arrays
+
+Arr = npt.NDArray[np.float64]
+
+
+class Limits:
+    """A profile's joint limits as arrays, for clamping single fingers quickly."""
+
+    def __init__(self, prof: HandProfile) -> None:
+        self.lo, self.hi = limit_arrays(prof)  # (5, 4) each
+        self.narrow_start = prof.abduction_narrowing.start_deg
+        self.narrow_slope = prof.abduction_narrowing.slope
+
+    def clamp_finger(self, row: int, angles_deg: Arr) -> Arr:
+        """Clamp (..., 4) angles of finger ``row`` to its ranges and eq. 2.1; NaN becomes the range centre."""
+        a = np.asarray(angles_deg, dtype=float)
+        mid = 0.5 * (self.lo[row] + self.hi[row])
+        a = np.where(np.isfinite(a), a, mid)
+        a = np.clip(a, self.lo[row], self.hi[row])
+        if row > 0:
+            alo, ahi = abduction_bounds(a[..., MP_FLEX], self.lo[row, MP_ABD], self.hi[row, MP_ABD],
+                                        self.narrow_start, self.narrow_slope)
+            a = a.copy()
+            a[..., MP_ABD] = np.clip(a[..., MP_ABD], alo, ahi)
+        return a
+
+    def clamp(self, angles_deg: AnglesDeg) -> AnglesDeg:
+        """Clamp a (..., 5, 4) array; NaN or inf become the range centre (never emitted)."""
+        a = np.asarray(angles_deg, dtype=float)
+        out = np.empty(np.broadcast_shapes(a.shape, (5, 4)))
+        for r in range(5):
+            out[..., r, :] = self.clamp_finger(r, a[..., r, :])
+        return out
+
+
+def joints_camera(angles_deg: AnglesDeg, geom: HandGeometry, rotation: Arr, position_mm: Arr) -> Arr:
+    """(5, 4, 3) or (N, 5, 4, 3) joint points in the camera frame (mm)."""
+    pts = forward(angles_deg, geom)
+    return pts @ np.asarray(rotation).T + np.asarray(position_mm, dtype=float)
+
+
+def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:
+    """One finger's joints for many poses: (k, 4) degrees -> (k, 4, 3) hand frame mm (base, 2nd, 3rd, tip).
+
+    The same fast path as :func:`glovedrv.kinematics.forward` restricted to one row (tests check they
+    agree), so trying many candidate poses of one finger does not pay for the whole hand.
+    """
+    t = np.radians(np.atleast_2d(np.asarray(angles_deg, dtype=float)))
+    rb = geom.base_rot[row]
+    ang = np.empty((t.shape[0], 3))
+    if row == 0:
+        ang[:, 0] = 0.0
+        ang[:, 1] = t[:, 2]
+        ang[:, 2] = t[:, 2] + t[:, 3]
+        r, p = t[:, 1:2], t[:, 0:1]
+        cr, sr, sp = np.cos(r), np.sin(r), np.sin(p)
+        du = cr * sp * rb[:, 0] + np.cos(p) * rb[:, 1] + sr * sp * rb[:, 2]
+        dv = cr * rb[:, 2] - sr * rb[:, 0]
+    else:
+        ang[:, 0] = t[:, MP_FLEX]
+        ang[:, 1] = ang[:, 0] + t[:, 2]
+        ang[:, 2] = ang[:, 1] + t[:, 3]
+        ab = t[:, MP_ABD, None]
+        du = np.sin(ab) * rb[:, 0] + np.cos(ab) * rb[:, 1]
+        dv = np.broadcast_to(rb[:, 2], du.shape)
+    lf = geom.lengths[row]
+    u = np.cumsum(lf * np.cos(ang), axis=1)
+    v = np.cumsum(lf * np.sin(ang), axis=1)
+    pts = np.empty((t.shape[0], 4, 3))
+    pts[:, 0] = geom.base_pos[row]
+    pts[:, 1:] = geom.base_pos[row] + u[..., None] * du[:, None, :] + v[..., None] * dv[:, None, :]
+    if geom.mirror:
+        pts[..., 0] *= -1.0
+    return pts

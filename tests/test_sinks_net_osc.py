@@ -1,0 +1,137 @@
+"""OSC sink: bundles with timetags to a python-osc server, address scheme, VRChat map, rate cap."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from pythonosc.dispatcher import Dispatcher
+from pythonosc.osc_bundle import OscBundle
+from pythonosc.osc_server import ThreadingOSCUDPServer
+from test_daemon_doubles import UdpCollector
+
+from glovedrv.errors import SinkError
+from glovedrv.joints import FINGERS, JOINTS
+from glovedrv.pose import WristPose
+from glovedrv.sinks.osc import OscSink, capture_wallclock_s, curl_splay
+from glovedrv.types import Estimate, FingerState
+
+
+def est(seq=1, hand="left", curl=0.5, abd=10.0, wrist=True):
+    a = np.zeros((5, 4))
+    a[1:, 0], a[1:, 2], a[1:, 3] = 90 * curl, 100 * curl, 80 * curl
+    a[0, 0], a[0, 2], a[0, 3] = 90 * curl, 60 * curl, 80 * curl
+    a[1:, 1] = abd
+    a[0, 1] = 45.0
+    fingers = {f: FingerState(f != "thumb", "ik" if f != "thumb" else "aspect_table", 0.75) for f in FINGERS}
+    w = WristPose((1.0, 2.0, 300.0), (3.0, 4.0, 5.0)) if wrist else None
+    return Estimate(seq, time.monotonic_ns() - 2_000_000, hand, a, w, fingers)
+
+
+class OscReceiver:
+    """A python-osc server on an ephemeral loopback port collecting (address, args)."""
+
+    def __init__(self) -> None:
+        self.got: list[tuple[str, tuple]] = []
+        d = Dispatcher()
+        d.set_default_handler(lambda addr, *args: self.got.append((addr, args)))
+        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        self.port = self.server.server_address[1]
+        self._t = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+
+    def values(self) -> dict[str, tuple]:
+        return dict(self.got)
+
+    def wait_for(self, addr: str, timeout_s: float = 3.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if any(a == addr for a, _ in self.got):
+                return True
+            time.sleep(0.01)
+        return False
+
+    def __enter__(self):
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_python_osc_server_receives_glovedrv_and_vrchat_addresses():
+    e = est()
+    with OscReceiver() as rx, OscSink(f"osc://127.0.0.1:{rx.port}?rate=0") as sink:
+        sink.send(e)
+        assert rx.wait_for("/avatar/parameters/LeftLittleSplay")
+        time.sleep(0.05)
+    v = rx.values()
+    for i, f in enumerate(FINGERS):
+        for k, j in enumerate(JOINTS[f]):
+            (val,) = v[f"/glovedrv/{f}/{j}"]
+            assert isinstance(val, float) and val == pytest.approx(e.angles_deg[i, k], abs=1e-4)
+    assert v["/glovedrv/index/visible"] == (True,) and v["/glovedrv/thumb/visible"] == (False,)
+    assert v["/glovedrv/thumb/source"] == ("aspect_table",)
+    assert v["/glovedrv/seq"] == (1,) and v["/glovedrv/hand"] == ("left",)
+    assert v["/glovedrv/wrist/position_mm"] == pytest.approx((1.0, 2.0, 300.0))
+    (curl,) = v["/avatar/parameters/LeftIndexCurl"]
+    assert isinstance(curl, float) and curl == pytest.approx(0.5, abs=1e-6)
+    assert v["/avatar/parameters/LeftIndexSplay"][0] == pytest.approx(0.4, abs=1e-6)
+    assert v["/avatar/parameters/LeftThumbSplay"][0] == pytest.approx(0.5, abs=1e-6)  # cm_radial 45 of 0..60
+    assert not any(a.startswith("/avatar/parameters/Right") for a in v)
+
+
+def test_one_bundle_per_frame_with_the_capture_time_as_timetag():
+    e = est()
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=0&map=vrchat") as sink:
+        t_wall = time.time()
+        sink.send(e)
+        sink.send(est(seq=2))
+        assert col.wait_for(2)
+    assert len(col.packets) == 2
+    b = OscBundle(col.packets[0][1])
+    assert b.num_contents == 10  # curl + splay per finger
+    assert b.timestamp == pytest.approx(t_wall - 0.002, abs=0.05)
+
+
+def test_map_and_prefix_options():
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=0&map=glovedrv&prefix=/glove/right") as s:
+        s.send(est(wrist=False))
+        assert col.wait_for(1)
+    addrs = [m.address for m in OscBundle(col.packets[0][1])]
+    assert "/glove/right/index/pip" in addrs and not any(a.startswith("/avatar") for a in addrs)
+    assert not any("wrist" in a for a in addrs)  # no marker, no wrist messages
+    for bad in ["osc://h:1?map=all", "osc://h:1?rate=-1", "osc://h:1?rate=fast", "osc://h:1?prefix=nope"]:
+        with pytest.raises(SinkError):
+            OscSink(bad)
+
+
+def test_rate_cap_skips_frames_between_bundles():
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=20&map=vrchat") as sink:
+        t_end = time.monotonic() + 0.5
+        n = 0
+        while time.monotonic() < t_end:  # ~200 estimates/s offered for 0.5 s
+            sink.send(est(seq=n))
+            n += 1
+            time.sleep(0.005)
+        time.sleep(0.05)
+    assert n > 60
+    assert 8 <= len(col.packets) <= 12, len(col.packets)  # 20 Hz for 0.5 s
+    assert sink.skipped == n - sink.sent
+
+
+def test_curl_and_splay_ranges():
+    open_, fist = est(curl=0.0, abd=-25.0), est(curl=1.0, abd=25.0)
+    c0, s0 = curl_splay(open_.angles_deg)
+    c1, s1 = curl_splay(fist.angles_deg)
+    assert np.allclose(c0, 0) and np.allclose(c1, 1)
+    assert np.allclose(s0[1:], -1) and np.allclose(s1[1:], 1)
+    c, _ = curl_splay(np.full((5, 4), 500.0))
+    assert np.all(c <= 1.0)
+
+
+def test_implausible_timestamps_are_sent_immediately():
+    assert capture_wallclock_s(0, now_mono_ns=10**15, now_wall_s=1.7e9) == 0  # IMMEDIATELY
+    assert capture_wallclock_s(10**9, now_mono_ns=2 * 10**9, now_wall_s=100.0) == pytest.approx(99.0)
