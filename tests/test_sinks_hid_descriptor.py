@@ -154,11 +154,12 @@ def test_reports_parse_back_to_the_pose_with_hid_tools(angles, conf, visible, so
 def test_clipping_nan_and_missing_wrist(rdesc):
     a = np.zeros((5, 4))
     a[0, 0], a[1, 2], a[2, 3] = 250.0, -400.0, np.nan
-    est = make_estimate(a, wrist=None, conf=(1.7, -1, 0.25, 0.5, 1.0), sources=("ik", "bogus", "hold", "none", "table"))
+    est = make_estimate(a, wrist=None, conf=(1.7, -1, 0.25, np.nan, 1.0),
+                        sources=("ik", "bogus", "hold", "none", "table"))
     data = pack_report(est)
     dec = decode_report(data)
     assert dec.angles_deg[0, 0] == 180.0 and dec.angles_deg[1, 2] == -180.0 and dec.angles_deg[2, 3] == 0.0
-    assert dec.confidence[:3] == (1.0, 0.0, 0.25)
+    assert dec.confidence[:4] == (1.0, 0.0, 0.25, 0.0)
     assert dec.source[1] == "other"
     assert dec.wrist_position_mm is None
     fields = fields_by_role(rdesc)

@@ -97,7 +97,7 @@ class ControlServer:
             os.umask(old)
         os.chmod(self.path, 0o600)
         sock.listen(4)
-        sock.settimeout(0.25)
+        sock.settimeout(0.1)  # accept() wakes this often to notice stop()
         self._sock = sock
         self._thread = threading.Thread(target=self._serve, name="glovedrv-control", daemon=True)
         self._thread.start()

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from glovedrv.errors import ProfileError, TableError
-from glovedrv.estimation.tables import TableSet, TableStack, build_meta, make_stack
+from glovedrv.estimation.tables import KINDS, TableSet, TableStack, build_meta, make_stack
 
 AREA_SCALE = 1e7
 PERIMETER_SCALE = 1e3
@@ -98,7 +98,7 @@ def load_reference(path: str | os.PathLike[str] | None = None) -> TableSet:
         shapes = {it[1][2].shape for it in items}
         if len(shapes) != 1:
             raise TableError(f"{p}: {kind} tables have different shapes {sorted(shapes)}")
-        stacks[kind] = make_stack(kind, np.array([it[0] for it in items]),
+        stacks[kind] = make_stack(kind, (KINDS[kind][0],), (np.array([it[0] for it in items]),),
                                   np.stack([it[1][0] for it in items]), np.stack([it[1][1] for it in items]),
                                   np.stack([it[1][2] for it in items]), np.stack([it[1][3] for it in items]))
     meta = build_meta("thesis_reference", None, "thesis",

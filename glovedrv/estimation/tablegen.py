@@ -22,11 +22,12 @@ with its own seed, so the result does not depend on the number of workers.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -43,6 +44,7 @@ from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg,
 log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
+MIN_TABLE_SAMPLES = 8  # a table with fewer samples copies its nearest neighbour in key space
 CHUNK = 1000  # poses per work unit (each seeded from (seed, chunk index))
 SAMPLE_COLUMNS = ("area_mm2", "perimeter_mm", "aspect", "thumb_total_deg", "total_flexion_pt", "roll_deg",
                   "pitch_deg", "yaw_deg", "distance_mm")
@@ -65,13 +67,15 @@ class GenerationSettings:
     synergy_sd_deg: float = 5.0  # sd of DIP and MP about their synergies (real hands deviate)
     thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
     aspect_step: float = 0.1
+    tilt_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # pitch and roll keys; () = no tilt axes
     area_cells: int = 16
     perimeter_cells: int = 16
     coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        d["thumb_keys_deg"] = [self.thumb_keys_deg[0], self.thumb_keys_deg[-1], len(self.thumb_keys_deg)]
+        d["thumb_keys_deg"] = list(self.thumb_keys_deg)
+        d["tilt_keys_deg"] = list(self.tilt_keys_deg)
         return d
 
 
@@ -165,30 +169,58 @@ def render_samples(prof: HandProfile, cam: CameraProfile, s: GenerationSettings,
 
 def _key_weights(x: Arr, keys: Arr) -> tuple[npt.NDArray[np.intp], Arr]:
     """Lower bracketing key index and the upper key's weight (eq. 3.4's weights) for each x."""
+    if len(keys) == 1:
+        return np.zeros(len(x), np.intp), np.zeros(len(x))
     xc = np.clip(x, keys[0], keys[-1])
     j = np.clip(np.searchsorted(keys, xc, side="right") - 1, 0, len(keys) - 2)
     return j, (xc - keys[j]) / (keys[j + 1] - keys[j])
 
 
-def bin_tables(kind: str, area: Arr, perimeter: Arr, key: Arr, value: Arr, keys: Arr,
-               s: GenerationSettings) -> TableStack:
-    """Bin samples into one table per key (see the module docstring)."""
-    j, w_hi = _key_weights(key, keys)
-    n_k, na, np_ = len(keys), s.area_cells, s.perimeter_cells
-    ax_a, ax_p = np.empty((n_k, na)), np.empty((n_k, np_))
-    vals, cnts = np.empty((n_k, na, np_)), np.empty((n_k, na, np_))
-    for k in range(n_k):
-        w = np.where(j == k, 1.0 - w_hi, 0.0) + np.where(j + 1 == k, w_hi, 0.0)
-        sel = w > 1e-9
-        if sel.sum() < 4:
-            raise ValueError(f"{kind}: key {keys[k]:g} has {int(sel.sum())} samples (generate more poses)")
-        aa, pp, vv, ww = area[sel], perimeter[sel], value[sel], w[sel]
+def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], key_axes: Sequence[str],
+               key_grid: Sequence[Arr], value: Arr, s: GenerationSettings) -> TableStack:
+    """Bin samples into one table per point of the key grid (see the module docstring).
+
+    ``key_values``: per key axis the samples' values (N,); ``key_grid``: per axis its keys.
+    A sample is spread over the 2^d surrounding grid points with multilinear weights.
+    """
+    shape = tuple(len(g) for g in key_grid)
+    strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
+    bw = [_key_weights(np.asarray(x, float), np.asarray(g, float)) for x, g in zip(key_values, key_grid, strict=True)]
+    tab_l, w_l, idx_l = [], [], []
+    n = len(area)
+    for corner in itertools.product((0, 1), repeat=len(shape)):
+        if any(b and shape[ax] == 1 for ax, b in enumerate(corner)):
+            continue
+        flat = np.zeros(n, np.intp)
+        w = np.ones(n)
+        for ax, b in enumerate(corner):
+            j, wh = bw[ax]
+            flat += (j + b) * strides[ax]
+            w *= wh if b else 1.0 - wh
+        keep = w > 1e-9
+        tab_l.append(flat[keep])
+        w_l.append(w[keep])
+        idx_l.append(np.flatnonzero(keep))
+    tab, wts, sidx = np.concatenate(tab_l), np.concatenate(w_l), np.concatenate(idx_l)
+    order = np.argsort(tab, kind="stable")
+    tab, wts, sidx = tab[order], wts[order], sidx[order]
+    n_t = int(np.prod(shape))
+    bounds = np.searchsorted(tab, np.arange(n_t + 1))
+    na, np_ = s.area_cells, s.perimeter_cells
+    ax_a, ax_p = np.empty((n_t, na)), np.empty((n_t, np_))
+    vals, cnts = np.empty((n_t, na, np_)), np.empty((n_t, na, np_))
+    empty = []
+    for k in range(n_t):
+        lo, hi = bounds[k], bounds[k + 1]
+        if hi - lo < MIN_TABLE_SAMPLES:
+            empty.append(k)
+            continue
+        sel, ww = sidx[lo:hi], wts[lo:hi]
+        aa, pp, vv = area[sel], perimeter[sel], value[sel]
         a_lo, a_hi = np.percentile(aa, s.coverage)
         p_lo, p_hi = np.percentile(pp, s.coverage)
-        if a_hi - a_lo < 1e-6:
-            a_hi = a_lo + 1.0
-        if p_hi - p_lo < 1e-6:
-            p_hi = p_lo + 1.0
+        a_hi = max(a_hi, a_lo + 1.0)
+        p_hi = max(p_hi, p_lo + 1.0)
         ax_a[k], ax_p[k] = np.linspace(a_lo, a_hi, na), np.linspace(p_lo, p_hi, np_)
         ia = np.clip(np.rint((aa - a_lo) / (a_hi - a_lo) * (na - 1)).astype(np.intp), 0, na - 1)
         ip = np.clip(np.rint((pp - p_lo) / (p_hi - p_lo) * (np_ - 1)).astype(np.intp), 0, np_ - 1)
@@ -199,13 +231,38 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key: Arr, value: Arr, keys:
         mean = np.divide(vsum, wsum, out=np.zeros_like(vsum), where=wsum > 0)
         vals[k] = fill_empty(mean, wsum)
         cnts[k] = wsum
-    return make_stack(kind, keys.astype(float), ax_a, ax_p, vals, cnts)
+    if len(empty) == n_t:
+        raise ValueError(f"{kind}: no table has {MIN_TABLE_SAMPLES} samples (generate more poses)")
+    if empty:  # a key combination no pose reached: copy the nearest table in key space, counts 0 (low confidence)
+        full = np.array([k for k in range(n_t) if k not in set(empty)])
+        pos = np.array(np.unravel_index(np.arange(n_t), shape)).T / np.maximum(np.array(shape) - 1, 1)
+        for k in empty:
+            src = full[np.argmin(np.linalg.norm(pos[full] - pos[k], axis=1))]
+            ax_a[k], ax_p[k], vals[k], cnts[k] = ax_a[src], ax_p[src], vals[src], 0.0
+        log.info("%s: %d of %d tables had under %d samples and copy their nearest neighbour",
+                 kind, len(empty), n_t, MIN_TABLE_SAMPLES)
+    return make_stack(kind, tuple(key_axes), tuple(np.asarray(g, float) for g in key_grid), ax_a, ax_p, vals, cnts)
 
 
 def aspect_keys(aspect: Arr, step: float) -> Arr:
     lo, hi = np.percentile(aspect, [1.0, 99.0])
     k0, k1 = np.floor(lo / step) * step, np.ceil(hi / step) * step
     return np.round(np.arange(k0, k1 + step / 2, step), 6)
+
+
+def bin_samples(sm: Arr, s: GenerationSettings) -> dict[str, TableStack]:
+    """Both kinds from valid samples (rows in :data:`SAMPLE_COLUMNS` order)."""
+    area, per, asp, tot, tf, roll, pitch = (sm[:, i] for i in range(7))
+    tilt_axes: tuple[str, ...] = ("pitch_deg", "roll_deg") if s.tilt_keys_deg else ()
+    tilt_vals = [pitch, roll] if s.tilt_keys_deg else []
+    tilt_grid = [np.asarray(s.tilt_keys_deg, float)] * len(tilt_axes)
+    tf_keys = np.asarray(s.thumb_keys_deg, dtype=float)
+    return {
+        "total_flexion": bin_tables("total_flexion", area, per, [tot, *tilt_vals], ("thumb_total_deg", *tilt_axes),
+                                    [tf_keys, *tilt_grid], tf, s),
+        "thumb_total": bin_tables("thumb_total", area, per, [asp, *tilt_vals], ("aspect", *tilt_axes),
+                                  [aspect_keys(asp, s.aspect_step), *tilt_grid], tot, s),
+    }
 
 
 @dataclass
@@ -229,10 +286,7 @@ def build_table_set(prof: HandProfile, cam: CameraProfile, s: GenerationSettings
     sm = samples[ok]
     if len(sm) < 100:
         raise ValueError(f"only {len(sm)} of {len(samples)} poses gave a silhouette (check the camera/wrist ranges)")
-    area, per, asp, tot, tf = (sm[:, i] for i in range(5))
-    tf_keys = np.asarray(s.thumb_keys_deg, dtype=float)
-    stacks = {"total_flexion": bin_tables("total_flexion", area, per, tot, tf, tf_keys, s),
-              "thumb_total": bin_tables("thumb_total", area, per, asp, tot, aspect_keys(asp, s.aspect_step), s)}
+    stacks = bin_samples(sm, s)
     secs = time.perf_counter() - t0
     gen = {"method": "render", "code_version": f"glovedrv {__version__}", "poses": int(s.poses),
            "valid_poses": int(ok.sum()), "seed": int(s.seed), "camera": cam.name,

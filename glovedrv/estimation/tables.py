@@ -40,7 +40,7 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -62,6 +62,7 @@ KINDS: dict[str, tuple[str, str]] = {  # kind -> (key name, value name)
     "total_flexion": ("thumb_total_deg", "total_flexion_pt"),
     "thumb_total": ("aspect", "thumb_total_deg"),
 }
+TILT_AXES = ("pitch_deg", "roll_deg")  # optional extra key axes: the wrist tilt (geometry.rotation_to_rpy_deg)
 ARRAY_NAMES = ("keys", "area", "perimeter", "values", "counts")
 MAX_META_BYTES = 1 << 20
 MAX_ARRAY_BYTES = 64 << 20  # per array, uncompressed
@@ -76,7 +77,8 @@ class _Strict(BaseModel):
 
 
 class KindMeta(_Strict):
-    key: str
+    key_axes: list[str]  # the kind's own key first, then optional tilt axes (TILT_AXES)
+    key_shape: list[Annotated[int, Field(ge=1, le=MAX_TABLES)]]
     value: str
     tables: int = Field(ge=1, le=MAX_TABLES)
     area_cells: int = Field(ge=2, le=MAX_CELLS)
@@ -332,17 +334,35 @@ class TableSet:
         return True
 
 
-def make_stack(kind: str, keys: Arr, area: Arr, perimeter: Arr, values: Arr, counts: Arr) -> TableStack:
+def make_stack(kind: str, key_axes: tuple[str, ...], key_grid: tuple[Arr, ...], area: Arr, perimeter: Arr,
+               values: Arr, counts: Arr) -> TableStack:
+    """A validated :class:`TableStack` (ValueError-free: bad input raises TableError naming the array)."""
+    grid = tuple(np.atleast_1d(np.asarray(g, dtype=float)) for g in key_grid)
+    mesh = np.meshgrid(*grid, indexing="ij")
+    keys = np.stack([m.reshape(-1) for m in mesh], axis=-1)
     arrays = {"keys": keys, "area": area, "perimeter": perimeter, "values": values, "counts": counts}
-    _check_stack(kind, {k: np.asarray(v) for k, v in arrays.items()}, "<memory>", None)
-    return TableStack(kind, *(np.asarray(arrays[n], dtype=float) for n in ARRAY_NAMES))
+    km = KindMeta(key_axes=list(key_axes), key_shape=[len(g) for g in grid], value=KINDS[kind][1],
+                  tables=max(1, len(keys)), area_cells=max(2, np.shape(area)[-1]),
+                  perimeter_cells=max(2, np.shape(perimeter)[-1])) if kind in KINDS else None
+    _check_kind_axes(kind, list(key_axes), "<memory>")
+    g2 = _check_stack(kind, {k: np.asarray(v) for k, v in arrays.items()}, "<memory>", km)
+    return TableStack(kind, tuple(key_axes), g2, *(np.asarray(arrays[n], dtype=float) for n in ARRAY_NAMES[1:]))
 
 
 def _err(path: str, key: str, msg: str) -> TableError:
     return TableError(f"{path}: {key}: {msg}")
 
 
-def _check_stack(kind: str, arr: Mapping[str, np.ndarray], path: str, km: KindMeta | None) -> None:
+def _check_kind_axes(kind: str, axes: list[str], path: str) -> None:
+    if kind not in KINDS:
+        raise _err(path, f"kinds.{kind}", f"unknown kind (expected {', '.join(KINDS)})")
+    if not axes or axes[0] != KINDS[kind][0] or len(set(axes)) != len(axes) or not set(axes[1:]) <= set(TILT_AXES):
+        raise _err(path, f"kinds.{kind}.key_axes", f"must be [{KINDS[kind][0]}] optionally followed by "
+                   f"{' and/or '.join(TILT_AXES)}, got {axes}")
+
+
+def _check_stack(kind: str, arr: Mapping[str, np.ndarray], path: str, km: KindMeta) -> tuple[Arr, ...]:
+    """Validate one kind's arrays against its metadata; returns the key grid (one array per axis)."""
     for name in ARRAY_NAMES:
         a = arr[name]
         if a.dtype.kind not in "fiu":
@@ -350,9 +370,25 @@ def _check_stack(kind: str, arr: Mapping[str, np.ndarray], path: str, km: KindMe
         if not np.all(np.isfinite(a)):
             raise _err(path, f"{kind}__{name}", "contains NaN or infinite values (regenerate the table set)")
     keys, area, per, val, cnt = (arr[n] for n in ARRAY_NAMES)
-    if keys.ndim != 1 or not 1 <= len(keys) <= MAX_TABLES:
-        raise _err(path, f"{kind}__keys", f"must be 1-D with 1..{MAX_TABLES} entries, got shape {keys.shape}")
-    n = len(keys)
+    shape = tuple(km.key_shape)
+    d = len(km.key_axes)
+    if len(shape) != d:
+        raise _err(path, f"kinds.{kind}.key_shape", f"has {len(shape)} entries for {d} key axes")
+    n = int(np.prod(shape))
+    if n > MAX_TABLES:
+        raise _err(path, f"kinds.{kind}.key_shape", f"{n} tables is over the limit of {MAX_TABLES}")
+    if keys.shape != (n, d):
+        raise _err(path, f"{kind}__keys", f"must have shape {(n, d)} (key_shape {list(shape)}), got {keys.shape}")
+    cube = keys.reshape(*shape, d)
+    grid = []
+    for ax in range(d):
+        g = np.moveaxis(cube[..., ax], ax, 0).reshape(shape[ax], -1)
+        if not np.all(g == g[:, :1]):
+            raise _err(path, f"{kind}__keys", f"key axis {km.key_axes[ax]} does not form a grid")
+        g = g[:, 0].astype(float)
+        if len(g) > 1 and not np.all(np.diff(g) > 0):
+            raise _err(path, f"{kind}__keys", f"key axis {km.key_axes[ax]} must be strictly increasing")
+        grid.append(g)
     if area.ndim != 2 or per.ndim != 2 or area.shape[0] != n or per.shape[0] != n:
         raise _err(path, f"{kind}__area", f"area/perimeter must be ({n}, cells), got {area.shape}, {per.shape}")
     na, np_ = area.shape[1], per.shape[1]
@@ -361,17 +397,16 @@ def _check_stack(kind: str, arr: Mapping[str, np.ndarray], path: str, km: KindMe
     for name, a in (("values", val), ("counts", cnt)):
         if a.shape != (n, na, np_):
             raise _err(path, f"{kind}__{name}", f"must have shape {(n, na, np_)}, got {a.shape}")
-    if n > 1 and not np.all(np.diff(keys) > 0):
-        raise _err(path, f"{kind}__keys", "must be strictly increasing")
-    for name, ax in (("area", area), ("perimeter", per)):
-        d = np.diff(ax, axis=1)
-        if not np.all(d > 0) or not np.allclose(d, d[:, :1], rtol=1e-6, atol=0.0):
+    for name, ax_arr in (("area", area), ("perimeter", per)):
+        dd = np.diff(ax_arr, axis=1)
+        if not np.all(dd > 0) or not np.allclose(dd, dd[:, :1], rtol=1e-6, atol=0.0):
             raise _err(path, f"{kind}__{name}", "cell centres must be strictly increasing and evenly spaced")
     if np.any(cnt < 0):
         raise _err(path, f"{kind}__counts", "must be >= 0")
-    if km is not None and (km.tables, km.area_cells, km.perimeter_cells) != (n, na, np_):
+    if (km.tables, km.area_cells, km.perimeter_cells) != (n, na, np_):
         raise _err(path, f"kinds.{kind}", f"says {km.tables} x {km.area_cells} x {km.perimeter_cells} tables, "
                    f"the arrays are {n} x {na} x {np_}")
+    return tuple(grid)
 
 
 def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None = None, *,
@@ -400,8 +435,9 @@ def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None =
     stacks = {}
     for kind, km in meta.kinds.items():
         sub = {n: arrays[f"{kind}__{n}"] for n in ARRAY_NAMES}
-        _check_stack(kind, sub, str(arr_p), km)
-        stacks[kind] = TableStack(kind, *(np.asarray(sub[n], dtype=float) for n in ARRAY_NAMES))
+        grid = _check_stack(kind, sub, str(arr_p), km)
+        stacks[kind] = TableStack(kind, tuple(km.key_axes), grid,
+                                  *(np.asarray(sub[n], dtype=float) for n in ARRAY_NAMES[1:]))
     ts = TableSet(meta, stacks, d)
     if profile is not None:
         ts.check_profile(profile, strict=strict)
@@ -423,10 +459,9 @@ def _validate_meta(raw: Any, path: str) -> TableMeta:
     except ProfileError as e:
         raise TableError(str(e)) from None
     for kind, km in meta.kinds.items():
-        if kind not in KINDS:
-            raise _err(path, f"kinds.{kind}", f"unknown kind (expected {', '.join(KINDS)})")
-        if (km.key, km.value) != KINDS[kind]:
-            raise _err(path, f"kinds.{kind}", f"key/value must be {KINDS[kind]}, got {(km.key, km.value)}")
+        _check_kind_axes(kind, km.key_axes, path)
+        if km.value != KINDS[kind][1]:
+            raise _err(path, f"kinds.{kind}.value", f"must be {KINDS[kind][1]!r}, got {km.value!r}")
     if not meta.kinds:
         raise _err(path, "kinds", "no tables listed")
     return meta
@@ -473,9 +508,7 @@ def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
     for kind, st in ts.stacks.items():
         for n in ARRAY_NAMES:
             arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=np.float64)
-        n_t, na, np_ = st.shape
-        kinds[kind] = KindMeta(key=KINDS[kind][0], value=KINDS[kind][1], tables=n_t, area_cells=na,
-                               perimeter_cells=np_)
+        kinds[kind] = _kind_meta(st)
     fd, tmp = tempfile.mkstemp(prefix=f".{ARRAYS_FILE}.", suffix=".tmp", dir=d)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -497,12 +530,17 @@ def build_meta(name: str, prof: HandProfile | None, normalisation: str, generate
                kinds: Mapping[str, TableStack]) -> TableMeta:
     units = (Units(area="mm2", perimeter="mm") if normalisation == "metric"
              else Units(area="px mm2 (pixel count x distance_mm^2)", perimeter="px mm (hull px x distance_mm)"))
-    km = {k: KindMeta(key=KINDS[k][0], value=KINDS[k][1], tables=s.shape[0], area_cells=s.shape[1],
-                      perimeter_cells=s.shape[2]) for k, s in kinds.items()}
+    km = {k: _kind_meta(s) for k, s in kinds.items()}
     return TableMeta(name=name, hand_profile=prof.name if prof else name, hand=prof.hand if prof else None,
                      geometry_hash=geometry_hash(prof) if prof else None,
                      normalisation=normalisation,  # type: ignore[arg-type]
                      units=units, kinds=km, generated=_plain(dict(generated)))
+
+
+def _kind_meta(st: TableStack) -> KindMeta:
+    n_t, na, np_ = st.shape
+    return KindMeta(key_axes=list(st.key_axes), key_shape=list(st.key_shape), value=KINDS[st.kind][1],
+                    tables=n_t, area_cells=na, perimeter_cells=np_)
 
 
 def _plain(x: Any) -> Any:

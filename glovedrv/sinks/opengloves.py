@@ -93,9 +93,13 @@ def limit_arrays(limits: Limits | None = None) -> tuple[Arr, Arr]:
     return lo, hi
 
 
+def _unit(x: Any) -> Any:
+    return np.minimum(np.maximum(x, 0.0), 1.0)  # np.clip is slow on tiny arrays
+
+
 def _norm(v: Arr, lo: Arr, hi: Arr) -> Arr:
     span = np.where(hi > lo, hi - lo, 1.0)
-    return np.clip((v - lo) / span, 0.0, 1.0)
+    return _unit((v - lo) / span)
 
 
 def map_angles(angles: AnglesDeg, lo: Arr, hi: Arr, *, splay_sign: float = 1.0,
@@ -120,10 +124,10 @@ def map_angles(angles: AnglesDeg, lo: Arr, hi: Arr, *, splay_sign: float = 1.0,
     splay = np.empty(5)
     splay[f] = np.where(abd >= 0, abd / np.where(ahi > 0, ahi, 1.0), abd / np.where(alo < 0, -alo, 1.0))
     splay[0] = 2.0 * n[0, CM_RADIAL] - 1.0
-    splay = np.clip(splay * splay_sign, -1.0, 1.0)
+    splay = np.minimum(np.maximum(splay * splay_sign, -1.0), 1.0)
     if not gestures:
         return OpenGlovesFrame(curl, joints, splay)
-    trigger = float(np.clip(2.0 * curl[1] - 1.0, 0.0, 1.0))
+    trigger = min(max(2.0 * float(curl[1]) - 1.0, 0.0), 1.0)
     return OpenGlovesFrame(curl, joints, splay, trigger, trigger >= 0.5, bool(curl[2:5].mean() >= 0.5),
                            bool(curl[0] >= 0.5 and curl[1] >= 0.5))
 
@@ -132,7 +136,7 @@ def encode_alpha(fr: OpenGlovesFrame, *, max_value: int = MAX_ANALOG, joints: bo
                  gestures: bool = True) -> str:
     """One alpha-encoding line (ends with ``\\n``)."""
     def q(v: Arr | float) -> Any:
-        return np.rint(np.clip(v, 0.0, 1.0) * max_value).astype(int)
+        return np.rint(_unit(v) * max_value).astype(int)
 
     curl = q(fr.curl)
     if not splay and not curl.any():
@@ -188,8 +192,9 @@ def unpack_pipe_v2(data: bytes) -> dict[str, Any]:
 # ---------------------------------------------------------------- writers
 
 def _configure_tty(fd: int, baud: int, label: str) -> None:
-    """Raw mode (no CR/LF translation, no echo) and the baud rate, for serial ports and ptys."""
-    if not os.isatty(fd):
+    """Raw mode (no CR/LF translation, no echo) and the baud rate, for serial ports and ptys (POSIX only;
+    on Windows the port keeps the settings made in Device Manager / mode.com)."""
+    if sys.platform == "win32" or not os.isatty(fd):
         return
     import termios
     import tty
@@ -380,7 +385,7 @@ class OpenGlovesSink:
             _configure_tty(w.fd, self.baud, self.name)
             # a pty (/dev/pts/N) has no wire speed: cap by baud only for real ports or an explicit ?baud=
             pty = os.path.realpath(self.path).startswith("/dev/pts/")
-            self._serial = os.isatty(w.fd) and (not pty or self._baud_given)
+            self._serial = sys.platform != "win32" and os.isatty(w.fd) and (not pty or self._baud_given)
         self._writer = w
 
     def frame(self, estimate: Estimate) -> OpenGlovesFrame:

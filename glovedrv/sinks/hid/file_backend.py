@@ -20,8 +20,10 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import re
 import stat
 import struct
+import sys
 import time
 from types import TracebackType
 
@@ -31,6 +33,8 @@ log = logging.getLogger(__name__)
 
 PREFIXES = ("none", "u16")
 REOPEN_INTERVAL_S = 0.5  # how often a FIFO without a reader is re-tried
+_WIN_DEVICE = re.compile(r"^(\\\\\.\\.+|COM\d+)$", re.IGNORECASE)  # \\.\COM7, COM7 (Windows devices)
+_NONBLOCK = getattr(os, "O_NONBLOCK", 0)
 
 
 class NonBlockingWriter:
@@ -58,6 +62,11 @@ class NonBlockingWriter:
         return self.fd is not None
 
     def open(self) -> None:
+        if sys.platform == "win32" and _WIN_DEVICE.match(self.path):
+            self.kind = "chardev"  # serial port: no create / truncate; COM10+ need the \\.\ prefix
+            dev = self.path if self.path.startswith("\\\\.\\") else "\\\\.\\" + self.path
+            self._open_fd(os.O_WRONLY | getattr(os, "O_BINARY", 0), dev)
+            return
         try:
             st = os.stat(self.path)
         except FileNotFoundError:
@@ -72,13 +81,16 @@ class NonBlockingWriter:
             return
         if st is not None and stat.S_ISCHR(st.st_mode):
             self.kind = "chardev"
-            flags = os.O_WRONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+            flags = os.O_WRONLY | _NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
         else:
             self.kind = "file"
             flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if self.append else os.O_TRUNC)
             flags |= getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+        self._open_fd(flags)
+
+    def _open_fd(self, flags: int, path: str | None = None) -> None:
         try:
-            self.fd = os.open(self.path, flags, 0o644)
+            self.fd = os.open(path or self.path, flags, 0o644)
         except FileNotFoundError:
             raise SinkError(f"{self.label}: {self.path}: no such file or directory (create the folder first)") \
                 from None
@@ -91,7 +103,7 @@ class NonBlockingWriter:
     def _try_open_fifo(self) -> None:
         self._next_try = time.monotonic() + REOPEN_INTERVAL_S
         try:
-            self.fd = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+            self.fd = os.open(self.path, os.O_WRONLY | _NONBLOCK | getattr(os, "O_CLOEXEC", 0))
         except OSError as e:
             if e.errno != errno.ENXIO:  # ENXIO: no reader has the FIFO open yet
                 raise SinkError(f"{self.label}: cannot open FIFO {self.path} ({e.strerror})") from None

@@ -33,6 +33,7 @@ assert REPORT_STRUCT.size == REPORT_SIZE
 _SOURCE_NAMES = {v: k for k, v in SOURCE_CODES.items()}
 
 FLAG_LEFT, FLAG_PRESENT, FLAG_WRIST = 0x01, 0x02, 0x04
+_OTHER = SOURCE_CODES["other"]
 
 
 def source_code(name: str) -> int:
@@ -40,9 +41,12 @@ def source_code(name: str) -> int:
     return SOURCE_CODES.get(name, SOURCE_CODES["other"])
 
 
-def _scaled(values: Any, scale: float, limit: int) -> list[int]:
-    a = np.nan_to_num(np.asarray(values, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(np.rint(a * scale), -limit, limit).astype(int).ravel().tolist()
+_SCALE = np.array([ANGLE_SCALE] * 20 + [POSITION_SCALE] * 3 + [ANGLE_SCALE] * 3)
+_LIMIT = np.array([ANGLE_LIMIT] * 20 + [POSITION_LIMIT] * 3 + [ANGLE_LIMIT] * 3, dtype=float)
+
+
+def _percent(c: float) -> int:
+    return 0 if not c == c else min(max(int(round(c * 100.0)), 0), 100)  # NaN -> 0
 
 
 def pack_report(est: Estimate) -> bytes:
@@ -51,21 +55,28 @@ def pack_report(est: Estimate) -> bytes:
     Angles are clipped to +-180 deg and rounded to 0.01 deg, confidence to whole
     percent, wrist position to 0.1 mm (+-3276.7 mm); non-finite values become 0.
     """
-    angles = _scaled(est.angles_deg, ANGLE_SCALE, ANGLE_LIMIT)
+    w = est.wrist
+    vals = np.empty(26)
+    vals[:20] = np.asarray(est.angles_deg, dtype=float).reshape(20)
+    if w is not None:
+        vals[20:23] = w.position_mm
+        vals[23:] = w.rotation_deg
+    else:
+        vals[20:] = 0.0
+    np.nan_to_num(vals, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    q = np.clip(np.rint(vals * _SCALE), -_LIMIT, _LIMIT).astype(np.int64).tolist()
     args: list[int] = [REPORT_ID]
     for i, f in enumerate(FINGERS):
         st = est.fingers.get(f)
-        conf = 0 if st is None else int(np.clip(np.rint(np.nan_to_num(st.confidence) * 100.0), 0, 100))
-        flags = 0 if st is None else (int(bool(st.visible)) | (source_code(st.source) << 1))
-        args += angles[4 * i: 4 * i + 4] + [conf, flags]
+        if st is None:
+            args += [*q[4 * i: 4 * i + 4], 0, 0]
+        else:
+            flags = (1 if st.visible else 0) | (SOURCE_CODES.get(st.source, _OTHER) << 1)
+            args += [*q[4 * i: 4 * i + 4], _percent(float(st.confidence)), flags]
     hand_flags = (FLAG_LEFT if est.hand == "left" else 0) | (FLAG_PRESENT if est.hand_present else 0)
-    if est.wrist is not None:
+    if w is not None:
         hand_flags |= FLAG_WRIST
-        wrist = (_scaled(est.wrist.position_mm, POSITION_SCALE, POSITION_LIMIT)
-                 + _scaled(est.wrist.rotation_deg, ANGLE_SCALE, ANGLE_LIMIT))
-    else:
-        wrist = [0] * 6
-    return REPORT_STRUCT.pack(*args, hand_flags, *wrist)
+    return REPORT_STRUCT.pack(*args, hand_flags, *q[20:])
 
 
 @dataclass(frozen=True)

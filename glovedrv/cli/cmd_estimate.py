@@ -1,0 +1,113 @@
+"""``glovedrv estimate``: estimate from stored frames with the same pipeline as ``run``.
+
+One JSON object per frame on stdout (``--json``), in order: the estimate of
+CONVENTIONS.md plus ``frame`` (the file name). ``--overlay DIR`` writes the
+front end's debug overlay per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from glovedrv.errors import CaptureError, UsageError
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "estimate", help="estimate joint angles from stored frames (same pipeline as run)",
+        description="Estimate all 20 joint angles from image files or folders of images, in order "
+                    "(folders sorted by name), with the same pipeline as `glovedrv run`.",
+    )
+    p.add_argument("inputs", nargs="+", metavar="FRAME_OR_DIR", help="image files and/or folders of images")
+    p.add_argument("--profile", help="hand profile name or file (default: the current one, else default_right)")
+    p.add_argument("--camera", help="camera profile name or file (default: the current one, else webcam_640x480)")
+    p.add_argument("--json", action="store_true", help="one JSON object per frame on stdout (the default output)")
+    p.add_argument("--overlay", metavar="DIR", help="write a debug overlay image per frame into DIR")
+    p.add_argument("--fps", type=float, help="frame rate the frames were taken at (default: the camera profile's)")
+    p.add_argument("--policy", choices=("best", "thesis"), default="best",
+                   help="combiner policy: best (default) or the thesis-faithful combination")
+    p.add_argument("--tables", metavar="DIR", help="table set to use (default: the profile's)")
+    p.add_argument("--no-filter", action="store_true", help="do not smooth the output (One Euro filter off)")
+    p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR")
+    p.set_defaults(func=run)
+
+
+def expand_inputs(inputs: list[str]) -> list[Path]:
+    """Files as given; folders -> their images sorted by name. Errors name the path."""
+    out: list[Path] = []
+    for s in inputs:
+        p = Path(s)
+        if p.is_dir():
+            files = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and
+                           not q.name.endswith((".mask.png", ".overlay.png")))
+            if not files:
+                raise CaptureError(f"{p}: no image files ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+            out.extend(files)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise CaptureError(f"{p}: no such file or folder")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from glovedrv.cli.cmd_run import default_profile_names, load_profiles
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.pipeline import build_pipeline
+    from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.types import Frame
+
+    if args.fps is not None and args.fps <= 0:
+        raise UsageError(f"--fps must be > 0 (got {args.fps})")
+    files = expand_inputs(args.inputs)
+    dp, dc = default_profile_names()
+    hand, cam = load_profiles(args.profile or dp, args.camera or dc)
+    settings: dict[str, Any] = {"policy": args.policy}
+    if args.tables:
+        settings["tables"] = args.tables
+    if args.no_filter:
+        settings["filter"] = False
+    ctx = ComponentContext(hand, cam, settings)
+    registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
+    pipeline = build_pipeline(ctx, registry)
+    overlay_dir = Path(args.overlay) if args.overlay else None
+    if overlay_dir is not None:
+        overlay_dir.mkdir(parents=True, exist_ok=True)
+        from glovedrv.features.overlay import draw_overlay
+    fps = args.fps or cam.fps
+    skipped = 0
+    out = sys.stdout
+    try:
+        for seq, path in enumerate(files):
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is None:
+                log.error("%s: not a readable image; skipped", path)
+                skipped += 1
+                continue
+            frame = Frame(image=image, seq=seq, timestamp_ns=int(round(seq / fps * 1e9)), source="images",
+                          name=path.name)
+            est = pipeline.process(frame)
+            obj = est.to_json_dict()
+            obj["frame"] = path.name
+            out.write(json.dumps(obj, separators=(",", ":")) + "\n")
+            if overlay_dir is not None:
+                feats = pipeline.features(frame)  # the overlay shows what the front end saw
+                if feats is not None:
+                    cv2.imwrite(str(overlay_dir / f"{path.stem}.overlay.png"), draw_overlay(image, feats, cam))
+        out.flush()
+    finally:
+        pipeline.close()
+    if skipped:
+        log.warning("%d of %d frames were unreadable and skipped", skipped, len(files))
+    return 2 if skipped == len(files) else 0

@@ -1,0 +1,161 @@
+"""The per-frame estimation pipeline: frame -> front end -> strategies + combiner -> output stage.
+
+``build_pipeline(ctx, registry)`` is what ``glovedrv run`` and ``glovedrv estimate``
+use, so both go through the same code. The parts come from the plugin registry:
+
+- the feature extractor named ``ctx.settings["extractor"]`` (default ``"default"``);
+- every registered occlusion strategy, each wrapped so a strategy that raises is
+  logged with its name, skipped for that frame (the combiner moves on to the next
+  strategy) and disabled after ``MAX_STRATEGY_FAILURES`` consecutive failures;
+- the combiner: :class:`glovedrv.temporal.combiner.TemporalCombiner` with the policy
+  ``ctx.settings["policy"]`` (``best`` by default, ``thesis`` for the
+  thesis-faithful combination);
+- the table set for the hand profile (:func:`glovedrv.estimation.estimator.find_tables`);
+- the output stage (hold / no hand, One Euro filter, sanitising):
+  :class:`glovedrv.temporal.hold.OutputStage`.
+
+A frame the front end cannot process, or one without the back-of-hand marker,
+goes to the output stage as "no hand" (the last pose is held, then "no hand").
+Whatever comes in, what comes out is finite and within the profile's limits.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from typing import Any
+
+from glovedrv.errors import PluginError
+from glovedrv.estimation.estimator import Estimator, find_tables
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.interfaces import FeatureExtractor
+from glovedrv.temporal.hold import OutputStage
+from glovedrv.types import Estimate, Features, Frame
+
+log = logging.getLogger(__name__)
+
+MAX_STRATEGY_FAILURES = 20  # consecutive per-frame failures before a strategy is disabled
+
+
+class IsolatedStrategy:
+    """Wraps a strategy: exceptions are logged (once per streak) and answered with "nothing"."""
+
+    def __init__(self, inner: OcclusionStrategy, name: str) -> None:
+        self.inner = inner
+        self.name = name
+        self.failures = 0
+        self.disabled = False
+
+    def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
+        if self.disabled:
+            return {}
+        try:
+            out = self.inner.estimate(ctx, fingers)
+        except Exception as e:  # noqa: BLE001 - isolate a plugin's bug from the stream
+            self.failures += 1
+            if self.failures == 1:
+                log.error("occlusion strategy %r failed: %s: %s (skipped this frame; further failures "
+                          "are counted)", self.name, type(e).__name__, e)
+            if self.failures >= MAX_STRATEGY_FAILURES:
+                self.disabled = True
+                log.error("occlusion strategy %r disabled after %d consecutive failures", self.name,
+                          self.failures)
+            return {}
+        self.failures = 0
+        return out
+
+    def reset(self) -> None:
+        try:
+            self.inner.reset()
+        except Exception as e:  # noqa: BLE001
+            log.error("occlusion strategy %r failed to reset: %s", self.name, e)
+
+
+def build_strategies(ctx: ComponentContext, factories: Mapping[str, Any]) -> dict[str, OcclusionStrategy]:
+    """Instantiate every registered strategy; one whose factory raises is logged and left out."""
+    out: dict[str, OcclusionStrategy] = {}
+    for name, factory in factories.items():
+        try:
+            out[name] = IsolatedStrategy(factory(ctx), name)
+        except Exception as e:  # noqa: BLE001
+            log.error("occlusion strategy %r could not be built: %s: %s (left out)", name, type(e).__name__, e)
+    return out
+
+
+def make_combiner(policy: str) -> Any:
+    from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
+
+    policies = {"best": BEST_POLICY, "thesis": THESIS_POLICY}
+    if policy not in policies:
+        raise PluginError(f"unknown combiner policy {policy!r} (choose {', '.join(policies)})")
+    return TemporalCombiner(policies[policy])
+
+
+class EstimationPipeline:
+    """Frame -> Estimate. One per stream; not thread-safe (the daemon calls it from one thread)."""
+
+    def __init__(self, ctx: ComponentContext, extractor: FeatureExtractor,
+                 strategies: Mapping[str, OcclusionStrategy], *, policy: str = "best",
+                 tables: Any = None, find: bool = True) -> None:
+        self.ctx = ctx
+        self.extractor = extractor
+        if tables is None and find:
+            tables = find_tables(ctx.hand, ctx.settings.get("tables"))
+        self.estimator = Estimator(ctx.hand, ctx.camera, strategies, make_combiner(policy), tables=tables,
+                                   settings=ctx.settings)
+        self.output = OutputStage(ctx.hand, filtering=ctx.settings.get("filter"))
+        self.frontend_failures = 0
+
+    def features(self, frame: Frame) -> Features | None:
+        try:
+            return self.extractor.extract(frame)
+        except Exception as e:  # noqa: BLE001 - a bad frame must not end the stream
+            self.frontend_failures += 1
+            if self.frontend_failures == 1 or self.frontend_failures % 100 == 0:
+                log.error("front end %r failed on frame %d: %s: %s (treated as no hand; %d so far)",
+                          getattr(self.extractor, "name", "?"), frame.seq, type(e).__name__, e,
+                          self.frontend_failures)
+            return None
+
+    def process(self, frame: Frame) -> Estimate:
+        t0 = time.perf_counter()
+        feats = self.features(frame)
+        t1 = time.perf_counter()
+        est = None
+        if feats is not None and feats.marker is not None:
+            est = self.estimator.estimate(feats)
+        t2 = time.perf_counter()
+        out = self.output.process(est, seq=frame.seq, timestamp_ns=frame.timestamp_ns)
+        t3 = time.perf_counter()
+        timings = dict(feats.timings_ms) if feats is not None else {}
+        timings.update(frontend=(t1 - t0) * 1e3, estimate=(t2 - t1) * 1e3, output=(t3 - t2) * 1e3)
+        return replace(out, timings_ms=timings)
+
+    def reset(self) -> None:
+        for part in (self.extractor, self.estimator, self.output):
+            try:
+                part.reset()
+            except Exception as e:  # noqa: BLE001
+                log.error("reset of %s failed: %s", type(part).__name__, e)
+
+    def close(self) -> None:
+        close = getattr(self.extractor, "close", None)
+        if callable(close):
+            close()
+
+
+def build_pipeline(ctx: ComponentContext, registry: Any) -> EstimationPipeline:
+    """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`)."""
+    name = str(ctx.settings.get("extractor", "default"))
+    factory = registry.extractors.get(name)
+    if factory is None:
+        known = ", ".join(sorted(registry.extractors)) or "none"
+        raise PluginError(f"no feature extractor named {name!r} is registered (available: {known})")
+    extractor = factory(ctx)
+    strategies = build_strategies(ctx, registry.strategies)
+    if not strategies:
+        raise PluginError("no occlusion strategy is registered: every finger would be held")
+    return EstimationPipeline(ctx, extractor, strategies, policy=str(ctx.settings.get("policy", "best")))

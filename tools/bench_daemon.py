@@ -1,0 +1,176 @@
+#!/usr/bin/env python3
+"""Benchmark the daemon on the synthetic camera (640x480, 30 fps): latency, CPU, max fps.
+
+    python tools/bench_daemon.py [--repeats 3] [--seconds 5] [--pipeline auto|estimator|truth]
+
+Per repeat:
+  * realtime run at the camera fps, one UDP sink to a loopback listener: end-to-end
+    latency capture timestamp -> datagram received (p50, p99), the daemon's own
+    capture -> sendto() returned, and CPU % of one core (process CPU time / wall
+    time), also without the synthetic renderer's share (a real camera does not render);
+  * unthrottled run (no pacing): estimates per second the daemon sustains.
+Prints each repeat and the medians over repeats. Targets (issue 6): latency p50 < 5 ms,
+p99 < 10 ms, CPU < 25 % of one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import resource
+import socket
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from glovedrv.daemon import Daemon, DaemonConfig  # noqa: E402
+from glovedrv.hookspecs import ComponentContext  # noqa: E402
+from glovedrv.plugins import collect, get_plugin_manager  # noqa: E402
+from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
+from glovedrv.sinks.protocol import decode  # noqa: E402
+from glovedrv.sinks.udp import UdpSink  # noqa: E402
+
+
+class CpuMeteredSource:
+    """Wraps a source; adds up the CPU time its read() uses on the capture thread (the renderer)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.cpu_ns = 0
+
+    @property
+    def state(self):
+        return self.inner.state
+
+    def open(self):
+        self.inner.open()
+
+    def read(self, timeout_s=1.0):
+        t0 = time.thread_time_ns()
+        f = self.inner.read(timeout_s)
+        self.cpu_ns += time.thread_time_ns() - t0
+        return f
+
+    def close(self):
+        self.inner.close()
+
+
+class Listener:
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.lat_ms: list[float] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(2048)
+            except TimeoutError:
+                continue
+            now = time.monotonic_ns()
+            self.lat_ms.append((now - decode(data).timestamp_ns) / 1e6)
+
+    def close(self):
+        self._stop.set()
+        self._t.join(1)
+        self.sock.close()
+
+
+def cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def make_pipeline(kind, ctx, registry):
+    from glovedrv.cli.cmd_run import make_pipeline as mk
+
+    return mk(kind, ctx, registry)
+
+
+def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, warmup_s: float = 1.0) -> dict:
+    ctx = ComponentContext(hand, cam, ctx_settings)
+    source = CpuMeteredSource(registry.source("synthetic:demo", ctx))
+    listener = Listener()
+    sink = UdpSink(f"udp://127.0.0.1:{listener.port}")
+    d = Daemon(source, make_pipeline(kind, ctx, registry), [sink],
+               config=DaemonConfig(duration_s=seconds + warmup_s, stats_interval_s=0))
+    with d:
+        # warm-up, then measure from a clean slate
+        t_w = time.monotonic() + warmup_s
+        th = threading.Thread(target=d.run)
+        th.start()
+        while time.monotonic() < t_w:
+            time.sleep(0.01)
+        listener.lat_ms.clear()
+        n0, c0, w0, r0 = d.processed, cpu_s(), time.monotonic(), source.cpu_ns
+        lat_win0 = d.workers[0].latency_ms.count
+        th.join()
+        n1, c1, w1, r1 = d.processed, cpu_s(), time.monotonic(), source.cpu_ns
+    listener.close()
+    wall = w1 - w0
+    lat = np.asarray(listener.lat_ms)
+    own = d.workers[0].latency_ms.values()[-(d.workers[0].latency_ms.count - lat_win0):]
+    return {
+        "fps": (n1 - n0) / wall,
+        "lat_p50": float(np.percentile(lat, 50)) if lat.size else float("nan"),
+        "lat_p99": float(np.percentile(lat, 99)) if lat.size else float("nan"),
+        "send_p50": float(np.percentile(own, 50)) if own.size else float("nan"),
+        "cpu_pct": 100 * (c1 - c0) / wall,
+        "cpu_no_render_pct": 100 * ((c1 - c0) - (r1 - r0) / 1e9) / wall,
+        "render_pct": 100 * (r1 - r0) / 1e9 / wall,
+        "received": int(lat.size),
+        "dropped": d.status()["source"]["dropped"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--pipeline", choices=("auto", "estimator", "truth"), default="auto")
+    ap.add_argument("--profile", default="default_right")
+    ap.add_argument("--camera", default="webcam_640x480")
+    args = ap.parse_args()
+    kind = args.pipeline
+    if kind == "auto":
+        kind = "estimator" if importlib.util.find_spec("glovedrv.pipeline") else "truth"
+    pm = get_plugin_manager()
+    registry = collect(pm)
+    hand, cam = load_hand_profile(args.profile), load_camera_profile(args.camera)
+    print(f"pipeline: {kind}; camera {cam.name} {cam.resolution[0]}x{cam.resolution[1]} at {cam.fps:g} fps; "
+          f"{args.repeats} x {args.seconds:g} s per mode")
+    rt, fast = [], []
+    for i in range(args.repeats):
+        r = one_run(kind, {"loop": True, "realtime": True}, args.seconds, registry, hand, cam)
+        rt.append(r)
+        print(f"  realtime #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms p99 {r['lat_p99']:.2f} ms"
+              f" (capture->sendto p50 {r['send_p50']:.2f} ms), CPU {r['cpu_pct']:.1f} % of one core "
+              f"({r['render_pct']:.1f} % rendering, {r['cpu_no_render_pct']:.1f} % the rest), "
+              f"{r['received']} received, {r['dropped']} dropped")
+        f = one_run(kind, {"loop": True, "realtime": False}, args.seconds, registry, hand, cam)
+        fast.append(f)
+        print(f"  unthrottled #{i + 1}: {f['fps']:.1f} estimates/s ({f['dropped']} frames dropped by "
+              f"latest-frame-wins)")
+    med = {k: statistics.median(r[k] for r in rt) for k in rt[0]}
+    fmax = statistics.median(f["fps"] for f in fast)
+    print(f"median realtime: latency p50 {med['lat_p50']:.2f} ms (target < 5), p99 {med['lat_p99']:.2f} ms "
+          f"(target < 10); CPU {med['cpu_pct']:.1f} % of one core incl. rendering, "
+          f"{med['cpu_no_render_pct']:.1f} % without (target < 25); {med['fps']:.1f} fps")
+    print(f"median unthrottled: {fmax:.1f} estimates/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
