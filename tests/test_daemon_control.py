@@ -67,8 +67,8 @@ def test_socket_is_private_and_answers_status(rt, ctx):
         st = ans["status"]
         assert ans["ok"] and st["profile"] == "default_right" and st["camera"] == "webcam_640x480"
         assert st["pipeline"]["estimates"] >= 3 and st["sinks"][0]["name"] == "s1"
-        assert request({"cmd": "dance"}, path=path) == {"ok": False,
-                                                         "error": "unknown command 'dance' (status, reload, switch, stop)"}
+        ans = request({"cmd": "dance"}, path=path)
+        assert ans == {"ok": False, "error": "unknown command 'dance' (status, reload, switch, stop)"}
     assert not path.exists()  # removed at shutdown
 
 

@@ -155,3 +155,24 @@ def test_markers_and_aruco_can_be_switched_off(hand, camera):
     assert ids is None or len(ids) == 0
     hsv = cv2.cvtColor(res.image, cv2.COLOR_BGR2HSV)
     assert np.count_nonzero(hsv[..., 1] > 200) == 0  # no vivid marker colours left
+
+
+def test_random_poses_and_views_render_consistently(cam):
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        a = rng.uniform(-30, 130, (5, 4))
+        a[rng.random((5, 4)) < 0.2] = np.nan
+        rot = tuple(rng.uniform(-180, 180, 3))
+        pos = (float(rng.uniform(-200, 200)), float(rng.uniform(-200, 200)), float(rng.uniform(40, 1500)))
+        res = cam.render(Pose(a, WristPose(pos, rot)))
+        assert np.isfinite(res.angles_deg).all()
+        assert ((res.tip_visible_fraction >= 0) & (res.tip_visible_fraction <= 1)).all()
+        assert np.array_equal(res.mask, cam.render_silhouette(a, WristPose(pos, rot)))
+
+
+def test_palm_side_view_hides_the_aruco_marker(cam):
+    res = cam.render(Pose(_open(), WristPose((0, 0, 350), (180, 0, 0))))  # the camera sees the palm
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
+    _, ids, _ = det.detectMarkers(res.image)
+    assert ids is None or len(ids) == 0
+    assert np.count_nonzero(res.mask) > 10000

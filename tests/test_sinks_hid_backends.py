@@ -196,3 +196,30 @@ def test_real_hid_bridge_accepts_reports():
         for k in range(10):
             sink.send(estimate(k))
     assert sink.sent == 10
+
+
+def test_reader_module_decodes_recordings(tmp_path, capsys):
+    import json
+
+    from glovedrv.sinks.hid.__main__ import main
+
+    raw, pre = tmp_path / "raw.bin", tmp_path / "pre.bin"
+    for url in (f"hid:file:{raw}", f"hid:file:{pre}?prefix=u16"):
+        with make_hid_sink(url, None) as s:
+            for k in range(3):
+                s.send(estimate(k))
+    assert main([str(raw)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [json.loads(ln)["angles_deg"]["thumb"]["cm_palmar"] for ln in lines] == [0.0, 1.0, 2.0]
+    assert main(["--prefix", "u16", str(pre)]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 3
+    raw.write_bytes(raw.read_bytes()[:-5])
+    assert main([str(raw)]) == 2 and "truncated" in capsys.readouterr().err
+    assert main([str(tmp_path / "missing")]) == 2
+
+
+def test_reader_module_prints_the_descriptor(capsysbinary):
+    from glovedrv.sinks.hid.__main__ import main
+
+    assert main(["--descriptor"]) == 0
+    assert capsysbinary.readouterr().out == GLOVE_DESCRIPTOR

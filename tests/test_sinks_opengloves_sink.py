@@ -96,11 +96,11 @@ def test_created_pty_link_serves_a_late_reader(tmp_path):
             sink.send(estimate(0.2, seq=k))
         rfd = os.open(link, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
         try:
-            termios.tcflush(rfd, termios.TCIFLUSH)
             sink.send(estimate(1.0))
-            lines = read_lines(rfd, 1)
+            lines = read_lines(rfd, 1, timeout_s=0.3)
         finally:
             os.close(rfd)
+    assert 1 <= len(lines) <= 3  # no backlog of the 3000 unread lines
     assert decode_alpha(lines[-1])["curl"] == [1.0] * 5
     assert not os.path.lexists(link)  # removed on close
 

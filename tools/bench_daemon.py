@@ -127,6 +127,7 @@ def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, 
         "lat_p50": float(np.percentile(lat, 50)) if lat.size else float("nan"),
         "lat_p99": float(np.percentile(lat, 99)) if lat.size else float("nan"),
         "send_p50": float(np.percentile(own, 50)) if own.size else float("nan"),
+        "pipeline_p50": float(np.percentile(d.pipeline_ms.values(), 50)),
         "cpu_pct": 100 * (c1 - c0) / wall,
         "cpu_no_render_pct": 100 * ((c1 - c0) - (r1 - r0) / 1e9) / wall,
         "render_pct": 100 * (r1 - r0) / 1e9 / wall,
@@ -156,7 +157,8 @@ def main() -> int:
         r = one_run(kind, {"loop": True, "realtime": True}, args.seconds, registry, hand, cam)
         rt.append(r)
         print(f"  realtime #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms p99 {r['lat_p99']:.2f} ms"
-              f" (capture->sendto p50 {r['send_p50']:.2f} ms), CPU {r['cpu_pct']:.1f} % of one core "
+              f" (capture->sendto p50 {r['send_p50']:.2f} ms, of which pipeline {r['pipeline_p50']:.2f} ms), "
+              f"CPU {r['cpu_pct']:.1f} % of one core "
               f"({r['render_pct']:.1f} % rendering, {r['cpu_no_render_pct']:.1f} % the rest), "
               f"{r['received']} received, {r['dropped']} dropped")
         f = one_run(kind, {"loop": True, "realtime": False}, args.seconds, registry, hand, cam)
@@ -167,7 +169,8 @@ def main() -> int:
     fmax = statistics.median(f["fps"] for f in fast)
     print(f"median realtime: latency p50 {med['lat_p50']:.2f} ms (target < 5), p99 {med['lat_p99']:.2f} ms "
           f"(target < 10); CPU {med['cpu_pct']:.1f} % of one core incl. rendering, "
-          f"{med['cpu_no_render_pct']:.1f} % without (target < 25); {med['fps']:.1f} fps")
+          f"{med['cpu_no_render_pct']:.1f} % without (target < 25); {med['fps']:.1f} fps; "
+          f"pipeline p50 {med['pipeline_p50']:.2f} ms")
     print(f"median unthrottled: {fmax:.1f} estimates/s")
     return 0
 

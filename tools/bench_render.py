@@ -92,7 +92,8 @@ def main() -> None:
         big_w = wrists * reps
         out = np.empty((len(big_a), size[1], size[0]), np.uint8)
 
-        def batched(size: tuple[int, int] = size) -> None:
+        def batched(size: tuple[int, int] = size, big_a: np.ndarray = big_a, big_w: list[WristPose] = big_w,
+                    out: np.ndarray = out) -> None:
             for s in range(0, len(big_a), args.batch):
                 e = min(s + args.batch, len(big_a))
                 cam.render_silhouettes(big_a[s:e], big_w[s:e], size, out=out[s:e])

@@ -42,7 +42,7 @@ from glovedrv.render.motion import load_motion, motion_from_dict
 from glovedrv.render.options import RenderOptions
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
 from glovedrv.temporal.filters import OneEuroFilter
-from glovedrv.temporal.posture import PostureStrategy
+from glovedrv.temporal.posture import PostureStrategy, posture_model_for
 from glovedrv.temporal.strategies import ContinuationStrategy, ShadowStrategy
 from glovedrv.types import Frame
 
@@ -109,7 +109,7 @@ def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
         return Estimator(prof, cam, strategies, TemporalCombiner(THESIS_POLICY), tables=tables)
     sh = prof.temporal.shadow.model_copy(update={"own_finger": True, "palm": True})
     strategies["shadow"] = ShadowStrategy(prof, cam, shadow_settings=sh)
-    strategies["posture"] = PostureStrategy(prof)
+    strategies["posture"] = PostureStrategy(prof, posture_model_for(prof, cam, cache_dir=CACHE))
     return Estimator(prof, cam, strategies, TemporalCombiner(BEST_POLICY), tables=tables)
 
 

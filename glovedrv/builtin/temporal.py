@@ -27,7 +27,7 @@ def _shadow(ctx: ComponentContext) -> Any:
 def _posture(ctx: ComponentContext) -> Any:
     from glovedrv.temporal.posture import PostureStrategy
 
-    return PostureStrategy(ctx.hand)
+    return PostureStrategy(ctx.hand, camera=ctx.camera)  # its model is built / loaded on first use
 
 
 @hookimpl

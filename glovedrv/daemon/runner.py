@@ -88,6 +88,7 @@ class Daemon:
         self._stop_evt = threading.Event()
         self._actions: list[tuple[str, dict[str, Any], Future]] = []
         self._actions_lock = threading.Lock()
+        self._hup = False
         self._started_ns = 0
         self._entered = False
         self.processed = 0
@@ -181,7 +182,7 @@ class Daemon:
             self.stop(f"signal {signal.Signals(signum).name}")
 
         def on_hup(_signum: int, _frame: Any) -> None:
-            self.request("reload", {})
+            self._hup = True  # no locks in a signal handler: the loop turns this into a reload
 
         old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         signal.signal(signal.SIGINT, on_stop)
@@ -263,6 +264,9 @@ class Daemon:
         return fut
 
     def _run_actions(self) -> None:
+        if self._hup:
+            self._hup = False
+            self.request("reload", {})
         if not self._actions:
             return
         with self._actions_lock:

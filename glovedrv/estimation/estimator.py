@@ -22,6 +22,7 @@ different :class:`~glovedrv.estimation.strategy.Combiner`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 import types
@@ -38,6 +39,7 @@ from glovedrv.estimation.strategy import Combiner, EstimationContext, FingerAnsw
 from glovedrv.estimation.tables import TableSet, load_tables
 from glovedrv.joints import FINGERS, MP_ABD, MP_FLEX
 from glovedrv.kinematics import HandGeometry
+from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import limit_arrays
 from glovedrv.types import Estimate, Features, FingerState
@@ -79,8 +81,7 @@ class PlanCombiner:
         answers: dict[int, FingerAnswer] = {}
         declined: set[int] = set()
         visible = ctx.features.tip_visible
-        live = EstimationContext(ctx.features, ctx.hand, ctx.geom, ctx.camera, types.MappingProxyType(answers),
-                                 ctx.history, ctx.tables, ctx.settings)
+        live = dataclasses.replace(ctx, answers=types.MappingProxyType(answers))
         for step in self.plan:
             strat = strategies.get(step.strategy)
             if strat is None:
@@ -140,13 +141,17 @@ class Estimator:
         for s in self.strategies.values():
             s.reset()
 
-    def context(self, features: Features) -> EstimationContext:
+    def context(self, features: Features, wrist: WristPose | None = None) -> EstimationContext:
+        if wrist is None and features.marker is not None:
+            wrist = features.marker.wrist()
         return EstimationContext(features, self.hand, self.geom, self.camera, {}, tuple(self.history),
-                                 self.tables, self.settings)
+                                 self.tables, self.settings, wrist)
 
     def estimate(self, features: Features) -> Estimate:
         t0 = time.perf_counter()
-        answers = self.combiner.combine(self.context(features), self.strategies)
+        m = features.marker
+        wrist = m.wrist() if m is not None else None
+        answers = self.combiner.combine(self.context(features, wrist), self.strategies)
         angles = np.empty((5, 4))
         states: dict[str, FingerState] = {}
         vis = features.tip_visible
@@ -162,9 +167,8 @@ class Estimator:
                 angles[i] = a.angles_deg
                 states[f] = FingerState(bool(vis[i]), a.source, min(max(float(a.confidence), 0.0), 1.0))
         angles = self._clamp(angles)
-        m = features.marker
         est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
-                       angles_deg=angles, wrist=m.wrist() if m is not None else None, fingers=states,
+                       angles_deg=angles, wrist=wrist, fingers=states,
                        hand_present=m is not None or bool(self.history),
                        timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
         self.history.append(est)

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from glovedrv.estimation import ik as ikm
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, wrist_of
+from glovedrv.estimation.tables import TableStack
 from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
 from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
@@ -119,7 +120,7 @@ class AspectTableStrategy:
         a, p = ts.feature_axes(sil)
         if a <= 0:
             return {}
-        total, conf = ts.thumb_total.lookup1(a, p, float(sil.aspect))
+        total, conf = ts.thumb_total.lookup1(a, p, float(sil.aspect), *_tilt_keys(ctx, ts.thumb_total))
         ang = thumb_from_total(self.syn, total)
         return {0: FingerAnswer(ang, "aspect_table", float(conf), {"thumb_total_deg": total})}
 
@@ -178,7 +179,7 @@ class TableStrategy:
         a, p = ts.feature_axes(sil)
         if a <= 0:
             return {}
-        tf, conf = ts.total_flexion.lookup1(a, p, self.thumb_total(ctx))
+        tf, conf = ts.total_flexion.lookup1(a, p, self.thumb_total(ctx), *_tilt_keys(ctx, ts.total_flexion))
         known = 0.0
         for i, ans in ctx.answers.items():
             if i > 0:
@@ -214,6 +215,15 @@ class HoldStrategy:
             return {i: FingerAnswer(last.angles_deg[i].copy(), "hold", _conf_of(last, i) * HOLD_DECAY)
                     for i in fingers}
         return {i: FingerAnswer(self.rest[i].copy(), "hold", 0.0) for i in fingers}
+
+
+def _tilt_keys(ctx: EstimationContext, stack: TableStack) -> list[float]:
+    """The frame's values of the stack's extra key axes (pitch_deg / roll_deg)."""
+    if len(stack.key_axes) == 1:
+        return []
+    w = wrist_of(ctx)
+    roll, pitch = (w.rotation_deg[0], w.rotation_deg[1]) if w is not None else (0.0, 0.0)
+    return [pitch if ax == "pitch_deg" else roll for ax in stack.key_axes[1:]]
 
 
 def _conf_of(est: Any, i: int) -> float:

@@ -22,6 +22,7 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from glovedrv.estimation.tables import TableSet
     from glovedrv.kinematics import HandGeometry
+    from glovedrv.pose import WristPose
     from glovedrv.profile.models import CameraProfile, HandProfile
     from glovedrv.types import Estimate, Features
 
@@ -53,6 +54,9 @@ class EstimationContext:
     (0 thumb .. 4 little). ``history``: recent past estimates, newest last.
     ``tables``: the profile's table set, or None when none was found.
     ``settings``: free-form options from the estimator's configuration.
+    ``wrist``: the marker's pose as roll / pitch / yaw (the estimator fills it once per
+    frame; None when no marker was seen or the context was built without it --
+    :func:`wrist_of` then derives it).
     """
 
     features: Features
@@ -63,6 +67,15 @@ class EstimationContext:
     history: Sequence[Estimate]
     tables: TableSet | None
     settings: Mapping[str, Any] = field(default_factory=dict)
+    wrist: WristPose | None = None
+
+
+def wrist_of(ctx: EstimationContext) -> WristPose | None:
+    """The frame's wrist pose: ``ctx.wrist``, else derived from the marker (None without one)."""
+    if ctx.wrist is not None:
+        return ctx.wrist
+    m = ctx.features.marker
+    return m.wrist() if m is not None else None
 
 
 @runtime_checkable

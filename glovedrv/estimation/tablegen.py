@@ -67,15 +67,18 @@ class GenerationSettings:
     synergy_sd_deg: float = 5.0  # sd of DIP and MP about their synergies (real hands deviate)
     thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
     aspect_step: float = 0.1
-    tilt_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # pitch and roll keys; () = no tilt axes
+    tilt_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # pitch keys; () = no pitch axis
+    roll_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # roll keys; () = no roll axis
     area_cells: int = 16
     perimeter_cells: int = 16
     coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans
+    cell_statistic: str = "median"  # per cell: weighted "median" (minimises the mean absolute error) or "mean"
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["thumb_keys_deg"] = list(self.thumb_keys_deg)
         d["tilt_keys_deg"] = list(self.tilt_keys_deg)
+        d["roll_keys_deg"] = list(self.roll_keys_deg)
         return d
 
 
@@ -228,8 +231,11 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], 
         vsum = np.zeros((na, np_))
         np.add.at(wsum, (ia, ip), ww)
         np.add.at(vsum, (ia, ip), ww * vv)
-        mean = np.divide(vsum, wsum, out=np.zeros_like(vsum), where=wsum > 0)
-        vals[k] = fill_empty(mean, wsum)
+        if s.cell_statistic == "median":
+            cell = _weighted_medians(ia * np_ + ip, vv, ww, na * np_).reshape(na, np_)
+        else:
+            cell = np.divide(vsum, wsum, out=np.zeros_like(vsum), where=wsum > 0)
+        vals[k] = fill_empty(cell, wsum)
         cnts[k] = wsum
     if len(empty) == n_t:
         raise ValueError(f"{kind}: no table has {MIN_TABLE_SAMPLES} samples (generate more poses)")
@@ -244,6 +250,22 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], 
     return make_stack(kind, tuple(key_axes), tuple(np.asarray(g, float) for g in key_grid), ax_a, ax_p, vals, cnts)
 
 
+def _weighted_medians(cell: npt.NDArray[np.intp], v: Arr, w: Arr, n_cells: int) -> Arr:
+    """Weighted median of ``v`` per cell index (0 where a cell has no sample), vectorised."""
+    order = np.lexsort((v, cell))
+    c, vs, ws = cell[order], v[order], w[order]
+    cw = np.cumsum(ws)
+    starts = np.searchsorted(c, np.arange(n_cells), side="left")
+    ends = np.searchsorted(c, np.arange(n_cells), side="right")
+    out = np.zeros(n_cells)
+    has = ends > starts
+    base = np.where(starts > 0, cw[np.maximum(starts - 1, 0)], 0.0)
+    half = base + 0.5 * (cw[np.maximum(ends - 1, 0)] - base)
+    idx = np.searchsorted(cw, half, side="left")
+    out[has] = vs[np.clip(idx[has], starts[has], ends[has] - 1)]
+    return out
+
+
 def aspect_keys(aspect: Arr, step: float) -> Arr:
     lo, hi = np.percentile(aspect, [1.0, 99.0])
     k0, k1 = np.floor(lo / step) * step, np.ceil(hi / step) * step
@@ -253,9 +275,14 @@ def aspect_keys(aspect: Arr, step: float) -> Arr:
 def bin_samples(sm: Arr, s: GenerationSettings) -> dict[str, TableStack]:
     """Both kinds from valid samples (rows in :data:`SAMPLE_COLUMNS` order)."""
     area, per, asp, tot, tf, roll, pitch = (sm[:, i] for i in range(7))
-    tilt_axes: tuple[str, ...] = ("pitch_deg", "roll_deg") if s.tilt_keys_deg else ()
-    tilt_vals = [pitch, roll] if s.tilt_keys_deg else []
-    tilt_grid = [np.asarray(s.tilt_keys_deg, float)] * len(tilt_axes)
+    tilt_axes: tuple[str, ...] = ()
+    tilt_vals: list[Arr] = []
+    tilt_grid: list[Arr] = []
+    if s.tilt_keys_deg:
+        tilt_axes, tilt_vals, tilt_grid = ("pitch_deg",), [pitch], [np.asarray(s.tilt_keys_deg, float)]
+    if s.roll_keys_deg:
+        tilt_axes, tilt_vals = (*tilt_axes, "roll_deg"), [*tilt_vals, roll]
+        tilt_grid = [*tilt_grid, np.asarray(s.roll_keys_deg, float)]
     tf_keys = np.asarray(s.thumb_keys_deg, dtype=float)
     return {
         "total_flexion": bin_tables("total_flexion", area, per, [tot, *tilt_vals], ("thumb_total_deg", *tilt_axes),

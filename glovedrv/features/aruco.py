@@ -30,6 +30,7 @@ class MarkerSettings:
     corner_refine: str = "edges"  # edges (line fit to the square's sides) | subpix | contour | apriltag | none
     thresh_window_px: int = 11  # adaptive-threshold window of the fast pass (the fallback pass tries 3..23)
     ambiguity_ratio: float = 1.6  # IPPE: prefer the pose nearer the last one when errors are this close
+    refine_lm: bool = True  # refine both IPPE poses by Levenberg-Marquardt
 
     def __post_init__(self) -> None:
         if self.corner_refine not in (*_REFINE, "edges"):
@@ -198,27 +199,34 @@ class MarkerDetector:
     # ------------------------------------------------------------ pose
 
     def pose(self, corners: npt.NDArray[np.float64], width: int, prev: MarkerPose | None) -> MarkerPose | None:
+        """Hand frame from the four corners: both IPPE_SQUARE solutions, each refined by
+        Levenberg-Marquardt on the reprojection error (near-frontal views, where IPPE's two
+        solutions straddle the truth, come out about twice as accurate), then the better one --
+        or, when both reproject about equally, the one continuing ``prev``."""
         k = self._k(width)
-        ok, rvecs, tvecs, errs = cv2.solvePnPGeneric(self.object_points, corners.reshape(4, 1, 2), k, self.dist,
-                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        img = np.ascontiguousarray(corners, dtype=np.float64).reshape(4, 1, 2)
+        ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(self.object_points, img, k, self.dist,
+                                                  flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not ok or not rvecs:
             return None
-        errs = np.asarray(errs, dtype=np.float64).ravel()
-        best = int(np.argmin(errs))
-        rots = [cv2.Rodrigues(r)[0] for r in rvecs]
-        if prev is not None and len(rots) == 2:
-            other = 1 - best
-            if errs[other] <= max(errs[best] * self.settings.ambiguity_ratio, 0.3):
-                # near-frontal views are ambiguous (the two IPPE poses reproject almost equally):
-                # keep the one that continues the last pose
-                d = [np.trace(prev.rotation.T @ r) for r in rots]
-                best = int(np.argmax(d))
-        r = rots[best]
-        t_marker = tvecs[best].reshape(3)
+        cands = []
+        for rv, tv in zip(rvecs, tvecs, strict=True):
+            if self.settings.refine_lm:
+                rv, tv = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy())
+            proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)
+            err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img.reshape(4, 2)) ** 2, axis=1))))
+            cands.append((err, cv2.Rodrigues(rv)[0], tv.reshape(3)))
+        cands.sort(key=lambda c: c[0])
+        best = cands[0]
+        if prev is not None and len(cands) == 2 and cands[1][0] <= max(best[0] * self.settings.ambiguity_ratio, 0.05):
+            # the two poses reproject almost equally (a near-frontal, ambiguous view): continue the last pose
+            best = max(cands, key=lambda c: float(np.trace(prev.rotation.T @ c[1])))
+        err, r, t_marker = best
         if t_marker[2] <= 0:
             return None
         position = t_marker - r @ self.center_mm
-        return MarkerPose(rotation=r, position_mm=position, corners_px=corners, reprojection_error_px=float(errs[best]))
+        return MarkerPose(rotation=r, position_mm=position, corners_px=np.asarray(corners, dtype=np.float64),
+                          reprojection_error_px=err)
 
     def detect(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None = None) -> MarkerPose | None:
         corners = self.find_corners(gray, prev)

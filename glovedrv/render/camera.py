@@ -24,7 +24,7 @@ from glovedrv.kinematics import JOINT_POINT_NAMES
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.render import aruco as aruco_mod
-from glovedrv.render.noise import apply_sensor, plain_background, texture_background
+from glovedrv.render.noise import SensorNoise, apply_sensor, plain_background, texture_background
 from glovedrv.render.occlusion import count_in_frame, marker_hits, shade_marker
 from glovedrv.render.options import RenderOptions, RenderResult
 from glovedrv.render.scene import (
@@ -75,6 +75,7 @@ class SyntheticCamera:
             self._bg = texture_background(w, h, options.seed)
         else:
             self._bg = plain_background(w, h)
+        self._noise = SensorNoise(w, h, options.noise_sigma, options.seed) if options.noise_sigma > 0 else None
         spec = hand.markers.aruco
         self._tex, quiet_half = aruco_mod.marker_texture(spec)
         self._aruco_corners_mm = aruco_mod.square_corners_mm(spec.center_mm, spec.side_mm / 2)
@@ -132,8 +133,7 @@ class SyntheticCamera:
                 draw_capsule(img, lab, draws[k], LABEL_SKIN)
         vis = self._markers(img, lab, scene, prims, back_view)
         mask = cv2.threshold(lab, 0, 255, cv2.THRESH_BINARY)[1]
-        img = apply_sensor(img, brightness=opt.brightness, blur_px=opt.blur_px, noise_sigma=opt.noise_sigma,
-                           seed=opt.seed, seq=seq)
+        img = apply_sensor(img, brightness=opt.brightness, blur_px=opt.blur_px, noise=self._noise, seq=seq)
         return self._result(img, mask, scene, vis, pose.wrist, seq)
 
     def render_silhouette(self, angles_deg: npt.ArrayLike, wrist: WristPose,
@@ -241,7 +241,7 @@ class SyntheticCamera:
         half = 0.42 * float(np.ptp(outline[:, 0]))
         zc = self.model.back_z_mm - self.model.thickness_mm / 2
         xc = float(outline[:, 0].mean())
-        pts = np.array([[xc - half, y0 - 12, zc], [xc + half, y0 - 12, zc],
+        pts = np.array([[xc - half, y0 + 10, zc], [xc + half, y0 + 10, zc],
                         [xc + 1.25 * half, y0 - 400, zc], [xc - 1.25 * half, y0 - 400, zc]])
         pc = pts @ wrist.rotation_matrix().T + np.asarray(wrist.position_mm)
         if (pc[:, 2] <= MIN_Z_MM).any():

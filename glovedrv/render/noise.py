@@ -62,19 +62,46 @@ def texture_background(width: int, height: int, seed: int) -> U8:
     return cv2.GaussianBlur(canvas, (0, 0), 0.8)
 
 
-def sleeve_color(seed: int) -> tuple[float, float, float]:
-    return (70.0, 48.0, 40.0)  # dark navy knit
+NOISE_PAD = 61  # the noise bank is this much larger than the frame; a frame uses a seeded offset into it
 
 
-def apply_sensor(img: U8, *, brightness: float, blur_px: float, noise_sigma: float, seed: int, seq: int) -> U8:
+class SensorNoise:
+    """Additive gaussian noise, fast and reproducible: frame ``seq`` takes a window of a seeded bank.
+
+    The bank is one (h + pad, w + pad, 3) field of N(0, sigma^2) values drawn once from
+    ``default_rng([seed, ...])``; frame ``seq`` uses the window at an offset (and sign)
+    drawn from ``default_rng([seed, seq])``. Within a frame the noise is i.i.d. gaussian;
+    two frames see the same field shifted, so a pixel's noise differs between frames
+    (about 1 in 7,500 frame pairs share an offset). Drawing fresh noise per frame costs
+    ~4 ms at 640x480 in numpy, the window ~0.3 ms.
+    """
+
+    def __init__(self, width: int, height: int, sigma: float, seed: int) -> None:
+        self.sigma = float(sigma)
+        self.seed = int(seed) & 0xFFFFFFFF
+        rng = np.random.default_rng([self.seed, 0x5E, 0xB4])
+        bank = rng.standard_normal((height + NOISE_PAD, width + NOISE_PAD, 3), dtype=np.float32) * self.sigma
+        self._bank = np.clip(np.rint(bank), -32000, 32000).astype(np.int16)
+        self._shape = (height, width)
+
+    def apply(self, img: U8, seq: int) -> U8:
+        h, w = self._shape
+        if img.shape[:2] != (h, w):
+            raise ValueError(f"noise bank is for {w}x{h} frames, got {img.shape[1]}x{img.shape[0]}")
+        rng = np.random.default_rng([self.seed, int(seq) & 0xFFFFFFFF, 0x5E])
+        oy, ox, sign = int(rng.integers(0, NOISE_PAD + 1)), int(rng.integers(0, NOISE_PAD + 1)), rng.integers(0, 2)
+        win = self._bank[oy:oy + h, ox:ox + w]
+        if sign:
+            return cv2.subtract(img, win, dtype=cv2.CV_8U)
+        return cv2.add(img, win, dtype=cv2.CV_8U)
+
+
+def apply_sensor(img: U8, *, brightness: float, blur_px: float, noise: SensorNoise | None, seq: int) -> U8:
     """Brightness gain, gaussian blur, then additive gaussian noise (in that order); returns a new or the same array."""
     if brightness != 1.0:
         img = cv2.convertScaleAbs(img, alpha=float(brightness))
     if blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(blur_px))
-    if noise_sigma > 0:
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(seq) & 0xFFFFFFFF, 0x5E])
-        noise = rng.standard_normal(img.shape, dtype=np.float32)
-        noise *= float(noise_sigma)
-        img = cv2.add(img, noise, dtype=cv2.CV_8U)
+    if noise is not None and noise.sigma > 0:
+        img = noise.apply(img, seq)
     return img

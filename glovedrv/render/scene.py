@@ -13,6 +13,7 @@ fast path and the full renderer share one projection:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv import synergy
+from glovedrv.geometry import hand_rotation
 from glovedrv.joints import DIP, T_IP
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.pose import WristPose
@@ -101,11 +103,14 @@ class AnglePrep:
             raise ValueError(f"angles must have shape (5, 4) or (N, 5, 4), got {a.shape}")
         if np.isinf(a).any():
             raise ValueError("angles must be finite degrees or NaN")
-        a = np.where(np.isnan(a) & self._nan_zero, 0.0, a)
+        nan = np.isnan(a)
+        if not nan.any():
+            return self._clamp(a)
+        a[nan & self._nan_zero] = 0.0
         a = self._clamp(a)
         a = synergy.fill_synergies(a, self.hand)
-        a = self._clamp(np.nan_to_num(a, nan=0.0))
-        return a
+        a[np.isnan(a)] = 0.0
+        return self._clamp(a)
 
     def _clamp(self, a: F64) -> F64:
         out = np.clip(a, self._lo, self._hi)
@@ -124,6 +129,7 @@ class HandModel:
     joint_radii_mm: F64  # (5, 4) union radius at each joint point (max of adjacent segments; tip: distal)
     palm_back_mm: F64  # (M, 3) hand frame, back-of-hand face of the palm prism
     palm_front_mm: F64  # (M, 3) hand frame, palm-side face
+    palm_mm: F64  # (2M, 3) both faces, back first
     palm_convex: bool
     back_z_mm: float
     thickness_mm: float
@@ -145,7 +151,8 @@ class HandModel:
         back = np.column_stack([outline, np.full(len(outline), bz)])
         front = np.column_stack([outline, np.full(len(outline), bz - th)])
         convex = bool(cv2.isContourConvex(outline.astype(np.float32)))
-        return cls(geom, seg, jr, back, front, convex, bz, th, float(hand.markers.tips.radius_mm))
+        return cls(geom, seg, jr, back, front, np.concatenate([back, front]), convex, bz, th,
+                   float(hand.markers.tips.radius_mm))
 
 
 @dataclass(frozen=True)
@@ -177,33 +184,37 @@ def wrist_arrays(wrists: Sequence[WristPose] | WristPose, n: int) -> tuple[F64, 
         raise ValueError(f"got {len(wrists)} wrist poses for {n} angle sets")
     rot = np.empty((n, 3, 3))
     pos = np.empty((n, 3))
-    cache: dict[tuple[float, float, float], F64] = {}
     for i, w in enumerate(wrists):
-        key = tuple(w.rotation_deg)
-        r = cache.get(key)  # type: ignore[arg-type]
-        if r is None:
-            r = cache[key] = w.rotation_matrix()  # type: ignore[index]
-        rot[i] = r
+        rot[i] = _rotation(tuple(float(v) for v in w.rotation_deg))  # type: ignore[arg-type]
         pos[i] = w.position_mm
     return rot, pos
 
 
+@functools.lru_cache(maxsize=4096)
+def _rotation(rotation_deg: tuple[float, float, float]) -> F64:
+    r = hand_rotation(rotation_deg)
+    r.setflags(write=False)
+    return r
+
+
 def project_scene(model: HandModel, angles: F64, rot: F64, pos: F64, lens: Lens) -> ProjectedScene:
     """Project N rendered poses. ``angles`` (N, 5, 4) already prepared; ``rot`` (N, 3, 3); ``pos`` (N, 3)."""
+    n, m = angles.shape[0], model.palm_back_mm.shape[0]
     jh = forward(angles, model.geom)  # (N, 5, 4, 3)
-    jc = np.einsum("nij,nfkj->nfki", rot, jh) + pos[:, None, None, :]
-    jpx = lens.project(jc)
+    pts = np.concatenate([jh.reshape(n, 20, 3), np.broadcast_to(model.palm_mm, (n, 2 * m, 3))], axis=1)
+    cam = np.einsum("nij,npj->npi", rot, pts) + pos[:, None, :]
+    px = lens.project(cam)
+    jc = cam[:, :20].reshape(n, 5, 4, 3)
+    jpx = px[:, :20].reshape(n, 5, 4, 2)
     z = np.maximum(jc[..., 2], MIN_Z_MM)
     f = lens.fx
     r0 = f * model.seg_radii_mm / z[..., :3]
     r1 = f * model.seg_radii_mm / z[..., 1:]
     jr = f * model.joint_radii_mm / z
     mr = f * model.marker_radius_mm / z[..., 3]
-    pb = np.einsum("nij,mj->nmi", rot, model.palm_back_mm) + pos[:, None, :]
-    pf = np.einsum("nij,mj->nmi", rot, model.palm_front_mm) + pos[:, None, :]
-    cam_in_hand = -np.einsum("nji,nj->ni", rot, pos)  # R^T (0 - t)
+    cam_in_hand_z = -np.einsum("ni,ni->n", rot[:, :, 2], pos)  # z row of R^T (0 - t)
     return ProjectedScene(angles, rot, pos, jh, jc, jpx, r0, r1, jr, mr,
-                          lens.project(pb), lens.project(pf), pb[..., 2], pf[..., 2], cam_in_hand[:, 2].copy())
+                          px[:, 20:20 + m], px[:, 20 + m:], cam[:, 20:20 + m, 2], cam[:, 20 + m:, 2], cam_in_hand_z)
 
 
 def to_fixed(px: npt.ArrayLike) -> npt.NDArray[np.int32]:

@@ -66,6 +66,7 @@ PIPE_V2_NAME = "\\\\.\\pipe\\vrapplication\\input\\glove\\v2\\{hand}"
 FORMATS = ("alpha", "pipe_v2")
 OPTIONS = ("format", "rate", "max", "baud", "joints", "splay", "gestures", "splay_sign")
 DEFAULT_RATE_HZ = 60.0
+STALE_LINES = 2  # a created pty keeps at most this many unread lines
 Arr = npt.NDArray[np.float64]
 
 
@@ -211,8 +212,8 @@ def _configure_tty(fd: int, baud: int, label: str) -> None:
 class PtyWriter:
     """``opengloves:pty:LINK``: a new pseudo-terminal whose slave is symlinked at LINK for a consumer to open.
 
-    When nobody reads and the pty buffer fills, its stale input is flushed, so a
-    consumer that opens it later sees fresh lines.
+    When more than :data:`STALE_LINES` unread lines queue up (nobody reads), the
+    queue is flushed, so a consumer that opens the pty later sees fresh lines.
     """
 
     def __init__(self, link: str, *, label: str) -> None:
@@ -239,17 +240,18 @@ class PtyWriter:
 
     def write(self, data: bytes) -> bool:
         assert self.master is not None and self.slave is not None
+        import fcntl
         import termios
 
-        for attempt in range(2):
-            try:
-                os.write(self.master, data)
-                return True
-            except BlockingIOError:
-                if attempt == 0:
-                    termios.tcflush(self.slave, termios.TCIFLUSH)  # nobody reads: drop the stale lines
-        self.dropped += 1
-        return False
+        pending = struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0]
+        if pending > STALE_LINES * len(data):
+            termios.tcflush(self.slave, termios.TCIFLUSH)  # nobody reads: keep only fresh lines
+        try:
+            os.write(self.master, data)
+            return True
+        except BlockingIOError:
+            self.dropped += 1
+            return False
 
     def close(self) -> None:
         if os.path.islink(self.link):

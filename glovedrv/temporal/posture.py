@@ -1,58 +1,66 @@
-"""Beyond the thesis: a prior over whole-hand postures instead of an equal split of the flexion.
+"""Beyond the thesis: a prior over whole-hand postures, conditioned on the silhouette and the visible fingers.
 
 The thesis gives every hidden finger the same share of the table's total flexion and then the
-grasp synergy's joints (METHOD.md §7, §10-11), so half-open poses (holding a ball) and poses where
-neighbouring fingers differ come out wrong. This strategy replaces that last step.
+grasp synergy's joints (METHOD.md §7, §10-11), so neighbouring fingers that differ, and poses the
+synergies do not describe, come out wrong; and a table cell holds the mean of very different poses.
+This strategy replaces the equal split with a conditional expectation under a learned prior.
 
-**The prior** (:func:`grasp_library`) is a library of synthetic whole-hand postures drawn from
-parametric grasp families, none of them a benchmark keyframe:
+**The prior** (:func:`grasp_library`): synthetic whole-hand postures from parametric grasp families
+-- none of them a benchmark keyframe:
 
 - *synergy grasps*: one shared flexion level with correlated per-finger deviations (neighbouring
-  fingers move together: the deviations are drawn from a Gaussian whose correlation falls off with
-  the distance between fingers), MP from a perturbed S cubic, DIP = k PIP (perturbed);
+  fingers move together: a Gaussian whose correlation falls off with the distance between fingers),
+  MP from a perturbed S cubic, DIP = k PIP (perturbed);
 - *wraps* around a sphere or cylinder of radius 15..60 mm: each finger's total curl is its length
-  over the object's radius, shared over MP, PIP and DIP in the ratio a wrap gives (MP least);
-- *selective* postures: a random subset of fingers extended, the rest flexed to one level (point,
-  scissors, three, ...);
+  over the radius, shared over MP, PIP and DIP as a wrap shares it;
+- *selective* postures: a random subset of fingers extended, the others flexed to one level;
 - the thumb: CM palmar uniform, MP from its synergy with noise, IP = k MP, CM radial from eq. 4.8
   with noise, mildly correlated with the fingers' flexion.
 
-**The estimate** for the hidden fingers, per frame (:meth:`PostureStrategy.estimate`): every library
-posture is scored (vectorised) by how well it explains what is known,
+**The model** (:class:`PostureModel`, :func:`build_posture_model`): each posture is rendered as a
+silhouette by the synthetic camera at a random wrist (tilt, distance, offset as the table generator
+draws them) and measured with the front end's ``silhouette_features``: metric area, hull perimeter,
+aspect, plus the wrist's roll and pitch. Built once per profile geometry and cached (``.npz``).
 
-``score = sum_answered |theta - theta_answer|^2 / sigma_joint^2 * conf
-        + (TF - TF_table)^2 / sigma_tf^2            (when the frame's tables give TF)
-        + sum_hidden (flex - flex_previous)^2 / sigma_prev^2``
-
-(``flex`` in percent, §7); the best ``top_k`` are re-checked against the current view -- a posture
-in which a finger we cannot see would show its tip unoccluded (no other phalanx, own proximal
-phalanx or palm in front) is penalised -- and the hidden fingers' joints are the softmax(-score / 2)
-weighted mean of the survivors. Source ``posture``; confidence from the weights' spread.
+**The estimate** (:meth:`PostureStrategy.estimate`): the query is the frame's (A, P, aspect, roll,
+pitch) and the flexion of every finger already answered this frame (IK of visible tips; thumb total
+angle for the thumb), each scaled by a tolerance; the ``k`` nearest postures (a KD-tree per set of
+answered fingers, built on first use) give the hidden fingers' joints as their Gaussian-weighted
+mean -- each finger its own, correlated with the visible ones, not an equal split. Source
+``posture``; confidence from the neighbours' spread.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
-from glovedrv.kinematics import HandGeometry, forward
-from glovedrv.profile.models import HandProfile
+from glovedrv.kinematics import HandGeometry
+from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import finger_flexion_pct, mp_from_pip, thumb_mp_from_cm, thumb_radial_from_total
-from glovedrv.temporal.shadow import View, behind_palm, segment_distances
 from glovedrv.temporal.util import Limits
 
 log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
-TfLookup = Callable[[EstimationContext], "float | None"]  # four-finger total flexion TF (0..400 pt) or None
 
-LIBRARY_SIZE = 6000
+LIBRARY_SIZE = 40_000
 LIBRARY_SEED = 20121
+RENDER_SIZE = (320, 240)
+FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
+# query tolerances: relative for area / perimeter (log scale), absolute for the rest
+TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0, "pitch_deg": 8.0,
+       "finger_flex_pct": 6.0, "thumb_total_deg": 15.0}
 
 
 def _finger_corr(rho: float = 0.6) -> Arr:
@@ -111,108 +119,171 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     return lim.clamp(a)
 
 
+@dataclass(frozen=True)
+class PostureModel:
+    """Rendered posture samples: ``angles_deg`` (N, 5, 4) and ``features`` (N, 5) in :data:`FEATURES` order."""
+
+    angles_deg: Arr
+    features: Arr
+    geometry: str = ""
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, angles_deg=self.angles_deg, features=self.features, geometry=self.geometry)
+        os.replace(tmp, p)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> PostureModel:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(np.asarray(z["angles_deg"], float), np.asarray(z["features"], float), str(z["geometry"]))
+
+
+def geometry_key(prof: HandProfile, n: int, seed: int) -> str:
+    d = prof.model_dump(mode="json")
+    keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
+    keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
+    keep["aruco"] = d["markers"]["aruco"]["center_mm"]
+    keep["n"], keep["seed"], keep["v"] = n, seed, 1
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "glovedrv" / "posture"
+
+
+def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+                        chunk: int = 1000) -> PostureModel:
+    """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000)."""
+    from glovedrv.features.silhouette import silhouette_features
+    from glovedrv.pose import WristPose
+    from glovedrv.render import RenderOptions, SyntheticCamera
+
+    angles = grasp_library(prof, n, seed)
+    rng = np.random.default_rng(seed + 1)
+    rot = np.column_stack([rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), rng.uniform(-30, 30, n)])
+    dist = rng.uniform(250.0, 500.0, n)
+    off = rng.uniform(-0.12, 0.12, (n, 2)) * dist[:, None]
+    sc = SyntheticCamera(prof, camera, RenderOptions(markers=True))
+    lens = sc.lens_for(RENDER_SIZE)
+    centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
+    feats = np.full((n, len(FEATURES)), np.nan)
+    for s in range(0, n, chunk):
+        idx = range(s, min(s + chunk, n))
+        wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
+                  for i in idx]
+        masks = sc.render_silhouettes(angles[s:s + len(idx)], wrists, RENDER_SIZE)
+        for j, i in enumerate(idx):
+            w = wrists[j]
+            f = silhouette_features(masks[j], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
+                                    lens.cx, lens.cy)
+            feats[i] = (f.area_mm2, f.perimeter_mm, f.aspect, rot[i, 0], rot[i, 1])
+    ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
+    return PostureModel(sc.rendered_angles(angles[ok]), feats[ok], geometry_key(prof, n, seed))
+
+
+def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+                      cache_dir: str | os.PathLike[str] | None = None) -> PostureModel:
+    """The cached model for this profile geometry (built and cached on first use)."""
+    key = geometry_key(prof, n, seed)
+    path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = path / f"{prof.name}-{key}.npz"
+    if path.is_file():
+        try:
+            return PostureModel.load(path)
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
+    log.info("building the posture model for %s (%d postures; cached in %s)", prof.name, n, path)
+    model = build_posture_model(prof, camera, n, seed)
+    try:
+        model.save(path)
+    except OSError as e:
+        log.warning("%s: cannot cache the posture model (%s)", path, e)
+    return model
+
+
 class PostureStrategy:
-    """Hidden fingers from a posture prior scored against the answered fingers, the table TF and the past."""
+    """Hidden fingers as the k-nearest-postures mean given the silhouette, the wrist and the answered fingers."""
 
     name = "posture"
 
-    def __init__(self, prof: HandProfile, geom: HandGeometry | None = None, *, library: AnglesDeg | None = None,
-                 tf_lookup: TfLookup | None = None, sigma_joint_deg: float = 8.0, sigma_tf_pt: float = 30.0,
-                 sigma_prev_pct: float = 12.0, top_k: int = 48) -> None:
+    def __init__(self, prof: HandProfile, model: PostureModel | None = None, *, camera: CameraProfile | None = None,
+                 k: int = 24) -> None:
+        if model is None and camera is None:
+            raise ValueError("PostureStrategy needs a PostureModel or a camera profile to build one")
         self.prof = prof
-        self.geom = geom or HandGeometry.from_profile(prof)
+        self.camera = camera
         self.limits = Limits(prof)
-        self.library = grasp_library(prof) if library is None else np.asarray(library, dtype=float)
-        self.flex = finger_flexion_pct(self.library, prof)  # (N, 4)
-        self.thumb_flex = self.library[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / 2.3  # percent of 230 deg
-        self.tf = self.flex.sum(axis=1)
-        self.tf_lookup = tf_lookup or default_tf_lookup
-        self.sig_j, self.sig_tf, self.sig_prev = sigma_joint_deg, sigma_tf_pt, sigma_prev_pct
-        self.top_k = int(top_k)
+        self.k = int(k)
+        self.model: PostureModel | None = None
+        self._trees: dict[tuple[int, ...], object] = {}
+        if model is not None:
+            self._use(model)
+
+    def _use(self, model: PostureModel) -> None:
+        self.model = model
+        a = model.angles_deg
+        f = model.features
+        self._base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
+                                      f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
+        self._flex = np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
+                                      finger_flexion_pct(a, self.prof) / TOL["finger_flex_pct"]])
+        self._trees = {}
 
     def reset(self) -> None:
         pass
 
-    def _flex_of(self, angles: AnglesDeg) -> Arr:
-        """(5,) flexion percent of a (5, 4) pose: thumb (of 230 deg) then the four fingers."""
-        a = np.asarray(angles, dtype=float)
-        return np.concatenate([[a[0, [CM_PALMAR, T_MP, T_IP]].sum() / 2.3], finger_flexion_pct(a, self.prof)])
+    def _tree(self, answered: tuple[int, ...]):  # type: ignore[no-untyped-def]
+        from scipy.spatial import cKDTree
 
-    def scores(self, answers: dict[int, Arr], confidences: dict[int, float], hidden: Sequence[int],
-               tf_obs: float | None, previous: AnglesDeg | None) -> Arr:
-        """(N,) score of every library posture (lower is better)."""
-        s = np.zeros(self.library.shape[0])
-        for r, ang in answers.items():
-            d = (self.library[:, r] - ang) / self.sig_j
-            s += confidences.get(r, 1.0) * np.sum(d * d, axis=1)
-        if tf_obs is not None and np.isfinite(tf_obs):
-            s += ((self.tf - tf_obs) / self.sig_tf) ** 2
-        if previous is not None:
-            pf = self._flex_of(previous)
-            lib = np.column_stack([self.thumb_flex, self.flex])
-            for r in hidden:
-                s += ((lib[:, r] - pf[r]) / self.sig_prev) ** 2
-        return s
+        t = self._trees.get(answered)
+        if t is None:
+            data = np.column_stack([self._base, self._flex[:, list(answered)]]) if answered else self._base
+            t = self._trees[answered] = cKDTree(data)
+        return t
 
-    def hidden_consistency(self, cand: AnglesDeg, hidden: Sequence[int], ctx: EstimationContext) -> Arr:
-        """(k,) number of hidden fingers whose tip would be in plain view in each candidate posture
-        (no other finger's phalanx, own proximal phalanx or palm in front of it), vectorised."""
-        m = ctx.features.marker
-        if m is None or not hidden:
-            return np.zeros(cand.shape[0])
-        rot, pos = np.asarray(m.rotation, dtype=float), np.asarray(m.position_mm, dtype=float)
-        joints = forward(cand, self.geom) @ rot.T + pos  # (k, 5, 4, 3)
-        view = View(cand[0], rot, pos)
-        bad = np.zeros(cand.shape[0])
-        for r in hidden:
-            tips = joints[:, r, 3]
-            rows = [q for q in range(5) if q != r]
-            a = np.concatenate([joints[:, rows, :3].reshape(len(cand), -1, 3), joints[:, r, None, 0]], axis=1)
-            b = np.concatenate([joints[:, rows, 1:].reshape(len(cand), -1, 3), joints[:, r, None, 1]], axis=1)
-            rad = np.concatenate([self.geom.radii[rows].reshape(-1), self.geom.radii[r, :1]])
-            d, s = segment_distances(tips, a, b)
-            hid = np.any((d < rad) & (s < 1.0 - 1e-9), axis=1) | behind_palm(tips, view, self.prof)
-            bad += ~hid
-        return bad
+    def query_vector(self, ctx: EstimationContext, answered: tuple[int, ...]) -> Arr | None:
+        sil, m = ctx.features.silhouette, ctx.features.marker
+        if sil is None or m is None or not (sil.area_mm2 > 0 and sil.perimeter_mm > 0 and np.isfinite(sil.aspect)):
+            return None
+        from glovedrv.geometry import rotation_to_rpy_deg
+
+        roll, pitch, _ = rotation_to_rpy_deg(np.asarray(m.rotation))
+        q = [np.log(sil.area_mm2) / TOL["log_area"], np.log(sil.perimeter_mm) / TOL["log_perimeter"],
+             sil.aspect / TOL["aspect"], roll / TOL["roll_deg"], pitch / TOL["pitch_deg"]]
+        for r in answered:
+            a = np.asarray(ctx.answers[r].angles_deg, dtype=float)
+            if r == 0:
+                q.append(float(a[[CM_PALMAR, T_MP, T_IP]].sum()) / TOL["thumb_total_deg"])
+            else:
+                q.append(float(finger_flexion_pct(np.broadcast_to(a, (5, 4)), self.prof)[r - 1])
+                         / TOL["finger_flex_pct"])
+        return np.asarray(q, dtype=float)
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         hidden = [r for r in fingers if r not in ctx.answers]
         if not hidden:
             return {}
-        answers = {r: np.asarray(a.angles_deg, dtype=float) for r, a in ctx.answers.items()}
-        confs = {r: float(np.clip(a.confidence, 0.05, 1.0)) for r, a in ctx.answers.items()}
-        prev = None
-        if ctx.history and ctx.history[-1].hand_present:
-            prev = np.asarray(ctx.history[-1].angles_deg, dtype=float)
-        tf_obs = self.tf_lookup(ctx)
-        s = self.scores(answers, confs, hidden, tf_obs, prev)
-        k = min(self.top_k, s.shape[0])
-        idx = np.argpartition(s, k - 1)[:k]
-        s_k = s[idx] + 4.0 * self.hidden_consistency(self.library[idx], hidden, ctx)
-        w = np.exp(-0.5 * (s_k - s_k.min()))
+        answered = tuple(sorted(ctx.answers))
+        q = self.query_vector(ctx, answered)
+        if q is None:
+            return {}
+        if self.model is None:  # built (or loaded from the cache) when first needed, not at start-up
+            assert self.camera is not None
+            self._use(posture_model_for(self.prof, self.camera))
+        assert self.model is not None
+        dist, idx = self._tree(answered).query(q, k=self.k)
+        w = np.exp(-0.5 * (dist - dist.min()) ** 2)
         w /= w.sum()
-        est = np.tensordot(w, self.library[idx], axes=1)  # (5, 4)
-        eff = 1.0 / float(np.sum(w * w))  # effective number of postures
-        conf = float(np.clip(0.75 - 0.01 * eff, 0.3, 0.75))
-        return {r: FingerAnswer(self.limits.clamp_finger(r, est[r]), self.name, conf,
-                                {"tf_obs": tf_obs, "effective_postures": eff}) for r in hidden}
-
-
-def default_tf_lookup(ctx: EstimationContext) -> float | None:
-    """TF (eq. 3.1 / 3.4) from the frame's table set at the thumb total angle of ``ctx.answers[0]``
-    (or the middle of the keys when the thumb is not answered yet); None without tables or silhouette."""
-    tables = ctx.tables
-    sil = ctx.features.silhouette
-    stack = getattr(tables, "total_flexion", None) if tables is not None else None
-    if stack is None or sil is None:
-        return None
-    try:
-        area, perim = tables.feature_axes(sil)
-        thumb = ctx.answers.get(0)
-        key = (float(np.sum(np.asarray(thumb.angles_deg)[[CM_PALMAR, T_MP, T_IP]])) if thumb is not None
-               else float(np.median(stack.keys)))
-        tf, _ = stack.lookup1(area, perim, key)
-        return float(tf)
-    except Exception:  # noqa: BLE001 - an optional refinement: never break the frame
-        log.debug("table TF lookup failed", exc_info=True)
-        return None
+        nb = self.model.angles_deg[idx]  # (k, 5, 4)
+        est = np.tensordot(w, nb, axes=1)
+        spread = np.sqrt(np.tensordot(w, (nb - est) ** 2, axes=1))  # (5, 4) deg
+        near = float(np.exp(-0.5 * (dist.min() / 3.0) ** 2))  # how well the nearest posture explains the frame
+        out = {}
+        for r in hidden:
+            conf = float(np.clip(near * np.exp(-spread[r].mean() / 15.0), 0.05, 0.9))
+            out[r] = FingerAnswer(self.limits.clamp_finger(r, est[r]), self.name, conf,
+                                  {"nearest": float(dist.min()), "spread_deg": float(spread[r].mean())})
+        return out

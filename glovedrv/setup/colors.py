@@ -1,0 +1,262 @@
+"""Marker-colour step of setup: learn each fingertip marker's HSV range under the user's lighting.
+
+The user shows the open hand, back to the camera, all five tip markers in view (the same frames
+the hand-measuring step uses). Per frame:
+
+1. the back-of-hand ArUco marker gives the hand pose; the current profile's open hand, projected
+   at that pose, says roughly where each tip marker is (``expected_tips_px``);
+2. every saturated, not-too-dark pixel is given to the marker whose nominal hue
+   (``markers.tips.<finger>.color_bgr``) is nearest (circular hue distance, at most
+   ``max_hue_dist``) -- a nearest-centroid split that survives large lighting shifts as long as
+   the colours keep their order around the hue circle;
+3. per finger, the connected blob of its class nearest the expected tip (within
+   ``search_radius_mm`` at the marker's distance, of a plausible size for a tip marker) is the
+   marker; its pixels eroded by one (the anti-aliased rim is a skin/marker mix) are its samples.
+
+From all frames' samples (:func:`learn_range`): hue = circular mean, bounds = the
+``[pct, 100 - pct]`` percentiles of the hue offsets about it, widened by ``hue_margin`` (the
+range may wrap past 0/179: red, magenta); saturation and value lower bounds = the ``pct``
+percentile minus a margin; upper bounds 255 (more light only brightens a marker). OpenCV HSV
+units: H 0..179, S and V 0..255. Overlaps between learned ranges (and the skin colour falling in
+a range) are reported by :func:`overlaps` / :func:`skin_conflicts`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.joints import FINGERS
+from glovedrv.profile.models import HandProfile, HsvRange
+from glovedrv.types import BGRBuffer, MarkerPose
+
+log = logging.getLogger(__name__)
+
+HsvPixels = npt.NDArray[np.uint8]  # (N, 3) OpenCV HSV samples
+_K3 = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True)
+class ColorSettings:
+    min_sat: int = 70  # candidate marker pixels: S >= this ...
+    min_val: int = 40  # ... and V >= this
+    max_hue_dist: int = 30  # a pixel farther than this from every nominal hue belongs to no marker
+    search_radius_mm: float = 45.0  # the blob must lie this close (in the hand plane) to the expected tip
+    pct: float = 0.5  # percentile cut at each end of the sample distribution
+    hue_margin: int = 4
+    sat_margin: int = 25
+    val_margin: int = 30
+    min_samples: int = 40  # per finger over all frames, else the step fails for that finger
+
+
+@dataclass(frozen=True)
+class LearnedColor:
+    """One finger's learned range and the evidence behind it."""
+
+    finger: str
+    hsv_range: HsvRange | None  # None when too few samples were found
+    samples: int  # pixels used
+    frames: int  # frames in which the marker blob was found
+    hue_center: float = float("nan")
+
+
+@dataclass
+class ColorReport:
+    colors: dict[str, LearnedColor]
+    frames_used: int
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return all(c.hsv_range is not None for c in self.colors.values())
+
+    def missing(self) -> list[str]:
+        return [f for f, c in self.colors.items() if c.hsv_range is None]
+
+
+def nominal_hues(hand: HandProfile) -> npt.NDArray[np.int32]:
+    """(5,) OpenCV hue of each finger's nominal marker colour."""
+    bgr = np.array([[getattr(hand.markers.tips, f).color_bgr for f in FINGERS]], np.uint8)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)[0, :, 0].astype(np.int32)
+
+
+def hue_distance(h: npt.ArrayLike, ref: npt.ArrayLike) -> npt.NDArray[np.int32]:
+    """Circular distance on OpenCV's 0..179 hue circle (broadcasting)."""
+    d = np.abs(np.asarray(h, np.int32) - np.asarray(ref, np.int32)) % 180
+    return np.minimum(d, 180 - d)
+
+
+def classify_nearest(hsv: npt.NDArray[np.uint8], hues: npt.ArrayLike, s: ColorSettings,
+                     skin_hue: int | None = None) -> npt.NDArray[np.int8]:
+    """(h, w) int8: index of the nearest nominal hue for saturated, bright-enough pixels; -1 elsewhere.
+
+    With ``skin_hue`` the skin is one more class (so skin pixels near a yellow or red marker's hue
+    go to the skin, not the marker); its pixels are -1 too.
+    """
+    h = hsv[..., 0].astype(np.int16)
+    refs = [int(x) for x in np.asarray(hues).ravel()] + ([int(skin_hue)] if skin_hue is not None else [])
+    d = np.stack([hue_distance(h, x) for x in refs], axis=0)
+    cls = np.argmin(d, axis=0).astype(np.int8)
+    ok = (hsv[..., 1] >= s.min_sat) & (hsv[..., 2] >= s.min_val) & (d.min(axis=0) <= s.max_hue_dist)
+    ok &= cls < len(refs) - (1 if skin_hue is not None else 0)
+    cls[~ok] = -1
+    return cls
+
+
+def skin_hue(hand: HandProfile) -> int:
+    return int(cv2.cvtColor(np.uint8([[hand.skin.color_bgr]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
+
+
+def expected_tips_px(hand: HandProfile, marker: MarkerPose, k: npt.NDArray[np.float64],
+                     abd_deg: float = 0.0) -> npt.NDArray[np.float64]:
+    """(5, 2) pixels where the profile's flat open hand would put its tips at ``marker``'s pose."""
+    from glovedrv.kinematics import HandGeometry, forward
+
+    a = np.zeros((1, 5, 4))
+    a[0, 1:, 1] = abd_deg
+    tips = forward(a, HandGeometry.from_profile(hand))[0, :, 3]
+    cam = tips @ marker.rotation.T + marker.position_mm
+    return np.stack([k[0, 0] * cam[:, 0] / cam[:, 2] + k[0, 2], k[1, 1] * cam[:, 1] / cam[:, 2] + k[1, 2]], axis=1)
+
+
+def marker_blobs(image: BGRBuffer, hand: HandProfile, marker: MarkerPose, k: npt.NDArray[np.float64],
+                 s: ColorSettings = ColorSettings()) -> list[npt.NDArray[np.uint8] | None]:
+    """Per finger the (h, w) 0/255 mask of its marker blob's core pixels in ``image``, or None."""
+    exp = expected_tips_px(hand, marker, k)
+    z = max(marker.distance_mm, 50.0)
+    f = math.sqrt(k[0, 0] * k[1, 1])
+    r_px = f * hand.markers.tips.radius_mm / z
+    search_px = f * s.search_radius_mm / z
+    hgt, wid = image.shape[:2]
+    x0, y0 = (max(0, int(v)) for v in np.floor(np.nanmin(exp, axis=0) - search_px - r_px))
+    x1, y1 = int(min(wid, np.ceil(np.nanmax(exp[:, 0]) + search_px + r_px))), \
+        int(min(hgt, np.ceil(np.nanmax(exp[:, 1]) + search_px + r_px)))
+    full: list[npt.NDArray[np.uint8] | None] = [None] * 5
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return full
+    hsv = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    cls = classify_nearest(hsv, nominal_hues(hand), s, skin_hue(hand))
+    exp = exp - [x0, y0]
+    a_min, a_max = 0.15 * math.pi * r_px**2, 2.5 * math.pi * (r_px + 1.5) ** 2
+    out: list[npt.NDArray[np.uint8] | None] = []
+    for i in range(5):
+        m = (cls == i).astype(np.uint8) * 255
+        n, lab, stats, cent = cv2.connectedComponentsWithStats(m, connectivity=8)
+        best, best_d = -1, float("inf")
+        for j in range(1, n):
+            area = stats[j, cv2.CC_STAT_AREA]
+            if not a_min <= area <= a_max:
+                continue
+            d = float(np.hypot(*(cent[j] - exp[i])))
+            if d < best_d and d <= search_px:
+                best, best_d = j, d
+        if best < 0:
+            out.append(None)
+            continue
+        blob = (lab == best).astype(np.uint8) * 255
+        core = cv2.erode(blob, _K3)
+        out.append(core if cv2.countNonZero(core) >= 3 else blob)
+    for i, m in enumerate(out):
+        if m is not None:
+            full[i] = np.zeros((hgt, wid), np.uint8)
+            full[i][y0:y1, x0:x1] = m  # type: ignore[index]
+    return full
+
+
+def learn_range(samples: HsvPixels, s: ColorSettings = ColorSettings()) -> tuple[HsvRange, float]:
+    """Robust HSV range of ``samples`` (N, 3) and its hue centre (see the module docstring)."""
+    hsv = np.asarray(samples, np.float64).reshape(-1, 3)
+    ang = hsv[:, 0] * (2 * math.pi / 180.0)
+    centre = (math.degrees(math.atan2(np.sin(ang).mean(), np.cos(ang).mean())) / 2.0) % 180.0
+    off = (hsv[:, 0] - centre + 90.0) % 180.0 - 90.0
+    lo_o, hi_o = np.percentile(off, [s.pct, 100.0 - s.pct])
+    h_lo = int(math.floor(centre + lo_o - s.hue_margin)) % 180
+    h_hi = int(math.ceil(centre + hi_o + s.hue_margin)) % 180
+    if hi_o - lo_o + 2 * s.hue_margin >= 179:
+        h_lo, h_hi = 0, 179
+    s_lo = int(max(0, np.percentile(hsv[:, 1], s.pct) - s.sat_margin))
+    v_lo = int(max(0, np.percentile(hsv[:, 2], s.pct) - s.val_margin))
+    return HsvRange(low=[h_lo, s_lo, v_lo], high=[h_hi, 255, 255]), centre
+
+
+def learn_colors(frames: Iterable[tuple[BGRBuffer, MarkerPose | None]], hand: HandProfile,
+                 k: npt.NDArray[np.float64], s: ColorSettings = ColorSettings()) -> ColorReport:
+    """Learn all five ranges from ``(image, marker pose)`` pairs (frames without a marker are skipped)."""
+    parts: list[list[HsvPixels]] = [[] for _ in FINGERS]
+    seen = np.zeros(5, int)
+    used = 0
+    for image, marker in frames:
+        if marker is None:
+            continue
+        used += 1
+        hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        for i, blob in enumerate(marker_blobs(image, hand, marker, k, s)):
+            if blob is not None:
+                parts[i].append(hsv[blob > 0])
+                seen[i] += 1
+    colors: dict[str, LearnedColor] = {}
+    for i, f in enumerate(FINGERS):
+        px = np.concatenate(parts[i]) if parts[i] else np.zeros((0, 3), np.uint8)
+        if len(px) < s.min_samples:
+            colors[f] = LearnedColor(f, None, int(len(px)), int(seen[i]))
+            continue
+        rng, centre = learn_range(px, s)
+        colors[f] = LearnedColor(f, rng, int(len(px)), int(seen[i]), centre)
+    rep = ColorReport(colors, used)
+    for f in rep.missing():
+        rep.warnings.append(f"{f}: marker not found in any frame (is it on, in view and of the colour "
+                            f"{getattr(hand.markers.tips, f).color_bgr} BGR?)")
+    learned = {f: c.hsv_range for f, c in colors.items() if c.hsv_range is not None}
+    rep.warnings += [f"marker colours of {a} and {b} overlap (hue {ra.low[0]}..{ra.high[0]} vs "
+                     f"{rb.low[0]}..{rb.high[0]}): use more distinct markers or better light"
+                     for a, b, ra, rb in overlaps(learned)]
+    rep.warnings += [f"{f}: the skin colour {hand.skin.color_bgr} BGR falls in its marker range" for f in
+                     skin_conflicts(learned, hand.skin.color_bgr)]
+    return rep
+
+
+def _hue_set(r: HsvRange) -> set[int]:
+    lo, hi = r.low[0], r.high[0]
+    return set(range(lo, hi + 1)) if lo <= hi else set(range(lo, 180)) | set(range(0, hi + 1))
+
+
+def ranges_overlap(a: HsvRange, b: HsvRange) -> bool:
+    """True when some HSV value lies in both ranges (hue wrap-around honoured)."""
+    if not _hue_set(a) & _hue_set(b):
+        return False
+    return all(max(a.low[c], b.low[c]) <= min(a.high[c], b.high[c]) for c in (1, 2))
+
+
+def overlaps(ranges: dict[str, HsvRange]) -> list[tuple[str, str, HsvRange, HsvRange]]:
+    names = [f for f in FINGERS if f in ranges]
+    return [(a, b, ranges[a], ranges[b]) for i, a in enumerate(names) for b in names[i + 1:]
+            if ranges_overlap(ranges[a], ranges[b])]
+
+
+def in_range(hsv: npt.NDArray[np.uint8], r: HsvRange) -> npt.NDArray[np.bool_]:
+    """Boolean mask of ``hsv`` (..., 3) pixels inside ``r`` (hue wrap-around honoured)."""
+    h, sat, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    lo, hi = r.low, r.high
+    hue_ok = (h >= lo[0]) & (h <= hi[0]) if lo[0] <= hi[0] else (h >= lo[0]) | (h <= hi[0])
+    return hue_ok & (sat >= lo[1]) & (sat <= hi[1]) & (v >= lo[2]) & (v <= hi[2])
+
+
+def skin_conflicts(ranges: dict[str, HsvRange], skin_bgr: list[int]) -> list[str]:
+    """Fingers whose range contains the skin colour, or the skin colour at 60 % / 140 % brightness."""
+    tones = np.clip(np.array([[np.asarray(skin_bgr, float) * k for k in (0.6, 1.0, 1.4)]]), 0, 255).astype(np.uint8)
+    hsv = cv2.cvtColor(tones, cv2.COLOR_BGR2HSV)[0]
+    return [f for f, r in ranges.items() if in_range(hsv, r).any()]
+
+
+def apply_colors(hand: HandProfile, ranges: dict[str, HsvRange]) -> HandProfile:
+    """A copy of ``hand`` with ``markers.tips.<finger>.hsv_range`` set for each finger in ``ranges``."""
+    tips = hand.markers.tips
+    upd = {f: getattr(tips, f).model_copy(update={"hsv_range": r}) for f, r in ranges.items()}
+    markers = hand.markers.model_copy(update={"tips": tips.model_copy(update=upd)})
+    return hand.model_copy(update={"markers": markers})

@@ -1,0 +1,164 @@
+"""The estimation pipeline and `glovedrv estimate`: same code as `run`, isolation of failing parts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from glovedrv.cli.main import main
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.joints import FINGERS, JOINTS
+from glovedrv.pipeline import MAX_STRATEGY_FAILURES, IsolatedStrategy, build_pipeline
+from glovedrv.plugins import collect, get_plugin_manager
+from glovedrv.synergy import limit_arrays
+
+
+@pytest.fixture(scope="module")
+def registry():
+    return collect(get_plugin_manager(load_entrypoints=False))
+
+
+@pytest.fixture(scope="module")
+def frames_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("frames")
+    assert main(["render", "--motion", "open_to_fist", "--out", str(out), "--frames", "6", "--fps", "10",
+                 "--noise", "2"]) == 0
+    return out
+
+
+def test_estimate_prints_one_json_object_per_frame(frames_dir, capsys, hand):
+    assert main(["estimate", "--profile", "default_right", str(frames_dir), "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 6
+    lo, hi = limit_arrays(hand)
+    for seq, line in enumerate(lines):
+        obj = json.loads(line)
+        assert obj["seq"] == seq and obj["frame"] == f"{seq:06d}.png"
+        for i, f in enumerate(FINGERS):
+            vals = [obj["angles_deg"][f][j] for j in JOINTS[f]]
+            assert np.all(np.isfinite(vals))
+            assert np.all(np.array(vals) >= lo[i] - 1e-6) and np.all(np.array(vals) <= hi[i] + 1e-6)
+            st = obj["fingers"][f]
+            assert set(st) == {"visible", "source", "confidence"} and 0 <= st["confidence"] <= 1
+        assert obj["wrist"] is not None and obj["hand_present"] is True
+
+
+def test_open_hand_frames_are_estimated_from_visible_tips(frames_dir, capsys):
+    main(["estimate", str(frames_dir)])
+    first = json.loads(capsys.readouterr().out.splitlines()[0])
+    truth = json.loads((frames_dir / "truth.jsonl").read_text().splitlines()[0])
+    seen = [f for f in FINGERS if first["fingers"][f]["visible"]]
+    assert len(seen) >= 4
+    assert all(first["fingers"][f]["source"] == "ik" for f in seen)
+    for f in seen:
+        if f == "thumb":
+            continue
+        for j in ("mp_flex", "pip"):
+            assert abs(first["angles_deg"][f][j] - truth["angles_deg"][f][j]) < 15, (f, j)
+
+
+def test_estimate_overlay_writes_one_image_per_frame(frames_dir, tmp_path, capsys):
+    assert main(["estimate", str(frames_dir / "000000.png"), "--overlay", str(tmp_path / "ov")]) == 0
+    assert (tmp_path / "ov" / "000000.overlay.png").stat().st_size > 1000
+
+
+def test_estimate_missing_input_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["estimate", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0] and "no such file" in err[0]
+
+
+def test_estimate_unreadable_image_is_skipped_and_counted(tmp_path, capsys):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not a png")
+    assert main(["estimate", str(bad)]) == 2
+    assert capsys.readouterr().out == ""
+
+
+class _Boom:
+    name = "boom"
+
+    def __init__(self):
+        self.calls = 0
+
+    def estimate(self, ctx, fingers):
+        self.calls += 1
+        raise RuntimeError("plugin bug")
+
+    def reset(self):
+        raise RuntimeError("reset bug")
+
+
+def test_isolated_strategy_logs_skips_and_disables(caplog):
+    inner = _Boom()
+    s = IsolatedStrategy(inner, "boom")
+    for _ in range(MAX_STRATEGY_FAILURES + 5):
+        assert s.estimate(None, [0]) == {}
+    assert s.disabled and inner.calls == MAX_STRATEGY_FAILURES
+    assert "boom" in caplog.text and "disabled" in caplog.text
+    s.reset()  # a failing reset is logged, not raised
+    assert "failed to reset" in caplog.text
+
+
+def test_a_raising_strategy_does_not_stop_the_stream(registry, hand, camera):
+    """A third-party strategy that raises on every frame: the others still answer."""
+    from glovedrv.render.motion import load_motion
+
+    class Bad:
+        name = "ik"  # even replacing a built-in name
+
+        def estimate(self, ctx, fingers):
+            raise ValueError("broken")
+
+        def reset(self):
+            pass
+
+    strategies = dict(registry.strategies)
+    strategies["ik"] = lambda ctx: Bad()
+    reg = type(registry)(registry.sources, registry.sinks, registry.extractors, strategies)
+    ctx = ComponentContext(hand, camera, {})
+    pipe = build_pipeline(ctx, reg)
+    src = reg.source("synthetic:open_to_fist", ctx)
+    src.open()
+    try:
+        for _ in range(3):
+            est = pipe.process(src.read())
+            assert np.isfinite(est.angles_deg).all()
+            assert all(est.fingers[f].source != "ik" for f in FINGERS)
+    finally:
+        src.close()
+    assert load_motion("open_to_fist").duration_s > 0
+
+
+def test_front_end_failure_is_no_hand_not_a_crash(registry, hand, camera, caplog):
+    class BadFrontEnd:
+        name = "bad"
+
+        def extract(self, frame):
+            raise RuntimeError("decoder exploded")
+
+        def reset(self):
+            pass
+
+    extractors = {"default": lambda ctx: BadFrontEnd()}
+    reg = type(registry)(registry.sources, registry.sinks, extractors, registry.strategies)
+    ctx = ComponentContext(hand, camera, {})
+    pipe = build_pipeline(ctx, reg)
+    from glovedrv.types import Frame
+
+    est = pipe.process(Frame(image=np.zeros((480, 640, 3), np.uint8), seq=0, timestamp_ns=0))
+    assert np.isfinite(est.angles_deg).all()
+    assert all(est.fingers[f].source in ("hold", "none") for f in FINGERS)
+    assert "decoder exploded" in caplog.text
+
+
+def test_unknown_extractor_or_no_strategies_is_a_plugin_error(registry, hand, camera):
+    from glovedrv.errors import PluginError
+
+    with pytest.raises(PluginError, match="no feature extractor named 'nope'"):
+        build_pipeline(ComponentContext(hand, camera, {"extractor": "nope"}), registry)
+    empty = type(registry)(registry.sources, registry.sinks, registry.extractors, {})
+    with pytest.raises(PluginError, match="no occlusion strategy"):
+        build_pipeline(ComponentContext(hand, camera, {}), empty)
