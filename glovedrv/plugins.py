@@ -129,7 +129,7 @@ class GlovedrvPluginManager(pluggy.PluginManager):
             self._fail(name, "register", e)
             return False
         for hook in self.get_hookcallers(plugin) or ():
-            if hook.has_spec() or not hook.name.startswith("glovedrv_"):
+            if hook.has_spec():
                 continue
             impls = [i for i in hook.get_hookimpls() if i.plugin is plugin and not i.optionalhook]
             if impls:
@@ -196,6 +196,7 @@ def get_plugin_manager(
     pdir = plugins_dir if plugins_dir is not None else env.get(ENV_PLUGINS_DIR) or None
     if pdir:
         _load_dir(pm, Path(pdir), block)
+    pm.check_pending()  # every plugin was validated on registration; this cannot fail, it documents the rule
     return pm
 
 

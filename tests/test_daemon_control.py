@@ -82,9 +82,12 @@ def test_malformed_requests_get_an_error_not_a_crash(rt, ctx):
         s.sendall(b"not json\n[1, 2]\n" + json.dumps({"cmd": "status"}).encode() + b"\n")
         f = s.makefile("rb")
         answers = [json.loads(f.readline()) for _ in range(3)]
-        s.close()
+        # this client stays connected: the daemon must still answer others and stop promptly
+        assert request({"cmd": "status"}, path=path, timeout_s=2)["ok"]
         assert [a["ok"] for a in answers] == [False, False, True]
         assert "not JSON" in answers[0]["error"]
+    f.close()
+    s.close()
 
 
 def test_status_command_prints_and_stops_the_daemon(rt, ctx, capsys):

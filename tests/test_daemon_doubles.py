@@ -37,8 +37,10 @@ def angles_for(seq: int) -> np.ndarray:
 class PipelineDouble:
     """Test double for the estimation pipeline (process/reset/close)."""
 
-    def __init__(self, *, raise_on: set[int] = frozenset(), sleep_s: float = 0.0) -> None:
+    def __init__(self, *, raise_on: set[int] = frozenset(), sleep_s: float = 0.0, hang_on: int | None = None) -> None:
         self.raise_on = set(raise_on)
+        self.hang_on = hang_on
+        self.release = threading.Event()  # a hung frame returns when this is set (or after 10 s)
         self.sleep_s = sleep_s
         self.processed: list[int] = []
         self.resets = 0
@@ -49,6 +51,8 @@ class PipelineDouble:
             raise RuntimeError(f"double: planned failure on frame {frame.seq}")
         if self.sleep_s:
             time.sleep(self.sleep_s)
+        if frame.seq == self.hang_on:
+            self.release.wait(10.0)
         self.processed.append(frame.seq)
         angles = (frame.truth or {}).get("angles", angles_for(frame.seq))
         fingers = {f: FingerState(i != 0, "ik" if i else "aspect_table", 0.9 if i else 0.6)

@@ -190,3 +190,21 @@ def test_stats_line_is_logged_periodically(caplog):
                    stats_interval_s=0.1)
     lines = [r.getMessage() for r in caplog.records if "fps (capture" in r.getMessage()]
     assert len(lines) >= 2 and "mysink ok" in lines[-1]
+
+
+def test_a_hung_pipeline_is_reported_and_does_not_block_shutdown(caplog):
+    pipe = PipelineDouble(hang_on=5)
+    sink = ListSink()
+    d = Daemon(SourceDouble(n=None, fps=100), pipe, [sink],
+               config=DaemonConfig(stats_interval_s=0, stall_warn_s=0.2, pipeline_stop_timeout_s=0.3,
+                                   sink_policy=FAST))
+    t0 = time.monotonic()
+    with caplog.at_level(logging.WARNING), d:
+        threading.Timer(0.6, d.stop, args=("test stop",)).start()
+        assert d.run() == "test stop"
+    elapsed = time.monotonic() - t0
+    pipe.release.set()
+    assert elapsed < 2.5  # not the 10 s the frame hangs for
+    assert "frame 5 has been processing for" in caplog.text and "abandoned" in caplog.text
+    assert not pipe.closed  # never closed under a thread that is still inside it
+    assert sink.closed == 1 and d.status()["source"]["dropped"] > 10

@@ -120,3 +120,28 @@ def test_hidden_motion_moves_while_hidden(hand, camera):
         hidden.append((res.tip_visible_fraction[1] < 0.05, res.angles_deg[1, 2]))
     pips = [p for h, p in hidden if h]
     assert len(pips) >= 8 and max(pips) - min(pips) > 15  # index PIP changes by >15 deg while its tip is hidden
+
+
+def test_smooth_interpolation_never_leaves_the_keyframe_range():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from glovedrv.render.motion import motion_from_dict
+
+    @settings(max_examples=40, deadline=None)
+    @given(st.lists(st.tuples(st.floats(0.05, 2.0), st.floats(0, 100)), min_size=2, max_size=8))
+    def check(steps):
+        t, frames = 0.0, []
+        for dt, pip in steps:
+            frames.append({"t": t, "angles_deg": {"middle": {"pip": pip}}})
+            t += dt
+        m = motion_from_dict({"name": "h", "keyframes": frames})
+        ts = np.linspace(0, m.duration_s, 200)
+        a = m.sample(ts)[0][:, 2, 2]
+        times, vals = m.times_s, m.angles_deg[:, 2, 2]
+        for k in range(len(times) - 1):  # within each span, between its two keyframes (monotone cubic)
+            sel = (ts >= times[k]) & (ts <= times[k + 1])
+            lo, hi = min(vals[k], vals[k + 1]), max(vals[k], vals[k + 1])
+            assert np.all(a[sel] >= lo - 1e-9) and np.all(a[sel] <= hi + 1e-9)
+
+    check()

@@ -70,7 +70,7 @@ def test_a_finger_hides_the_one_behind_it(cam):
     res = cam.render(Pose(_open(), WristPose((0, 0, 350), (80, 0, 0))))
     vis = res.tip_visible_fraction
     assert vis[1] > 0.9
-    assert vis[2] < 0.6 and vis[3] < 0.6  # middle and ring partly behind the index finger
+    assert vis[2] < 0.9 and vis[3] < 0.4 and vis[4] < 0.4  # the farther along the row, the more hidden
 
 
 def test_partly_outside_the_frame_counts_as_hidden(cam):
@@ -176,3 +176,27 @@ def test_palm_side_view_hides_the_aruco_marker(cam):
     _, ids, _ = det.detectMarkers(res.image)
     assert ids is None or len(ids) == 0
     assert np.count_nonzero(res.mask) > 10000
+
+
+@pytest.mark.parametrize("index", [[0, 0, 100, 80], [0, 0, 60, 40], [45, 0, 45, 30]])
+def test_tip_hidden_behind_its_own_finger(cam, index):
+    a = _open()
+    a[1] = index  # the index tip bends back behind its own middle / proximal phalanx, not behind the palm
+    res = cam.render(Pose(a))
+    assert res.tip_visible_fraction[1] < 0.05
+    assert (res.tip_visible_fraction[[0, 2, 3, 4]] > 0.95).all()
+
+
+def test_concave_palm_outline_renders_and_masks_agree(hand, camera):
+    outline = [list(p) for p in hand.palm.outline_mm]
+    outline.insert(1, [0.0, -25.0])  # a notch in the wrist edge makes the outline concave
+    concave = hand.model_copy(update={"palm": hand.palm.model_copy(update={"outline_mm": outline})})
+    cam = SyntheticCamera(concave, camera)
+    assert not cam.model.palm_convex
+    for wrist in (WristPose(), WristPose((0, 0, 350), (20, 30, 0)), WristPose((0, 0, 350), (180, 0, 0))):
+        res = cam.render(Pose(_open(), wrist))
+        assert np.array_equal(res.mask, cam.render_silhouette(_open(), wrist))
+    i = camera.intrinsics
+    u, v = round(i.cx), round(i.cy + i.fy * 35.0 / 350.0)  # hand point (0, -35) on the back, neutral view
+    assert cam.render_silhouette(_open(), WristPose())[v, u] == 0  # inside the notch
+    assert SyntheticCamera(hand, camera).render_silhouette(_open(), WristPose())[v, u] == 255

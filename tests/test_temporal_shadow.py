@@ -184,3 +184,12 @@ def test_ray_projection_with_local_ik_accepts_a_reachable_point():
     assert np.all(np.isfinite(sol))
     tip = forward(pose, GEOM)[2, 3]
     assert np.linalg.norm(tip) > 0
+
+
+def test_pattern_4_without_ray_projection_keeps_the_previous_pose():
+    t, a, fit = _fit_closing()
+    now, prev = _views(a[-1])
+    model = Stub(lambda p, now: False)
+    model.cfg = PROF.temporal.shadow.model_copy(update={"ray_projection": False})
+    res = model.step(2, fit, 8 / 30, 7 / 30, now, prev, a[0])
+    assert (res.pattern, res.action) == (4, "keep") and np.allclose(res.angles_deg, a[-1])

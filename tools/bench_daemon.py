@@ -62,6 +62,23 @@ class CpuMeteredSource:
         self.inner.close()
 
 
+class SlowSink:
+    """A sink that takes ``delay_s`` per send (a hung/slow device), to show it does not delay the others."""
+
+    def __init__(self, delay_s):
+        self.name = f"slow({delay_s * 1e3:.0f} ms)"
+        self.delay_s = delay_s
+
+    def open(self):
+        pass
+
+    def send(self, estimate):
+        time.sleep(self.delay_s)
+
+    def close(self):
+        pass
+
+
 class Listener:
     def __init__(self):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -99,12 +116,14 @@ def make_pipeline(kind, ctx, registry):
     return mk(kind, ctx, registry)
 
 
-def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, warmup_s: float = 1.0) -> dict:
+def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, warmup_s: float = 1.0,
+            slow_sink_ms: float = 0.0) -> dict:
     ctx = ComponentContext(hand, cam, ctx_settings)
     source = CpuMeteredSource(registry.source("synthetic:demo", ctx))
     listener = Listener()
     sink = UdpSink(f"udp://127.0.0.1:{listener.port}")
-    d = Daemon(source, make_pipeline(kind, ctx, registry), [sink],
+    sinks = [sink] + ([SlowSink(slow_sink_ms / 1e3)] if slow_sink_ms else [])
+    d = Daemon(source, make_pipeline(kind, ctx, registry), sinks,
                config=DaemonConfig(duration_s=seconds + warmup_s, stats_interval_s=0))
     with d:
         # warm-up, then measure from a clean slate
@@ -143,6 +162,8 @@ def main() -> int:
     ap.add_argument("--pipeline", choices=("auto", "estimator", "truth"), default="auto")
     ap.add_argument("--profile", default="default_right")
     ap.add_argument("--camera", default="webcam_640x480")
+    ap.add_argument("--slow-sink-ms", type=float, default=0.0,
+                    help="add a second sink taking this long per send (isolation check: UDP latency must not change)")
     args = ap.parse_args()
     kind = args.pipeline
     if kind == "auto":
@@ -150,11 +171,13 @@ def main() -> int:
     pm = get_plugin_manager()
     registry = collect(pm)
     hand, cam = load_hand_profile(args.profile), load_camera_profile(args.camera)
-    print(f"pipeline: {kind}; camera {cam.name} {cam.resolution[0]}x{cam.resolution[1]} at {cam.fps:g} fps; "
+    slow = f"; plus a sink taking {args.slow_sink_ms:g} ms per send" if args.slow_sink_ms else ""
+    print(f"pipeline: {kind}{slow}; camera {cam.name} {cam.resolution[0]}x{cam.resolution[1]} at {cam.fps:g} fps; "
           f"{args.repeats} x {args.seconds:g} s per mode")
     rt, fast = [], []
     for i in range(args.repeats):
-        r = one_run(kind, {"loop": True, "realtime": True}, args.seconds, registry, hand, cam)
+        r = one_run(kind, {"loop": True, "realtime": True}, args.seconds, registry, hand, cam,
+                    slow_sink_ms=args.slow_sink_ms)
         rt.append(r)
         print(f"  realtime #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms p99 {r['lat_p99']:.2f} ms"
               f" (capture->sendto p50 {r['send_p50']:.2f} ms, of which pipeline {r['pipeline_p50']:.2f} ms), "

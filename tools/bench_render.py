@@ -8,8 +8,9 @@
 Poses are sampled along the built-in ``demo`` motion (open hand, fist, scissors,
 ball, thumb curl, wrist tilts), so every kind of occlusion is in the mix. Each
 figure is the median over ``--repeats`` runs of ``--frames`` renders; both the
-process CPU time (what one core delivers, robust on a shared machine) and the
-wall-clock time are shown.
+process CPU time (what one core delivers, fairly robust on a shared machine)
+and the wall-clock time are shown, plus the best run's CPU rate (closest to an
+idle machine).
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ from glovedrv.render import RenderOptions, SyntheticCamera  # noqa: E402
 from glovedrv.render.motion import load_motion  # noqa: E402
 
 
-def medians(fn: Callable[[], None], count: int, repeats: int) -> tuple[float, float]:
-    """(CPU, wall) median items per second of ``fn`` (which does ``count`` items)."""
+def medians(fn: Callable[[], None], count: int, repeats: int) -> tuple[float, float, float]:
+    """(median CPU, median wall, best CPU) items per second of ``fn`` (which does ``count`` items)."""
     fn()  # warm-up
     cpu, wall = [], []
     for _ in range(repeats):
@@ -42,7 +43,7 @@ def medians(fn: Callable[[], None], count: int, repeats: int) -> tuple[float, fl
         fn()
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - w0)
-    return count / float(np.median(cpu)), count / float(np.median(wall))
+    return count / float(np.median(cpu)), count / float(np.median(wall)), count / float(np.min(cpu))
 
 
 def main() -> None:
@@ -62,11 +63,11 @@ def main() -> None:
     print(f"glovedrv render benchmark  python {platform.python_version()}  numpy {np.__version__}  "
           f"opencv {cv2.__version__}  {platform.machine()}  cv2 threads {cv2.getNumThreads()}")
     print(f"{args.frames} poses along the demo motion, median of {args.repeats} runs\n")
-    print(f"{'what':58s} {'per s (CPU)':>12s} {'per s (wall)':>13s}  floor")
+    print(f"{'what':56s} {'median/s CPU':>12s} {'median/s wall':>13s} {'best/s CPU':>10s}  floor")
 
     def row(label: str, fn: Callable[[], None], count: int, floor: str = "") -> None:
-        c, w = medians(fn, count, args.repeats)
-        print(f"{label:58s} {c:12.0f} {w:13.0f}  {floor}")
+        c, w, b = medians(fn, count, args.repeats)
+        print(f"{label:56s} {c:12.0f} {w:13.0f} {b:10.0f}  {floor}")
 
     for label, opts, floor in (
         ("full frame 640x480, plain background", RenderOptions(), "250"),
@@ -102,8 +103,10 @@ def main() -> None:
         row(f"silhouette {size[0]}x{size[1]}, batches of {args.batch}", batched, len(big_a), floor)
 
     one = Pose(angles[0], wrists[0])
-    c, w = medians(lambda: cam.render(one), 1, 30)
-    print(f"\nsingle full frame latency: {1000 / c:.2f} ms CPU, {1000 / w:.2f} ms wall")
+    c, w, _ = medians(lambda: cam.render(one), 1, 30)
+    print(f"\nsingle full frame latency (median): {1000 / c:.2f} ms CPU, {1000 / w:.2f} ms wall")
+    print(f"load average while measuring: {', '.join(f'{x:.2f}' for x in os.getloadavg())} "
+          f"(CPU time is inflated too when other processes share the cores)")
 
 
 if __name__ == "__main__":

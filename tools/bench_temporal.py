@@ -42,8 +42,8 @@ from glovedrv.render.motion import load_motion, motion_from_dict
 from glovedrv.render.options import RenderOptions
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
 from glovedrv.temporal.filters import OneEuroFilter
-from glovedrv.temporal.posture import PostureStrategy, posture_model_for
-from glovedrv.temporal.strategies import ContinuationStrategy, ShadowStrategy
+from glovedrv.temporal.hold import OutputStage
+from glovedrv.temporal.posture import posture_model_for
 from glovedrv.types import Frame
 
 MOTIONS = ("open_to_fist", "scissors", "grasp_ball", "thumb_curl", "hidden_motion", "wrist_tilt")
@@ -100,26 +100,32 @@ def tables_for(prof, cam, args):
 # ---------------------------------------------------------------- paths
 
 def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
+    """The estimator of one path, with the strategies built by the same factories the plugins register."""
+    from glovedrv.builtin import temporal as plugin
+    from glovedrv.hookspecs import ComponentContext
+
     strategies = builtin_strategies(prof)
     if name == "tables":
         return Estimator(prof, cam, strategies, tables=tables)
-    strategies["continuation"] = ContinuationStrategy(prof)
-    if name == "thesis":
-        strategies["shadow"] = ShadowStrategy(prof, cam)
-        return Estimator(prof, cam, strategies, TemporalCombiner(THESIS_POLICY), tables=tables)
-    sh = prof.temporal.shadow.model_copy(update={"own_finger": True, "palm": True})
-    strategies["shadow"] = ShadowStrategy(prof, cam, shadow_settings=sh)
-    strategies["posture"] = PostureStrategy(prof, posture_model_for(prof, cam, cache_dir=CACHE))
-    return Estimator(prof, cam, strategies, TemporalCombiner(BEST_POLICY), tables=tables)
+    ctx = ComponentContext(prof, cam, {"posture_model": posture_model_for(prof, cam, cache_dir=CACHE)})
+    for sname, factory in plugin.FACTORIES.items():
+        strategies[sname] = factory(ctx)
+    policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
+    return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
 
 
 def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float], list[dict[str, str]]]:
-    """(estimates (N, 5, 4), hidden (N, 5) bool, per-frame ms, per-frame sources)."""
+    """(estimates (N, 5, 4), hidden (N, 5) bool, per-frame ms, per-frame sources).
+
+    Accuracy is measured on the estimator's output (unfiltered); the output stage runs too, for the timing.
+    """
     est.reset()
+    stage = OutputStage(est.hand)
     angles, hidden, ms, sources = [], [], [], []
     for feat, _, _ in frames:
         t0 = time.perf_counter()
         e = est.estimate(feat)
+        stage.process(e if feat.marker is not None else None, seq=feat.seq, timestamp_ns=feat.timestamp_ns)
         ms.append((time.perf_counter() - t0) * 1e3)
         angles.append(e.angles_deg)
         hidden.append(~np.asarray(feat.tip_visible, dtype=bool))
@@ -171,7 +177,8 @@ def accuracy(args, prof, cam, truth, tables) -> dict[str, list[float]]:
         h, al, ph, pa = mae_table(err, hid)
         print(f"{'OVERALL':14s} {p:7s} {h:7.2f} {al:6.2f} {int(hid.sum()):6d}  "
               + " ".join(f"{x:5.1f}/{y:5.1f}" for x, y in zip(ph, pa, strict=True)))
-    print("\nper-frame estimation time (Estimator.estimate, whole hand), ms: median / p90")
+    print("\nper-frame time of Estimator.estimate + OutputStage.process (whole hand, features given), ms: "
+          "median / p90")
     for p in args.paths:
         ms = sorted(timing[p])
         print(f"  {p:7s} {statistics.median(ms):6.3f} / {ms[int(0.9 * (len(ms) - 1))]:6.3f}  ({len(ms)} frames)")

@@ -13,6 +13,8 @@ def register(sub: Any) -> None:
     p = sub.add_parser("plugins", help="list loaded plugins, their origin and what they register",
                        description="Loads plugins exactly as `glovedrv run` does and lists them.")
     p.add_argument("--plugins-dir", metavar="DIR", help="also load loose *.py plugins from DIR")
+    p.add_argument("--block-plugin", action="append", default=[], metavar="NAME",
+                   help="do not load this plugin (repeatable; adds to GLOVEDRV_BLOCK_PLUGINS)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--hooks", action="store_true", help="also list the hooks each plugin implements")
     p.add_argument("--strict", action="store_true", help="exit 2 if any plugin failed to load or register")
@@ -22,7 +24,7 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from glovedrv.plugins import collect, get_plugin_manager, plugin_table
 
-    pm = get_plugin_manager(plugins_dir=args.plugins_dir)
+    pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
     registry = collect(pm)
     rows = plugin_table(pm, registry)
     failures = [{"plugin": f.name, "stage": f.stage, "error": f.error} for f in registry.failures]

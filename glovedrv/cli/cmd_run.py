@@ -29,6 +29,8 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, metavar="N", help="stop after N estimates")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this many seconds")
     p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR (or GLOVEDRV_PLUGINS_DIR)")
+    p.add_argument("--block-plugin", action="append", default=[], metavar="NAME",
+                   help="do not load this plugin (repeatable; adds to GLOVEDRV_BLOCK_PLUGINS)")
     p.add_argument("--stats-interval", type=float, default=5.0, metavar="SECONDS",
                    help="log a statistics line this often (0 = never; default 5)")
     p.add_argument("--no-realtime", action="store_true",
@@ -92,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     urls = args.sink or [DEFAULT_SINK]
     urls = [u for u in urls if u != "none"]
 
-    pm = get_plugin_manager(plugins_dir=args.plugins_dir)
+    pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
     registry = collect(pm)
     dp, dc = default_profile_names()
     current = {"profile": args.profile or dp, "camera": args.camera or dc}

@@ -29,6 +29,7 @@ from glovedrv.errors import GlovedrvError, UsageError
 log = logging.getLogger(__name__)
 
 MAX_LINE = 64 * 1024
+MAX_THREADS = 64  # process-wide thread count above which new control clients are refused
 DEFAULT_INSTANCE = "glovedrv"
 Handler = Callable[[Mapping[str, Any]], dict[str, Any]]
 
@@ -131,18 +132,26 @@ class ControlServer:
                 continue
             except OSError:
                 return
-            with conn:
-                try:
-                    self._handle(conn)
-                except Exception as e:  # noqa: BLE001 - a bad client must not kill the channel
-                    log.warning("control: request failed: %s", e)
+            if threading.active_count() > MAX_THREADS:
+                conn.close()  # refuse a flood of idle clients
+                continue
+            threading.Thread(target=self._serve_conn, args=(conn,), name="glovedrv-control-conn",
+                             daemon=True).start()
+
+    def _serve_conn(self, conn: socket.socket) -> None:
+        """One client, on its own thread, so a slow or idle client delays nobody (nor shutdown)."""
+        with conn:
+            try:
+                self._handle(conn)
+            except Exception as e:  # noqa: BLE001 - a bad client must not kill the channel
+                log.warning("control: request failed: %s", e)
 
     def _handle(self, conn: socket.socket) -> None:
         uid = _peer_uid(conn)
         if uid is not None and uid not in (os.getuid(), 0):
             log.warning("control: refused a connection from uid %d", uid)
             return
-        conn.settimeout(15.0)
+        conn.settimeout(30.0)  # an idle client is dropped after this
         buf = b""
         while True:
             chunk = conn.recv(4096)

@@ -1,4 +1,4 @@
-"""The daemon: capture thread -> latest-frame slot -> pipeline -> one worker per sink.
+"""The daemon: capture thread -> latest-frame slot -> pipeline thread -> one worker per sink.
 
 Use it as a context manager (it owns the source, the sink workers, the capture
 thread and the control socket) and call :meth:`Daemon.run`, which blocks until
@@ -66,6 +66,8 @@ class DaemonConfig:
     control_path: Path | None = None  # Unix control socket (None = no control channel)
     sink_policy: SinkPolicy = SinkPolicy()
     pipeline_reset_after: int = 3  # consecutive pipeline errors before pipeline.reset()
+    stall_warn_s: float = 1.0  # log a warning when one pipeline.process call runs longer
+    pipeline_stop_timeout_s: float = 3.0  # at stop, how long to wait for the frame being processed
 
 
 class Daemon:
@@ -89,6 +91,9 @@ class Daemon:
         self._actions: list[tuple[str, dict[str, Any], Future]] = []
         self._actions_lock = threading.Lock()
         self._hup = False
+        self._busy_since_ns = 0  # when the current pipeline.process call started (0 = idle)
+        self._busy_seq = -1
+        self._pipeline_abandoned = False
         self._started_ns = 0
         self._entered = False
         self.processed = 0
@@ -142,8 +147,9 @@ class Daemon:
         self._stop_capture()
         for w in self.workers:
             w.stop()
-        with contextlib.suppress(Exception):
-            self.pipeline.close()
+        if not self._pipeline_abandoned:  # closing a pipeline another thread is inside would race it
+            with contextlib.suppress(Exception):
+                self.pipeline.close()
         try:
             self.source.close()
         except Exception as e:  # noqa: BLE001
@@ -197,34 +203,66 @@ class Daemon:
     # ---------------------------------------------------------------- the loop
 
     def run(self) -> str:
-        """Process frames until a stop condition; returns the stop reason."""
+        """Process frames until a stop condition; returns the stop reason.
+
+        The frames are processed on a ``glovedrv-pipeline`` thread; the calling thread
+        (the main thread under ``glovedrv run``) only supervises: signals, ``--duration``,
+        the statistics line, and a watchdog that logs a pipeline call running over
+        ``stall_warn_s``. On stop it waits ``pipeline_stop_timeout_s`` for the current
+        frame, then abandons a stuck pipeline so shutdown (sinks, source) still happens.
+        """
         if not self._entered:
             raise RuntimeError("use the Daemon as a context manager: `with Daemon(...) as d: d.run()`")
         cfg = self.config
         if self.capture is None:
             self._start_capture()  # started here, not in __enter__, so frame 0 does not wait for run()
+        loop = threading.Thread(target=self._loop, name="glovedrv-pipeline", daemon=True)
+        loop.start()
         next_stats = self._started_ns + int(cfg.stats_interval_s * 1e9) if cfg.stats_interval_s > 0 else None
         deadline = self._started_ns + int(cfg.duration_s * 1e9) if cfg.duration_s else None
-        while not self._stop_evt.is_set():
-            self._run_actions()
-            item = self.slot.take(0.05)
+        warned_for = -1
+        while not self._stop_evt.wait(0.05):
             now = time.monotonic_ns()
-            if item is not None:
-                self._process(item)
-                if cfg.frames and self.processed >= cfg.frames:
-                    self.stop("frames")
-            elif self.capture is not None and self.capture.finished.is_set() and not len(self.slot):
-                self.stop("source failed" if self.capture.failed else "source ended")
             if deadline is not None and now >= deadline:
                 self.stop("duration")
             if next_stats is not None and now >= next_stats:
                 log.info("%s", self.stats_line())
                 next_stats = now + int(cfg.stats_interval_s * 1e9)
+            busy = self._busy_since_ns
+            if busy and (now - busy) / 1e9 > cfg.stall_warn_s and warned_for != self._busy_seq:
+                warned_for = self._busy_seq
+                log.warning("pipeline: frame %d has been processing for %.1f s (output stalls meanwhile)",
+                            self._busy_seq, (now - busy) / 1e9)
+        loop.join(cfg.pipeline_stop_timeout_s)
+        if loop.is_alive():
+            self._pipeline_abandoned = True
+            log.error("pipeline: still busy with frame %d %.1f s after the stop request; abandoned so the "
+                      "daemon can shut down", self._busy_seq, cfg.pipeline_stop_timeout_s)
         return self.stop_reason
+
+    def _loop(self) -> None:
+        cfg = self.config
+        try:
+            while not self._stop_evt.is_set():
+                self._run_actions()
+                item = self.slot.take(0.05)
+                if item is not None:
+                    if self._stop_evt.is_set():
+                        break
+                    self._process(item)
+                    if cfg.frames and self.processed >= cfg.frames:
+                        self.stop("frames")
+                elif self.capture is not None and self.capture.finished.is_set() and not len(self.slot):
+                    self.stop("source failed" if self.capture.failed else "source ended")
+        except Exception as e:  # noqa: BLE001 - a daemon bug: stop cleanly and say why
+            log.exception("daemon loop failed")
+            self.stop(f"error: {type(e).__name__}: {e}")
 
     def _process(self, item: CapturedFrame) -> None:
         t0 = time.monotonic_ns()
         self.wait_ms.add((t0 - item.arrival_ns) / 1e6)
+        self._busy_seq = item.frame.seq
+        self._busy_since_ns = t0
         try:
             est = self.pipeline.process(item.frame)
         except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
@@ -239,6 +277,8 @@ class Daemon:
                 with contextlib.suppress(Exception):
                     self.pipeline.reset()
             return
+        finally:
+            self._busy_since_ns = 0
         t1 = time.monotonic_ns()
         self._consecutive_errors = 0
         out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
@@ -257,7 +297,7 @@ class Daemon:
     # ---------------------------------------------------------------- control
 
     def request(self, cmd: str, args: dict[str, Any]) -> Future:
-        """Queue a ``reload``/``switch``/``enable_sinks`` action for the loop thread; returns its Future."""
+        """Queue a ``reload``/``switch`` action for the pipeline thread (between frames); returns its Future."""
         fut: Future = Future()
         with self._actions_lock:
             self._actions.append((cmd, args, fut))

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 import types
 from collections import deque
@@ -42,7 +43,7 @@ from glovedrv.kinematics import HandGeometry
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import limit_arrays
-from glovedrv.types import Estimate, Features, FingerState
+from glovedrv.types import Estimate, Features, FingerState, MarkerPose
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +151,7 @@ class Estimator:
     def estimate(self, features: Features) -> Estimate:
         t0 = time.perf_counter()
         m = features.marker
-        wrist = m.wrist() if m is not None else None
+        wrist = marker_wrist(m) if m is not None else None
         answers = self.combiner.combine(self.context(features, wrist), self.strategies)
         angles = np.empty((5, 4))
         states: dict[str, FingerState] = {}
@@ -183,6 +184,20 @@ class Estimator:
         ahi = np.maximum(self._hi[1:, MP_ABD] - shrink, self._mid_abd)
         a[1:, MP_ABD] = np.minimum(np.maximum(a[1:, MP_ABD], alo), ahi)
         return a
+
+
+def marker_wrist(m: MarkerPose) -> WristPose:
+    """``m.wrist()`` (geometry.rotation_to_rpy_deg) in plain Python: the per-frame path; tests compare them.
+
+    With m = diag(1, -1, -1) R: pitch = asin m21, yaw = atan2(-m01, m11), roll = atan2(-m20, m22).
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = m.rotation.tolist()
+    pitch = math.asin(min(1.0, max(-1.0, -r21)))
+    yaw = math.atan2(-r01, -r11)
+    roll = math.atan2(r20, -r22)
+    p = m.position_mm.tolist()
+    return WristPose((float(p[0]), float(p[1]), float(p[2])),
+                     (math.degrees(roll), math.degrees(pitch), math.degrees(yaw)))
 
 
 def builtin_strategies(hand: HandProfile, settings: Mapping[str, Any] | None = None) -> dict[str, OcclusionStrategy]:

@@ -28,6 +28,8 @@ degrees at the boundary, radians inside.
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -52,14 +54,14 @@ def pixel_rays_cam(pixels: Arr, camera: CameraProfile) -> Arr:
     """Unit camera-frame directions (N, 3) of the rays through ``pixels`` (N, 2), undistorted."""
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
     k = camera.intrinsics
-    dist = np.asarray(camera.distortion, dtype=float)
-    if np.any(dist != 0.0):
+    d = np.ones((len(px), 3))
+    if any(camera.distortion):
         kmat = np.array([[k.fx, 0, k.cx], [0, k.fy, k.cy], [0, 0, 1.0]])
-        xy = cv2.undistortPoints(px.reshape(-1, 1, 2), kmat, dist).reshape(-1, 2)
+        dist = np.asarray(camera.distortion, dtype=float)
+        d[:, :2] = cv2.undistortPoints(px.reshape(-1, 1, 2), kmat, dist).reshape(-1, 2)
     else:
-        xy = np.column_stack([(px[:, 0] - k.cx) / k.fx, (px[:, 1] - k.cy) / k.fy])
-    d = np.column_stack([xy, np.ones(len(xy))])
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+        d[:, :2] = (px - (k.cx, k.cy)) / (k.fx, k.fy)
+    return d / np.sqrt((d * d).sum(axis=1, keepdims=True))
 
 
 def rays_to_base(dirs_cam: Arr, rotation: Arr, position_mm: Arr, geom: HandGeometry,
@@ -111,6 +113,15 @@ class FingerModel:
     v_grid: Arr  # (4, K) mm, toward the palm
     abd_lim_grid: Arr  # (4, K, 2) deg, eq. 2.1 abduction bounds at the synergy MP
     d2_grid: Arr  # (4, J) squared MP-to-tip distance at PIP = 0, 1, .., (decreasing)
+
+    def __post_init__(self) -> None:  # plain-Python copies for the scalar per-frame solver
+        lim = np.radians(self.abd_lim_grid)
+        object.__setattr__(self, "abd_trig", np.stack([np.cos(lim[..., 0]), np.sin(lim[..., 0]),
+                                                       np.cos(lim[..., 1]), np.sin(lim[..., 1])]))  # (4, F, K)
+        for name, val in (("lengths_l", self.lengths.tolist()), ("lo_l", self.lo.tolist()),
+                          ("hi_l", self.hi.tolist()), ("d2_l", self.d2_grid.tolist()),
+                          ("neg_d2_l", (-self.d2_grid).tolist())):
+            object.__setattr__(self, name, val)
 
     @classmethod
     def from_profile(cls, prof: HandProfile, geom: HandGeometry) -> FingerModel:
@@ -183,10 +194,14 @@ class Goal:
 
 
 def select_goal(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
-                prev_tip: Arr | None = None) -> Goal:
+                prev_angles: Arr | None = None) -> Goal:
     """The tip point on each ray (``o``, ``d``: (F, 3) base frame; ``idx``: fingers 0..3).
 
-    ``prev_tip`` (F, 3) base frame, NaN rows where unknown: chooses among several crossings.
+    ``prev_angles`` (F, 4) deg, the previous frame's joints of these fingers (NaN rows where
+    unknown): among several crossings, the one nearest the previous tip wins; without it,
+    the least flexed. A ray that crosses nowhere takes the curve sample nearest to it
+    (in-plane radial residual and sideways excess over the abduction range, combined) and
+    reports that distance as ``miss_mm``.
     """
     u_g, v_g = model.u_grid[idx], model.v_grid[idx]  # (F, K)
     dz = d[:, 2:3]
@@ -195,65 +210,58 @@ def select_goal(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
     x = o[:, 0:1] + t * d[:, 0:1]
     y = o[:, 1:2] + t * d[:, 1:2]
     s = np.where(y >= 0.0, 1.0, -1.0)
-    e = s * np.hypot(x, y) - u_g
-    abd = np.degrees(np.arctan2(s * x, s * y))
-    lim = model.abd_lim_grid[idx]  # (F, K, 2)
-    side = np.abs(u_g + e) * np.abs(np.sin(np.radians(abd - np.clip(abd, lim[..., 0], lim[..., 1]))))
-    ok_abd = (side <= ABD_TOL_MM) & (t > 0)  # near the axis the abduction is ill-defined: judge in mm
+    sx, sy = s * x, s * y
+    e = s * np.sqrt(x * x + y * y) - u_g
+    # sideways distance outside the abduction wedge [lo, hi] (eq. 2.1 at the synergy MP), by cross products
+    c_lo, s_lo, c_hi, s_hi = model.abd_trig[:, idx]
+    side = np.maximum(np.maximum(sx * c_hi - sy * s_hi, sy * s_lo - sx * c_lo), 0.0)
+    ok = (side <= ABD_TOL_MM) & (t > 0)  # near the axis the abduction is ill-defined: judge in mm
     e0, e1 = e[:, :-1], e[:, 1:]
-    cross = (e0 * e1 <= 0.0) & (np.abs(e0 - e1) < JUMP_TOL_MM) & ok_abd[:, :-1] & ok_abd[:, 1:]
-    denom = e0 - e1
-    frac = np.where(np.abs(denom) > 1e-12, e0 / np.where(denom == 0, 1.0, denom), 0.0)
-    frac = np.clip(frac, 0.0, 1.0)
-    tc = t[:, :-1] + frac * (t[:, 1:] - t[:, :-1])
+    cross = (e0 * e1 <= 0.0) & (np.abs(e0 - e1) < JUMP_TOL_MM) & ok[:, :-1] & ok[:, 1:]
     f_n = len(idx)
-    hit = cross.any(axis=1)
-    if prev_tip is not None:
-        pts = o[:, None, :] + tc[..., None] * d[:, None, :]
-        dist = np.linalg.norm(pts - prev_tip[:, None, :], axis=-1)
-        score = np.where(np.isnan(dist), np.arange(cross.shape[1])[None, :], dist)
-    else:
-        score = np.broadcast_to(np.arange(cross.shape[1], dtype=float)[None, :], cross.shape)
-    k = np.argmin(np.where(cross, score, np.inf), axis=1)
-    rows = np.arange(f_n)
-    fr = frac[rows, k]
-    tk = tc[rows, k]
-    point = o + tk[:, None] * d
-    pip = model.pip_grid[k] + fr * PROFILE_STEP_DEG
-    abd_k = abd[rows, k] + fr * (abd[rows, np.minimum(k + 1, abd.shape[1] - 1)] - abd[rows, k])
+    point = np.empty((f_n, 3))
+    hit = np.zeros(f_n, dtype=bool)
     miss = np.zeros(f_n)
-    if not hit.all():
-        m = ~hit
-        pm, pp, pa = _nearest_on_surface(model, idx[m], o[m], d[m])
-        point[m], miss[m], pip[m], abd_k[m] = pm, pp, pa[:, 0], pa[:, 1]
-    return Goal(point, hit, miss, pip, abd_k)
-
-
-def _nearest_on_surface(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
-                        ) -> tuple[Arr, Arr, Arr]:
-    """For rays that miss the synergy surface: the ray point nearest it (coarse grid).
-
-    Returns points (M, 3), distances (M,), [pip, abd] (M, 2) of the nearest surface sample.
-    """
-    sub = slice(None, None, 4)
-    u, v = model.u_grid[idx][:, sub], model.v_grid[idx][:, sub]  # (M, K')
-    pipg = model.pip_grid[sub]
-    a = np.linspace(0.0, 1.0, 11)
-    lim = model.abd_lim_grid[idx][:, sub]  # (M, K', 2)
-    abd = lim[..., 0, None] + a * (lim[..., 1, None] - lim[..., 0, None])  # (M, K', 11) deg
-    ab = np.radians(abd)
-    sp = np.stack([np.sin(ab) * u[..., None], np.cos(ab) * u[..., None],
-                   np.broadcast_to(v[..., None], ab.shape)], axis=-1)  # (M, K', 11, 3)
-    rel = sp - o[:, None, None, :]
-    along = np.einsum("mkjc,mc->mkj", rel, d)
-    perp = rel - along[..., None] * d[:, None, None, :]
-    dist = np.linalg.norm(perp, axis=-1)
-    dist = np.where(along > 0, dist, np.inf)
-    flat = dist.reshape(len(idx), -1).argmin(axis=1)
-    kk, jj = np.unravel_index(flat, dist.shape[1:])
-    rows = np.arange(len(idx))
-    point = o + along[rows, kk, jj][:, None] * d
-    return point, dist[rows, kk, jj], np.column_stack([pipg[kk], abd[rows, kk, jj]])
+    pip = np.empty(f_n)
+    abd_out = np.empty(f_n)
+    fi, ki = np.nonzero(cross)
+    cand: dict[int, list[int]] = {}
+    for f, k in zip(fi.tolist(), ki.tolist(), strict=True):
+        cand.setdefault(f, []).append(k)
+    far = None
+    for f in range(f_n):
+        ks = cand.get(f)
+        ox, oy, oz = o[f].tolist()
+        dx, dy, dzf = d[f].tolist()
+        if ks:
+            hit[f] = True
+            prev = None
+            if len(ks) > 1 and prev_angles is not None and np.all(np.isfinite(prev_angles[f])):
+                prev = finger_tip_base(prev_angles[f], model.lengths[idx[f]]).tolist()
+            best = None
+            for k in ks:
+                ek, ek1 = float(e[f, k]), float(e[f, k + 1])
+                fr = min(max(ek / (ek - ek1), 0.0), 1.0) if ek != ek1 else 0.0
+                tk = float(t[f, k])
+                tc = tk + fr * (float(t[f, k + 1]) - tk)
+                score = float(k) if prev is None else math.dist((ox + tc * dx, oy + tc * dy, oz + tc * dzf), prev)
+                if best is None or score < best[0]:
+                    best = (score, k, fr, tc)
+            assert best is not None
+            _, k, fr, tc = best
+            point[f] = (ox + tc * dx, oy + tc * dy, oz + tc * dzf)
+            pip[f] = model.pip_grid[k] + fr * PROFILE_STEP_DEG
+        else:  # no crossing: the nearest curve sample in front of the camera
+            if far is None:
+                far = np.where(t > 0, np.sqrt(e * e + side * side), np.inf)
+            k = int(np.argmin(far[f]))
+            tk = float(t[f, k])
+            point[f] = (ox + tk * dx, oy + tk * dy, oz + tk * dzf)
+            miss[f] = far[f, k]
+            pip[f] = model.pip_grid[k]
+        sxf, syf = float(sx[f, k]), float(sy[f, k])
+        abd_out[f] = math.degrees(math.atan2(sxf, syf))
+    return Goal(point, hit, miss, pip, abd_out)
 
 
 # ---------------------------------------------------------------- step 2a: closed form + Newton
@@ -310,6 +318,57 @@ def solve_analytic(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, new
     ang = np.column_stack([mp_deg, abd_deg, pip_deg, dip_deg])
     err = np.linalg.norm(finger_tip_base(ang, lengths) - g, axis=1)
     return ang, err
+
+
+def solve_analytic1(model: FingerModel, f: int, gx: float, gy: float, gz: float,
+                    newton_steps: int = 3) -> tuple[list[float], float]:
+    """:func:`solve_analytic` for one finger (index ``f`` 0..3) in plain Python (the per-frame path).
+
+    Returns [mp_flex, mp_abd, pip, dip] degrees and the residual tip error, mm. Tests check
+    that it agrees with the vectorised solver.
+    """
+    l3, l2, l1 = model.lengths_l[f]
+    k = model.k_dip
+    lo, hi = model.lo_l[f], model.hi_l[f]
+    s = 1.0 if gy >= 0.0 else -1.0
+    abd = math.atan2(s * gx, s * gy)
+    u = s * math.hypot(gx, gy)
+    v = gz
+    dd2 = u * u + v * v
+    d2g = model.d2_l[f]
+    j = bisect.bisect_left(model.neg_d2_l[f], -dd2)  # first grid PIP whose distance^2 is below the goal's
+    j = min(max(j, 1), len(d2g) - 1)
+    hi_d, lo_d = d2g[j - 1], d2g[j]
+    p = math.radians((j - 1) + min(max((hi_d - dd2) / (hi_d - lo_d) if hi_d > lo_d else 0.0, 0.0), 1.0))
+    k1 = 1.0 + k
+    for _ in range(newton_steps):
+        fval = (l3 * l3 + l2 * l2 + l1 * l1 + 2 * l3 * l2 * math.cos(p) + 2 * l3 * l1 * math.cos(k1 * p)
+                + 2 * l2 * l1 * math.cos(k * p) - dd2)
+        df = -2 * (l3 * l2 * math.sin(p) + l3 * l1 * k1 * math.sin(k1 * p) + l2 * l1 * k * math.sin(k * p))
+        if abs(df) < 1e-9:
+            break
+        p -= fval / df
+    p = min(max(p, math.radians(lo[PIP])), math.radians(hi[PIP]))
+    u0 = l3 + l2 * math.cos(p) + l1 * math.cos(k1 * p)
+    v0 = l2 * math.sin(p) + l1 * math.sin(k1 * p)
+    m = math.atan2(v, u) - math.atan2(v0, u0)
+    m = (m + math.pi) % (2 * math.pi) - math.pi
+    m_lo, m_hi = math.radians(lo[MP_FLEX]), math.radians(hi[MP_FLEX])
+    if not m_lo <= m <= m_hi:  # MP at a limit: fall back to the vectorised solver's refit
+        ang, err = solve_analytic(model, np.array([f]), np.array([[gx, gy, gz]]), newton_steps)
+        return ang[0].tolist(), float(err[0])
+    mp_deg = math.degrees(m)
+    shrink = model.narrow_slope * max(mp_deg - model.narrow_start, 0.0)
+    mid = 0.5 * (lo[MP_ABD] + hi[MP_ABD])
+    abd_deg = min(max(math.degrees(abd), min(lo[MP_ABD] + shrink, mid)), max(hi[MP_ABD] - shrink, mid))
+    pip_deg = math.degrees(p)
+    dip_deg = min(max(k * pip_deg, lo[DIP]), hi[DIP])
+    # residual with the (possibly clamped) angles
+    mr, ar, pr, dr = m, math.radians(abd_deg), p, math.radians(dip_deg)
+    uu = l3 * math.cos(mr) + l2 * math.cos(mr + pr) + l1 * math.cos(mr + pr + dr)
+    vv = l3 * math.sin(mr) + l2 * math.sin(mr + pr) + l1 * math.sin(mr + pr + dr)
+    err = math.sqrt((math.sin(ar) * uu - gx) ** 2 + (math.cos(ar) * uu - gy) ** 2 + (vv - gz) ** 2)
+    return [mp_deg, abd_deg, pip_deg, dip_deg], err
 
 
 # ---------------------------------------------------------------- step 2b: CCD (§4)

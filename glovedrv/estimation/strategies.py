@@ -34,7 +34,7 @@ from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
 from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import HandProfile
-from glovedrv.synergy import grasp_pose, limit_arrays, mp_from_pip
+from glovedrv.synergy import grasp_pose, limit_arrays
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,7 @@ DEFAULT_THUMB_TOTAL_DEG = 100.0  # T when nothing tells it (no thumb answer, no 
 IK_MISS_CONF_MM = 10.0  # confidence of a tip beyond the model's reach falls as exp(-miss / this)
 IK_REJECT_MM = 40.0  # a ray this far from every reachable tip is a false marker: leave the finger to others
 HOLD_DECAY = 0.85  # per held frame
+CCD_MAX_ITER = 100  # CCD converges slowly near the goal (tools/bench_ik.py); the closed form needs none
 
 
 def _opt(settings: Mapping[str, Any], key: str, default: Any) -> Any:
@@ -80,19 +81,22 @@ class IKStrategy:
             idx = longs - 1
             dirs = ikm.pixel_rays_cam(tips[longs], ctx.camera)
             o, d = ikm.rays_to_base(dirs, m.rotation, m.position_mm, self.geom, longs)
-            prev_tip = ikm.finger_tip_base(prev[longs], self.model.lengths[idx]) if prev is not None else None
-            goal = ikm.select_goal(self.model, idx, o, d, prev_tip)
+            goal = ikm.select_goal(self.model, idx, o, d, prev[longs] if prev is not None else None)
             if self.solver == "ccd":
                 init = prev[longs] if prev is not None else None
-                ang, err, _ = ikm.solve_ccd(self.model, idx, goal.point, init)
+                ang, err, _ = ikm.solve_ccd(self.model, idx, goal.point, init, max_iter=CCD_MAX_ITER)
             else:
-                ang, err = ikm.solve_analytic(self.model, idx, goal.point)
-            conf = np.exp(-goal.miss_mm / IK_MISS_CONF_MM) * np.exp(-err / IK_MISS_CONF_MM)
+                ang = np.empty((len(idx), 4))
+                err = np.empty(len(idx))
+                for n, (f_i, g) in enumerate(zip(idx.tolist(), goal.point.tolist(), strict=True)):
+                    a_n, err[n] = ikm.solve_analytic1(self.model, f_i, g[0], g[1], g[2])
+                    ang[n] = a_n
+            miss = goal.miss_mm.tolist()
             for n, i in enumerate(longs.tolist()):
-                if goal.miss_mm[n] > IK_REJECT_MM:
+                if miss[n] > IK_REJECT_MM:
                     continue
-                out[i] = FingerAnswer(ang[n], "ik", float(conf[n]),
-                                      {"goal_base_mm": goal.point[n], "hit": bool(goal.hit[n])})
+                conf = math.exp(-(miss[n] + float(err[n])) / IK_MISS_CONF_MM)
+                out[i] = FingerAnswer(ang[n], "ik", conf, {"goal_base_mm": goal.point[n], "hit": bool(goal.hit[n])})
         if 0 in want:
             r = self.thumb.solve_pixel(tips[0], m.rotation, m.position_mm, ctx.camera,
                                        solver="ccd" if self.solver == "ccd" else "newton")
@@ -140,6 +144,8 @@ class TableStrategy:
         self.k = float(hand.synergies.dip_per_pip)
         self.lo, self.hi = lo, hi
         self.hand = hand
+        self.mp_cubic = tuple(hand.synergies.mp_from_pip)
+        self.mp_lo, self.mp_hi = (float(x) for x in hand.limits_deg.index.mp_flex)  # as synergy.mp_from_pip
         # flexion % along the synergy as a function of PIP (monotone), per finger, for the inverse
         pip = np.linspace(lo[1:, PIP].min(), hi[1:, PIP].max(), 401)
         a = grasp_pose(hand, np.repeat(pip[:, None], 4, axis=1), 0.0)
@@ -190,9 +196,10 @@ class TableStrategy:
             conf *= math.exp(-abs(rest - min(max(rest, 0.0), 100.0)) / 25.0)
         rest = min(max(rest, 0.0), 100.0)
         out = {}
+        a3, b3, c3 = self.mp_cubic
         for i in hidden:
             pip = self.pip_for(i, rest)
-            mp = float(mp_from_pip(self.hand, pip))
+            mp = min(max(((a3 * pip + b3) * pip + c3) * pip, self.mp_lo), self.mp_hi)  # eq. 3.3 (mp_from_pip)
             ang = np.array([mp, 0.0, pip, self.k * pip])
             out[i] = FingerAnswer(ang, "table", float(conf), {"total_flexion_pt": tf, "finger_flexion_pct": rest})
         return out

@@ -54,21 +54,21 @@ SAMPLE_COLUMNS = ("area_mm2", "perimeter_mm", "aspect", "thumb_total_deg", "tota
 class GenerationSettings:
     """How a table set is generated (stored in tables.yaml ``generated``)."""
 
-    poses: int = 60_000
+    poses: int = 200_000
     seed: int = 0
     size: tuple[int, int] = (320, 240)  # render size; features are metric, so resolution barely matters
     tilt_deg: float = 30.0  # roll and pitch uniform in +-this
     yaw_deg: float = 30.0
     distance_mm: tuple[float, float] = (250.0, 500.0)
     offset_frac: float = 0.12  # x, y offset uniform in +-this x distance
-    independent_frac: float = 0.4  # share of poses with independent per-finger PIP
+    independent_frac: float = 0.1  # share of poses with independent per-finger PIP (not a grasp)
     finger_spread_deg: float = 12.0  # sd of per-finger PIP about the common flexion
     abd_sd_deg: float = 5.0
     synergy_sd_deg: float = 5.0  # sd of DIP and MP about their synergies (real hands deviate)
     thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
     aspect_step: float = 0.1
-    tilt_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # pitch keys; () = no pitch axis
-    roll_keys_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)  # roll keys; () = no roll axis
+    tilt_keys_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)  # pitch keys; () = none
+    roll_keys_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)  # roll keys (roll matters less than pitch); () = none
     area_cells: int = 16
     perimeter_cells: int = 16
     coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans

@@ -511,6 +511,7 @@ def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
         kinds[kind] = _kind_meta(st)
     fd, tmp = tempfile.mkstemp(prefix=f".{ARRAYS_FILE}.", suffix=".tmp", dir=d)
     try:
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a table set is not secret
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
             fh.flush()

@@ -33,7 +33,7 @@ from glovedrv.synergy import limit_arrays, poly
 Arr = npt.NDArray[np.float64]
 
 GRID_STEP_DEG = 3.0  # coarse surface grid for the visible-thumb search
-GN_STEPS = 4  # Gauss-Newton refinements of the grid's best point
+GN_STEPS = 5  # Gauss-Newton refinements of the grid's best point
 FD_DEG = 0.05  # finite-difference step of the Jacobians
 
 
@@ -83,6 +83,12 @@ class ThumbSynergy:
         return cls(tuple(s.thumb_mp_from_cm), tuple(s.thumb_radial_from_total),  # type: ignore[arg-type]
                    float(s.ip_per_mp), lo[0].copy(), hi[0].copy())
 
+    def __post_init__(self) -> None:  # plain floats for the scalar paths
+        object.__setattr__(self, "lo", np.asarray(self.lo, dtype=float))
+        object.__setattr__(self, "hi", np.asarray(self.hi, dtype=float))
+        object.__setattr__(self, "_lo_l", self.lo.tolist())
+        object.__setattr__(self, "_hi_l", self.hi.tolist())
+
     def mp(self, cm: npt.ArrayLike) -> Arr:
         return np.clip(poly(list(self.mp_cubic), cm), self.lo[T_MP], self.hi[T_MP])
 
@@ -97,17 +103,23 @@ class ThumbSynergy:
         mp = self.mp(cm)
         return np.asarray(cm, dtype=float) + mp + self.ip(mp)
 
+    def total1(self, cm: float) -> float:
+        """Scalar :meth:`total`."""
+        a, b, c = self.mp_cubic
+        mp = min(max(((a * cm + b) * cm + c) * cm, self.lo[T_MP]), self.hi[T_MP])
+        return cm + mp + min(max(self.k_ip * mp, self.lo[T_IP]), self.hi[T_IP])
+
     def cm_from_total(self, total: float) -> float:
         """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
         a, b, c = self.mp_cubic
         k1 = 1.0 + self.k_ip
         lo, hi = float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR])
-        t_lo, t_hi = float(self.total(lo)), float(self.total(hi))
+        t_lo, t_hi = self.total1(lo), self.total1(hi)
         t = min(max(float(total), min(t_lo, t_hi)), max(t_lo, t_hi))
         roots = [r for r in real_cubic_roots(k1 * a, k1 * b, k1 * c + 1.0, -t) if lo - 1e-6 <= r <= hi + 1e-6]
         for r in roots:
             r = min(max(r, lo), hi)
-            if abs(float(self.total(r)) - t) < 0.25:  # the clamps of MP / IP did not bite
+            if abs(self.total1(r) - t) < 0.25:  # the clamps of MP / IP did not bite
                 return r
         grid = np.linspace(lo, hi, 901)  # clamps bite: invert the monotone total numerically
         tg = self.total(grid)
@@ -118,9 +130,13 @@ class ThumbSynergy:
 def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
     """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
     cm = syn.cm_from_total(total_deg)
-    mp = float(syn.mp(cm))
-    ip = float(syn.ip(mp))
-    return np.array([cm, float(syn.radial(cm + mp + ip)), mp, ip])
+    a, b, c = syn.mp_cubic
+    lo, hi = syn.lo, syn.hi
+    mp = min(max(((a * cm + b) * cm + c) * cm, lo[T_MP]), hi[T_MP])
+    ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
+    ra, rb, rc, rd = syn.radial_cubic
+    t = cm + mp + ip
+    return np.array([cm, min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL]), mp, ip])
 
 
 # ---------------------------------------------------------------- thumb FK in its base frame
@@ -195,7 +211,9 @@ class ThumbModel:
         g1 = np.arange(self.p_lo[1], self.p_hi[1] + 1e-9, GRID_STEP_DEG)
         mesh = np.stack(np.meshgrid(g0, g1, indexing="ij"), axis=-1).reshape(-1, 2)
         self.grid_params = mesh
-        self.grid_hand = self._to_hand(thumb_tip_base(self.angles(mesh), self.lengths))
+        self.grid_params_l = mesh.tolist()
+        self.grid_base = thumb_tip_base(self.angles(mesh), self.lengths)
+        self._len = tuple(self.lengths.tolist())
 
     def angles(self, params: Arr) -> Arr:
         """Surface parameters (..., 2) -> thumb angles (..., 4) deg."""
@@ -225,46 +243,101 @@ class ThumbModel:
         pc = self._to_hand(pb) @ r.T + t
         return np.stack([k[0] * pc[..., 0] / pc[..., 2] + k[2], k[1] * pc[..., 1] / pc[..., 2] + k[3]], axis=-1)
 
+    def _angles1(self, q0: float, q1: float) -> tuple[float, float, float, float]:
+        """Scalar :meth:`angles` (the per-frame path)."""
+        syn = self.syn
+        a, b, c = syn.mp_cubic
+        lo, hi = syn.lo, syn.hi
+        if self.radial_mode == "solved":
+            mp = min(max(((a * q0 + b) * q0 + c) * q0, lo[T_MP]), hi[T_MP])
+            ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
+            return q0, q1, mp, ip
+        mp = q1
+        ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
+        ra, rb, rc, rd = syn.radial_cubic
+        t = q0 + mp + ip
+        rad = min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL])
+        return q0, rad, mp, ip
+
+    def _tip1(self, ang: tuple[float, float, float, float]) -> tuple[float, float, float]:
+        """Scalar :func:`thumb_tip_base`."""
+        cm, r, mp, ip = (math.radians(x) for x in ang)
+        l3, l2, l1 = self._len
+        u = l3 + l2 * math.cos(mp) + l1 * math.cos(mp + ip)
+        v = l2 * math.sin(mp) + l1 * math.sin(mp + ip)
+        cr, sr, sp = math.cos(r), math.sin(r), math.sin(cm)
+        return u * cr * sp - v * sr, u * math.cos(cm), u * sr * sp + v * cr
+
     def solve_pixel(self, pixel: Arr, rotation: Arr, position_mm: Arr, camera: CameraProfile,
                     solver: str = "newton") -> ThumbIKResult:
         """IK for the thumb tip seen at ``pixel`` (u, v), given the hand pose (hand -> camera)."""
         r = np.asarray(rotation, dtype=float)
         t = np.asarray(position_mm, dtype=float)
         ki = camera.intrinsics
-        k = (ki.fx, ki.fy, ki.cx, ki.cy)
-        px = np.asarray(pixel, dtype=float)
-        pc = self.grid_hand @ r.T + t
-        uv = np.stack([k[0] * pc[:, 0] / pc[:, 2] + k[2], k[1] * pc[:, 1] / pc[:, 2] + k[3]], axis=-1)
-        best = int(np.argmin(((uv - px) ** 2).sum(axis=1)))
-        q = self.grid_params[best].copy()
-        eye = np.array([[0.0, 0.0], [FD_DEG, 0.0], [0.0, FD_DEG]])
-        res = np.inf
-        for _ in range(GN_STEPS):
-            trial = q + eye
-            uvs = self._project(thumb_tip_base(self.angles(trial), self.lengths), r, t, k)
-            f0 = uvs[0] - px
-            res = float(np.hypot(f0[0], f0[1]))
-            if res < 0.05:
+        fx, fy, cx, cy = ki.fx, ki.fy, ki.cx, ki.cy
+        if any(camera.distortion):
+            from glovedrv.estimation.ik import pixel_rays_cam
+
+            d = pixel_rays_cam(np.asarray(pixel, float)[None], camera)[0]
+            px, py = fx * d[0] / d[2] + cx, fy * d[1] / d[2] + cy
+        else:
+            px, py = float(pixel[0]), float(pixel[1])
+        # base frame -> camera: p_c = M p_b + c
+        rot_h = self.rot * np.array([[-1.0], [1.0], [1.0]]) if self.mirror else self.rot
+        pos_h = self.pos * np.array([-1.0, 1.0, 1.0]) if self.mirror else self.pos
+        mm = r @ rot_h
+        cc = r @ pos_h + t
+        pc = self.grid_base @ mm.T + cc
+        du = fx * pc[:, 0] / pc[:, 2] + cx - px
+        dv = fy * pc[:, 1] / pc[:, 2] + cy - py
+        best = int(np.argmin(du * du + dv * dv))
+        q0, q1 = self.grid_params_l[best]
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mm.tolist()
+        c0, c1, c2 = cc.tolist()
+
+        def residual(a0: float, a1: float) -> tuple[float, float]:
+            x, y, z = self._tip1(self._angles1(a0, a1))
+            zc = m20 * x + m21 * y + m22 * z + c2
+            return (fx * (m00 * x + m01 * y + m02 * z + c0) / zc + cx - px,
+                    fy * (m10 * x + m11 * y + m12 * z + c1) / zc + cy - py)
+
+        lo0, lo1 = self.p_lo.tolist()
+        hi0, hi1 = self.p_hi.tolist()
+        e0, e1 = residual(q0, q1)
+        for _ in range(GN_STEPS):  # Gauss-Newton on the 2 surface parameters, forward differences
+            if e0 * e0 + e1 * e1 < 0.0025:
                 break
-            jac = (uvs[1:] - uvs[0]).T / FD_DEG  # (2, 2): d pixel / d param
-            jtj = jac.T @ jac + 1e-3 * np.eye(2)
-            q = np.clip(q - np.linalg.solve(jtj, jac.T @ f0), self.p_lo, self.p_hi)
-        ang = self.angles(q)
-        pb = thumb_tip_base(ang, self.lengths)
+            a0, a1 = residual(q0 + FD_DEG, q1)
+            b0, b1 = residual(q0, q1 + FD_DEG)
+            j00, j10 = (a0 - e0) / FD_DEG, (a1 - e1) / FD_DEG
+            j01, j11 = (b0 - e0) / FD_DEG, (b1 - e1) / FD_DEG
+            h00 = j00 * j00 + j10 * j10 + 1e-3
+            h01 = j00 * j01 + j10 * j11
+            h11 = j01 * j01 + j11 * j11 + 1e-3
+            g0 = j00 * e0 + j10 * e1
+            g1 = j01 * e0 + j11 * e1
+            det = h00 * h11 - h01 * h01
+            n0 = min(max(q0 - (h11 * g0 - h01 * g1) / det, lo0), hi0)
+            n1 = min(max(q1 - (h00 * g1 - h01 * g0) / det, lo1), hi1)
+            f0, f1 = residual(n0, n1)
+            if f0 * f0 + f1 * f1 >= e0 * e0 + e1 * e1:
+                break
+            q0, q1, e0, e1 = n0, n1, f0, f1
+        ang = np.array(self._angles1(q0, q1))
+        pb = np.array(self._tip1(tuple(ang.tolist())))  # type: ignore[arg-type]
+        res_px = math.hypot(e0, e1)
         # the 3-D goal: the ray point nearest the surface point (the surface point itself when it projects exactly)
-        o_b = self._to_base(-(r.T @ t))
-        pix_dir = np.array([(px[0] - k[2]) / k[0], (px[1] - k[3]) / k[1], 1.0])
-        d_h = r.T @ pix_dir
-        if self.mirror:
-            d_h = d_h * np.array([-1.0, 1.0, 1.0])
-        d_b = d_h @ self.rot
-        d_b /= np.linalg.norm(d_b)
-        goal = o_b + float((pb - o_b) @ d_b) * d_b
+        ray = np.array([(px - cx) / fx, (py - cy) / fy, 1.0]) @ mm  # direction in the base frame
+        ray /= np.linalg.norm(ray)
+        o_b = -(cc @ mm)  # camera centre in the base frame (mm is orthonormal)
+        goal = o_b + float((pb - o_b) @ ray) * ray
+        if res_px < 0.5:  # the surface point is on the ray: IK to it returns it unchanged
+            return ThumbIKResult(ang, goal, res_px, float(np.linalg.norm(pb - goal)))
         if solver == "ccd":
             ang2, err = self.solve_ccd(goal, init_deg=ang)
         else:
             ang2, err = self.solve_newton(goal, init_deg=ang)
-        return ThumbIKResult(ang2, goal, float(np.hypot(*(self._project(pb, r, t, k) - px))), err)
+        return ThumbIKResult(ang2, goal, res_px, err)
 
     def _clamp(self, ang: Arr) -> Arr:
         a = np.clip(ang, self.syn.lo, self.syn.hi)

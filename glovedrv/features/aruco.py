@@ -205,14 +205,27 @@ class MarkerDetector:
         or, when both reproject about equally, the one continuing ``prev``."""
         k = self._k(width)
         img = np.ascontiguousarray(corners, dtype=np.float64).reshape(4, 1, 2)
-        ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(self.object_points, img, k, self.dist,
-                                                  flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        if not ok or not rvecs:
-            return None
+        ok, rvecs, tvecs, errs = cv2.solvePnPGeneric(self.object_points, img, k, self.dist,
+                                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        ippe_err = np.asarray(errs, dtype=np.float64).ravel() if errs is not None else None  # sorted, best first
+        if not ok or not rvecs or not all(np.all(np.isfinite(r)) for r in rvecs):
+            # IPPE_SQUARE is NaN on an exactly fronto-parallel, centred square (synthetic frames): SQPnP
+            try:
+                ok, rv, tv = cv2.solvePnP(self.object_points, img, k, self.dist, flags=cv2.SOLVEPNP_SQPNP)
+            except cv2.error:  # degenerate corners (collapsed quad)
+                return None
+            if not ok or not np.all(np.isfinite(rv)):
+                return None
+            rvecs, tvecs, ippe_err = (rv,), (tv,), None
         cands = []
-        for rv, tv in zip(rvecs, tvecs, strict=True):
+        for j, (rv, tv) in enumerate(zip(rvecs, tvecs, strict=True)):
+            if j > 0 and ippe_err is not None and ippe_err[j] > max(ippe_err[0] * self.settings.ambiguity_ratio, 0.05):
+                cands.append((float(ippe_err[j]), cv2.Rodrigues(rv)[0], tv.reshape(3)))  # clearly worse: no LM
+                continue
             if self.settings.refine_lm:
-                rv, tv = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy())
+                rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy())
+                if np.all(np.isfinite(rv2)) and np.all(np.isfinite(tv2)):  # LM can fail on exactly frontal views
+                    rv, tv = rv2, tv2
             proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)
             err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img.reshape(4, 2)) ** 2, axis=1))))
             cands.append((err, cv2.Rodrigues(rv)[0], tv.reshape(3)))
@@ -222,7 +235,7 @@ class MarkerDetector:
             # the two poses reproject almost equally (a near-frontal, ambiguous view): continue the last pose
             best = max(cands, key=lambda c: float(np.trace(prev.rotation.T @ c[1])))
         err, r, t_marker = best
-        if t_marker[2] <= 0:
+        if not (np.isfinite(err) and t_marker[2] > 0):
             return None
         position = t_marker - r @ self.center_mm
         return MarkerPose(rotation=r, position_mm=position, corners_px=np.asarray(corners, dtype=np.float64),

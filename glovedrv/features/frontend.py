@@ -144,9 +144,10 @@ class FrontEnd:
         t1 = time.perf_counter()
         marker = self.marker_detector.detect(prep.gray, self._prev_marker)
         t2 = time.perf_counter()
-        tips = self.tip_detector.detect(prep, marker, self._prev_tips)
+        raw = self.segmenter.raw_mask(prep.small, prep.hsv)
+        tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
         t3 = time.perf_counter()
-        mask, sil = self._silhouette(prep, marker, tips.masks)
+        mask, sil = self._silhouette(prep, marker, raw, tips.blobs)
         t4 = time.perf_counter()
         self._prev_marker = marker
         self._update_tracks(tips.tips_px, tips.visible)
@@ -164,13 +165,10 @@ class FrontEnd:
         self._prev_tips[vis] = tips[vis]
         self._prev_tips[self._lost_for > self.settings.tip_hold_frames] = np.nan
 
-    def _silhouette(self, prep: Prepared, marker: MarkerPose | None, tip_masks: list[MaskBuffer]):
-        extra = tip_masks[0]
-        for m in tip_masks[1:]:
-            extra = cv2.bitwise_or(extra, m)
+    def _silhouette(self, prep: Prepared, marker: MarkerPose | None, raw: MaskBuffer, blobs: MaskBuffer):
         # marker/skin mixed pixels at a tip's rim have a hue between both ranges: grow the tip
         # pixels by one so skin and marker join (the boundary is re-decided by refine_edges)
-        extra = cv2.dilate(extra, _K3)
+        extra = cv2.dilate(blobs, _K3)
         seed = None
         if marker is not None:
             c = marker.corners_px
@@ -179,7 +177,7 @@ class FrontEnd:
             extra = extra.copy()
             cv2.fillConvexPoly(extra, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
             seed = tuple(prep.to_small(mid))
-        mask = self.segmenter(prep.small, prep.hsv, extra, seed)
+        mask = self.segmenter.finish(raw, prep.small, extra, seed)
         if marker is None:
             return mask, None
         k = camera_matrix(self.camera, prep.full.shape[1])

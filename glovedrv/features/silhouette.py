@@ -216,10 +216,8 @@ class Segmenter:
     def set_background(self, bgr_small: npt.NDArray[np.uint8] | None) -> None:
         self.background = None if bgr_small is None else bgr_small.copy()
 
-    def __call__(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
-                 extra: MaskBuffer | None = None, seed_px: tuple[float, float] | None = None) -> MaskBuffer:
-        """``extra``: pixels that are hand whatever their colour (marker pixels); ``seed_px``:
-        the projected marker centre (processing resolution) that picks the hand component."""
+    def raw_mask(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8]) -> MaskBuffer:
+        """Pixels of hand colour and/or differing from the background (before clean-up)."""
         s = self.settings
         masks = []
         if s.mode in ("color", "both", "and"):
@@ -237,8 +235,14 @@ class Segmenter:
         mask = masks[0]
         if len(masks) == 2:
             mask = cv2.bitwise_and(*masks) if s.mode == "and" else cv2.bitwise_or(*masks)
-        if extra is not None:
-            mask = cv2.bitwise_or(mask, extra)
+        return mask
+
+    def finish(self, raw: MaskBuffer, bgr_small: npt.NDArray[np.uint8], extra: MaskBuffer | None = None,
+               seed_px: tuple[float, float] | None = None) -> MaskBuffer:
+        """``extra``: pixels that are hand whatever their colour (marker pixels); ``seed_px``:
+        the projected marker centre (processing resolution) that picks the hand component."""
+        s = self.settings
+        mask = raw if extra is None else cv2.bitwise_or(raw, extra)
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
         if self._close is not None:
@@ -248,6 +252,11 @@ class Segmenter:
         if s.keep == "all":
             return mask
         return keep_component(mask, seed_px if s.keep == "marker" else None, s.fill_holes_px)
+
+    def __call__(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
+                 extra: MaskBuffer | None = None, seed_px: tuple[float, float] | None = None) -> MaskBuffer:
+        """The hand mask in one call: :meth:`raw_mask` then :meth:`finish`."""
+        return self.finish(self.raw_mask(bgr_small, hsv_small), bgr_small, extra, seed_px)
 
 
 _K3 = np.ones((3, 3), np.uint8)
@@ -271,7 +280,7 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
     H, W = mask.shape
     x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
     m = mask[y0:y1, x0:x1]
-    img = bgr[y0:y1, x0:x1].astype(np.float32)
+    img = bgr[y0:y1, x0:x1]
     inner = cv2.erode(m, _K3)
     outer_m = cv2.dilate(m, _K3)
     band = cv2.subtract(outer_m, inner)
@@ -280,17 +289,21 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
         return mask
     # reference colours from the rings just inside and just outside the band (a shaded rim,
     # a vignetted wall: the nearest pixels are the ones the boundary pixel is a mix of)
-    fi = cv2.subtract(inner, cv2.erode(inner, _K3)).astype(np.float32) * (1.0 / 255.0)
-    fo = cv2.subtract(cv2.dilate(outer_m, _K3), outer_m).astype(np.float32) * (1.0 / 255.0)
+    ring_in = cv2.subtract(inner, cv2.erode(inner, _K3))
+    ring_out = cv2.subtract(cv2.dilate(outer_m, _K3), outer_m)
     ksz = (window, window)
-    n_in = cv2.boxFilter(fi, -1, ksz, normalize=False)[ys, xs]
-    n_out = cv2.boxFilter(fo, -1, ksz, normalize=False)[ys, xs]
-    s_in = cv2.boxFilter(img * fi[..., None], -1, ksz, normalize=False)[ys, xs] / np.maximum(n_in, 1)[:, None]
-    s_out = cv2.boxFilter(img * fo[..., None], -1, ksz, normalize=False)[ys, xs] / np.maximum(n_out, 1)[:, None]
+
+    def box(a: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
+        return cv2.boxFilter(a, cv2.CV_32F, ksz, normalize=False)[ys, xs]
+
+    n_in = box(ring_in) * (1.0 / 255.0)
+    n_out = box(ring_out) * (1.0 / 255.0)
+    s_in = box(cv2.bitwise_and(img, img, mask=ring_in)) / np.maximum(n_in, 1)[:, None]
+    s_out = box(cv2.bitwise_and(img, img, mask=ring_out)) / np.maximum(n_out, 1)[:, None]
     d = s_in - s_out
     dd = (d * d).sum(axis=1)
-    ok = (n_in > 0) & (n_out > 0) & (dd >= min_contrast * min_contrast)
-    a = ((img[ys, xs] - s_out) * d).sum(axis=1) / np.maximum(dd, 1e-6)
+    ok = (n_in > 0.5) & (n_out > 0.5) & (dd >= min_contrast * min_contrast)
+    a = ((img[ys, xs].astype(np.float32) - s_out) * d).sum(axis=1) / np.maximum(dd, 1e-6)
     out = mask.copy()
     sub = out[y0:y1, x0:x1]
     sub[ys[ok], xs[ok]] = np.where(a[ok] >= alpha, 255, 0).astype(np.uint8)

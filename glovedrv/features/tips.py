@@ -35,6 +35,8 @@ from glovedrv.types import MarkerPose
 
 log = logging.getLogger(__name__)
 
+_K5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
 HsvBounds = tuple[tuple[int, int, int], tuple[int, int, int], bool]  # low, high, hue wraps
 
 
@@ -49,13 +51,16 @@ class TipSettings:
     min_fill: float = 0.40  # blobs filling less of their enclosing circle are not tip markers
     track_px: float = 40.0  # prefer the blob within this of the previous tip (full-res px)
     min_area_px: float = 12.0  # absolute floor (full-res px) when no marker pose is known
+    min_support: float = 0.10  # share of the ring around a blob that must be skin (it sits on a fingertip)
+    min_arc: float = 0.45  # share of the blob outline on its enclosing circle (discs ~1, squares ~0.2)
+    max_candidates: int = 3  # blobs per finger examined closely, best first
 
 
 @dataclass(frozen=True)
 class TipResult:
     tips_px: npt.NDArray[np.float64]  # (5, 2) full-res pixels, NaN where hidden
     visible: npt.NDArray[np.bool_]  # (5,)
-    masks: list[npt.NDArray[np.uint8]]  # per finger in-range mask at processing resolution
+    blobs: npt.NDArray[np.uint8]  # accepted tip blobs (filled), processing resolution
 
 
 def derive_hsv_range(color_bgr: list[int] | tuple[int, ...], s: TipSettings) -> HsvBounds:
@@ -92,7 +97,10 @@ class TipDetector:
         return f * self.radius_mm / (z + d), f * self.radius_mm / max(z - d, 40.0)
 
     def detect(self, prep: Prepared, marker: MarkerPose | None,
-               prev_tips: npt.NDArray[np.float64] | None = None) -> TipResult:
+               prev_tips: npt.NDArray[np.float64] | None = None,
+               support: npt.NDArray[np.uint8] | None = None) -> TipResult:
+        """``support``: the hand-colour mask at processing resolution (skin); a tip marker sits on a
+        fingertip, so a blob with no skin around it is rejected."""
         st = self.settings
         k = prep.scale
         r_lo, r_hi = self._radius_bounds(marker, prep.full.shape[1])
@@ -100,17 +108,14 @@ class TipDetector:
         a_max = 1.3 * math.pi * (r_hi + k) ** 2 / (k * k)
         tips = np.full((5, 2), np.nan)
         vis = np.zeros(5, dtype=bool)
-        masks = []
+        blobs = np.zeros(prep.hsv.shape[:2], np.uint8)
         for i in range(5):
             lo, hi, wraps = self.ranges[i]
             m = in_hsv_range(prep.hsv, lo, hi, wraps)
-            masks.append(m)
             # contours, not connectedComponents: ~20x cheaper on these sparse masks
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            best = None
-            best_key = None
+            cands = []
             for c in contours:
-                x, y, w, h = cv2.boundingRect(c)
                 area = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0  # ~ pixel count
                 if not a_min <= area <= a_max:
                     continue
@@ -121,16 +126,30 @@ class TipDetector:
                 centre = prep.to_full((ex, ey))
                 near = prev_tips is not None and bool(np.all(np.isfinite(prev_tips[i]))) and \
                     float(np.hypot(*(centre - prev_tips[i]))) <= st.track_px
-                key = (near, fill >= st.cut_fill, area)  # tracked first, then whole discs, then the larger
-                if best_key is None or key > best_key:
-                    best, best_key = (x, y, w, h), key
-            if best is None:
-                continue
-            found = self._refine(prep, i, best, r_lo)
-            if found is not None:
-                tips[i] = found
-                vis[i] = True
-        return TipResult(tips, vis, masks)
+                cands.append(((near, fill >= st.cut_fill, area), c))  # tracked, then whole discs, then larger
+            cands.sort(key=lambda kc: kc[0], reverse=True)
+            for _, c in cands[: st.max_candidates]:
+                if support is not None and self._support(c, support) < st.min_support:
+                    continue
+                found = self._refine(prep, i, cv2.boundingRect(c), r_lo)
+                if found is not None:
+                    tips[i] = found
+                    vis[i] = True
+                    cv2.drawContours(blobs, [c], 0, 255, -1)
+                    break
+        return TipResult(tips, vis, blobs)
+
+    @staticmethod
+    def _support(c: npt.NDArray[np.int32], support: npt.NDArray[np.uint8]) -> float:
+        """Share of a ring (2 px wide) around the blob that is hand colour."""
+        x, y, w, h = cv2.boundingRect(c)
+        H, W = support.shape
+        x0, y0, x1, y1 = max(0, x - 3), max(0, y - 3), min(W, x + w + 3), min(H, y + h + 3)
+        blob = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.drawContours(blob, [c], 0, 255, -1, offset=(-x0, -y0))
+        ring = cv2.subtract(cv2.dilate(blob, _K5), blob)
+        n = cv2.countNonZero(ring)
+        return cv2.countNonZero(cv2.bitwise_and(ring, support[y0:y1, x0:x1])) / n if n else 0.0
 
     def _refine(self, prep: Prepared, i: int, stat: tuple[int, int, int, int],
                 r_lo: float) -> npt.NDArray[np.float64] | None:
@@ -157,6 +176,10 @@ class TipDetector:
         if area <= 0:
             return None
         (ex, ey), er = cv2.minEnclosingCircle(c)
+        pts = c.reshape(-1, 2).astype(np.float64)
+        on_arc = np.abs(np.hypot(pts[:, 0] - ex, pts[:, 1] - ey) - er) <= max(1.0, 0.1 * er)
+        if float(on_arc.mean()) < self.settings.min_arc:
+            return None  # corners, straight sides: a coloured object, not a (partly hidden) disc
         er += 0.5  # pixel centres -> pixel edges
         disc = math.pi * max(er, r_lo) ** 2
         if area < self.settings.min_fraction * disc:

@@ -193,6 +193,7 @@ class ContinuationSettings(_Strict):
     max_condition: Annotated[float, Field(gt=1)] = 1.0e6  # normal-matrix condition number above -> ill-posed
     max_age_s: Annotated[float, Field(gt=0)] = 1.0  # hidden longer than this -> history stale
     max_extrapolation_s: Annotated[float, Field(gt=0)] = 0.25  # cubics are not evaluated farther ahead
+    history: Literal["all", "observed"] = "all"  # all output frames (thesis) or only frames with the tip seen
 
 
 class ShadowSettings(_Strict):
@@ -202,6 +203,7 @@ class ShadowSettings(_Strict):
     margin_mm: Annotated[float, Field(ge=0)] = 0.0  # added to every capsule radius
     own_finger: bool = False  # also count the finger's own proximal/middle phalanges (thesis: False)
     palm: bool = False  # also count the palm slab as an occluder (thesis: False)
+    ray_projection: bool = True  # pattern 4: nearest-phalanx ray + IK (thesis); False: keep the previous pose
 
 
 class FilterSettings(_Strict):

@@ -1,12 +1,14 @@
 """The synthetic camera: renders the hand model from the back of the hand, with ground truth.
 
-Drawing is a painter's algorithm over primitives sorted far to near: the 15
-finger capsules (each distal one carrying its tip marker) and the palm prism
-(carrying the ArUco marker). The palm is a slab, so it is ordered by which side
-of its camera-facing face a capsule lies on rather than by depth: a finger
-below the back of the hand is drawn before the palm and hidden where the palm
-covers it. A label image drawn with the same primitives (no anti-aliasing)
-gives the silhouette mask and each tip marker's visible pixels.
+Skin is drawn by a painter's algorithm over primitives sorted far to near: the
+15 finger capsules and the palm prism (its camera-facing face a texture that
+carries the ArUco marker). The palm is a slab, so it is ordered by which side of
+its camera-facing face a capsule lies on rather than by depth: a finger below
+the back of the hand is drawn before the palm and hidden where the palm covers
+it. The tip markers are ray-cast per pixel (:mod:`glovedrv.render.occlusion`)
+and painted last, only where they are the nearest surface. A label image drawn
+with the same primitives (no anti-aliasing) gives the silhouette mask, which
+equals the fast path's (:mod:`glovedrv.render.silhouette`).
 """
 
 from __future__ import annotations
@@ -20,13 +22,14 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import FINGERS, angles_to_dict
-from glovedrv.kinematics import JOINT_POINT_NAMES
+from glovedrv.kinematics import JOINT_POINT_NAMES, forward
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.render import aruco as aruco_mod
 from glovedrv.render.noise import SensorNoise, apply_sensor, plain_background, texture_background
 from glovedrv.render.occlusion import count_in_frame, marker_hits, shade_marker
 from glovedrv.render.options import RenderOptions, RenderResult
+from glovedrv.render.palm import PalmTexture
 from glovedrv.render.scene import (
     MIN_Z_MM,
     SHIFT,
@@ -39,7 +42,7 @@ from glovedrv.render.scene import (
     wrist_arrays,
 )
 from glovedrv.render.silhouette import SilhouettePrims, draw_palm_faces, draw_silhouette, silhouette_prims
-from glovedrv.render.skin import LIGHT_2D, capsule_draws, depth_shade, draw_capsule
+from glovedrv.render.skin import capsule_draws, depth_shade, draw_capsule
 
 log = logging.getLogger(__name__)
 
@@ -51,11 +54,6 @@ _SLEEVE_BGR = (72.0, 50.0, 42.0)
 
 def _scaled(bgr: npt.ArrayLike, k: float) -> tuple[float, float, float]:
     c = np.clip(np.asarray(bgr, dtype=float) * k, 0, 255)
-    return (float(c[0]), float(c[1]), float(c[2]))
-
-
-def _mix(a: npt.ArrayLike, b: npt.ArrayLike, t: float) -> tuple[float, float, float]:
-    c = np.clip(np.asarray(a, dtype=float) * (1 - t) + np.asarray(b, dtype=float) * t, 0, 255)
     return (float(c[0]), float(c[1]), float(c[2]))
 
 
@@ -77,9 +75,13 @@ class SyntheticCamera:
             self._bg = plain_background(w, h)
         self._noise = SensorNoise(w, h, options.noise_sigma, options.seed) if options.noise_sigma > 0 else None
         spec = hand.markers.aruco
-        self._tex, quiet_half = aruco_mod.marker_texture(spec)
+        aruco_mod.marker_texture(spec)  # validates dictionary and id even when the marker is not drawn
         self._aruco_corners_mm = aruco_mod.square_corners_mm(spec.center_mm, spec.side_mm / 2)
-        self._paper_corners_mm = aruco_mod.square_corners_mm(spec.center_mm, quiet_half)
+        rest = forward(np.zeros((5, 4)), self.model.geom)
+        ppm = float(np.clip(1.6 * self.lens.fx / 350.0, 1.0, 6.0))  # ~1.6 texels per image pixel at 350 mm
+        bz, th = self.model.back_z_mm, self.model.thickness_mm
+        self._palm_back = PalmTexture(hand, rest, z_mm=bz, back=True, aruco=options.aruco, px_per_mm=ppm)
+        self._palm_front = PalmTexture(hand, rest, z_mm=bz - th, back=False, aruco=False, px_per_mm=ppm)
         self._skin = np.asarray(hand.skin.color_bgr, dtype=float)
         self._marker_bgr = [np.asarray(getattr(hand.markers.tips, f).color_bgr, dtype=float) for f in FINGERS]
         self._warned_hand = False
@@ -174,7 +176,7 @@ class SyntheticCamera:
 
     def _capsule_order(self, scene: ProjectedScene, back_view: bool) -> tuple[list[int], list[int]]:
         """Capsule indices (finger * 3 + segment) behind and in front of the palm, each far to near."""
-        jc, jh = scene.joints_cam_mm[0], scene.joints_hand_mm[0]
+        jc, jh = scene.draw_cam_mm[0], scene.joints_hand_mm[0]
         depth = 0.5 * (jc[:, :3, 2] + jc[:, 1:, 2]).reshape(15)
         zmid = 0.5 * (jh[:, :3, 2] + jh[:, 1:, 2]).reshape(15)
         if back_view:
@@ -203,36 +205,8 @@ class SyntheticCamera:
             draw_palm_faces(lab, faces, LABEL_SKIN)  # type: ignore[arg-type]
         face_px = scene.palm_back_px[0] if back_view else scene.palm_front_px[0]
         face_z = scene.palm_back_z[0] if back_view else scene.palm_front_z[0]
-        shade = self._shade(float(face_z.mean()), z_ref)
-        base = self._skin if back_view else _mix(self._skin, (150, 160, 235), 0.25)
-        centre = face_px.mean(axis=0) + LIGHT_2D * 0.04 * np.ptp(face_px[:, 1])
-        for shrink, k_col in ((1.0, 0.86), (0.86, 0.91), (0.7, 0.95), (0.52, 0.98)):
-            poly = to_fixed(centre + (face_px - centre) * shrink).reshape(-1, 1, 2)
-            cv2.fillPoly(img, [poly], _scaled(base, k_col * shade), cv2.LINE_AA, SHIFT)
-        if back_view:
-            self._draw_knuckles(img, scene, shade)
-            if self.options.aruco:
-                self._draw_aruco(img, scene, shade)
-
-    def _draw_knuckles(self, img: npt.NDArray[np.uint8], scene: ProjectedScene, shade: float) -> None:
-        """Soft highlights on the back of the hand over the MP joints."""
-        rot, pos = scene.rot[0], scene.pos_mm[0]
-        jh = scene.joints_hand_mm[0, 1:, 0].copy()
-        jh[:, 2] = self.model.back_z_mm
-        jh[:, 1] -= 0.35 * self.model.seg_radii_mm[1:, 0]
-        pc = jh @ rot.T + pos
-        px = self.lens.project(pc)
-        rpx = self.lens.fx * self.model.seg_radii_mm[1:, 0] / np.maximum(pc[:, 2], MIN_Z_MM)
-        col = _scaled(self._skin, 1.02 * shade)
-        for c, r in zip(px, rpx, strict=True):
-            cv2.ellipse(img, to_fixed(c).tolist(), (int(0.75 * r * (1 << SHIFT)), int(0.5 * r * (1 << SHIFT))),
-                        0.0, 0, 360, col, -1, cv2.LINE_AA, SHIFT)
-
-    def _draw_aruco(self, img: npt.NDArray[np.uint8], scene: ProjectedScene, shade: float) -> None:
-        corners = self._paper_corners_mm @ scene.rot[0].T + scene.pos_mm[0]
-        if (corners[:, 2] <= MIN_Z_MM).any():
-            return
-        aruco_mod.warp_onto(img, self._tex, self.lens.project(corners), gain=min(1.0, 0.94 * shade + 0.06))
+        tex = self._palm_back if back_view else self._palm_front
+        tex.draw(img, self.lens, scene.rot[0], scene.pos_mm[0], face_px, self._shade(float(face_z.mean()), z_ref))
 
     def _draw_sleeve(self, img: npt.NDArray[np.uint8], wrist: WristPose) -> None:
         """A dark sleeve over the forearm, from just below the palm out of the picture (not in the mask)."""

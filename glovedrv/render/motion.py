@@ -250,7 +250,7 @@ def motion_from_dict(data: Any, path: str = "<motion>", hand: HandProfile | None
     loop = data.get("loop", False)
     if not isinstance(loop, bool):
         raise ProfileError(f"must be true or false (got {loop!r})", path=path, key="loop")
-    side = data.get("hand", "right")
+    side = data.get("hand", hand.hand if hand is not None else "right")
     if side not in ("right", "left"):
         raise ProfileError(f"must be 'right' or 'left' (got {side!r})", path=path, key="hand")
     wrist = {"position_mm": (0.0, 0.0, 350.0), "rotation_deg": (0.0, 0.0, 0.0)}

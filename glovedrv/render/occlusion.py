@@ -76,11 +76,11 @@ def _capsule_t(d: F64, pa: F64, pb: F64, ra: F64) -> F64:
 def marker_hits(model: HandModel, scene: ProjectedScene, prims: SilhouettePrims, lens: Lens,
                 back_view: bool) -> list[MarkerHit | None]:
     """Ray-cast the five tip markers of pose 0 of ``scene`` at once (None: behind the camera)."""
-    jp, jc = scene.joints_px[0], scene.joints_cam_mm[0]
-    cpx = jp[:, 3]
+    jp, jc = scene.draw_px[0], scene.draw_cam_mm[0]  # capsules as drawn
+    cpx = scene.joints_px[0, :, 3]  # markers: centred at the tip points
     rpx = scene.marker_r_px[0]
     rm = model.marker_radius_mm
-    ok = jc[:, 3, 2] > MIN_Z_MM + rm
+    ok = scene.joints_cam_mm[0, :, 3, 2] > MIN_Z_MM + rm
     if not ok.any():
         return [None] * 5
     fs = np.nonzero(ok)[0]
@@ -96,7 +96,7 @@ def marker_hits(model: HandModel, scene: ProjectedScene, prims: SilhouettePrims,
     d = np.stack([(uu - lens.cx) / lens.fx, (vv - lens.cy) / lens.fy, np.ones_like(uu)], axis=-1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     d = d.reshape(len(fs), -1, 3)  # (M, P, 3)
-    c = jc[fs, 3]  # (M, 3)
+    c = scene.joints_cam_mm[0, fs, 3]  # (M, 3)
     b = np.einsum("mpi,mi->mp", d, c)
     disc = b * b - (np.einsum("mi,mi->m", c, c) - rm * rm)[:, None]
     t_m = b - np.sqrt(np.maximum(disc, 0.0))

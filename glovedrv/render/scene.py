@@ -134,6 +134,7 @@ class HandModel:
     back_z_mm: float
     thickness_mm: float
     marker_radius_mm: float
+    tip_inset_mm: F64  # (5,) distal capsule's cap centre lies this far before the tip point
 
     @classmethod
     def from_profile(cls, hand: HandProfile) -> HandModel:
@@ -151,8 +152,9 @@ class HandModel:
         back = np.column_stack([outline, np.full(len(outline), bz)])
         front = np.column_stack([outline, np.full(len(outline), bz - th)])
         convex = bool(cv2.isContourConvex(outline.astype(np.float32)))
+        inset = np.minimum(seg[:, 2], 0.9 * geom.lengths[:, 2])
         return cls(geom, seg, jr, back, front, np.concatenate([back, front]), convex, bz, th,
-                   float(hand.markers.tips.radius_mm))
+                   float(hand.markers.tips.radius_mm), inset)
 
 
 @dataclass(frozen=True)
@@ -165,6 +167,8 @@ class ProjectedScene:
     joints_hand_mm: F64  # (N, 5, 4, 3)
     joints_cam_mm: F64  # (N, 5, 4, 3)
     joints_px: F64  # (N, 5, 4, 2)
+    draw_cam_mm: F64  # (N, 5, 4, 3) capsule chain as drawn: the joints, but [..., 3] = centre of the fingertip cap
+    draw_px: F64  # (N, 5, 4, 2) the same in pixels
     seg_r0_px: F64  # (N, 5, 3) segment radius at its start joint
     seg_r1_px: F64  # (N, 5, 3) segment radius at its end joint
     joint_r_px: F64  # (N, 5, 4) union radius at each joint
@@ -201,20 +205,27 @@ def project_scene(model: HandModel, angles: F64, rot: F64, pos: F64, lens: Lens)
     """Project N rendered poses. ``angles`` (N, 5, 4) already prepared; ``rot`` (N, 3, 3); ``pos`` (N, 3)."""
     n, m = angles.shape[0], model.palm_back_mm.shape[0]
     jh = forward(angles, model.geom)  # (N, 5, 4, 3)
-    pts = np.concatenate([jh.reshape(n, 20, 3), np.broadcast_to(model.palm_mm, (n, 2 * m, 3))], axis=1)
-    cam = np.einsum("nij,npj->npi", rot, pts) + pos[:, None, :]
+    # the tip point is the fingertip's skin end: the distal capsule's cap is centred one radius short of it
+    d = jh[:, :, 3] - jh[:, :, 2]
+    d /= np.maximum(np.sqrt((d * d).sum(axis=-1, keepdims=True)), 1e-9)
+    cap = jh[:, :, 3] - d * model.tip_inset_mm[:, None]
+    pts = np.concatenate([jh.reshape(n, 20, 3), cap, np.broadcast_to(model.palm_mm, (n, 2 * m, 3))], axis=1)
+    cam = np.matmul(pts, rot.transpose(0, 2, 1)) + pos[:, None, :]
     px = lens.project(cam)
     jc = cam[:, :20].reshape(n, 5, 4, 3)
     jpx = px[:, :20].reshape(n, 5, 4, 2)
-    z = np.maximum(jc[..., 2], MIN_Z_MM)
+    dc, dpx = jc.copy(), jpx.copy()
+    dc[:, :, 3], dpx[:, :, 3] = cam[:, 20:25], px[:, 20:25]
+    z = np.maximum(dc[..., 2], MIN_Z_MM)
     f = lens.fx
     r0 = f * model.seg_radii_mm / z[..., :3]
     r1 = f * model.seg_radii_mm / z[..., 1:]
     jr = f * model.joint_radii_mm / z
-    mr = f * model.marker_radius_mm / z[..., 3]
+    mr = f * model.marker_radius_mm / np.maximum(jc[..., 3, 2], MIN_Z_MM)
     cam_in_hand_z = -np.einsum("ni,ni->n", rot[:, :, 2], pos)  # z row of R^T (0 - t)
-    return ProjectedScene(angles, rot, pos, jh, jc, jpx, r0, r1, jr, mr,
-                          px[:, 20:20 + m], px[:, 20 + m:], cam[:, 20:20 + m, 2], cam[:, 20 + m:, 2], cam_in_hand_z)
+    o = 25
+    return ProjectedScene(angles, rot, pos, jh, jc, jpx, dc, dpx, r0, r1, jr, mr,
+                          px[:, o:o + m], px[:, o + m:], cam[:, o:o + m, 2], cam[:, o + m:, 2], cam_in_hand_z)
 
 
 def to_fixed(px: npt.ArrayLike) -> npt.NDArray[np.int32]:

@@ -28,26 +28,32 @@ class SilhouettePrims:
     palm_faces: list[tuple[I32, I32, I32] | None]  # non-convex outlines: back, front, side quads (M, 4, 2)
     quads: I32  # (N, 15, 4, 2)
     quad_ok: npt.NDArray[np.bool_]  # (N, 15)
-    centres: I32  # (N, 20, 2)
-    radii: I32  # (N, 20)
-    disc_ok: npt.NDArray[np.bool_]  # (N, 20)
+    centres: I32  # (N, 25, 2): 20 capsule-chain discs, then the 5 tip markers
+    radii: I32  # (N, 25)
+    disc_ok: npt.NDArray[np.bool_]  # (N, 25)
 
 
 def silhouette_prims(model: HandModel, scene: ProjectedScene, markers: bool) -> SilhouettePrims:
-    n = scene.joints_px.shape[0]
-    jp = scene.joints_px
-    quads = to_fixed(capsule_quads(jp[:, :, :3], jp[:, :, 1:], scene.seg_r0_px, scene.seg_r1_px)).reshape(n, 15, 4, 2)
-    zok = scene.joints_cam_mm[..., 2] > MIN_Z_MM  # (N, 5, 4)
+    n = scene.draw_px.shape[0]
+    jp = scene.draw_px
+    m = scene.palm_back_px.shape[1]
+    quads_f = capsule_quads(jp[:, :, :3], jp[:, :, 1:], scene.seg_r0_px, scene.seg_r1_px).reshape(n, 120)
+    # one fixed-point conversion for everything: quads, disc centres, disc radii, palm faces
+    fixed = to_fixed(np.concatenate([quads_f, jp.reshape(n, 40), scene.joints_px[:, :, 3].reshape(n, 10),
+                                     scene.joint_r_px.reshape(n, 20), scene.marker_r_px,
+                                     scene.palm_back_px.reshape(n, 2 * m), scene.palm_front_px.reshape(n, 2 * m)],
+                                    axis=1))
+    quads = fixed[:, :120].reshape(n, 15, 4, 2)
+    centres = fixed[:, 120:170].reshape(n, 25, 2)
+    rad = np.maximum(fixed[:, 170:195], 1)
+    bpx = fixed[:, 195:195 + 2 * m].reshape(n, m, 2)
+    fpx = fixed[:, 195 + 2 * m:].reshape(n, m, 2)
+    zok = scene.draw_cam_mm[..., 2] > MIN_Z_MM  # (N, 5, 4)
     quad_ok = (zok[:, :, :3] & zok[:, :, 1:]).reshape(n, 15)
-    radii = scene.joint_r_px.copy()
-    if markers:
-        radii[..., 3] = np.maximum(radii[..., 3], scene.marker_r_px)
-    centres = to_fixed(jp).reshape(n, 20, 2)
-    rad = np.maximum(to_fixed(radii), 1).reshape(n, 20)
-    disc_ok = zok.reshape(n, 20)
+    tip_ok = (scene.joints_cam_mm[:, :, 3, 2] > MIN_Z_MM) & markers
+    disc_ok = np.concatenate([zok.reshape(n, 20), tip_ok], axis=1)
     palm: list[I32 | None] = []
     faces: list[tuple[I32, I32, I32] | None] = []
-    bpx, fpx = to_fixed(scene.palm_back_px), to_fixed(scene.palm_front_px)
     pok = (scene.palm_back_z > MIN_Z_MM).all(axis=1) & (scene.palm_front_z > MIN_Z_MM).all(axis=1)
     for i in range(n):
         if not pok[i]:

@@ -14,13 +14,13 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from glovedrv.render.scene import ONE, SHIFT, ProjectedScene
+from glovedrv.render.scene import MIN_Z_MM, ONE, SHIFT, ProjectedScene
 from glovedrv.render.silhouette import SilhouettePrims
 
 F64 = npt.NDArray[np.float64]
 LIGHT_2D = np.array([-0.45, -0.89])  # image-plane direction toward the light (upper left)
-OUTER_GAIN = 0.76
-BANDS = ((1.3, 0.14, 0.91), (0.5, 0.36, 1.04))  # (width / radius, offset / radius, colour gain)
+OUTER_GAIN = 0.8
+BANDS = ((1.35, 0.12, 0.93), (0.5, 0.34, 1.03))  # (width / radius, offset / radius, colour gain)
 DEPTH_FALLOFF_PER_MM = 0.0045
 
 
@@ -32,8 +32,8 @@ def depth_shade(z_mm: npt.ArrayLike, z_ref_mm: float) -> F64:
 def capsule_draws(scene: ProjectedScene, prims: SilhouettePrims, skin_bgr: F64,
                   marker_discs: bool) -> list[tuple[Any, ...] | None]:
     """Per capsule (finger * 3 + segment) everything cv2 needs, as Python values (None = not drawable)."""
-    jp = scene.joints_px[0]  # (5, 4, 2)
-    jc = scene.joints_cam_mm[0]
+    jp = scene.draw_px[0]  # (5, 4, 2)
+    jc = scene.draw_cam_mm[0]
     p0, p1 = jp[:, :3].reshape(15, 2), jp[:, 1:].reshape(15, 2)
     r0, r1 = scene.seg_r0_px[0].reshape(15), scene.seg_r1_px[0].reshape(15)
     zmid = 0.5 * (jc[:, :3, 2] + jc[:, 1:, 2]).reshape(15)
@@ -56,7 +56,8 @@ def capsule_draws(scene: ProjectedScene, prims: SilhouettePrims, skin_bgr: F64,
         col = np.clip(skin_bgr[None] * (gain * shade)[:, None], 0, 255).tolist()
         bands.append((fx(p0 + o), fx(p1 + o), th, col))
     tip_disc = np.maximum(np.rint(scene.marker_r_px[0] * ONE), 1).astype(np.int64).tolist()
-    wide = (scene.marker_r_px[0] > scene.seg_r1_px[0, :, 2]).tolist()
+    tip_c = fx(scene.joints_px[0, :, 3])
+    tip_ok = (scene.joints_cam_mm[0, :, 3, 2] > MIN_Z_MM).tolist()
     ok = prims.quad_ok[0].tolist()
     out: list[tuple[Any, ...] | None] = []
     for k in range(15):
@@ -64,7 +65,7 @@ def capsule_draws(scene: ProjectedScene, prims: SilhouettePrims, skin_bgr: F64,
             out.append(None)
             continue
         f, s = divmod(k, 3)
-        disc = tip_disc[f] if (s == 2 and marker_discs and wide[f]) else 0
+        disc = (tuple(tip_c[f]), tip_disc[f]) if (s == 2 and marker_discs and tip_ok[f]) else None
         out.append((prims.quads[0, k], tuple(c0[k]), tuple(c1[k]), f0[k], f1[k], tuple(outer[k]),
                     [(tuple(b[0][k]), tuple(b[1][k]), b[2][k], tuple(b[3][k])) for b in bands], disc))
     return out
@@ -81,6 +82,6 @@ def draw_capsule(img: npt.NDArray[np.uint8], lab: npt.NDArray[np.uint8], item: t
     for a, b, th, col in bands:
         if th >= 1:
             cv2.line(img, a, b, col, th, cv2.LINE_AA, SHIFT)
-    if disc:  # a tip marker wider than the fingertip: its disc is part of the silhouette
-        cv2.circle(img, c1, disc, outer, -1, cv2.LINE_AA, SHIFT)
-        cv2.circle(lab, c1, disc, label, -1, cv2.LINE_8, SHIFT)
+    if disc is not None:  # the tip marker's disc belongs to the silhouette; its visible part is painted later
+        cv2.circle(img, disc[0], disc[1], outer, -1, cv2.LINE_AA, SHIFT)
+        cv2.circle(lab, disc[0], disc[1], label, -1, cv2.LINE_8, SHIFT)

@@ -15,8 +15,10 @@ the hand-measuring step uses). Per frame:
 
 From all frames' samples (:func:`learn_range`): hue = circular mean, bounds = the
 ``[pct, 100 - pct]`` percentiles of the hue offsets about it, widened by ``hue_margin`` (the
-range may wrap past 0/179: red, magenta); saturation and value lower bounds = the ``pct``
-percentile minus a margin; upper bounds 255 (more light only brightens a marker). OpenCV HSV
+range may wrap past 0/179: red, magenta); value lower bound = the ``pct`` percentile minus a
+margin, saturation lower bound the same but at most half the median saturation (specular
+highlights desaturate glossy markers where the light catches them, differently in each pose) and at
+least ``sat_floor``; upper bounds 255 (more light only brightens a marker). OpenCV HSV
 units: H 0..179, S and V 0..255. Overlaps between learned ranges (and the skin colour falling in
 a range) are reported by :func:`overlaps` / :func:`skin_conflicts`.
 """
@@ -50,7 +52,9 @@ class ColorSettings:
     search_radius_mm: float = 45.0  # the blob must lie this close (in the hand plane) to the expected tip
     pct: float = 0.5  # percentile cut at each end of the sample distribution
     hue_margin: int = 4
-    sat_margin: int = 25
+    sat_margin: int = 10
+    sat_frac: float = 0.5  # the S lower bound is at most this x the median S of the samples ...
+    sat_floor: int = 60  # ... and at least this
     val_margin: int = 30
     min_samples: int = 40  # per finger over all frames, else the step fails for that finger
 
@@ -180,7 +184,10 @@ def learn_range(samples: HsvPixels, s: ColorSettings = ColorSettings()) -> tuple
     h_hi = int(math.ceil(centre + hi_o + s.hue_margin)) % 180
     if hi_o - lo_o + 2 * s.hue_margin >= 179:
         h_lo, h_hi = 0, 179
-    s_lo = int(max(0, np.percentile(hsv[:, 1], s.pct) - s.sat_margin))
+    # specular highlights desaturate a glossy marker wherever the light catches it, which differs from
+    # pose to pose: the lower saturation bound also reaches down to sat_frac x the median
+    s_lo = int(max(s.sat_floor, min(np.percentile(hsv[:, 1], s.pct) - s.sat_margin,
+                                    s.sat_frac * np.median(hsv[:, 1]))))
     v_lo = int(max(0, np.percentile(hsv[:, 2], s.pct) - s.val_margin))
     return HsvRange(low=[h_lo, s_lo, v_lo], high=[h_hi, 255, 255]), centre
 
@@ -209,6 +216,12 @@ def learn_colors(frames: Iterable[tuple[BGRBuffer, MarkerPose | None]], hand: Ha
         rng, centre = learn_range(px, s)
         colors[f] = LearnedColor(f, rng, int(len(px)), int(seen[i]), centre)
     rep = ColorReport(colors, used)
+    hues = nominal_hues(hand)
+    for i in range(5):
+        for j in range(i + 1, 5):
+            if hue_distance(hues[i], hues[j]) < 2 * s.hue_margin + 4:
+                rep.warnings.append(f"the nominal marker colours of {FINGERS[i]} and {FINGERS[j]} are nearly the "
+                                    f"same hue ({hues[i]} vs {hues[j]}): give each finger a distinct colour")
     for f in rep.missing():
         rep.warnings.append(f"{f}: marker not found in any frame (is it on, in view and of the colour "
                             f"{getattr(hand.markers.tips, f).color_bgr} BGR?)")

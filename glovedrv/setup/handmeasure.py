@@ -36,12 +36,14 @@ import numpy.typing as npt
 
 from glovedrv.joints import FINGERS, LONG_FINGERS
 from glovedrv.profile.models import HandProfile
-from glovedrv.profile.scale import BASE_RATIOS, LENGTH_RATIOS, THICKNESS_PER_BREADTH, anthropometric_profile
+from glovedrv.profile.scale import BASE_RATIOS, LENGTH_RATIOS, anthropometric_profile
 from glovedrv.types import MarkerPose, MaskBuffer
 
 log = logging.getLogger(__name__)
 
 F64 = npt.NDArray[np.float64]
+FITTED = ("axes", "circle")
+WIDTH_BIAS_PX = 1.0  # a rasterised capsule's run is ~1 px wider than 2 r f / z (measured on renders)
 SEGMENTS_FINGER = ("proximal", "middle", "distal")
 SEGMENTS_THUMB = ("metacarpal", "proximal", "distal")
 MIDDLE_LENGTH_PER_HAND_LENGTH = sum(LENGTH_RATIOS["middle"])  # middle finger base-to-tip / hand length
@@ -67,7 +69,8 @@ class MeasureSettings:
 @dataclass
 class FingerMeasurement:
     finger: str
-    method: str  # "circle" (base and length fitted), "template-base" (length to the template base), "none"
+    method: str  # "axes" (base = where the finger axes of all frames meet), "circle" (circle fit to the tips),
+    # "template-base" (length from the tips to the template's base), "none"
     frames: int
     length_mm: float = float("nan")  # base-to-tip when flat
     base_xy_mm: tuple[float, float] | None = None
@@ -137,6 +140,106 @@ def fit_circle(pts: F64) -> tuple[F64, float, float]:
     return c, float(r), rms
 
 
+def fit_circle_robust(pts: F64, trim: float = 3.0, rounds: int = 3) -> tuple[F64, float, float, int]:
+    """:func:`fit_circle` after dropping points whose residual exceeds ``trim`` x the median absolute
+    residual (a frame whose marker pose flipped, a mis-detected tip); returns also the points kept."""
+    keep = np.ones(len(pts), bool)
+    c, r, rms = fit_circle(pts)
+    for _ in range(rounds):
+        res = np.abs(np.hypot(*(pts - c).T) - r)
+        mad = max(float(np.median(res[keep])), 0.2)
+        new = res <= trim * 1.4826 * mad
+        if new.sum() < 4 or np.array_equal(new, keep):
+            break
+        keep = new
+        c, r, rms = fit_circle(pts[keep])
+    return c, r, rms, int(keep.sum())
+
+
+def backproject(px: F64, marker: MarkerPose, k: F64, z_mm: float) -> F64:
+    """(n, 2) pixels (undistorted) -> (n, 2) hand-plane points at hand-frame height ``z_mm``."""
+    und = (np.asarray(px, float).reshape(-1, 2) - k[:2, 2]) / [k[0, 0], k[1, 1]]
+    d_h = np.column_stack([und, np.ones(len(und))]) @ marker.rotation
+    o_h = -(marker.rotation.T @ marker.position_mm)
+    s = (z_mm - o_h[2]) / np.where(np.abs(d_h[:, 2]) > 1e-9, d_h[:, 2], np.nan)
+    return (o_h[None, :] + s[:, None] * d_h)[:, :2]
+
+
+def _project(p_hand: F64, marker: MarkerPose, k: F64) -> F64:
+    c = np.asarray(p_hand, float).reshape(-1, 3) @ marker.rotation.T + marker.position_mm
+    return np.column_stack([k[0, 0] * c[:, 0] / c[:, 2] + k[0, 2], k[1, 1] * c[:, 1] / c[:, 2] + k[1, 2]])
+
+
+def _run_at(mask: MaskBuffer, p: F64, normal: F64, max_px: float) -> tuple[float, float] | None:
+    """(start, end) offsets (px) along ``normal`` of the mask run through ``p``; None if p is outside or the
+    run leaves the +-max_px window (merged with a neighbour)."""
+    s = np.arange(-max_px, max_px + 1e-9, 0.25)
+    pts = p[None, :] + s[:, None] * normal[None, :]
+    u = np.clip(np.rint(pts[:, 0]).astype(int), 0, mask.shape[1] - 1)
+    v = np.clip(np.rint(pts[:, 1]).astype(int), 0, mask.shape[0] - 1)
+    inside = mask[v, u] > 0
+    mid = len(s) // 2
+    if not inside[mid]:
+        return None
+    out = np.flatnonzero(~inside)
+    before, after = out[out < mid], out[out > mid]
+    if not len(before) or not len(after):
+        return None
+    return float(s[before[-1]] + 0.125), float(s[after[0]] - 0.125)
+
+
+def axis_lines(obs: Sequence[Observation], k: F64, finger: int, base_xy: F64, z_mm: float,
+               radius_mm: float, fractions: Sequence[float] = (0.45, 0.55, 0.65, 0.75, 0.85)) -> list[tuple[F64, F64]]:
+    """Per frame with a mask and a visible tip: the finger's axis in the hand plane, as (point, unit direction).
+
+    Cross-sections of the silhouette perpendicular to the guessed axis (``base_xy`` -> tip) at
+    ``fractions`` of the way; their mid-points, back-projected, are fitted with a line.
+    """
+    out = []
+    for o in obs:
+        if o.mask is None or not np.all(np.isfinite(o.tips_px[finger])):
+            continue
+        tip = backproject(o.tips_px[finger], o.marker, k, z_mm)[0]
+        ax = tip - base_xy
+        ln = float(np.linalg.norm(ax))
+        if not np.isfinite(ln) or ln < 1:
+            continue
+        ax /= ln
+        nrm = np.array([-ax[1], ax[0]])
+        centres = []
+        for fr in fractions:
+            q = base_xy + fr * ln * ax
+            px = _project(np.array([[q[0], q[1], z_mm], [q[0] + nrm[0], q[1] + nrm[1], z_mm]]), o.marker, k)
+            step = px[1] - px[0]
+            px_per_mm = float(np.linalg.norm(step))
+            run = _run_at(o.mask, px[0], step / px_per_mm, 1.6 * 2 * radius_mm * px_per_mm)
+            if run is None or run[1] - run[0] > 1.5 * 2 * radius_mm * px_per_mm:
+                continue
+            c_px = px[0] + 0.5 * (run[0] + run[1]) * step / px_per_mm
+            centres.append(backproject(c_px, o.marker, k, z_mm)[0])
+        if len(centres) < 3:
+            continue
+        pts = np.array(centres)
+        m = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - m)
+        d = vt[0] if vt[0] @ ax > 0 else -vt[0]
+        out.append((m, d))
+    return out
+
+
+def intersect_lines(lines: Sequence[tuple[F64, F64]]) -> F64 | None:
+    """Least-squares point nearest to all 2-D lines (point, unit direction); None when they are near-parallel."""
+    a = np.zeros((2, 2))
+    b = np.zeros(2)
+    for p, d in lines:
+        n = np.eye(2) - np.outer(d, d)
+        a += n
+        b += n @ p
+    if len(lines) < 3 or np.linalg.cond(a) > 1e4:
+        return None
+    return np.linalg.solve(a, b)
+
+
 def _width_at(mask: MaskBuffer, p: F64, normal: F64, max_px: float) -> float:
     """Length (px) of the mask run through ``p`` along ``normal``, sampled every 0.25 px; NaN if p is outside."""
     s = np.arange(-max_px, max_px + 1e-9, 0.25)
@@ -191,7 +294,7 @@ def segment_widths(obs: Sequence[Observation], k: F64, finger: int, base_xy: F64
             expect_px = 2 * template_radii[s_i] / mm_per_px
             w = _width_at(o.mask, px0, dirn, 1.6 * expect_px)
             if np.isfinite(w) and w < 1.5 * expect_px:
-                got[s_i].append(0.5 * w * mm_per_px)
+                got[s_i].append(0.5 * (w - WIDTH_BIAS_PX) * mm_per_px)
     return {SEGMENTS_FINGER[i]: float(np.median(v)) for i, v in enumerate(got) if len(v) >= 2}
 
 
@@ -235,16 +338,26 @@ def measure_hand(observations: Iterable[Observation], k: F64, template: HandProf
             l_guess = float(np.median(np.hypot(*(p - tb).T)))
             spread = float(np.max(np.hypot(*(p[:, None] - p[None]).reshape(-1, 2).T)))
             if f != "thumb" and spread >= settings.min_sweep_frac * l_guess:
-                c, r, rms = fit_circle(p)
+                c, r, rms, _kept = fit_circle_robust(p)
+                method = "circle"
+                rad = float(getattr(ref.fingers, f).radii_mm.middle)
+                lines = axis_lines(obs, k, i, c, float(plane_z[i]), rad)
+                c2 = intersect_lines(lines) if len(lines) >= settings.min_frames else None
+                if c2 is not None and np.linalg.norm(c2 - c) < 0.3 * r:
+                    c3 = intersect_lines(axis_lines(obs, k, i, c2, float(plane_z[i]), rad))
+                    c = c3 if c3 is not None else c2
+                    r = float(np.median(np.hypot(*(p - c).T)))
+                    rms = float(np.sqrt(np.mean((np.hypot(*(p - c).T) - r) ** 2)))
+                    method = "axes"
                 ang = np.degrees(np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0]))
                 sweep = float(np.ptp((ang - ang[0] + 180) % 360 - 180))
-                meas[f] = FingerMeasurement(f, "circle", n, r, (float(c[0]), float(c[1])), rms, sweep)
+                meas[f] = FingerMeasurement(f, method, n, r, (float(c[0]), float(c[1])), rms, sweep)
             else:
                 meas[f] = FingerMeasurement(f, "template-base", n, l_guess, (float(tb[0]), float(tb[1])))
         mid = meas["middle"]
         if mid.method != "none":
             length = mid.length_mm / MIDDLE_LENGTH_PER_HAND_LENGTH
-        if meas["index"].method == "circle" and meas["little"].method == "circle":
+        if meas["index"].method in FITTED and meas["little"].method in FITTED:
             span = sx * (meas["little"].base_xy_mm[0] - meas["index"].base_xy_mm[0])  # type: ignore[index]
             if span > 0:
                 breadth = span / BASE_SPAN_PER_BREADTH
@@ -282,7 +395,7 @@ def _build_profile(template: HandProfile, meas: dict[str, FingerMeasurement], le
             total = m.length_mm
         g["lengths_mm"] = {n: round(float(total * split[i]), 2) for i, n in enumerate(names)}
         base = list(rg.base_mm)
-        if m.method == "circle" and m.base_xy_mm is not None:
+        if m.method in FITTED and m.base_xy_mm is not None:
             base[0], base[1] = m.base_xy_mm
         g["base_mm"] = [round(float(v), 2) for v in base]
         radii = {n: float(getattr(rg.radii_mm, n)) for n in names}

@@ -8,7 +8,8 @@ it can; later strategies see the earlier answers in ``ctx.answers``):
 2. **recently hidden** tips -- hidden for at most ``max_age_s`` (profile ``temporal.continuation``)
    and the hand silhouette's area and hull perimeter within ``silhouette_change`` (relative) of what
    they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
-   then ``continuation`` alone. Right after a tip vanishes the motion is the best evidence.
+   then ``continuation`` alone (policy ``best``: their ``_plus`` variants). Right after a tip
+   vanishes the motion is the best evidence.
 3. **stale** hidden tips (hidden longer, or the silhouette changed: the hand did something the
    history cannot know): the per-frame tables, ``aspect_table`` (thumb) then ``table``; a posture
    prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it.
@@ -40,12 +41,13 @@ class CombinerPolicy:
     recent: tuple[str, ...] = ("shadow", "continuation")
     stale: tuple[str, ...] = ("aspect_table", "table")
     fallback: tuple[str, ...] = ("hold",)
-    silhouette_change: float = 0.12  # relative change of area or hull perimeter that makes history stale
+    recent_rows: tuple[int, ...] = (0, 1, 2, 3, 4)  # fingers the recent group may take (others: tables)
+    silhouette_change: float = 0.06  # relative change of area or hull perimeter that makes history stale
     max_age_s: float | None = None  # None: the profile's temporal.continuation.max_age_s
 
 
 THESIS_POLICY = CombinerPolicy()
-BEST_POLICY = CombinerPolicy(stale=("aspect_table", "posture", "table"))
+BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"))
 
 
 class TemporalCombiner:
@@ -84,7 +86,7 @@ class TemporalCombiner:
                 out[r] = "visible"
                 continue
             seen, s0 = self._t_seen[r], self._sil_seen[r]
-            if seen is None or t - seen > max_age:
+            if seen is None or t - seen > max_age or r not in self.policy.recent_rows:
                 out[r] = "stale"
             elif s0 is not None and sil is not None and max(abs(sil[0] / s0[0] - 1.0),
                                                             abs(sil[1] / s0[1] - 1.0)) > self.policy.silhouette_change:

@@ -19,6 +19,7 @@ this with hypothesis over random sequences).
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -47,7 +48,9 @@ def _clean(state: FingerState | None) -> FingerState:
     if state is None:
         return FingerState(False, "none", 0.0)
     c = float(state.confidence)
-    return FingerState(bool(state.visible), str(state.source), float(np.clip(c, 0.0, 1.0)) if np.isfinite(c) else 0.0)
+    if 0.0 <= c <= 1.0:  # the usual case: pass it on as it is
+        return state
+    return FingerState(bool(state.visible), str(state.source), min(max(c, 0.0), 1.0) if math.isfinite(c) else 0.0)
 
 
 class OutputStage:

@@ -14,8 +14,8 @@ This strategy replaces the equal split with a conditional expectation under a le
 - *wraps* around a sphere or cylinder of radius 15..60 mm: each finger's total curl is its length
   over the radius, shared over MP, PIP and DIP as a wrap shares it;
 - *selective* postures: a random subset of fingers extended, the others flexed to one level;
-- the thumb: CM palmar uniform, MP from its synergy with noise, IP = k MP, CM radial from eq. 4.8
-  with noise, mildly correlated with the fingers' flexion.
+- the thumb, independent of the fingers: CM palmar uniform, MP from its synergy with noise, IP = k MP
+  (perturbed), CM radial from eq. 4.8 with noise.
 
 **The model** (:class:`PostureModel`, :func:`build_posture_model`): each posture is rendered as a
 silhouette by the synthetic camera at a random wrist (tilt, distance, offset as the table generator
@@ -23,11 +23,14 @@ draws them) and measured with the front end's ``silhouette_features``: metric ar
 aspect, plus the wrist's roll and pitch. Built once per profile geometry and cached (``.npz``).
 
 **The estimate** (:meth:`PostureStrategy.estimate`): the query is the frame's (A, P, aspect, roll,
-pitch) and the flexion of every finger already answered this frame (IK of visible tips; thumb total
-angle for the thumb), each scaled by a tolerance; the ``k`` nearest postures (a KD-tree per set of
-answered fingers, built on first use) give the hidden fingers' joints as their Gaussian-weighted
-mean -- each finger its own, correlated with the visible ones, not an equal split. Source
-``posture``; confidence from the neighbours' spread.
+pitch) and the flexion and abduction of every finger whose tip was seen and solved this frame (thumb:
+total angle and CM radial), each scaled by a tolerance; the ``k`` nearest postures (a KD-tree per set of
+seen fingers, built on first use) give the hidden fingers' joints as their Gaussian-weighted mean,
+corrected to first order by a weighted ridge regression on the neighbours (local linear) -- each
+finger its own, correlated with the visible ones, not an equal split. Where the library is sparse
+around the query (nearest posture ``d`` tolerance units away), the answer is blended with a fallback
+strategy (the table's equal split) with weight ``exp(-d^2 / (2 dense_distance^2))`` on the prior.
+Source ``posture``; confidence from the neighbours' spread and that weight.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import hashlib
 import json
 import logging
 import os
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +47,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -54,13 +58,13 @@ log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
 
-LIBRARY_SIZE = 40_000
+LIBRARY_SIZE = 100_000
 LIBRARY_SEED = 20121
 RENDER_SIZE = (320, 240)
 FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
 # query tolerances: relative for area / perimeter (log scale), absolute for the rest
 TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0, "pitch_deg": 8.0,
-       "finger_flex_pct": 6.0, "thumb_total_deg": 15.0}
+       "finger_flex_pct": 6.0, "finger_abd_deg": 5.0, "thumb_total_deg": 15.0, "thumb_radial_deg": 10.0}
 
 
 def _finger_corr(rho: float = 0.6) -> Arr:
@@ -106,10 +110,9 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     a[i, 1:, DIP] = k_dip * pip * rng.uniform(0.8, 1.15, pip.shape)
     # abduction: small, wider when extended
     ext_amount = 1.0 - np.clip(a[:, 1:, PIP] / 100.0, 0, 1)
-    a[:, 1:, MP_ABD] = rng.normal(0, 4, (n, 4)) * ext_amount * np.array([1.0, 0.3, 0.8, 1.5])
-    # --- thumb, mildly correlated with the fingers' mean flexion
-    mean_flex = np.clip(a[:, 1:, PIP].mean(axis=1) / 100.0, 0, 1)
-    cm = np.clip(rng.uniform(0, 90, n) * 0.7 + 27 * mean_flex, 0, 90)
+    a[:, 1:, MP_ABD] = rng.normal(0, 9, (n, 4)) * ext_amount * np.array([1.0, 0.7, 0.8, 1.2])
+    # --- thumb, independent of the fingers
+    cm = rng.uniform(0, 90, n)
     mp = thumb_mp_from_cm(prof, cm) + rng.normal(0, 8, n)
     a[:, 0, CM_PALMAR] = cm
     a[:, 0, T_MP] = mp
@@ -145,7 +148,7 @@ def geometry_key(prof: HandProfile, n: int, seed: int) -> str:
     keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
     keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
     keep["aruco"] = d["markers"]["aruco"]["center_mm"]
-    keep["n"], keep["seed"], keep["v"] = n, seed, 1
+    keep["n"], keep["seed"], keep["v"] = n, seed, 2
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -210,37 +213,62 @@ class PostureStrategy:
     name = "posture"
 
     def __init__(self, prof: HandProfile, model: PostureModel | None = None, *, camera: CameraProfile | None = None,
-                 k: int = 24) -> None:
+                 k: int = 64, local_linear: bool = True, ridge: float = 1.0, fallback: OcclusionStrategy | None = None,
+                 dense_distance: float = 1.5, aggregate: str = "median") -> None:
         if model is None and camera is None:
             raise ValueError("PostureStrategy needs a PostureModel or a camera profile to build one")
         self.prof = prof
         self.camera = camera
         self.limits = Limits(prof)
         self.k = int(k)
+        self.local_linear, self.ridge = bool(local_linear), float(ridge)
+        self.fallback, self.dense_distance = fallback, float(dense_distance)
+        if aggregate not in ("mean", "median"):
+            raise ValueError(f"aggregate must be 'mean' or 'median', got {aggregate!r}")
+        self.aggregate = aggregate
         self.model: PostureModel | None = None
         self._trees: dict[tuple[int, ...], object] = {}
+        self._loader: threading.Thread | None = None
         if model is not None:
             self._use(model)
 
     def _use(self, model: PostureModel) -> None:
-        self.model = model
-        a = model.angles_deg
-        f = model.features
-        self._base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
-                                      f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
-        self._flex = np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
-                                      finger_flexion_pct(a, self.prof) / TOL["finger_flex_pct"]])
-        self._trees = {}
+        a, f = model.angles_deg, model.features
+        base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
+                                f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
+        flex = finger_flexion_pct(a, self.prof) / TOL["finger_flex_pct"]  # (N, 4)
+        abd = a[:, 1:, MP_ABD] / TOL["finger_abd_deg"]
+        per = [np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
+                                a[:, 0, CM_RADIAL] / TOL["thumb_radial_deg"]])]
+        per += [np.column_stack([flex[:, j], abd[:, j]]) for j in range(4)]
+        self._base, self._per_finger, self._trees = base, per, {}
+        self.model = model  # last: a background build publishes the model only when all is ready
+
+    def _load_in_background(self) -> None:
+        """First use without a model: load / build it on a daemon thread; the fallback answers meanwhile."""
+        if self._loader is not None:
+            return
+        assert self.camera is not None
+
+        def work() -> None:
+            try:
+                self._use(posture_model_for(self.prof, self.camera))  # type: ignore[arg-type]
+            except Exception:  # noqa: BLE001 - the strategy keeps answering with its fallback
+                log.exception("building the posture model failed; hidden fingers use the fallback")
+
+        self._loader = threading.Thread(target=work, name="glovedrv-posture-model", daemon=True)
+        self._loader.start()
 
     def reset(self) -> None:
-        pass
+        if self.fallback is not None:
+            self.fallback.reset()
 
     def _tree(self, answered: tuple[int, ...]):  # type: ignore[no-untyped-def]
         from scipy.spatial import cKDTree
 
         t = self._trees.get(answered)
         if t is None:
-            data = np.column_stack([self._base, self._flex[:, list(answered)]]) if answered else self._base
+            data = np.column_stack([self._base, *(self._per_finger[r] for r in answered)])
             t = self._trees[answered] = cKDTree(data)
         return t
 
@@ -256,34 +284,61 @@ class PostureStrategy:
         for r in answered:
             a = np.asarray(ctx.answers[r].angles_deg, dtype=float)
             if r == 0:
-                q.append(float(a[[CM_PALMAR, T_MP, T_IP]].sum()) / TOL["thumb_total_deg"])
+                q += [float(a[[CM_PALMAR, T_MP, T_IP]].sum()) / TOL["thumb_total_deg"],
+                      float(a[CM_RADIAL]) / TOL["thumb_radial_deg"]]
             else:
-                q.append(float(finger_flexion_pct(np.broadcast_to(a, (5, 4)), self.prof)[r - 1])
-                         / TOL["finger_flex_pct"])
+                q += [float(finger_flexion_pct(np.broadcast_to(a, (5, 4)), self.prof)[r - 1]) / TOL["finger_flex_pct"],
+                      float(a[MP_ABD]) / TOL["finger_abd_deg"]]
         return np.asarray(q, dtype=float)
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         hidden = [r for r in fingers if r not in ctx.answers]
         if not hidden:
             return {}
-        answered = tuple(sorted(ctx.answers))
+        vis = np.asarray(ctx.features.tip_visible, dtype=bool)
+        answered = tuple(r for r in sorted(ctx.answers) if vis[r])  # condition on what was seen, not guessed
         q = self.query_vector(ctx, answered)
         if q is None:
             return {}
-        if self.model is None:  # built (or loaded from the cache) when first needed, not at start-up
-            assert self.camera is not None
-            self._use(posture_model_for(self.prof, self.camera))
-        assert self.model is not None
-        dist, idx = self._tree(answered).query(q, k=self.k)
-        w = np.exp(-0.5 * (dist - dist.min()) ** 2)
+        if self.model is None:  # loaded / built when first needed, off the frame thread
+            self._load_in_background()
+            return self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
+        tree = self._tree(answered)
+        dist, idx = tree.query(q, k=min(self.k, self.model.angles_deg.shape[0]))
+        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        h = max(float(np.median(dist)), 1e-6)
+        w = np.exp(-0.5 * (dist / h) ** 2)
         w /= w.sum()
         nb = self.model.angles_deg[idx]  # (k, 5, 4)
         est = np.tensordot(w, nb, axes=1)
         spread = np.sqrt(np.tensordot(w, (nb - est) ** 2, axes=1))  # (5, 4) deg
-        near = float(np.exp(-0.5 * (dist.min() / 3.0) ** 2))  # how well the nearest posture explains the frame
+        if self.aggregate == "median":  # robust, and keeps the mass the joint limits pile up
+            flat = nb.reshape(len(idx), -1)
+            order = np.argsort(flat, axis=0)
+            cols = np.arange(flat.shape[1])
+            pick = np.argmax(np.cumsum(w[order], axis=0) >= 0.5, axis=0)
+            est = flat[order[pick, cols], cols].reshape(5, 4)
+        if self.local_linear:  # weighted ridge regression on the neighbours removes the first-order bias
+            x = tree.data[idx] - q  # (k, D), query at the origin
+            xm = w @ x
+            xc = x - xm
+            ym = nb.reshape(len(idx), -1) - est.reshape(-1)
+            a = (xc * w[:, None]).T @ xc + self.ridge * np.eye(x.shape[1])
+            beta = np.linalg.solve(a, (xc * w[:, None]).T @ ym)  # (D, 20)
+            est = est - (xm @ beta).reshape(5, 4)
+        # where the library is sparse around the query, lean on the fallback (the table's equal split)
+        w_post = float(np.exp(-0.5 * (dist.min() / self.dense_distance) ** 2))
+        fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
         out = {}
         for r in hidden:
-            conf = float(np.clip(near * np.exp(-spread[r].mean() / 15.0), 0.05, 0.9))
-            out[r] = FingerAnswer(self.limits.clamp_finger(r, est[r]), self.name, conf,
-                                  {"nearest": float(dist.min()), "spread_deg": float(spread[r].mean())})
+            conf = float(np.clip(w_post * np.exp(-spread[r].mean() / 15.0), 0.05, 0.9))
+            a = self.limits.clamp_finger(r, est[r])
+            if r in fb:
+                a = w_post * a + (1.0 - w_post) * np.asarray(fb[r].angles_deg, dtype=float)
+                conf = w_post * conf + (1.0 - w_post) * float(fb[r].confidence)
+            out[r] = FingerAnswer(a, self.name, conf, {"nearest": float(dist.min()), "prior_weight": w_post,
+                                                       "spread_deg": float(spread[r].mean())})
+        for r in hidden:  # fingers the prior could not place but the fallback could
+            if r not in out and r in fb:
+                out[r] = fb[r]
         return out

@@ -256,6 +256,9 @@ class ShadowModel:
                 if bool(self.inside(r, back, now)[0]):
                     out[r] = ShadowResult(back, 4, "reverse")
                     continue
+                if not self.cfg.ray_projection:  # beyond the thesis: hidden for a reason no shadow explains
+                    out[r] = ShadowResult(prev_pose, 4, "keep")  # (marker turned away, a missed detection)
+                    continue
                 ray = self.ray_projection(r, prev_pose, now, prev)
                 out[r] = ShadowResult(ray, 4, "ray") if ray is not None else ShadowResult(prev_pose, 4, "left_image")
         return out

@@ -2,8 +2,11 @@
 
 Both follow :class:`glovedrv.estimation.strategy.OcclusionStrategy`. They keep per-finger joint
 histories built from the estimator's past outputs (``ctx.history``, newest last): each new past
-estimate is added once (by ``seq``), and a frame equal to the finger's previous one is not added
-(§5). Times are the estimates' capture timestamps, in seconds.
+estimate is added once (by time), and a frame equal to the finger's previous one is not added
+(§5). Times are the estimates' capture timestamps, in seconds. ``history: all`` (the thesis) adds
+every output frame, continued ones included; ``history: observed`` only frames in which the tip was
+seen, so a long occlusion cannot feed the fit its own extrapolations (the cubics then stop
+``max_extrapolation_s`` after the last sighting).
 
 - ``continuation``: the §5 fit evaluated at the current frame's time; no answer when the finger has
   fewer than ``min_frames`` history frames or was last visible more than ``max_age_s`` ago.
@@ -43,11 +46,16 @@ class ContinuationStrategy:
     """§5: continue each hidden finger's recent motion by cubic fits."""
 
     name = "continuation"
+    source = "continuation"  # what answers say in ``source`` (a registered variant keeps it)
     base_confidence = 0.8
 
-    def __init__(self, prof: HandProfile, settings: ContinuationSettings | None = None) -> None:
+    def __init__(self, prof: HandProfile, settings: ContinuationSettings | None = None, *,
+                 name: str | None = None) -> None:
+        if name is not None:
+            self.name = name
         self.prof = prof
         self.cfg = settings or prof.temporal.continuation
+        self.observed_only = self.cfg.history == "observed"
         self.limits = Limits(prof)
         self.ratios = _derived_ratios(prof)
         self.reset()
@@ -77,9 +85,12 @@ class ContinuationStrategy:
                 continue
             a = np.asarray(est.angles_deg, dtype=float)
             for r, f in enumerate(FINGERS):
-                self.histories[r].push(t, a[r])
                 st = est.fingers.get(f)
-                if st is not None and st.visible:
+                seen = st is not None and st.visible
+                if self.observed_only and not seen:
+                    continue
+                self.histories[r].push(t, a[r])
+                if seen:
                     self.t_visible_s[r] = t
 
     def age_s(self, row: int, t_s: float) -> float:
@@ -103,7 +114,7 @@ class ContinuationStrategy:
         out: dict[int, FingerAnswer] = {}
         for r, fit in self.fits(fingers, t).items():
             a = self.limits.clamp_finger(r, fit.evaluate(t))
-            out[r] = FingerAnswer(a, self.name, self.confidence(r, t), {"method": fit.method, "reason": fit.reason})
+            out[r] = FingerAnswer(a, self.source, self.confidence(r, t), {"method": fit.method, "reason": fit.reason})
         return out
 
 
@@ -116,12 +127,13 @@ class ShadowStrategy(ContinuationStrategy):
     """§6: continuation checked against the shadow space of the other fingers (Table 2.5)."""
 
     name = "shadow"
+    source = "shadow"
     base_confidence = 0.85
 
     def __init__(self, prof: HandProfile, camera: CameraProfile, geom: HandGeometry | None = None,
                  ik: IkSolver | None = None, settings: ContinuationSettings | None = None,
-                 shadow_settings: ShadowSettings | None = None) -> None:
-        super().__init__(prof, settings)
+                 shadow_settings: ShadowSettings | None = None, *, name: str | None = None) -> None:
+        super().__init__(prof, settings, name=name)
         self.model = ShadowModel(prof, camera, geom, ik, shadow_settings)
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
@@ -150,7 +162,17 @@ class ShadowStrategy(ContinuationStrategy):
         for r, res in self.model.step_many(fits, t, t_prev, now, before, starts).items():
             f = fits[r]
             conf = self.confidence(r, t) * (0.5 if res.action == "left_image" else 1.0)
-            out[r] = FingerAnswer(res.angles_deg, self.name, conf,
+            out[r] = FingerAnswer(res.angles_deg, self.source, conf,
                                   {"pattern": res.pattern, "action": res.action, "method": f.method})
         return out
 
+
+
+def plus_settings(prof: HandProfile) -> tuple[ContinuationSettings, ShadowSettings]:
+    """The beyond-the-thesis variant of the profile's settings (``continuation_plus``, ``shadow_plus``):
+    history of observed frames only; the palm and the finger's own proximal phalanx as occluders; no
+    pattern-4 ray projection (a tip outside every shadow, now and before, is hidden for a reason no
+    shadow explains -- marker turned away, a missed detection -- so the previous pose is kept)."""
+    t = prof.temporal
+    return (t.continuation.model_copy(update={"history": "observed"}),
+            t.shadow.model_copy(update={"own_finger": True, "palm": True, "ray_projection": False}))

@@ -8,39 +8,45 @@ import numpy.typing as npt
 from glovedrv.joints import MP_ABD, MP_FLEX, AnglesDeg
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.profile.models import HandProfile
-from glovedrv.synergy import abduction_bounds, limit_arrays
+from glovedrv.synergy import limit_arrays
 
 Arr = npt.NDArray[np.float64]
 
 
 class Limits:
-    """A profile's joint limits as arrays, for clamping single fingers quickly."""
+    """A profile's joint limits as arrays, for clamping whole hands or single fingers quickly."""
 
     def __init__(self, prof: HandProfile) -> None:
         self.lo, self.hi = limit_arrays(prof)  # (5, 4) each
+        self.mid = 0.5 * (self.lo + self.hi)
         self.narrow_start = prof.abduction_narrowing.start_deg
         self.narrow_slope = prof.abduction_narrowing.slope
 
+    def _narrow(self, a: Arr, lo_abd: Arr, hi_abd: Arr, mid_abd: Arr) -> None:
+        """eq. 2.1 in place on (..., 4) long-finger rows (same rule as synergy.abduction_bounds)."""
+        shrink = self.narrow_slope * np.maximum(a[..., MP_FLEX] - self.narrow_start, 0.0)
+        alo = np.minimum(lo_abd + shrink, mid_abd)
+        ahi = np.maximum(hi_abd - shrink, mid_abd)
+        a[..., MP_ABD] = np.minimum(np.maximum(a[..., MP_ABD], alo), ahi)
+
     def clamp_finger(self, row: int, angles_deg: Arr) -> Arr:
-        """Clamp (..., 4) angles of finger ``row`` to its ranges and eq. 2.1; NaN becomes the range centre."""
+        """Clamp (..., 4) angles of finger ``row`` to its ranges and eq. 2.1; NaN / inf become the range centre."""
         a = np.asarray(angles_deg, dtype=float)
-        mid = 0.5 * (self.lo[row] + self.hi[row])
-        a = np.where(np.isfinite(a), a, mid)
-        a = np.clip(a, self.lo[row], self.hi[row])
+        a = np.where(np.isfinite(a), a, self.mid[row])
+        a = np.minimum(np.maximum(a, self.lo[row]), self.hi[row])
         if row > 0:
-            alo, ahi = abduction_bounds(a[..., MP_FLEX], self.lo[row, MP_ABD], self.hi[row, MP_ABD],
-                                        self.narrow_start, self.narrow_slope)
-            a = a.copy()
-            a[..., MP_ABD] = np.clip(a[..., MP_ABD], alo, ahi)
+            self._narrow(a, self.lo[row, MP_ABD], self.hi[row, MP_ABD], self.mid[row, MP_ABD])
         return a
 
     def clamp(self, angles_deg: AnglesDeg) -> AnglesDeg:
         """Clamp a (..., 5, 4) array; NaN or inf become the range centre (never emitted)."""
         a = np.asarray(angles_deg, dtype=float)
-        out = np.empty(np.broadcast_shapes(a.shape, (5, 4)))
-        for r in range(5):
-            out[..., r, :] = self.clamp_finger(r, a[..., r, :])
-        return out
+        a = np.where(np.isfinite(a), a, self.mid)
+        a = np.minimum(np.maximum(a, self.lo), self.hi)
+        sub = a[..., 1:, :]
+        self._narrow(sub, self.lo[1:, MP_ABD], self.hi[1:, MP_ABD], self.mid[1:, MP_ABD])
+        a[..., 1:, :] = sub
+        return a
 
 
 def joints_camera(angles_deg: AnglesDeg, geom: HandGeometry, rotation: Arr, position_mm: Arr) -> Arr:
