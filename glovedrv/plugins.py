@@ -28,6 +28,7 @@ import importlib.util
 import logging
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -382,13 +383,35 @@ def call_lifecycle(pm: pluggy.PluginManager | None, hook_name: str, **kwargs: An
         return []
     failures: list[PluginFailure] = []
     for impl in reversed(_ordered_impls(pm, hook_name)):  # pluggy's own order: tryfirst first
-        try:
-            _call_impl(impl, kwargs)
-        except Exception as e:  # noqa: BLE001
-            f = PluginFailure(impl.plugin_name, hook_name, f"{type(e).__name__}: {e}".splitlines()[0])
+        error = _call_with_timeout(impl, kwargs, LIFECYCLE_TIMEOUT_S)
+        if error:
+            f = PluginFailure(impl.plugin_name, hook_name, error)
             failures.append(f)
             log.error("plugin %s: %s raised (ignored): %s", impl.plugin_name, hook_name, f.error)
     return failures
+
+
+LIFECYCLE_TIMEOUT_S = 5.0  # a lifecycle hook still running after this is abandoned (it must not hang the daemon)
+
+
+def _call_with_timeout(impl: pluggy.HookImpl, kwargs: Mapping[str, Any], timeout_s: float) -> str:
+    """Run one hook implementation on a daemon thread; '' on success, else the error (or the hang)."""
+    out: list[str] = []
+
+    def target() -> None:
+        try:
+            _call_impl(impl, kwargs)
+        except Exception as e:  # noqa: BLE001
+            out.append(f"{type(e).__name__}: {e}".splitlines()[0])
+        else:
+            out.append("")
+
+    t = threading.Thread(target=target, name=f"glovedrv-hook[{impl.plugin_name}]", daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if t.is_alive():
+        return f"still running after {timeout_s:.0f} s; abandoned"
+    return out[0] if out else ""
 
 
 def hook_names() -> tuple[str, ...]:

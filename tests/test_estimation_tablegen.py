@@ -32,11 +32,11 @@ def test_build_is_repeatable_and_worker_independent(hand, camera, built):
     ts, rep, samples = built
     assert rep.poses == 2400 and rep.valid > 2300
     ts2, _, samples2 = build_table_set(hand, camera, SMALL, workers=2)
-    assert np.array_equal(samples, samples2)
+    assert np.array_equal(samples, samples2, equal_nan=True)
     for k in ts.stacks:
         assert np.array_equal(ts.stacks[k].values, ts2.stacks[k].values)
     ts3, _, samples3 = build_table_set(hand, camera, GenerationSettings(**{**SMALL.__dict__, "seed": 5}), workers=1)
-    assert not np.array_equal(samples, samples3)
+    assert not np.array_equal(samples, samples3, equal_nan=True)
     assert ts.meta.generated["seed"] == 0 and ts.meta.generated["poses"] == 2400
     assert ts.total_flexion.key_axes == ("thumb_total_deg", "pitch_deg")
 

@@ -142,3 +142,18 @@ def test_overlay_draws_without_touching_the_input(hand, camera):
     assert out.shape == sc.image.shape and out.dtype == np.uint8
     assert np.array_equal(sc.image, before)
     assert np.count_nonzero(np.any(out != sc.image, axis=2)) > 2000  # axes, hull, lines, text
+
+
+def test_frontal_rotation_across_subpixel_phases(hand, camera):
+    # an exactly frontal marker is the worst case for rotation (the tilt shows only through
+    # perspective); on area-sampled, slightly blurred frames it must stay well under 1 degree
+    import cv2
+
+    det = MarkerDetector(hand, camera)
+    errs = []
+    for i, dx in enumerate(np.linspace(0.0, 1.3, 8)):
+        sc = draw_scene(hand, camera, position_mm=(dx, 0.37 * dx, 350), noise_sigma=2.0, seed=i)
+        gray = cv2.cvtColor(cv2.GaussianBlur(sc.image, (0, 0), 0.8), cv2.COLOR_BGR2GRAY)
+        m = det.detect(gray)
+        errs.append(np.degrees(np.arccos(np.clip((np.trace(m.rotation.T @ sc.rotation) - 1) / 2, -1, 1))))
+    assert np.median(errs) < 0.5 and max(errs) < 1.5, errs

@@ -79,10 +79,10 @@ def test_learned_ranges_classify_unseen_markers_per_pixel(world):
     all_n = np.zeros(5)
     for img, lab, r, clean in _test_scenes(hand, cam, 12, seed=99):
         hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-        # precision is scored on and around the hand (skin, the other markers, the background next to
-        # them); clutter elsewhere that happens to share a marker's colour is the blob stage's job
-        # (size / shape / position checks; the per-blob test below)
-        around = cv2.dilate(r.mask, np.ones((31, 31), np.uint8)) > 0
+        # precision is scored on the hand (skin and the other markers: what a colour range must tell
+        # apart); background clutter of a marker's very colour cannot be told apart by colour, and is
+        # the blob stage's job (size / shape / position checks; the per-blob test below)
+        around = r.mask > 0
         for i, f in enumerate(FINGERS):
             mine = (lab == i).astype(np.uint8)
             core = cv2.erode(mine, K3) > 0

@@ -118,3 +118,6 @@ def test_switch_hand_and_camera_live_without_a_gap(env):
     assert after and all(s[2] == "webcam_320x240" and s[3] == 320 for s in after)
     assert after[0][0] - c1 < period_ns + 30e6
     assert all(s[3] == 640 for s in seen if s[0] < c0)
+    print(f"switch figures: build {max(build_ms):.2f} ms, hand request->applied {(h1 - h0) / 1e6:.1f} ms, "
+          f"camera request->applied {(c1 - c0) / 1e6:.1f} ms, first new-camera frame +{(after[0][0] - c1) / 1e6:.1f} "
+          f"ms, longest gap {gaps_ms.max():.1f} ms, median gap {np.median(gaps_ms):.1f} ms")

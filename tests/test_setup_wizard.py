@@ -89,3 +89,34 @@ def test_calibrate_step_on_rendered_boards_and_colour_only_run(home):
     assert res.profile.fingers.index.lengths_mm == load_hand_profile("default_right").fingers.index.lengths_mm
     assert res.profile.markers.tips.thumb.hsv_range is not None
     assert np.isfinite(res.profile.anthropometry.hand_length_mm)
+
+
+def test_setup_from_an_image_folder(home, tmp_path):
+    """A non-synthetic source (``images:DIR``) goes through the generic capture path."""
+    import cv2
+
+    from glovedrv.profile.io import load_camera_profile
+    from glovedrv.setup.wizard import synthetic_setup_frames
+
+    d = tmp_path / "shots"
+    d.mkdir()
+    hand, cam = load_hand_profile("default_right"), load_camera_profile("webcam_640x480")
+    for fr in synthetic_setup_frames(hand, cam, 16, seed=5):
+        cv2.imwrite(str(d / f"{fr.seq:03d}.png"), fr.image)
+    res = run_setup(SetupOptions(name="dora", source=f"images:{d}", measure_hand=True, frames=16, tables=False))
+    for f in FINGERS[1:]:
+        t = sum(getattr(hand.fingers, f).lengths_mm.model_dump().values())
+        m = sum(getattr(res.profile.fingers, f).lengths_mm.model_dump().values())
+        assert abs(m / t - 1) < 0.05, (f, m, t)
+
+
+def test_questions_are_asked_only_on_a_terminal(home, monkeypatch, capsys):
+    import sys
+
+    answers = iter(["n", "t", "180", "82"])
+    monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
+    monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
+    assert main(["setup", "eve", "--no-tables", "--skip-colors"]) == 0
+    assert load_hand_profile("eve").anthropometry.hand_length_mm == 180.0
+    monkeypatch.setattr("builtins.input", lambda prompt="": pytest.fail("asked despite --yes"))
+    assert main(["setup", "fay", "--no-tables", "--skip-colors", "--yes"]) == 0

@@ -17,7 +17,7 @@ Pose sets (angles deg; each value drawn uniformly in the range, per pose):
   thumb as the fist
 - ball: PIP 35..60, MP 30..55, DIP 20..45, abd +-8; thumb CM 45..75, radial 30..50, MP 15..35, IP 10..35
 - random: tablegen.sample_poses with an unseen seed and 8 deg of synergy scatter
-Wrist: roll, pitch +-20, yaw +-20, distance 280..420 mm, offsets +-30 mm.
+Wrist: roll, pitch +-20, yaw +-20, distance 280..420 mm, the hand's middle within +-20 mm of the optical axis.
 The thesis (real hand vs a sensor glove): fist 8.33, scissors 20.65, ball 29.12 deg (hidden joints).
 """
 
@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 
 from glovedrv.estimation import Estimator, find_tables, load_tables, save_tables
-from glovedrv.estimation.tablegen import GenerationSettings, build_table_set, sample_poses
+from glovedrv.estimation.tablegen import HAND_CENTRE_PER_LENGTH, GenerationSettings, build_table_set, sample_poses
 from glovedrv.features.frontend import FrontEnd
+from glovedrv.geometry import hand_rotation
 from glovedrv.joints import FINGERS
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
@@ -93,9 +94,16 @@ def pose_set(name: str, prof: HandProfile, n: int, rng: np.random.Generator) -> 
     return a
 
 
-def wrists(rng: np.random.Generator, n: int) -> list[WristPose]:
-    return [WristPose((float(u(rng, -30, 30, 1)[0]), float(u(rng, -30, 30, 1)[0]), float(u(rng, 280, 420, 1)[0])),
-                      tuple(float(x) for x in u(rng, -20, 20, 3))) for _ in range(n)]  # type: ignore[misc]
+def wrists(rng: np.random.Generator, n: int, prof: HandProfile) -> list[WristPose]:
+    """Tilts +-20 deg, distance 280..420 mm, the hand's middle within +-20 mm of the optical axis."""
+    out = []
+    centre = np.array([0.0, HAND_CENTRE_PER_LENGTH * prof.anthropometry.hand_length_mm, 0.0])
+    for _ in range(n):
+        rot = tuple(float(x) for x in u(rng, -20, 20, 3))
+        c = hand_rotation(rot) @ centre
+        off = u(rng, -20, 20, 2)
+        out.append(WristPose((float(off[0] - c[0]), float(off[1] - c[1]), float(u(rng, 280, 420, 1)[0])), rot))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'set':9} {'hidden MAE':>10} {'all MAE':>8} {'thesis':>7} {'hidden fingers':>15}  sources")
     for name in args.sets.split(","):
         angles = pose_set(name, prof, args.poses, rng)
-        wr = wrists(rng, args.poses)
+        wr = wrists(rng, args.poses, prof)
         errs_hidden, errs_all = [], []
         n_hidden, n_total = 0, 0
         sources: Counter[str] = Counter()

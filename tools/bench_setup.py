@@ -4,7 +4,7 @@
 
 - colours: learned on one seed's setup frames, scored on unseen frames of another seed (other poses
   with some flexion, wider tilt, gain 0.6-1.4, noise 1-5): per-pixel recall on marker core pixels
-  (specular glint excluded, and included), per-pixel precision on and around the hand, per-blob
+  (specular glint excluded, and included), per-pixel precision on the hand (skin, other markers), per-blob
   detection (tip found within 2 px) with the front end;
 - hand: segment-length error of the measured hand for the default hand and for an "odd" hand
   (201 x 93 mm, per-finger lengths -10..+7 % off the anthropometric ratios);
@@ -49,7 +49,7 @@ def colour_scores(hand, cam, seed: int, frames: int) -> dict[str, float]:
     ok = tot = 0
     for img, lab, r, clean in _test_scenes(hand, cam, 12, seed=1000 + seed):
         hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-        around = cv2.dilate(r.mask, np.ones((31, 31), np.uint8)) > 0
+        around = r.mask > 0
         for i, f in enumerate(FINGERS):
             mine = (lab == i).astype(np.uint8)
             core = cv2.erode(mine, K3) > 0

@@ -41,7 +41,7 @@ class ReconnectPolicy:
     stall_s: float = 2.0  # no frame for this long (while streaming) = lost too
     backoff_initial_s: float = 0.25
     backoff_factor: float = 2.0
-    backoff_max_s: float = 5.0
+    backoff_max_s: float = 1.0  # <= 1 s: streaming resumes within a second of the camera returning
     max_reopen_attempts: int | None = None  # None = keep trying
 
 

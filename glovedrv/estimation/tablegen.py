@@ -36,6 +36,7 @@ import numpy.typing as npt
 
 from glovedrv import __version__
 from glovedrv.estimation.tables import TableSet, TableStack, build_meta, fill_empty, make_stack
+from glovedrv.geometry import hand_rotation
 from glovedrv.joints import DIP, MP_FLEX
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -44,6 +45,7 @@ from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg,
 log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
+HAND_CENTRE_PER_LENGTH = 0.27  # hand-frame y of the middle of the open hand (marker..fingertips) / hand length
 MIN_TABLE_SAMPLES = 8  # a table with fewer samples copies its nearest neighbour in key space
 CHUNK = 1000  # poses per work unit (each seeded from (seed, chunk index))
 SAMPLE_COLUMNS = ("area_mm2", "perimeter_mm", "aspect", "thumb_total_deg", "total_flexion_pt", "roll_deg",
@@ -60,7 +62,7 @@ class GenerationSettings:
     tilt_deg: float = 30.0  # roll and pitch uniform in +-this
     yaw_deg: float = 30.0
     distance_mm: tuple[float, float] = (250.0, 500.0)
-    offset_frac: float = 0.12  # x, y offset uniform in +-this x distance
+    offset_frac: float = 0.05  # x, y offset of the hand's centre from the optical axis, uniform in +-this x distance
     independent_frac: float = 0.1  # share of poses with independent per-finger PIP (not a grasp)
     finger_spread_deg: float = 12.0  # sd of per-finger PIP about the common flexion
     abd_sd_deg: float = 5.0
@@ -69,8 +71,8 @@ class GenerationSettings:
     aspect_step: float = 0.1
     tilt_keys_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)  # pitch keys; () = none
     roll_keys_deg: tuple[float, ...] = (-30.0, 0.0, 30.0)  # roll keys (roll matters less than pitch); () = none
-    area_cells: int = 16
-    perimeter_cells: int = 16
+    area_cells: int = 24
+    perimeter_cells: int = 24
     coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans
     cell_statistic: str = "median"  # per cell: weighted "median" (minimises the mean absolute error) or "mean"
 
@@ -99,8 +101,12 @@ def sample_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: Generat
                            rng.uniform(-s.yaw_deg, s.yaw_deg, n)])
     dist = rng.uniform(s.distance_mm[0], s.distance_mm[1], n)
     off = rng.uniform(-s.offset_frac, s.offset_frac, (n, 2)) * dist[:, None]
-    wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])),
-                        (float(rot[i, 0]), float(rot[i, 1]), float(rot[i, 2]))) for i in range(n)]
+    centre = np.array([0.0, HAND_CENTRE_PER_LENGTH * prof.anthropometry.hand_length_mm, 0.0])
+    wrists = []
+    for i in range(n):  # aim the camera at the middle of the hand (marker to fingertips), then offset
+        c = hand_rotation(rot[i]) @ centre
+        wrists.append(WristPose((float(off[i, 0] - c[0]), float(off[i, 1] - c[1]), float(dist[i])),
+                                (float(rot[i, 0]), float(rot[i, 1]), float(rot[i, 2]))))
     return a, wrists
 
 
@@ -136,7 +142,10 @@ def _render_chunk(chunk: int) -> tuple[int, Arr]:
     out[:, 4] = total_flexion_pt(a_r, prof)
     for i in range(n):
         w = wrists[i]
-        f = silhouette_features(masks[i], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
+        m = masks[i]
+        if m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
+            continue  # cut by the image border: its area and hull are not the hand's (dropped)
+        f = silhouette_features(m, w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
                                 lens.cx, lens.cy)
         out[i, 0:3] = (f.area_mm2, f.perimeter_mm, f.aspect)
         out[i, 5:8] = w.rotation_deg

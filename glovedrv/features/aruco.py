@@ -31,12 +31,17 @@ class MarkerSettings:
     thresh_window_px: int = 11  # adaptive-threshold window of the fast pass (the fallback pass tries 3..23)
     ambiguity_ratio: float = 1.6  # IPPE: prefer the pose nearer the last one when errors are this close
     refine_lm: bool = True  # refine both IPPE poses by Levenberg-Marquardt
+    edge_method: str = "crossing"  # edge location: mid-level "crossing" (robust to blur) or "area" (exact if sharp)
 
     def __post_init__(self) -> None:
+        if self.edge_method not in ("crossing", "area"):
+            raise UsageError(f"front end setting marker.edge_method={self.edge_method!r}: use crossing or area")
         if self.corner_refine not in (*_REFINE, "edges"):
             raise UsageError(f"front end setting marker.corner_refine={self.corner_refine!r}: "
                              f"use edges or one of {', '.join(_REFINE)}")
 
+
+_LM = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 5, 1e-6)  # converges in 2-3 steps from IPPE
 
 _REFINE = {
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
@@ -62,7 +67,8 @@ def camera_matrix(camera: CameraProfile, width: int | None = None) -> npt.NDArra
 
 
 def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_modules: int = 6, n_t: int = 16,
-                         iters: int = 1, max_shift_px: float = 3.0) -> npt.NDArray[np.float64]:
+                         iters: int = 1, max_shift_px: float = 3.0,
+                         method: str = "crossing") -> npt.NDArray[np.float64]:
     """Corners of the black square as intersections of lines fitted to its four sides.
 
     Along each side, ``n_t`` intensity profiles across the edge (bilinear samples every 0.5 px,
@@ -70,6 +76,9 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
     paper; a line is fitted per side and adjacent lines intersect in the corners. On blurred,
     noisy renders this is ~10x more accurate than ``cornerSubPix`` (which is biased toward the
     inside of an L corner) and cheaper than the AprilTag refinement; see docs/frontend.md.
+    ``method="area"`` takes the edge as the integral of the normalised profile instead: exact for
+    sharp, area-sampled edges at any sub-pixel phase (the crossing is biased by up to ~0.1 px
+    toward pixel centres there), but worse once blur reaches ~1 px (the window sees the tails).
     Returns the input corners when a side lacks contrast or the result moves too far.
     """
     c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
@@ -90,7 +99,7 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
         pts = (base[:, :, None, :] + s[None, None, :, None] * nrm[:, None, None, :]).reshape(4 * n_t, len(s), 2)
         prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        lo, hi = prof[:, :2].mean(axis=1), prof[:, -2:].mean(axis=1)  # ink inside, paper outside
+        lo, hi = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)  # ink inside, paper outside
         mid = 0.5 * (lo + hi)
         idx = np.argmax(prof >= mid[:, None], axis=1)  # first sample at or above the mid level
         rows = np.arange(prof.shape[0])
@@ -102,7 +111,16 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
         n_ok = wgt.sum(axis=1)
         if (n_ok < 4).any():
             return c0
-        e = base + (s[i0] + 0.5 * frac).reshape(4, n_t)[..., None] * nrm[:, None, :]  # edge points
+        if method == "area":
+            # the bright share of the profile, integrated: exact for area-sampled edges of any
+            # sub-pixel phase and any blur (the mid-level crossing is biased up to ~0.1 px toward
+            # pixel centres on sharp edges: "pixel locking")
+            f = np.clip((prof - lo[:, None]) / np.maximum(hi - lo, 1.0)[:, None], 0.0, 1.0)
+            bright = 0.5 * (f[:, 1:] + f[:, :-1]).sum(axis=1) * 0.5  # trapezoid, 0.5 px steps
+            off = s[-1] - bright
+        else:
+            off = s[i0] + 0.5 * frac
+        e = base + off.reshape(4, n_t)[..., None] * nrm[:, None, :]  # edge points
         m = (e * wgt[..., None]).sum(axis=1) / n_ok[:, None]
         q = (e - m[:, None, :]) * np.sqrt(wgt)[..., None]
         ang = 0.5 * np.arctan2(2 * (q[..., 0] * q[..., 1]).sum(1), (q[..., 0] ** 2).sum(1) - (q[..., 1] ** 2).sum(1))
@@ -171,7 +189,7 @@ class MarkerDetector:
         """
         c = self._search(gray, prev)
         if c is not None and self.settings.corner_refine == "edges":
-            c = refine_corners_edges(gray, c, self.n_modules)
+            c = refine_corners_edges(gray, c, self.n_modules, method=self.settings.edge_method)
         return c
 
     def _search(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
@@ -223,7 +241,7 @@ class MarkerDetector:
                 cands.append((float(ippe_err[j]), cv2.Rodrigues(rv)[0], tv.reshape(3)))  # clearly worse: no LM
                 continue
             if self.settings.refine_lm:
-                rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy())
+                rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy(), _LM)
                 if np.all(np.isfinite(rv2)) and np.all(np.isfinite(tv2)):  # LM can fail on exactly frontal views
                     rv, tv = rv2, tv2
             proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)

@@ -115,20 +115,25 @@ class TipDetector:
             # contours, not connectedComponents: ~20x cheaper on these sparse masks
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             cands = []
+            others = []  # marker-coloured blobs too small/odd for a tip: still hand pixels if on the hand
             for c in contours:
                 area = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0  # ~ pixel count
                 if not a_min <= area <= a_max:
+                    if 2.0 <= area <= 2.0 * a_max:
+                        others.append(c)
                     continue
                 (ex, ey), er = cv2.minEnclosingCircle(c)
                 fill = area / (math.pi * (er + 0.5) ** 2)
                 if fill < st.min_fill:
-                    continue  # bars, rings, clutter: not a disc nor most of one
+                    others.append(c)
+                    continue  # bars, rings, slivers, clutter: not a disc nor most of one
                 centre = prep.to_full((ex, ey))
                 near = prev_tips is not None and bool(np.all(np.isfinite(prev_tips[i]))) and \
                     float(np.hypot(*(centre - prev_tips[i]))) <= st.track_px
                 cands.append(((near, fill >= st.cut_fill, area), c))  # tracked, then whole discs, then larger
             cands.sort(key=lambda kc: kc[0], reverse=True)
-            for _, c in cands[: st.max_candidates]:
+            others += [c for _, c in cands[st.max_candidates:]]
+            for n, (_, c) in enumerate(cands[: st.max_candidates]):
                 if support is not None and self._support(c, support) < st.min_support:
                     continue
                 found = self._refine(prep, i, cv2.boundingRect(c), r_lo)
@@ -136,7 +141,14 @@ class TipDetector:
                     tips[i] = found
                     vis[i] = True
                     cv2.drawContours(blobs, [c], 0, 255, -1)
+                    others += [c2 for _, c2 in cands[n + 1: st.max_candidates]]
                     break
+                others.append(c)
+            if support is not None:
+                # a marker partly hidden (or a sliver) is no visible tip, but its pixels are hand
+                for c in others:
+                    if self._support(c, support) >= st.min_support:
+                        cv2.drawContours(blobs, [c], 0, 255, -1)
         return TipResult(tips, vis, blobs)
 
     @staticmethod
@@ -169,24 +181,55 @@ class TipDetector:
             return None
         c = max(contours, key=cv2.contourArea)
         blob = np.zeros_like(m)
-        cv2.drawContours(blob, [c], 0, 255, -1)
-        blob = cv2.bitwise_and(blob, m)
+        cv2.drawContours(blob, [c], 0, 255, -1)  # filled: a specular highlight is no hole in the marker
         mom = cv2.moments(blob, True)
         area = mom["m00"]
         if area <= 0:
             return None
-        (ex, ey), er = cv2.minEnclosingCircle(c)
         pts = c.reshape(-1, 2).astype(np.float64)
-        on_arc = np.abs(np.hypot(pts[:, 0] - ex, pts[:, 1] - ey) - er) <= max(1.0, 0.1 * er)
+        gx, gy = pts[:, 0] + x0, pts[:, 1] + y0
+        inner = (gx > 0) & (gy > 0) & (gx < W - 1) & (gy < H - 1)
+        touches_border = not bool(inner.all())
+        if touches_border:
+            # cut by the image border: the circle through the outline away from the border
+            arc = pts[inner]
+            fit = fit_circle(arc) if len(arc) >= 8 else None
+            if fit is None:
+                return None
+            ex, ey, er = fit
+        else:
+            (ex, ey), er = cv2.minEnclosingCircle(c)
+            arc = pts
+        tol = max(1.0, 0.1 * er)
+        on_arc = np.abs(np.hypot(arc[:, 0] - ex, arc[:, 1] - ey) - er) <= tol
         if float(on_arc.mean()) < self.settings.min_arc:
             return None  # corners, straight sides: a coloured object, not a (partly hidden) disc
-        er += 0.5  # pixel centres -> pixel edges
-        disc = math.pi * max(er, r_lo) ** 2
-        if area < self.settings.min_fraction * disc:
-            return None
-        fill = area / (math.pi * er * er)
-        touches_border = x0 + c[:, 0, 0].min() <= 0 or y0 + c[:, 0, 1].min() <= 0 or \
-            x0 + c[:, 0, 0].max() >= W - 1 or y0 + c[:, 0, 1].max() >= H - 1
-        if fill < self.settings.cut_fill and not touches_border:
+        r_edge = er + 0.5  # pixel centres -> pixel edges
+        if area < self.settings.min_fraction * math.pi * max(r_edge, r_lo) ** 2:
+            return None  # a sliver: counts as hidden
+        fill = area / (math.pi * r_edge * r_edge)
+        if touches_border or fill < self.settings.cut_fill:
+            # partly hidden: the centre of the circle through the visible arc (the moments
+            # centroid of a cut disc lies off its centre)
+            fit = fit_circle(arc[on_arc]) if int(on_arc.sum()) >= 8 else None
+            if fit is not None and 0.7 * er <= fit[2] <= 1.5 * er:
+                ex, ey = fit[0], fit[1]
             return np.array([ex + x0, ey + y0])
         return np.array([mom["m10"] / area + x0, mom["m01"] / area + y0])
+
+
+def fit_circle(pts: npt.NDArray[np.float64]) -> tuple[float, float, float] | None:
+    """Least-squares (Kasa) circle through ``(n, 2)`` points: (cx, cy, r), or None if degenerate."""
+    m = pts.mean(axis=0)
+    q = pts - m
+    a = np.c_[q, np.ones(len(q))]
+    b = -(q ** 2).sum(axis=1)
+    try:
+        (d, e, f), *_ = np.linalg.lstsq(a, b, rcond=None)
+    except np.linalg.LinAlgError:
+        return None
+    cx, cy = -d / 2.0, -e / 2.0
+    r2 = cx * cx + cy * cy - f
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return float(cx + m[0]), float(cy + m[1]), float(math.sqrt(r2))

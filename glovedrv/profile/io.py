@@ -65,6 +65,8 @@ def read_yaml(path: str | os.PathLike[str]) -> Any:
         where = f"line {mark.line + 1}" if mark is not None else "YAML"
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise ProfileError(f"{where}: invalid YAML ({problem})", path=str(p)) from None
+    except RecursionError:  # "[[[[...": nesting deeper than the parser's stack
+        raise ProfileError("YAML nested too deeply to be a glovedrv file", path=str(p)) from None
 
 
 def _key_of(loc: tuple[Any, ...]) -> str:

@@ -201,7 +201,7 @@ class ShadowSettings(_Strict):
 
     ik_accept_mm: Annotated[float, Field(gt=0)] = 12.0  # IK tip within this of the ray point -> accepted
     margin_mm: Annotated[float, Field(ge=0)] = 0.0  # added to every capsule radius
-    own_finger: bool = False  # also count the finger's own proximal/middle phalanges (thesis: False)
+    own_finger: bool = False  # also count the finger's own proximal phalanx (thesis: False)
     palm: bool = False  # also count the palm slab as an occluder (thesis: False)
     ray_projection: bool = True  # pattern 4: nearest-phalanx ray + IK (thesis); False: keep the previous pose
 

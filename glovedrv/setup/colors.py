@@ -55,8 +55,10 @@ class ColorSettings:
     sat_margin: int = 10
     sat_frac: float = 0.5  # the S lower bound is at most this x the median S of the samples ...
     sat_floor: int = 60  # ... and at least this
-    val_margin: int = 30
+    val_margin: int = 15
     min_samples: int = 40  # per finger over all frames, else the step fails for that finger
+    keep_recall: float = 0.995  # tightening the S / V lower bounds keeps at least this share of the samples
+    surround_px: tuple[int, int] = (3, 5)  # the ring around each marker blob sampled as "not this marker"
 
 
 @dataclass(frozen=True)
@@ -192,21 +194,61 @@ def learn_range(samples: HsvPixels, s: ColorSettings = ColorSettings()) -> tuple
     return HsvRange(low=[h_lo, s_lo, v_lo], high=[h_hi, 255, 255]), centre
 
 
+def tighten(r: HsvRange, marker_px: HsvPixels, surround_px: HsvPixels, s: ColorSettings = ColorSettings()
+            ) -> tuple[HsvRange, float, float]:
+    """Raise the S and V lower bounds of ``r`` to reject as many ``surround_px`` (what lies around the
+    markers: skin, background, other fingers) as possible while keeping ``keep_recall`` of ``marker_px``.
+
+    Returns the new range and the share of surround pixels it accepts before / after.
+    """
+    m = np.asarray(marker_px).reshape(-1, 3)
+    n = np.asarray(surround_px).reshape(-1, 3)
+    before = float(in_range(n, r).mean()) if len(n) else 0.0
+    if not len(n) or before == 0.0:
+        return r, before, before
+    m = m[in_range(m, r)]
+    n = n[in_range(n, r)]
+    q = np.arange(0.0, 100.0 * (1 - s.keep_recall) * 4 + 1e-9, 0.25)
+    s_c = np.unique(np.maximum(np.floor(np.percentile(m[:, 1], q)).astype(int), r.low[1]))
+    v_c = np.unique(np.maximum(np.floor(np.percentile(m[:, 2], q)).astype(int), r.low[2]))
+    best = (before, 1.0, r.low[1], r.low[2])
+    ms, mv, ns, nv = m[:, 1][:, None], m[:, 2][:, None], n[:, 1][:, None], n[:, 2][:, None]
+    rec = ((ms >= s_c[None, :])[:, :, None] & (mv >= v_c[None, :])[:, None, :]).mean(axis=0)  # (S, V)
+    acc = ((ns >= s_c[None, :])[:, :, None] & (nv >= v_c[None, :])[:, None, :]).mean(axis=0) * len(n)
+    total = len(surround_px)
+    for i, j in zip(*np.nonzero(rec >= s.keep_recall), strict=True):
+        cand = (float(acc[i, j] / total), -float(rec[i, j]), int(s_c[i]), int(v_c[j]))
+        if cand[:2] < (best[0], -best[1]):
+            best = (cand[0], -cand[1], cand[2], cand[3])
+    out = HsvRange(low=[r.low[0], best[2], best[3]], high=list(r.high))
+    return out, before, best[0]
+
+
 def learn_colors(frames: Iterable[tuple[BGRBuffer, MarkerPose | None]], hand: HandProfile,
                  k: npt.NDArray[np.float64], s: ColorSettings = ColorSettings()) -> ColorReport:
     """Learn all five ranges from ``(image, marker pose)`` pairs (frames without a marker are skipped)."""
     parts: list[list[HsvPixels]] = [[] for _ in FINGERS]
+    around: list[HsvPixels] = []
     seen = np.zeros(5, int)
     used = 0
+    k_in = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * s.surround_px[0] + 1,) * 2)
+    k_out = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * s.surround_px[1] + 1,) * 2)
     for image, marker in frames:
         if marker is None:
             continue
         used += 1
         hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
-        for i, blob in enumerate(marker_blobs(image, hand, marker, k, s)):
+        blobs = marker_blobs(image, hand, marker, k, s)
+        any_blob = np.zeros(image.shape[:2], np.uint8)
+        ring = np.zeros(image.shape[:2], np.uint8)
+        for i, blob in enumerate(blobs):
             if blob is not None:
                 parts[i].append(hsv[blob > 0])
                 seen[i] += 1
+                any_blob |= cv2.dilate(blob, k_in)
+                ring |= cv2.dilate(blob, k_out)
+        around.append(hsv[(ring > 0) & (any_blob == 0)])
+    surround = np.concatenate(around) if around else np.zeros((0, 3), np.uint8)
     colors: dict[str, LearnedColor] = {}
     for i, f in enumerate(FINGERS):
         px = np.concatenate(parts[i]) if parts[i] else np.zeros((0, 3), np.uint8)
@@ -214,6 +256,7 @@ def learn_colors(frames: Iterable[tuple[BGRBuffer, MarkerPose | None]], hand: Ha
             colors[f] = LearnedColor(f, None, int(len(px)), int(seen[i]))
             continue
         rng, centre = learn_range(px, s)
+        rng, _, _ = tighten(rng, px, surround, s)
         colors[f] = LearnedColor(f, rng, int(len(px)), int(seen[i]), centre)
     rep = ColorReport(colors, used)
     hues = nominal_hues(hand)

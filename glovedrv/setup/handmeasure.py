@@ -61,7 +61,10 @@ class Observation:
 
 @dataclass(frozen=True)
 class MeasureSettings:
-    min_frames: int = 4  # frames with a tip needed per finger
+    min_frames: int = 4  # frames with a tip needed per finger ...
+    min_frame_frac: float = 0.3  # ... and at least this share of the frames with a marker
+    plausible_length: tuple[float, float] = (0.6, 1.6)  # fitted length / template length outside: rejected
+    plausible_base_mm: float = 25.0  # fitted MP joint farther than this from the template's: rejected
     min_sweep_frac: float = 0.2  # tip points must spread over this x the finger length for a circle fit
     iterations: int = 2  # re-run with the updated breadth (it sets the plane height)
 
@@ -70,7 +73,7 @@ class MeasureSettings:
 class FingerMeasurement:
     finger: str
     method: str  # "axes" (base = where the finger axes of all frames meet), "circle" (circle fit to the tips),
-    # "template-base" (length from the tips to the template's base), "none"
+    # "template-base" (length from the tips to the template's base), "implausible" (fit rejected), "none"
     frames: int
     length_mm: float = float("nan")  # base-to-tip when flat
     base_xy_mm: tuple[float, float] | None = None
@@ -328,13 +331,15 @@ def measure_hand(observations: Iterable[Observation], k: F64, template: HandProf
         plane_z = np.array([getattr(ref.fingers, f).base_mm[2] for f in FINGERS])
         pts = tip_points_hand(obs, k, dist, plane_z)
         meas = {}
+        need = max(settings.min_frames, int(np.ceil(settings.min_frame_frac * len(obs))))
         for i, f in enumerate(FINGERS):
             p = pts[i]
             n = len(p)
-            if n < settings.min_frames:
+            if n < need:
                 meas[f] = FingerMeasurement(f, "none", n)
                 continue
             tb = np.asarray(getattr(ref.fingers, f).base_mm[:2], float)
+            t_len = float(sum(getattr(ref.fingers, f).lengths_mm.model_dump().values()))
             l_guess = float(np.median(np.hypot(*(p - tb).T)))
             spread = float(np.max(np.hypot(*(p[:, None] - p[None]).reshape(-1, 2).T)))
             if f != "thumb" and spread >= settings.min_sweep_frac * l_guess:
@@ -351,7 +356,11 @@ def measure_hand(observations: Iterable[Observation], k: F64, template: HandProf
                     method = "axes"
                 ang = np.degrees(np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0]))
                 sweep = float(np.ptp((ang - ang[0] + 180) % 360 - 180))
-                meas[f] = FingerMeasurement(f, method, n, r, (float(c[0]), float(c[1])), rms, sweep)
+                lo, hi = settings.plausible_length
+                if not (lo <= r / t_len <= hi) or np.hypot(*(c - tb)) > settings.plausible_base_mm:
+                    meas[f] = FingerMeasurement(f, "implausible", n, r, (float(c[0]), float(c[1])), rms, sweep)
+                else:
+                    meas[f] = FingerMeasurement(f, method, n, r, (float(c[0]), float(c[1])), rms, sweep)
             else:
                 meas[f] = FingerMeasurement(f, "template-base", n, l_guess, (float(tb[0]), float(tb[1])))
         mid = meas["middle"]
@@ -362,8 +371,13 @@ def measure_hand(observations: Iterable[Observation], k: F64, template: HandProf
             if span > 0:
                 breadth = span / BASE_SPAN_PER_BREADTH
     for f, m in meas.items():
-        if m.method == "none":
-            warnings.append(f"{f}: its tip marker was seen in {m.frames} frames (need {settings.min_frames}); "
+        if m.method == "implausible":
+            warnings.append(f"{f}: the fit gave length {m.length_mm:.0f} mm, MP joint at ({m.base_xy_mm[0]:.0f}, "  # type: ignore[index]
+                            f"{m.base_xy_mm[1]:.0f}) mm -- implausible, kept the template's (tip marker mistaken "  # type: ignore[index]
+                            "for something of its colour? check the background)")
+        elif m.method == "none":
+            warnings.append(f"{f}: its tip marker was seen in {m.frames} of {len(obs)} frames (need "
+                            f"{max(settings.min_frames, int(np.ceil(settings.min_frame_frac * len(obs))))}); "
                             "kept the template's lengths")
         elif m.method == "template-base" and f != "thumb":
             warnings.append(f"{f}: the tip points barely moved; sweep the straight fingers sideways for a circle "
@@ -389,7 +403,7 @@ def _build_profile(template: HandProfile, meas: dict[str, FingerMeasurement], le
         m = meas[f]
         names = SEGMENTS_THUMB if f == "thumb" else SEGMENTS_FINGER
         split = _split(template, f)
-        if m.method == "none":
+        if m.method in ("none", "implausible"):
             total = float(sum(getattr(rg.lengths_mm, n) for n in names))
         else:
             total = m.length_mm
@@ -399,7 +413,7 @@ def _build_profile(template: HandProfile, meas: dict[str, FingerMeasurement], le
             base[0], base[1] = m.base_xy_mm
         g["base_mm"] = [round(float(v), 2) for v in base]
         radii = {n: float(getattr(rg.radii_mm, n)) for n in names}
-        if f in LONG_FINGERS and m.method != "none" and m.base_xy_mm is not None:
+        if f in LONG_FINGERS and m.method in FITTED and m.base_xy_mm is not None:
             tips = tip_points_hand(obs, k, None, np.full(5, plane_z[f]))[FINGERS.index(f)]
             tr = np.array([radii[n] for n in names])
             got = segment_widths(obs, k, FINGERS.index(f), np.asarray(m.base_xy_mm), tips, split, plane_z[f], tr)

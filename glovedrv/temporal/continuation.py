@@ -247,13 +247,3 @@ def fit_fingers(histories: list[tuple[Vec, FingerAngles]], cfg: ContinuationSett
                                  float(ti[-1]), coef[k], float(derived_ratios[i]), cfg.max_extrapolation_s,
                                  np.asarray(ti, dtype=float))
     return out
-
-
-def continue_finger(history: FingerHistory, t_s: float, cfg: ContinuationSettings,
-                    derived_ratio: float) -> tuple[FingerAngles, ContinuationFit] | None:
-    """Convenience: fit ``history`` and evaluate at ``t_s`` (unclamped (4,) angles and the fit)."""
-    ts, a = history.arrays()
-    fit = fit_finger(ts, a, cfg, derived_ratio)
-    if fit is None:
-        return None
-    return fit.evaluate(t_s), fit

@@ -35,6 +35,7 @@ Source ``posture``; confidence from the neighbours' spread and that weight.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import json
 import logging
@@ -133,7 +134,7 @@ class PostureModel:
     def save(self, path: str | os.PathLike[str]) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_suffix(".tmp.npz")
+        tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.npz")  # per process: concurrent savers never collide
         np.savez_compressed(tmp, angles_deg=self.angles_deg, features=self.features, geometry=self.geometry)
         os.replace(tmp, p)
 
@@ -148,7 +149,7 @@ def geometry_key(prof: HandProfile, n: int, seed: int) -> str:
     keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
     keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
     keep["aruco"] = d["markers"]["aruco"]["center_mm"]
-    keep["n"], keep["seed"], keep["v"] = n, seed, 2
+    keep["n"], keep["seed"], keep["v"] = n, seed, 3  # bump when grasp_library changes
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -157,9 +158,16 @@ def default_cache_dir() -> Path:
     return Path(base) / "glovedrv" / "posture"
 
 
+class BuildCancelled(Exception):
+    """A background posture-model build was told to stop (interpreter shutdown)."""
+
+
 def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
-                        chunk: int = 1000) -> PostureModel:
-    """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000)."""
+                        chunk: int = 1000, stop: threading.Event | None = None) -> PostureModel:
+    """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
+
+    ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
+    """
     from glovedrv.features.silhouette import silhouette_features
     from glovedrv.pose import WristPose
     from glovedrv.render import RenderOptions, SyntheticCamera
@@ -174,6 +182,8 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
     centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
     feats = np.full((n, len(FEATURES)), np.nan)
     for s in range(0, n, chunk):
+        if stop is not None and stop.is_set():
+            raise BuildCancelled()
         idx = range(s, min(s + chunk, n))
         wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
                   for i in idx]
@@ -188,18 +198,36 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
 
 
 def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
-                      cache_dir: str | os.PathLike[str] | None = None) -> PostureModel:
-    """The cached model for this profile geometry (built and cached on first use)."""
+                      cache_dir: str | os.PathLike[str] | None = None,
+                      stop: threading.Event | None = None) -> PostureModel:
+    """The cached model for this profile geometry (built and cached on first use).
+
+    One build per process and file: concurrent callers (several pipelines starting at
+    once) wait for the first one's result instead of rendering the library again.
+    """
     key = geometry_key(prof, n, seed)
     path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = path / f"{prof.name}-{key}.npz"
+    with _BUILD_LOCK:
+        model = _MODELS.get(path)
+        if model is None:
+            model = _MODELS[path] = _load_or_build(prof, camera, path, n, seed, stop)
+    return model
+
+
+_BUILD_LOCK = threading.Lock()
+_MODELS: dict[Path, PostureModel] = {}
+
+
+def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int, seed: int,
+                   stop: threading.Event | None) -> PostureModel:
     if path.is_file():
         try:
             return PostureModel.load(path)
         except (OSError, ValueError, KeyError) as e:
             log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
     log.info("building the posture model for %s (%d postures; cached in %s)", prof.name, n, path)
-    model = build_posture_model(prof, camera, n, seed)
+    model = build_posture_model(prof, camera, n, seed, stop=stop)
     try:
         model.save(path)
     except OSError as e:
@@ -232,7 +260,7 @@ class PostureStrategy:
         if model is not None:
             self._use(model)
 
-    def _use(self, model: PostureModel) -> None:
+    def _use(self, model: PostureModel, *, prebuild: bool = False) -> None:
         a, f = model.angles_deg, model.features
         base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
                                 f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
@@ -241,7 +269,16 @@ class PostureStrategy:
         per = [np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
                                 a[:, 0, CM_RADIAL] / TOL["thumb_radial_deg"]])]
         per += [np.column_stack([flex[:, j], abd[:, j]]) for j in range(4)]
-        self._base, self._per_finger, self._trees = base, per, {}
+        trees: dict[tuple[int, ...], object] = {}
+        if prebuild:  # every subset of seen fingers, so no frame ever waits for a tree build
+            from itertools import combinations
+
+            from scipy.spatial import cKDTree
+
+            for n in range(6):
+                for answered in combinations(range(5), n):
+                    trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]))
+        self._base, self._per_finger, self._trees = base, per, trees
         self.model = model  # last: a background build publishes the model only when all is ready
 
     def _load_in_background(self) -> None:
@@ -250,14 +287,24 @@ class PostureStrategy:
             return
         assert self.camera is not None
 
+        stop = threading.Event()
+
         def work() -> None:
             try:
-                self._use(posture_model_for(self.prof, self.camera))  # type: ignore[arg-type]
+                self._use(posture_model_for(self.prof, self.camera, stop=stop), prebuild=True)  # type: ignore[arg-type]
+            except BuildCancelled:
+                log.info("posture model build stopped at shutdown (nothing cached)")
             except Exception:  # noqa: BLE001 - the strategy keeps answering with its fallback
                 log.exception("building the posture model failed; hidden fingers use the fallback")
 
-        self._loader = threading.Thread(target=work, name="glovedrv-posture-model", daemon=True)
-        self._loader.start()
+        def shutdown() -> None:  # runs at interpreter exit: stop after the current chunk, never mid-render
+            stop.set()
+            thread.join(timeout=10.0)
+
+        thread = threading.Thread(target=work, name="glovedrv-posture-model", daemon=True)
+        self._loader = thread
+        atexit.register(shutdown)
+        thread.start()
 
     def reset(self) -> None:
         if self.fallback is not None:

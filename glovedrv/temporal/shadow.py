@@ -60,10 +60,8 @@ class View:
     position_mm: Arr  # (3,) hand origin in the camera frame
     _cache: dict[int, Arr] = field(default_factory=dict, compare=False, repr=False)
 
-    def joints(self, geom: HandGeometry, poses: Arr | None = None) -> Arr:
-        """(5, 4, 3) camera-frame joint points of ``pose_deg`` (cached), or (k, 5, 4, 3) for ``poses`` (k, 5, 4)."""
-        if poses is not None:
-            return forward(poses, geom) @ self.rotation.T + self.position_mm
+    def joints(self, geom: HandGeometry) -> Arr:
+        """(5, 4, 3) camera-frame joint points of ``pose_deg`` (cached per geometry)."""
         got = self._cache.get(id(geom))
         if got is None:
             got = self._cache[id(geom)] = forward(self.pose_deg, geom) @ self.rotation.T + self.position_mm

@@ -1,4 +1,4 @@
-"""Small helpers shared by the temporal strategies: per-finger clamping, camera-frame joints."""
+"""Small helpers shared by the temporal strategies: fast clamping, one-finger forward kinematics."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import MP_ABD, MP_FLEX, AnglesDeg
-from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import HandProfile
 from glovedrv.synergy import limit_arrays
 
@@ -47,12 +47,6 @@ class Limits:
         self._narrow(sub, self.lo[1:, MP_ABD], self.hi[1:, MP_ABD], self.mid[1:, MP_ABD])
         a[..., 1:, :] = sub
         return a
-
-
-def joints_camera(angles_deg: AnglesDeg, geom: HandGeometry, rotation: Arr, position_mm: Arr) -> Arr:
-    """(5, 4, 3) or (N, 5, 4, 3) joint points in the camera frame (mm)."""
-    pts = forward(angles_deg, geom)
-    return pts @ np.asarray(rotation).T + np.asarray(position_mm, dtype=float)
 
 
 def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:

@@ -1,0 +1,244 @@
+"""Fault suite, sinks: peers that vanish, refuse, block or disappear as devices (issue 8).
+
+Every case runs the real daemon (source and pipeline doubles) with the real sink and a
+``ListSink`` beside it. What must hold each time: the other sink and capture do not
+notice (no gap in what the ListSink got), the faulty sink is isolated (its worker
+reports it, the daemon keeps running) and it delivers again once its peer is back.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+
+import pytest
+from test_daemon_doubles import BlockingSink, ListSink, PipelineDouble, SourceDouble
+
+from glovedrv.daemon import Daemon, DaemonConfig
+from glovedrv.daemon.sinkworker import SinkPolicy
+from glovedrv.sinks.hid.report import decode_report
+from glovedrv.sinks.hid.sink import HidSink
+from glovedrv.sinks.osc import OscSink
+from glovedrv.sinks.protocol import decode
+from glovedrv.sinks.udp import UdpSink
+
+
+def free_udp_port() -> int:
+    """A loopback UDP port nobody listens on (bound, then closed)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Receiver:
+    """A UDP socket bound to a *given* loopback port, collecting datagrams on a thread."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.05)
+        self.got: list[bytes] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.got.append(self.sock.recv(65536))
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(1)
+        self.sock.close()
+
+
+def wait(cond, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+class Bench:
+    """The daemon with ``sinks`` + a ListSink ("witness") on a background thread at 200 fps."""
+
+    def __init__(self, *sinks, policy: SinkPolicy = SinkPolicy()) -> None:
+        self.witness = ListSink("witness")
+        self.d = Daemon(SourceDouble(n=None, fps=200), PipelineDouble(), [*sinks, self.witness],
+                        config=DaemonConfig(stats_interval_s=0, sink_policy=policy))
+        self.t = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        with self.d:
+            self.d.run()
+
+    def worker(self, i: int = 0):
+        return self.d.workers[i]
+
+    def witness_is_gapless(self) -> None:
+        assert wait(lambda: len(self.witness.got) > 50, 3.0)
+        seqs = [e.seq for e in self.witness.got]
+        gaps = sum(b - a - 1 for a, b in zip(seqs, seqs[1:], strict=False))
+        assert gaps <= max(2, len(seqs) // 50), f"the healthy sink lost {gaps} of {len(seqs)} estimates"
+        assert self.d.status()["running"]
+
+    def __enter__(self) -> Bench:
+        self.t.start()
+        assert wait(lambda: len(self.witness.got) >= 5, 5)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.d.stop("test end")
+        self.t.join(6)
+        assert not self.t.is_alive(), "daemon did not shut down"
+
+
+def test_udp_to_a_closed_port_is_not_an_error_and_delivers_once_a_listener_appears():
+    port = free_udp_port()
+    udp = UdpSink(f"udp://127.0.0.1:{port}")
+    with Bench(udp) as b:
+        time.sleep(0.5)  # ~100 datagrams into ICMP port-unreachable
+        w = b.worker(0)
+        assert w.state == "ok" and w.failures == 0 and w.sent > 50, w.status()
+        rx = Receiver(port)
+        try:
+            assert wait(lambda: len(rx.got) >= 10, 2.0), "no datagram after the listener appeared"
+            pk = [decode(x) for x in rx.got]
+            assert [p.counter for p in pk] == sorted(p.counter for p in pk)
+        finally:
+            rx.close()
+        b.witness_is_gapless()
+
+
+def test_udp_connected_refusal_from_a_peer_that_left_is_isolated():
+    """Some stacks report ICMP refusals on the next sendto: the sink drops the frame, nothing more."""
+    port = free_udp_port()
+    udp = UdpSink(f"udp://127.0.0.1:{port}")
+    udp.open()
+    udp._sock.connect(("127.0.0.1", port))  # connected UDP socket: refusals become ConnectionRefusedError
+    with Bench(udp) as b:
+        time.sleep(0.4)
+        assert b.worker(0).state == "ok" and b.worker(0).failures == 0
+        b.witness_is_gapless()
+
+
+def test_osc_receiver_gone_and_back():
+    port = free_udp_port()
+    osc = OscSink(f"osc://127.0.0.1:{port}?rate=0")
+    rx = Receiver(port)
+    with Bench(osc) as b:
+        assert wait(lambda: len(rx.got) >= 5, 2.0)
+        rx.close()  # VRChat quits
+        time.sleep(0.5)
+        assert b.worker(0).state == "ok" and b.worker(0).failures == 0
+        rx = Receiver(port)  # ... and starts again on the same port
+        try:
+            assert wait(lambda: len(rx.got) >= 5, 2.0), "the OSC sink did not reach the returning receiver"
+            assert all(x.startswith(b"#bundle") for x in rx.got)
+        finally:
+            rx.close()
+        b.witness_is_gapless()
+
+
+def test_hid_fifo_reader_gone_and_back(tmp_path):
+    fifo = tmp_path / "glove.fifo"
+    os.mkfifo(fifo)
+    hid = HidSink(f"hid:file:{fifo}")
+
+    def read_some(n: int) -> list[bytes]:
+        fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
+        got, buf = [], b""
+        end = time.monotonic() + 3
+        try:
+            while len(got) < n and time.monotonic() < end:
+                try:
+                    chunk = os.read(fd, 64 * 16)
+                except BlockingIOError:
+                    chunk = b""
+                buf += chunk
+                while len(buf) >= 64:
+                    got.append(buf[:64])
+                    buf = buf[64:]
+                time.sleep(0.005)
+        finally:
+            os.close(fd)  # the reader goes away (EPIPE for the writer)
+        return got
+
+    with Bench(hid) as b:
+        first = read_some(5)
+        assert len(first) >= 5 and decode_report(first[0]) is not None
+        time.sleep(0.4)  # no reader: reports are dropped, the sink is not failed
+        assert b.worker(0).state == "ok" and b.worker(0).failures == 0
+        again = read_some(5)  # a new reader: reports flow again (reopen every 0.5 s)
+        assert len(again) >= 5
+        assert hid.dropped > 0
+        b.witness_is_gapless()
+
+
+def test_hid_character_device_removed_is_isolated_and_reported(tmp_path):
+    """A pty slave stands in for /dev/hidg0; closing the master removes the device (EIO, then ENOENT)."""
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.close(slave)
+    hid = HidSink(f"hid:file:{path}")
+    drained = []
+
+    def drain() -> None:
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            if not data:
+                return
+            drained.append(data)
+
+    t = threading.Thread(target=drain, daemon=True)
+    t.start()
+    with Bench(hid, policy=SinkPolicy(max_failures=3, backoff_s=0.05, backoff_max_s=0.1)) as b:
+        assert wait(lambda: b.worker(0).sent >= 5, 2.0)
+        os.close(master)  # the device is gone
+        assert wait(lambda: b.worker(0).state in ("backoff", "disabled"), 2.0), b.worker(0).status()
+        assert wait(lambda: b.worker(0).state == "disabled", 3.0), b.worker(0).status()
+        assert "hid:file:" in b.worker(0).last_error or b.worker(0).last_error
+        time.sleep(0.2)
+        b.witness_is_gapless()
+    t.join(1)
+
+
+def test_a_blocked_sink_isolated_then_recovers_when_its_peer_returns():
+    blocking = BlockingSink("stuck")
+    with Bench(blocking) as b:
+        time.sleep(0.5)
+        w = b.worker(0)
+        assert len(blocking.got) == 0 and w.dropped > 50  # latest-wins: nothing queues up
+        b.witness_is_gapless()
+        cap = b.d.status()["source"]["frames"]
+        assert cap > 80  # capture never waited for the stuck sink
+        blocking.release.set()  # the device answers again
+        assert wait(lambda: len(blocking.got) >= 20, 2.0), "the released sink did not resume"
+        assert w.state == "ok"
+
+
+@pytest.mark.parametrize("fail_for", [1, 3])
+def test_a_sink_whose_peer_returns_within_the_backoff_budget_recovers_by_itself(fail_for):
+    """Failures below max_failures: backoff then success; beyond it the sink is disabled until a reload
+    (tests/test_daemon_control.py::test_reload_reenables_a_disabled_sink)."""
+    from test_daemon_doubles import RaisingSink
+
+    s = RaisingSink(fail_first=fail_for, name="flaky")
+    with Bench(s, policy=SinkPolicy(max_failures=5, backoff_s=0.02, backoff_max_s=0.05)) as b:
+        assert wait(lambda: len(s.got) >= 10, 3.0), b.worker(0).status()
+        assert b.worker(0).state == "ok" and b.worker(0).failures == fail_for
+        b.witness_is_gapless()
