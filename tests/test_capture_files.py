@@ -167,3 +167,14 @@ def test_builtin_plugin_registers_sources_and_front_end(hand, camera, tmp_path):
     features.glovedrv_register_feature_extractors(lambda name, f: ext.__setitem__(name, f))
     fe = ext["default"](ComponentContext(hand, camera, {"frontend": {"denoise.scale": 1}}))
     assert fe.name == "default" and fe.settings.denoise.scale == 1
+
+
+def test_plugin_manager_collects_them(hand, camera):
+    from glovedrv.plugins import collect, get_plugin_manager
+
+    reg = collect(get_plugin_manager(strict=True))
+    for scheme in ("camera", "video", "images"):
+        assert reg.provided_by[("source", scheme)] == "glovedrv.builtin.capture_devices"
+    assert reg.provided_by[("extractor", "default")] == "glovedrv.builtin.features"
+    fe = reg.extractors["default"](ComponentContext(hand, camera, {}))
+    assert fe.name == "default"

@@ -109,6 +109,16 @@ def test_left_hand_ik_mirrors_the_right(hand, left_hand, camera):
     assert np.allclose(out[0], a[1:], atol=0.05) and np.allclose(out[1], a[1:], atol=0.05)
 
 
+def test_left_thumb_ik_mirrors_the_right(hand, left_hand, camera):
+    full = grasp_pose(hand, 30.0, 35.0)
+    full[0, 1] = 25.0
+    rot, pos = hand_rotation((-5, 8, 2)), np.array([0.0, 20.0, 330.0])
+    for prof in (hand, left_hand):
+        g = HandGeometry.from_profile(prof)
+        r = ThumbModel(prof, g).solve_pixel(tips_px(full, g, rot, pos, camera)[0], rot, pos, camera)
+        assert np.allclose(r.angles_deg, full[0], atol=0.05)
+
+
 def test_cubic_roots_and_eq_4_7(hand):
     for coeffs in ([1, -6, 11, -6], [2, 0, -1, 0.3], [0, 1, -3, 2], [1, 0, 0, -8], [0, 0, 2, -1]):
         mine = sorted(real_cubic_roots(*coeffs))

@@ -157,3 +157,15 @@ def test_frontal_rotation_across_subpixel_phases(hand, camera):
         m = det.detect(gray)
         errs.append(np.degrees(np.arccos(np.clip((np.trace(m.rotation.T @ sc.rotation) - 1) / 2, -1, 1))))
     assert np.median(errs) < 0.5 and max(errs) < 1.5, errs
+
+
+def test_tip_cut_by_the_image_border_keeps_its_centre(hand, camera):
+    # move the hand up until the middle fingertip's marker is partly outside the top edge
+    sc0 = draw_scene(hand, camera, position_mm=(0, 0, 350))
+    r = float(hand.markers.tips.radius_mm * camera.intrinsics.fy / 350)
+    shift_px = sc0.tips_px[2, 1] - 0.4 * r  # centre 0.4 r inside the frame: ~64 % of the disc shows
+    sc = draw_scene(hand, camera, position_mm=(0, -shift_px * 350 / camera.intrinsics.fy, 350), noise_sigma=1.0)
+    assert 0 < sc.tips_px[2, 1] < r
+    f = FrontEnd(hand, camera).extract(frame(sc.image))
+    assert f.tip_visible[2]
+    assert np.hypot(*(f.tips_px[2] - sc.tips_px[2])) < 1.0

@@ -218,10 +218,8 @@ def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, han
             assert "arrays_sha256" in str(e), e
             outcomes["refused"] += 1
             continue
-        v = got.stacks["thumb_total"].values
-        assert np.array_equal(v, a.stacks["thumb_total"].values) or np.array_equal(v, sb["thumb_total"].values)
-        tf = got.stacks["total_flexion"].values  # both kinds from the same save
-        assert np.array_equal(tf - a.stacks["total_flexion"].values, v - a.stacks["thumb_total"].values)
+        same = [all(np.array_equal(got.stacks[k].values, src[k].values) for k in src) for src in (a.stacks, sb)]
+        assert any(same), "a table set mixing two saves was loaded"
         outcomes["old_or_new"] += 1
     print("kill -9 during save_tables:", outcomes)
     assert outcomes["old_or_new"] + outcomes["refused"] == 12

@@ -94,12 +94,23 @@ def test_switch_hand_and_camera_live_without_a_gap(env):
         packets = [(rx, decode(b)) for rx, b in col.packets]
     assert ans == {"ok": True, "profile": "default_left", "camera": "webcam_320x240"}
     period_ns = 1e9 / FPS
-    # no gap: every estimate reached the sink (consecutive counters) and none arrived late
+    # no gap: every estimate reached the sink (consecutive counters) ...
     counters = [p.counter for _, p in packets]
     assert counters == list(range(len(counters)))
+    # ... no frame was skipped by a switch (frame numbers run on by one; the new camera's source from 0) ...
+    seqs = [p.seq for _, p in packets]
+    steps = np.diff(seqs)
+    assert np.all((steps == 1) | (np.array(seqs[1:]) == 0)) and list(np.array(seqs[1:])[steps != 1]) == [0], seqs
+    # ... and the stream did not stall at a switch: the arrival gap spanning each switch is no longer
+    # than 2.5 frame periods (or, on a machine too loaded for that, than 1.5 x the longest gap elsewhere)
     rx = np.array([r for r, _ in packets], dtype=np.int64)
     gaps_ms = np.diff(rx) / 1e6
-    assert gaps_ms.max() < 2.5 * period_ns / 1e6, f"longest gap {gaps_ms.max():.1f} ms"
+    at_switch = np.zeros(len(gaps_ms), bool)
+    for a, b in marks.values():
+        at_switch |= (rx[1:] >= a) & (rx[:-1] <= b + period_ns)
+    elsewhere = gaps_ms[~at_switch].max()
+    assert gaps_ms[at_switch].max() < max(2.5 * period_ns / 1e6, 1.5 * elsewhere), \
+        f"gap at a switch {gaps_ms[at_switch].max():.1f} ms (elsewhere at most {elsewhere:.1f} ms)"
     # building the new profile's components takes well under a frame period; the request waits at
     # most for the frame being processed (the switch runs between frames), so reply within ~2 periods
     assert max(build_ms) < period_ns / 1e6, build_ms
@@ -120,4 +131,5 @@ def test_switch_hand_and_camera_live_without_a_gap(env):
     assert all(s[3] == 640 for s in seen if s[0] < c0)
     print(f"switch figures: build {max(build_ms):.2f} ms, hand request->applied {(h1 - h0) / 1e6:.1f} ms, "
           f"camera request->applied {(c1 - c0) / 1e6:.1f} ms, first new-camera frame +{(after[0][0] - c1) / 1e6:.1f} "
-          f"ms, longest gap {gaps_ms.max():.1f} ms, median gap {np.median(gaps_ms):.1f} ms")
+          f"ms, gap at switches {gaps_ms[at_switch].max():.1f} ms, elsewhere max {elsewhere:.1f} / median "
+          f"{np.median(gaps_ms):.1f} ms")

@@ -169,16 +169,20 @@ def main(argv: list[str] | None = None) -> int:
         th = THESIS.get(name)
         print(f"{name:9} {hid:10.2f} {float(np.mean(errs_all)):8.2f} {th if th else '-':>7} "
               f"{n_hidden:6d} of {n_total:<6d}  {dict(sources)}")
-    times = []
+    times, per_repeat = [], []
     for _ in range(args.repeat):
+        rep = []
         for f in all_feats:
             est.reset()
-            est.estimate(f)  # one warm frame with history empty, as measured above
+            est.estimate(f)  # a first frame (no history), then the timed one with history
             t0 = time.perf_counter()
             est.estimate(dataclasses.replace(f, seq=f.seq + 1))
-            times.append((time.perf_counter() - t0) * 1e3)
-    print(f"estimate: median {statistics.median(times):.3f} ms per frame (p90 "
-          f"{float(np.percentile(times, 90)):.3f}) over {len(times)} frames; thesis 0.9 ms")
+            rep.append((time.perf_counter() - t0) * 1e3)
+        times += rep
+        per_repeat.append(statistics.median(rep))
+    print(f"estimate (after the front end): median {statistics.median(times):.3f} ms per frame (p90 "
+          f"{float(np.percentile(times, 90)):.3f}) over {len(times)} frames; per-repeat medians "
+          f"{' '.join(f'{m:.3f}' for m in per_repeat)}; thesis 0.9 ms")
     return 0
 
 

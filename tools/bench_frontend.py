@@ -15,6 +15,7 @@ beside ours.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -43,19 +44,23 @@ def speed(args: argparse.Namespace) -> None:
     frames = [(name, seq, r.image) for name, seq, r in motion_frames(hand, cam, list_motions(), step=args.step,
                                                                         options=opts)][: args.frames]
     print(f"{len(frames)} frames {cam.width}x{cam.height} rendered in {time.perf_counter() - t0:.1f} s "
-          f"(background {args.background}, noise 2, blur 0.8)")
+          f"(background {args.background}, noise 2, blur 0.8); load average {os.getloadavg()[0]:.2f} "
+          f"on {os.cpu_count()} CPUs")
     default_threads = cv2.getNumThreads()
     for threads in (1, default_threads):
         cv2.setNumThreads(threads)
         fe = FrontEnd(hand, cam)
         times: dict[str, list[float]] = {k: [] for k in STAGES}
+        cpu: list[float] = []
         for _ in range(args.repeat):
             last = None
             for name, seq, image in frames:
                 if name != last:
                     fe.reset()
                     last = name
+                c0 = time.thread_time_ns()
                 f = fe.extract(Frame(image, seq, 0))
+                cpu.append((time.thread_time_ns() - c0) / 1e6)
                 for k in STAGES:
                     times[k].append(f.timings_ms[k])
         print(f"\ncv2 threads = {threads}" + (" (default)" if threads == default_threads else ""))
@@ -63,6 +68,8 @@ def speed(args: argparse.Namespace) -> None:
         for k in STAGES:
             a = np.asarray(times[k])
             print(f"  {k:<11} {np.median(a):>10.3f} {np.percentile(a, 99):>9.3f}")
+        if threads == 1:  # CPU time of this thread: what the work costs, whatever else runs on the machine
+            print(f"  {'total cpu':<11} {np.median(cpu):>10.3f} {np.percentile(cpu, 99):>9.3f}  (thread CPU time)")
         med = float(np.median(times["total"]))
         print(f"  whole front end {med:.2f} ms median = {THESIS_MS / med:.1f}x faster than the thesis's "
               f"{THESIS_MS} ms (noise removal + fingertip location; marker pose was another 0.9 ms)")

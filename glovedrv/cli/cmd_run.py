@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
                           control_path=None if args.no_control else socket_path(args.instance))
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
-    with daemon, daemon.signal_handlers():
+    with daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled too
         log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",
                  hand.name, cam.name)
         reason = daemon.run()

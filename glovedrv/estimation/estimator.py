@@ -153,21 +153,21 @@ class Estimator:
         m = features.marker
         wrist = marker_wrist(m) if m is not None else None
         answers = self.combiner.combine(self.context(features, wrist), self.strategies)
-        angles = np.empty((5, 4))
+        rows = []
         states: dict[str, FingerState] = {}
-        vis = features.tip_visible
+        vis = features.tip_visible.tolist()
         rest = None
         for i, f in enumerate(FINGERS):
             a = answers.get(i)
             if a is None:  # a combiner that left a finger out: hold it
                 if rest is None:
                     rest = self.history[-1].angles_deg if self.history else np.zeros((5, 4))
-                angles[i] = rest[i]
+                rows.append(rest[i])
                 states[f] = FingerState(bool(vis[i]), "hold", 0.0)
             else:
-                angles[i] = a.angles_deg
+                rows.append(a.angles_deg)
                 states[f] = FingerState(bool(vis[i]), a.source, min(max(float(a.confidence), 0.0), 1.0))
-        angles = self._clamp(angles)
+        angles = self._clamp(np.array(rows, dtype=float))
         est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
                        angles_deg=angles, wrist=wrist, fingers=states,
                        hand_present=m is not None or bool(self.history),
@@ -176,8 +176,9 @@ class Estimator:
         return est
 
     def _clamp(self, a: np.ndarray) -> np.ndarray:
-        a = np.where(np.isfinite(a), a, self._lo)  # never emit NaN
-        a = np.minimum(np.maximum(a, self._lo), self._hi)
+        """Clamp to the ranges and eq. 2.1 (as synergy.clamp); NaN becomes the lower limit. In place."""
+        np.copyto(a, self._lo, where=np.isnan(a))  # never emit NaN
+        np.clip(a, self._lo, self._hi, out=a)
         start, slope = self._narrow
         shrink = slope * np.maximum(a[1:, MP_FLEX] - start, 0.0)
         alo = np.minimum(self._lo[1:, MP_ABD] + shrink, self._mid_abd)

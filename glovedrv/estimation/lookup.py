@@ -45,11 +45,12 @@ class TableStack:
         shape = tuple(len(g) for g in self.key_grid)
         strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
         # plain-Python copies for the per-frame scalar path (list indexing beats numpy scalars)
-        object.__setattr__(self, "_fast", ([g.tolist() for g in self.key_grid], strides,
-                                           self.area[:, 0].tolist(), (self.area[:, 1] - self.area[:, 0]).tolist(),
-                                           self.perimeter[:, 0].tolist(),
-                                           (self.perimeter[:, 1] - self.perimeter[:, 0]).tolist(),
-                                           self.values.tolist(), _quality(self.counts).tolist()))
+        na, np_ = self.values.shape[1:]
+        tabs = [(float(a[0]), 1.0 / float(a[1] - a[0]), float(na - 1), float(p[0]), 1.0 / float(p[1] - p[0]),
+                 float(np_ - 1), v, q)
+                for a, p, v, q in zip(self.area, self.perimeter, self.values.tolist(), _quality(self.counts).tolist(),
+                                      strict=True)]
+        object.__setattr__(self, "_fast", ([g.tolist() for g in self.key_grid], strides, tabs))
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -132,7 +133,7 @@ class TableStack:
 
     # -- the same, for one point, in plain Python (the per-frame path; tests check it equals lookup)
     def lookup1(self, area: float, perimeter: float, *keys: float) -> tuple[float, float]:
-        grid, strides = self._fast[0], self._fast[1]  # type: ignore[attr-defined]
+        grid, strides, tabs = self._fast  # type: ignore[attr-defined]
         terms: list[tuple[int, float]] = [(0, 1.0)]
         for g, stride, x in zip(grid, strides, keys, strict=True):
             n = len(g)
@@ -143,28 +144,23 @@ class TableStack:
             wh = (xc - g[j]) / (g[j + 1] - g[j])
             terms = [(f + (j + b) * stride, w * (wh if b else 1.0 - wh)) for f, w in terms for b in (0, 1)]
         val = conf = 0.0
-        for f, w in terms:
-            if w > 0.0:
-                v, c = self._one(f, area, perimeter)
-                val += w * v
-                conf += w * c
+        for k, w in terms:
+            if w <= 0.0:
+                continue
+            a0, ia, amax, p0, ip, pmax, tk, qk = tabs[k]
+            fa_raw, fp_raw = (area - a0) * ia, (perimeter - p0) * ip
+            fa = amax if fa_raw > amax else (0.0 if fa_raw < 0.0 else fa_raw)
+            fp = pmax if fp_raw > pmax else (0.0 if fp_raw < 0.0 else fp_raw)
+            i, j = min(int(fa), int(amax) - 1), min(int(fp), int(pmax) - 1)
+            ws, wr = fa - i, fp - j  # = (S - s1)/(s2 - s1), (R - r1)/(r2 - r1)
+            w00, w01, w10, w11 = (1 - wr) * (1 - ws), wr * (1 - ws), (1 - wr) * ws, wr * ws
+            r0, r1, q0, q1 = tk[i], tk[i + 1], qk[i], qk[i + 1]
+            v = r0[j] * w00 + r0[j + 1] * w01 + r1[j] * w10 + r1[j + 1] * w11  # eq. 3.1
+            c = (q0[j] * w00 + q0[j + 1] * w01 + q1[j] * w10 + q1[j + 1] * w11) / (
+                1.0 + abs(fa_raw - fa) + abs(fp_raw - fp))
+            val += w * v  # eq. 3.4 (and its tilt analogue)
+            conf += w * c
         return val, conf
-
-    def _one(self, k: int, area: float, perimeter: float) -> tuple[float, float]:
-        _, _, a0s, das, p0s, dps, vals, qual = self._fast  # type: ignore[attr-defined]
-        tk, qk = vals[k], qual[k]
-        na, np_ = len(tk), len(tk[0])
-        a0, da, p0, dp = a0s[k], das[k], p0s[k], dps[k]
-        fa_raw, fp_raw = (area - a0) / da, (perimeter - p0) / dp
-        fa, fp = min(max(fa_raw, 0.0), na - 1.0), min(max(fp_raw, 0.0), np_ - 1.0)
-        i, j = min(int(fa), na - 2), min(int(fp), np_ - 2)
-        ws, wr = fa - i, fp - j  # = (S - s1)/(s2 - s1), (R - r1)/(r2 - r1)
-        w00, w01, w10, w11 = (1 - wr) * (1 - ws), wr * (1 - ws), (1 - wr) * ws, wr * ws
-        r0, r1 = tk[i], tk[i + 1]
-        q0, q1 = qk[i], qk[i + 1]
-        val = r0[j] * w00 + r0[j + 1] * w01 + r1[j] * w10 + r1[j + 1] * w11
-        conf = q0[j] * w00 + q0[j + 1] * w01 + q1[j] * w10 + q1[j + 1] * w11
-        return val, conf / (1.0 + abs(fa_raw - fa) + abs(fp_raw - fp))
 
     def sampled_fraction(self) -> float:
         return float((self.counts > 0).mean())

@@ -302,8 +302,10 @@ def _read_npz(p: Path, meta: TableMeta) -> dict[str, np.ndarray]:
                 if info.file_size > MAX_ARRAY_BYTES:
                     raise _err(str(p), name, f"array of {info.file_size} bytes is over the "
                                f"{MAX_ARRAY_BYTES}-byte limit")
-    except zipfile.BadZipFile:
-        raise TableError(f"{p}: not a valid .npz archive (rebuild the table set)") from None
+                if name in expected:
+                    _check_npy_header(zf, info, str(p), name)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError) as e:
+        raise TableError(f"{p}: not a valid .npz archive ({type(e).__name__}; rebuild the table set)") from None
     missing = sorted(expected - set(infos))
     if missing:
         raise _err(str(p), missing[0], "array missing (the table set is incomplete; rebuild it)")
@@ -315,6 +317,22 @@ def _read_npz(p: Path, meta: TableMeta) -> dict[str, np.ndarray]:
             return {name: z[name] for name in expected}
     except (ValueError, OSError) as e:
         raise TableError(f"{p}: cannot read arrays ({e})") from None
+
+
+def _check_npy_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: str, name: str) -> None:
+    """The .npy header's own size claim, checked before numpy allocates for it (the zip's may lie)."""
+    fmt = np.lib.format
+    try:
+        with zf.open(info) as fh:
+            version = fmt.read_magic(fh)
+            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+            shape, _fortran, dtype = read(fh)
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as e:
+        raise _err(path, name, f"not a valid .npy array ({e})") from None
+    nbytes = int(np.prod(shape, dtype=object)) * max(int(dtype.itemsize), 1)
+    if dtype.hasobject or nbytes > MAX_ARRAY_BYTES:
+        raise _err(path, name, f"array {tuple(shape)} of {dtype} is not a table array (limit "
+                   f"{MAX_ARRAY_BYTES} bytes, numbers only)")
 
 
 def _sha256_file(p: Path) -> str:

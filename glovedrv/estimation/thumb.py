@@ -227,22 +227,6 @@ class ThumbModel:
             rad = self.syn.radial(cm + mp + self.syn.ip(mp))
         return np.stack([cm, rad, mp, self.syn.ip(mp)], axis=-1)
 
-    def _to_hand(self, pb: Arr) -> Arr:
-        p = pb @ self.rot.T + self.pos
-        if self.mirror:
-            p = p * np.array([-1.0, 1.0, 1.0])
-        return p
-
-    def _to_base(self, ph: Arr) -> Arr:
-        p = np.asarray(ph, dtype=float)
-        if self.mirror:
-            p = p * np.array([-1.0, 1.0, 1.0])
-        return (p - self.pos) @ self.rot
-
-    def _project(self, pb: Arr, r: Arr, t: Arr, k: tuple[float, float, float, float]) -> Arr:
-        pc = self._to_hand(pb) @ r.T + t
-        return np.stack([k[0] * pc[..., 0] / pc[..., 2] + k[2], k[1] * pc[..., 1] / pc[..., 2] + k[3]], axis=-1)
-
     def _angles1(self, q0: float, q1: float) -> tuple[float, float, float, float]:
         """Scalar :meth:`angles` (the per-frame path)."""
         syn = self.syn

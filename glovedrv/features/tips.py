@@ -109,17 +109,27 @@ class TipDetector:
         tips = np.full((5, 2), np.nan)
         vis = np.zeros(5, dtype=bool)
         blobs = np.zeros(prep.hsv.shape[:2], np.uint8)
+        hsv, off = prep.hsv, (0, 0)
+        if support is not None:
+            # tip markers touch skin: search the bounding box of the hand-coloured pixels only
+            bx, by, bw, bh = cv2.boundingRect(support)
+            if bw == 0 or bh == 0:
+                return TipResult(tips, vis, blobs)
+            mg = int(math.ceil(r_hi / k)) + 3
+            H, W = support.shape
+            x0, y0 = max(0, bx - mg), max(0, by - mg)
+            hsv, off = prep.hsv[y0:min(H, by + bh + mg), x0:min(W, bx + bw + mg)], (x0, y0)
         for i in range(5):
             lo, hi, wraps = self.ranges[i]
-            m = in_hsv_range(prep.hsv, lo, hi, wraps)
+            m = in_hsv_range(hsv, lo, hi, wraps)
             # contours, not connectedComponents: ~20x cheaper on these sparse masks
-            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=off)
             cands = []
             others = []  # marker-coloured blobs too small/odd for a tip: still hand pixels if on the hand
             for c in contours:
                 area = cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0  # ~ pixel count
                 if not a_min <= area <= a_max:
-                    if 2.0 <= area <= 2.0 * a_max:
+                    if 2.0 <= area <= a_max:
                         others.append(c)
                     continue
                 (ex, ey), er = cv2.minEnclosingCircle(c)

@@ -125,12 +125,24 @@ def resolve(name_or_path: str | os.PathLike[str], kind: str = "hands") -> Path:
     candidates = [user_store_dir() / kind / f"{s}.yaml", builtin_profiles_dir() / f"{s}.yaml"]
     for c in candidates:
         if c.exists():
-            return c
+            return confined(c, c.parent.parent if c is candidates[0] else c.parent)
     raise ProfileError(
         f"no profile named {s!r} (looked in {candidates[0].parent} and {candidates[1].parent}; "
         "`glovedrv profile list` shows what exists)",
         path=s,
     )
+
+
+def confined(p: Path, root: Path) -> Path:
+    """``p`` if it really lies under ``root``; a symbolic link leading out of it is a ProfileError."""
+    try:
+        inside = p.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):  # a symlink loop
+        inside = False
+    if not inside:
+        raise ProfileError(f"is a symbolic link out of {root}; refusing to follow it (copy the file in, "
+                           "or give its path)", path=str(p))
+    return p
 
 
 def load_hand_profile(name_or_path: str | os.PathLike[str]) -> HandProfile:

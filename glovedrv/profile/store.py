@@ -190,7 +190,7 @@ class ProfileStore:
         for k in (check_kind(kind),) if kind else KINDS:
             up = self.user_path(name, k)
             if up.is_file():
-                return StoredProfile(name, k, "user", up)
+                return StoredProfile(name, k, "user", pio.confined(up, self.root))
             bp = self.builtin_path(name, k)
             if bp is not None:
                 return StoredProfile(name, k, "builtin", bp)

@@ -33,7 +33,7 @@ from glovedrv.errors import CaptureError, TableError, UsageError
 from glovedrv.joints import FINGERS
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.profile.scale import anthropometric_profile
+from glovedrv.profile.scale import scaled
 from glovedrv.profile.store import ProfileStore, check_name, mirrored
 from glovedrv.types import Frame
 
@@ -193,18 +193,33 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
 
     base_name = opts.camera or store.current().camera
     if opts.calibrate:
-        from glovedrv.setup.calibration import BoardSpec, calibrate, detect_board, select_views
+        from glovedrv.setup.calibration import (
+            BoardSpec,
+            calibrate,
+            calibrate_from_source,
+            detect_board,
+            select_views,
+        )
 
         spec = BoardSpec()
         true_cam = load_camera_profile(base_name)
         if opts.source.startswith("synthetic"):
-            frames = list(synthetic_board_frames(true_cam, seed=opts.seed))
+            views = select_views(detect_board(f.image, spec, name=f.name)
+                                 for f in synthetic_board_frames(true_cam, seed=opts.seed))
+            cal = calibrate(views, spec)
         else:
-            hand = _starting_profile(opts, store)
-            frames = read_frames(opts.source, hand, true_cam, 60, say=say,
-                                 prompt="Show the printed board (glovedrv profile board board.png), tilting it.")
-        views = select_views(detect_board(f.image, spec, name=f.name) for f in frames)
-        cal = calibrate(views, spec)
+            from glovedrv.plugins import collect, get_plugin_manager
+
+            source = collect(get_plugin_manager()).source(opts.source, _context(_starting_profile(opts, store),
+                                                                                 true_cam))
+            if _tty() and opts.source.startswith("camera"):
+                ask("Show the printed board (`glovedrv profile board board.png`), tilting it between views. "
+                    "Press Enter to start.")
+            source.open()
+            try:
+                cal = calibrate_from_source(source, spec)
+            finally:
+                source.close()
         cam_name = check_name(f"{opts.name}-camera")
         prof = cal.camera_profile(cam_name, fps=true_cam.fps,
                                   device=_device_of(opts.source) if opts.source.startswith("camera") else None)
@@ -215,7 +230,7 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
     cam = load_camera_profile(base_name)
     sel = base_name
     if looks_like_path(base_name):  # a file: copy it into the store so it can be selected by name
-        sel = store.import_file(base_name, kind="camera", force=True).stem
+        sel = store.import_file(base_name, kind="camera", force=opts.force).stem
     say(f"camera: using {cam.name!r} ({'calibrated' if cam.calibrated else 'uncalibrated default'}, "
         f"{cam.width}x{cam.height})")
     return cam, sel
@@ -293,10 +308,10 @@ def step_colors(frames: list[Frame], markers: list[Any], hand: HandProfile, came
 def step_hand(opts: SetupOptions, frames: list[Frame] | None, markers: list[Any] | None, hand: HandProfile,
               camera: CameraProfile, say: Say) -> tuple[HandProfile, list[str]]:
     if opts.hand_length_mm is not None and opts.hand_breadth_mm is not None:
-        scaled = anthropometric_profile(opts.hand_length_mm, opts.hand_breadth_mm, hand=opts.hand, name=opts.name)
-        out = scaled.model_copy(update={"markers": hand.markers, "skin": hand.skin, "description":
-                                        f"set up by glovedrv setup: hand length {opts.hand_length_mm:g} mm, "
-                                        f"breadth {opts.hand_breadth_mm:g} mm (anthropometric scaling)"})
+        out = scaled(hand, opts.hand_length_mm, opts.hand_breadth_mm, name=opts.name)
+        out = out.model_copy(update={"description": f"set up by glovedrv setup: hand length "
+                                                    f"{opts.hand_length_mm:g} mm, breadth {opts.hand_breadth_mm:g} mm "
+                                                    f"(scaled from {hand.name!r})"})
         say(f"hand: scaled from length {opts.hand_length_mm:g} mm, breadth {opts.hand_breadth_mm:g} mm")
         return out, []
     if not opts.measure_hand or frames is None or markers is None:

@@ -1,0 +1,149 @@
+"""Fault suite, signals: SIGTERM / SIGINT during every stage of `glovedrv run` (issue 8).
+
+What must hold: a clean exit status (0 once the daemon exists; before that Python's own
+default, -SIGTERM / 130, with nothing opened yet), no traceback, no control socket file
+and no created pty link left behind, and - in process - no glovedrv thread left running.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from test_daemon_doubles import UdpCollector
+
+HAVE_PIPELINE = importlib.util.find_spec("glovedrv.pipeline") is not None
+
+
+def _start(tmp_path: Path, tag: str, port: int, pipeline: str = "truth", extra=()) -> tuple[subprocess.Popen, Path]:
+    rt = tmp_path / f"rt_{tag}"
+    env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp_path / "home")}
+    argv = [sys.executable, "-m", "glovedrv", "run", "--pipeline", pipeline, "--stats-interval", "0",
+            "--sink", f"udp://127.0.0.1:{port}", "--sink", f"opengloves:pty:{tmp_path / f'og_{tag}'}", *extra]
+    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env), rt
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 15) -> tuple[int, str]:
+    try:
+        _out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _out, err = proc.communicate()
+        raise AssertionError(f"daemon did not exit after the signal:\n{err[-1500:]}") from None
+    return proc.returncode, err
+
+
+def _clean(tmp_path: Path, tag: str, rt: Path, err: str) -> None:
+    assert "Traceback" not in err, err[-2000:]
+    assert not list(rt.glob("*.sock")) if rt.exists() else True, f"socket left in {rt}"
+    assert not (tmp_path / f"og_{tag}").exists() and not (tmp_path / f"og_{tag}").is_symlink(), "pty link left"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_while_streaming_during_a_reload_and_twice(tmp_path, sig):
+    with UdpCollector() as col:
+        runs = {}
+        for stage in ("streaming", "reload", "twice"):
+            runs[stage] = _start(tmp_path, f"{stage}{sig}", col.port)
+        assert col.wait_for(30, timeout_s=20), "daemons did not start streaming"
+        time.sleep(0.3)
+        for stage, (proc, _) in runs.items():
+            if stage == "reload":
+                proc.send_signal(signal.SIGHUP)
+                time.sleep(0.01)
+            proc.send_signal(sig)
+            if stage == "twice" and sig == signal.SIGTERM:  # a second SIGINT aborts at once (documented)
+                time.sleep(0.01)
+                proc.send_signal(sig)
+        for stage, (proc, rt) in runs.items():
+            rc, err = _finish(proc)
+            assert rc == 0, (stage, err[-1500:])
+            assert f"stopped (signal {sig.name})" in err, (stage, err[-1500:])
+            _clean(tmp_path, f"{stage}{sig}", rt, err)
+
+
+def test_signals_at_random_moments_of_start_up(tmp_path):
+    """Before the daemon exists Python's default applies (nothing opened yet); after, a clean 0."""
+    rng = random.Random(3)
+    with UdpCollector() as col:
+        runs = []
+        for k in range(6):
+            sig = (signal.SIGTERM, signal.SIGINT)[k % 2]
+            proc, rt = _start(tmp_path, f"start{k}", col.port)
+            runs.append((k, sig, proc, rt, rng.uniform(0.05, 4.0)))
+        t0 = time.monotonic()
+        for _k, sig, proc, _rt, delay in sorted(runs, key=lambda r: r[4]):
+            time.sleep(max(0.0, t0 + delay - time.monotonic()))
+            proc.send_signal(sig)
+        codes = []
+        for k, sig, proc, rt, _delay in runs:
+            rc, err = _finish(proc)
+            started = "control socket" in err  # the daemon existed (its handlers were installed before this)
+            codes.append((sig.name, rc, started))
+            if started:
+                assert rc == 0, (k, sig, rc, err[-1500:])
+                _clean(tmp_path, f"start{k}", rt, err)
+            else:  # still importing: Python's default (numpy may turn Ctrl-C into an ImportError, exit 1)
+                assert rc != 0 and not (rt.exists() and list(rt.glob("*.sock")))
+                assert not (tmp_path / f"og_start{k}").exists()
+    print("signal, exit code, daemon started:", codes)
+    assert any(c[2] for c in codes) and not all(c[2] for c in codes), "the delays missed one of the two stages"
+
+
+@pytest.mark.skipif(not HAVE_PIPELINE, reason="no estimator in this checkout")
+def test_sigterm_with_the_real_estimator(tmp_path):
+    with UdpCollector() as col:
+        proc, rt = _start(tmp_path, "est", col.port, pipeline="estimator")
+        assert col.wait_for(5, timeout_s=30), "estimator daemon did not stream"
+        proc.send_signal(signal.SIGTERM)
+        rc, err = _finish(proc)
+    assert rc == 0, err[-1500:]
+    _clean(tmp_path, "est", rt, err)
+
+
+def test_in_process_no_orphan_threads_and_no_leftovers(tmp_path, hand, camera):
+    """The whole daemon in this process with every sink kind; SIGTERM to ourselves from a timer."""
+    from glovedrv.daemon import Daemon, DaemonConfig
+    from glovedrv.daemon.truth import TruthPipeline
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.plugins import collect, get_plugin_manager
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers need the main thread")
+    before = {t.ident for t in threading.enumerate()}
+    os.mkfifo(tmp_path / "hid.fifo")
+    ctx = ComponentContext(hand, camera, {"loop": True, "realtime": False})
+    pm = get_plugin_manager(load_entrypoints=False)
+    reg = collect(pm)
+    with UdpCollector() as col:
+        urls = [f"udp://127.0.0.1:{col.port}", f"udp://127.0.0.1:{col.port}?format=json",
+                f"osc://127.0.0.1:{col.port}?rate=0", f"hid:file:{tmp_path / 'hid.fifo'}",
+                f"hid:file:{tmp_path / 'hid.bin'}", f"opengloves:pty:{tmp_path / 'og'}",
+                f"console:{tmp_path / 'console.txt'}"]
+        sock = tmp_path / "rt" / "ctl.sock"
+        d = Daemon(reg.source("synthetic:open_to_fist", ctx), TruthPipeline(), [reg.sink(u, ctx) for u in urls],
+                   ctx=ctx, pm=pm, config=DaemonConfig(stats_interval_s=0, control_path=sock))
+        timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGTERM))
+        with d, d.signal_handlers():
+            timer.start()
+            reason = d.run()
+        timer.join()
+        sent = [w.sent for w in d.workers]
+    assert reason == "signal SIGTERM"
+    assert all(n > 0 for i, n in enumerate(sent) if i != 3), sent  # the FIFO has no reader: it drops
+    assert not sock.exists() and not (tmp_path / "og").exists()
+    end = time.monotonic() + 3
+    while time.monotonic() < end:
+        left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
+        if not left:
+            break
+        time.sleep(0.05)
+    assert not left, f"threads left running: {[t.name for t in left]}"
