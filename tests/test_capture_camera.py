@@ -190,3 +190,23 @@ def test_threaded_keeps_newest_frame_and_recovers(camera):
 def test_parse_device():
     assert parse_device("0") == 0 and parse_device(None) == 0 and parse_device(2) == 2
     assert parse_device("/dev/video2") == "/dev/video2"
+
+
+@pytest.mark.hardware
+def test_real_camera_if_present(camera):
+    import glob
+
+    devices = sorted(glob.glob("/dev/video*"))
+    if not devices:
+        pytest.skip("no camera: no /dev/video* device on this machine")
+    try:
+        src = CameraSource(devices[0], camera)
+        src.open()
+    except CaptureError as e:  # e.g. a metadata node or another resolution: the message must say which
+        assert devices[0] in str(e)
+        pytest.skip(f"{devices[0]} cannot stream {camera.width}x{camera.height}: {e}")
+    try:
+        f = src.read(3.0)
+        assert f is not None and f.image.shape == (camera.height, camera.width, 3)
+    finally:
+        src.close()

@@ -116,16 +116,20 @@ def test_video_open_errors(camera, tmp_path):
 def test_video_bad_frames_mid_stream_are_skipped(camera, tmp_path):
     class Cap:
         def __init__(self, path) -> None:
-            self.items = [img(1), np.zeros((480, 640), np.uint8), img(3)]
+            self.items = [img(1), np.zeros((480, 640), np.uint8), None, img(4)]  # bad type, undecodable
 
         def isOpened(self):  # noqa: N802 - cv2 API
             return True
 
         def get(self, prop):
-            return {cv2.CAP_PROP_FRAME_WIDTH: 640, cv2.CAP_PROP_FRAME_HEIGHT: 480, cv2.CAP_PROP_FPS: 10}.get(prop, 0)
+            return {cv2.CAP_PROP_FRAME_WIDTH: 640, cv2.CAP_PROP_FRAME_HEIGHT: 480, cv2.CAP_PROP_FPS: 10,
+                    cv2.CAP_PROP_FRAME_COUNT: 4}.get(prop, 0)
 
         def read(self):
-            return (True, self.items.pop(0)) if self.items else (False, None)
+            if not self.items:
+                return False, None
+            item = self.items.pop(0)
+            return (item is not None), item
 
         def set(self, *a):
             return False
@@ -138,8 +142,8 @@ def test_video_bad_frames_mid_stream_are_skipped(camera, tmp_path):
     with VideoFileSource(p, camera, capture_factory=Cap) as src:
         a, b = src.read(), src.read()
         assert src.read() is None
-    assert (a.seq, b.seq) == (0, 1) and int(b.image[0, 0, 0]) == 3 and src.skipped == 1
-    assert b.timestamp_ns == 200_000_000  # frame index 2 at 10 fps
+    assert (a.seq, b.seq) == (0, 1) and int(b.image[0, 0, 0]) == 4 and src.skipped == 2
+    assert b.timestamp_ns == 300_000_000  # frame index 3 at 10 fps
 
 
 def test_natural_key():

@@ -56,6 +56,9 @@ def parse_device(spec: str | int | None) -> int | str:
 
 
 def default_factory(device: int | str) -> Any:
+    """cv2.VideoCapture; a V4L2 device path goes to the V4L2 backend (CAP_ANY would try FFmpeg first)."""
+    if isinstance(device, str) and device.startswith("/dev/video"):
+        return cv2.VideoCapture(device, cv2.CAP_V4L2)
     return cv2.VideoCapture(device)
 
 

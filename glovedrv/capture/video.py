@@ -2,7 +2,8 @@
 
 ``open`` raises :class:`~glovedrv.errors.CaptureError` for a missing or undecodable file and
 for a video whose frame size differs from the camera profile's (its intrinsics would not
-apply). Undecodable frames mid-stream are skipped and counted, never raised. Timestamps are
+apply). Frames of a wrong type, and failed reads before the file's frame count (corrupt frames),
+are skipped and counted (``skipped``), never raised. Timestamps are
 the frame index over the video's fps (the camera profile's when the file has none).
 """
 
@@ -42,6 +43,7 @@ class VideoFileSource:
         self._cap: Any = None
         self._index = 0  # frames read so far (with skipped ones and loops): the timestamp clock
         self._seq = 0
+        self._frame_count = 0
         self._state = SourceState.CLOSED
 
     @property
@@ -65,6 +67,8 @@ class VideoFileSource:
             raise CaptureError(f"video {self.path}: frames are {w}x{h} but camera profile {self.camera.name!r} is "
                                f"{self.camera.width}x{self.camera.height} (pass --camera with a matching profile)")
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self._frame_count = n if 0 < n < 10**9 else 0  # 0 = unknown: a failed read is the end
         self.fps = float(self._fps_override or (fps if 0 < fps < 1000 else (self.camera.fps if self.camera else 30.0)))
         self._cap = cap
         self._index = 0
@@ -79,6 +83,14 @@ class VideoFileSource:
         skips = 0
         while True:
             ok, img = self._cap.read()
+            if (not ok or img is None) and self._index + 1 < self._frame_count:
+                # a corrupt frame before the end: skip it rather than end the stream
+                self.skipped += 1
+                skips += 1
+                self._index += 1
+                log.warning("%s: frame %d cannot be decoded; skipped", self.name, self._index - 1)
+                if skips < MAX_CONSECUTIVE_SKIPS:
+                    continue
             if not ok or img is None:
                 if self.loop and self._seq > 0 and self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0):
                     ok, img = self._cap.read()

@@ -130,9 +130,36 @@ def parse_datagram(data: bytes, fmt: str) -> tuple[int, dict[str, Any]]:
         raise ValueError(f"neither a glovedrv packet nor JSON ({e})") from None
     if not isinstance(d, dict) or "seq" not in d or "angles_deg" not in d:
         raise ValueError("JSON datagram is not an estimate (no seq / angles_deg)")
-    ts = int(d.get("timestamp_ns", round(float(d.get("t", 0)) * 1e9)))
-    d["timestamp_ns"] = ts
+    _check_estimate_json(d)
+    ts = d["timestamp_ns"] if "timestamp_ns" in d else round(float(d.get("t", 0)) * 1e9)
+    d["timestamp_ns"] = int(ts)
     return int(d.get("packet", d["seq"])), d
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 1 << 64
+
+
+def _check_estimate_json(d: dict[str, Any]) -> None:
+    """Refuse (ValueError) a JSON datagram whose fields the consumer cannot use: anyone can send one."""
+    if not _is_int(d["seq"]) or ("packet" in d and not _is_int(d["packet"])):
+        raise ValueError("JSON estimate: seq / packet must be integers >= 0")
+    if "timestamp_ns" in d and not _is_int(d["timestamp_ns"]):
+        raise ValueError("JSON estimate: timestamp_ns must be an integer >= 0")
+    t = d.get("t", 0)
+    if "timestamp_ns" not in d and (isinstance(t, bool) or not isinstance(t, (int, float)) or not 0 <= t < 1e10):
+        raise ValueError("JSON estimate: t must be a number of seconds")
+    if not isinstance(d.get("hand"), str) or not d["hand"]:
+        raise ValueError("JSON estimate: hand must be a string")
+    ang, fin = d["angles_deg"], d.get("fingers")
+    for f in FINGERS:
+        a = ang.get(f) if isinstance(ang, dict) else None
+        st = fin.get(f) if isinstance(fin, dict) else None
+        if not isinstance(a, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                              for v in a.values()):
+            raise ValueError(f"JSON estimate: angles_deg.{f} must map joints to numbers")
+        if not isinstance(st, dict) or "visible" not in st:
+            raise ValueError(f"JSON estimate: fingers.{f} must be an object with visible")
 
 
 def short_line(d: dict[str, Any], latency_ms: float | None) -> str:

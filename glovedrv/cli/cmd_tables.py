@@ -81,7 +81,7 @@ def _build(args: argparse.Namespace) -> int:
     if not args.no_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=settings.poses, unit="pose", desc=f"tables {prof.name}", file=sys.stderr)
+        bar = tqdm(total=settings.poses, unit="pose", desc=f"tables {prof.name}", disable=None, file=sys.stderr)
     t0 = time.perf_counter()
     try:
         ts, rep, _ = build_table_set(prof, cam, settings, workers=args.workers,

@@ -160,6 +160,7 @@ class ControlServer:
             buf += chunk
             if len(buf) > MAX_LINE and b"\n" not in buf:
                 conn.sendall(b'{"ok": false, "error": "request line too long"}\n')
+                _drain(conn)  # closing with unread input would reset the connection and lose the answer
                 return
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
@@ -171,12 +172,29 @@ class ControlServer:
             req = json.loads(line)
         except ValueError as e:
             return {"ok": False, "error": f"not JSON: {e}"}
+        except RecursionError:
+            return {"ok": False, "error": "not JSON: nested too deeply"}
         if not isinstance(req, dict) or not isinstance(req.get("cmd"), str):
             return {"ok": False, "error": 'expected an object with "cmd"'}
         try:
             return self.handler(req)
         except GlovedrvError as e:
             return {"ok": False, "error": str(e)}
+
+
+def _drain(conn: socket.socket, limit: int = 1 << 20) -> None:
+    """Stop writing, then read (and drop) what the client still sends, up to ``limit`` bytes or 1 s."""
+    try:
+        conn.shutdown(socket.SHUT_WR)
+        conn.settimeout(1.0)
+        n = 0
+        while n < limit:
+            chunk = conn.recv(65536)
+            if not chunk:
+                return
+            n += len(chunk)
+    except OSError:
+        pass
 
 
 def request(req: Mapping[str, Any], *, path: Path, timeout_s: float = 15.0) -> dict[str, Any]:

@@ -223,9 +223,10 @@ def find_tables(hand: HandProfile, explicit: str | Path | None = None, *,
     cands: list[Path] = []
     if hand.tables:
         p = Path(hand.tables).expanduser()
-        if not p.is_absolute() and profile_dir is not None:
-            p = Path(profile_dir) / p
-        cands.append(p)
+        if p.is_absolute():
+            cands.append(p)
+        elif profile_dir is not None:  # a relative key without the profile's directory cannot be resolved
+            cands.append(Path(profile_dir) / p)
     try:
         from glovedrv.profile.store import ProfileStore
 

@@ -37,6 +37,7 @@ import math
 import os
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -315,8 +316,8 @@ def _read_npz(p: Path, meta: TableMeta) -> dict[str, np.ndarray]:
     try:
         with np.load(p, allow_pickle=False) as z:
             return {name: z[name] for name in expected}
-    except (ValueError, OSError) as e:
-        raise TableError(f"{p}: cannot read arrays ({e})") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # a corrupted archive
+        raise TableError(f"{p}: cannot read arrays ({e}; rebuild the table set)") from None
 
 
 def _check_npy_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: str, name: str) -> None:
@@ -327,7 +328,7 @@ def _check_npy_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: str, nam
             version = fmt.read_magic(fh)
             read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
             shape, _fortran, dtype = read(fh)
-    except (ValueError, OSError, EOFError, SyntaxError, TypeError) as e:
+    except (ValueError, OSError, EOFError, SyntaxError, TypeError, zipfile.BadZipFile, zlib.error) as e:
         raise _err(path, name, f"not a valid .npy array ({e})") from None
     nbytes = int(np.prod(shape, dtype=object)) * max(int(dtype.itemsize), 1)
     if dtype.hasobject or nbytes > MAX_ARRAY_BYTES:
@@ -351,7 +352,9 @@ def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
     kinds = {}
     for kind, st in ts.stacks.items():
         for n in ARRAY_NAMES:
-            arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=np.float64)
+            # cell values and weights in single precision (1e-5 of a degree; halves the file), axes exact
+            dt = np.float32 if n in ("values", "counts") else np.float64
+            arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=dt)
         kinds[kind] = _kind_meta(st)
     fd, tmp = tempfile.mkstemp(prefix=f".{ARRAYS_FILE}.", suffix=".tmp", dir=d)
     try:
