@@ -162,3 +162,10 @@ def test_unknown_extractor_or_no_strategies_is_a_plugin_error(registry, hand, ca
     empty = type(registry)(registry.sources, registry.sinks, registry.extractors, {})
     with pytest.raises(PluginError, match="no occlusion strategy"):
         build_pipeline(ComponentContext(hand, camera, {}), empty)
+
+
+def test_images_source_skips_masks_and_overlays(frames_dir):
+    from glovedrv.capture.images import list_images
+
+    names = [p.name for p in list_images(frames_dir)]
+    assert names == [f"{i:06d}.png" for i in range(6)]

@@ -44,9 +44,13 @@ def natural_key(name: str) -> list[Any]:
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
+BY_PRODUCT_SUFFIXES = (".mask.png", ".overlay.png")  # written beside frames by render / estimate --overlay
+
+
 def list_images(path: Path) -> list[Path]:
-    return sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
-                  key=lambda p: natural_key(p.name))
+    """The frames in a folder, in natural order; silhouette masks and overlays beside them are not frames."""
+    return sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+                   and not p.name.lower().endswith(BY_PRODUCT_SUFFIXES)), key=lambda p: natural_key(p.name))
 
 
 def load_truth(folder: Path) -> dict[str, dict[str, Any]]:

@@ -14,11 +14,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from glovedrv.capture.images import IMAGE_SUFFIXES, list_images
 from glovedrv.errors import CaptureError, UsageError
 
 log = logging.getLogger(__name__)
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 def register(sub: Any) -> None:
@@ -47,8 +46,7 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
     for s in inputs:
         p = Path(s)
         if p.is_dir():
-            files = sorted(q for q in p.iterdir() if q.suffix.lower() in IMAGE_SUFFIXES and
-                           not q.name.endswith((".mask.png", ".overlay.png")))
+            files = list_images(p)
             if not files:
                 raise CaptureError(f"{p}: no image files ({', '.join(IMAGE_SUFFIXES)}) in this folder")
             out.extend(files)
