@@ -22,6 +22,9 @@ MARGIN_MM = 2.0
 PALM_SIDE_TINT_BGR = (150.0, 160.0, 235.0)  # the palm side is pinker than the back
 
 
+ANTIALIAS_SIGMA_TEXELS = 0.8
+
+
 class PalmTexture:
     """One face of the palm slab at hand-frame ``z_mm``, as a BGRA texture."""
 
@@ -86,6 +89,9 @@ class PalmTexture:
             cover = cv2.warpPerspective(np.full((n, n), 255, np.uint8), hm, (w, h), flags=cv2.INTER_LINEAR)
             a = cover.astype(np.float32)[..., None] / 255.0
             tex[..., :3] = np.clip(warped * a + tex[..., :3] * (1 - a), 0, 255).astype(np.uint8)
+        # anti-alias prefilter: the texture is sampled at ~1.6 texels per image pixel, and bilinear
+        # minification of sharp module edges shifts them by up to ~0.13 px with the sub-pixel phase
+        tex = cv2.GaussianBlur(tex, (0, 0), ANTIALIAS_SIGMA_TEXELS)
         self.texture = np.ascontiguousarray(tex)
         w0, h0 = self._size
         # hand-frame points of the texture's outer corners (pixel edges), for the homography
