@@ -147,8 +147,19 @@ class EstimationPipeline:
             close()
 
 
+OPENCV_THREADS = 1  # per-frame work is small: OpenCV's worker pool costs CPU and buys no latency
+
+
 def build_pipeline(ctx: ComponentContext, registry: Any) -> EstimationPipeline:
-    """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`)."""
+    """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`).
+
+    Sets OpenCV's thread count for the process (``ctx.settings["opencv_threads"]``, default 1):
+    with the default pool (one thread per core) a 640x480 frame took the same time but twice the
+    CPU (tools/bench_daemon.py).
+    """
+    import cv2
+
+    cv2.setNumThreads(int(ctx.settings.get("opencv_threads", OPENCV_THREADS)))
     name = str(ctx.settings.get("extractor", "default"))
     factory = registry.extractors.get(name)
     if factory is None:

@@ -188,6 +188,11 @@ def run(args: argparse.Namespace) -> int:
     except OSError as e:
         raise UsageError(f"cannot listen on {args.host}:{args.port} ({e.strerror or e}); "
                          "is another listener running? pick --port") from None
+    from glovedrv.sinks import is_loopback
+
+    if not is_loopback(args.host):
+        print(f"warning: listening on {args.host}, not loopback: anyone who can reach this machine can send "
+              "datagrams to it (see SECURITY.md)", file=sys.stderr)
     rec: IO[str] | None = None
     if args.record:
         try:

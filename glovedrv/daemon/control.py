@@ -55,6 +55,8 @@ def socket_path(instance: str = DEFAULT_INSTANCE, environ: Mapping[str, str] | N
 
 def _secure_dir(d: Path) -> None:
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if d.is_symlink():  # e.g. a planted /tmp/glovedrv-<uid> -> one of your directories, which we would chmod
+        raise UsageError(f"{d}: runtime directory is a symbolic link; remove it or set GLOVEDRV_RUNTIME_DIR")
     st = d.stat()
     if st.st_uid != os.getuid():
         raise UsageError(f"{d}: runtime directory belongs to uid {st.st_uid}, not you; set GLOVEDRV_RUNTIME_DIR")

@@ -84,11 +84,18 @@ def open_udp_socket(target: NetTarget, *, name: str) -> tuple[socket.socket, tup
     except OSError as e:
         raise SinkError(f"{name}: cannot resolve host {target.host!r} ({e}); check the --sink URL") from None
     family, stype, proto, _, addr = infos[0]
-    if not is_loopback(target.host):
+    loopback = is_loopback(target.host)
+    if not loopback:
         log.warning("%s: sending to non-loopback address %s: hand data leaves this machine unencrypted "
                     "(see SECURITY.md)", name, addr[0])
     sock = socket.socket(family, stype, proto)
-    sock.setblocking(False)
+    try:
+        if loopback:  # else the first sendto binds 0.0.0.0:<port>, a socket reachable from the network
+            sock.bind(("::1", 0, 0, 0) if family == socket.AF_INET6 else ("127.0.0.1", 0))
+        sock.setblocking(False)
+    except OSError as e:
+        sock.close()
+        raise SinkError(f"{name}: cannot open a loopback UDP socket ({e.strerror or e})") from None
     return sock, addr
 
 

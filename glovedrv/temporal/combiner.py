@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.temporal.size_adapt import SilhouetteScale
 
 log = logging.getLogger(__name__)
 
@@ -44,10 +45,12 @@ class CombinerPolicy:
     recent_rows: tuple[int, ...] = (0, 1, 2, 3, 4)  # fingers the recent group may take (others: tables)
     silhouette_change: float = 0.06  # relative change of area or hull perimeter that makes history stale
     max_age_s: float | None = None  # None: the profile's temporal.continuation.max_age_s
+    size_adapt: bool = False  # divide the silhouette features by the hand's observed scale (size_adapt.py)
 
 
 THESIS_POLICY = CombinerPolicy()
-BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"))
+BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
+                             size_adapt=True)
 
 
 class TemporalCombiner:
@@ -55,9 +58,12 @@ class TemporalCombiner:
 
     def __init__(self, policy: CombinerPolicy = THESIS_POLICY) -> None:
         self.policy = policy
+        self.scale: SilhouetteScale | None = None  # built on first use (needs the frame's profiles)
         self.reset()
 
     def reset(self) -> None:
+        if self.scale is not None:
+            self.scale.reset()
         self._t_seen: list[float | None] = [None] * 5
         self._sil_seen: list[tuple[float, float] | None] = [None] * 5
         self._t_last: float | None = None
@@ -105,7 +111,9 @@ class TemporalCombiner:
             (self.policy.recent, [r for r, g in groups.items() if g == "recent"], None),
             (self.policy.stale, [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
         ]
-        for names, rows, _ in stages:
+        for i, (names, rows, _) in enumerate(stages):
+            if i == 2:  # the per-frame silhouette strategies read size-corrected features
+                ctx = self._size_corrected(ctx, answers)
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables
         left = [r for r in range(5) if r not in answers and groups[r] != "stale" and groups[r] != "silhouette"]
@@ -113,6 +121,15 @@ class TemporalCombiner:
         left = [r for r in range(5) if r not in answers]
         self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
         return answers
+
+    def _size_corrected(self, ctx: EstimationContext, answers: dict[int, FingerAnswer]) -> EstimationContext:
+        """Policy ``size_adapt``: learn the hand's silhouette scale from all-visible frames, correct by it."""
+        if not self.policy.size_adapt:
+            return ctx
+        if self.scale is None:
+            self.scale = SilhouetteScale(ctx.hand, ctx.camera)
+        self.scale.observe(replace(ctx, answers=dict(answers)))
+        return replace(ctx, features=self.scale.correct(ctx.features))
 
     def _run(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy], names: Sequence[str],
              rows: list[int], answers: dict[int, FingerAnswer], why: Mapping[int, str]) -> None:

@@ -217,6 +217,7 @@ def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBR
 
 _BUILD_LOCK = threading.Lock()
 _MODELS: dict[Path, PostureModel] = {}
+_TREES: dict[int, dict[tuple[int, ...], object]] = {}  # id(model) -> k-d trees by answered fingers
 
 
 def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int, seed: int,
@@ -269,7 +270,9 @@ class PostureStrategy:
         per = [np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
                                 a[:, 0, CM_RADIAL] / TOL["thumb_radial_deg"]])]
         per += [np.column_stack([flex[:, j], abd[:, j]]) for j in range(4)]
-        trees: dict[tuple[int, ...], object] = {}
+        # one set of trees per model and process (the query space depends only on the model)
+        with _BUILD_LOCK:
+            trees = _TREES.setdefault(id(model), {})
         if prebuild:  # every subset of seen fingers, so no frame ever waits for a tree build
             from itertools import combinations
 
@@ -277,7 +280,8 @@ class PostureStrategy:
 
             for n in range(6):
                 for answered in combinations(range(5), n):
-                    trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]))
+                    if answered not in trees:
+                        trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]))
         self._base, self._per_finger, self._trees = base, per, trees
         self.model = model  # last: a background build publishes the model only when all is ready
 

@@ -1,0 +1,109 @@
+"""Online hand-size adaptation of the silhouette features (beyond the thesis; policy ``best``).
+
+The tables and the posture prior map the silhouette's metric area A, hull perimeter P and aspect to
+flexion, and they were rendered from the *profile's* hand. A user whose hand is a few percent longer
+or broader than the profile (every user: profiles are measured or scaled from two numbers) has a
+silhouette that is larger by about that much squared at *every* pose, so a clenched fist reads as a
+half-open hand: on the held-out bench a hand 5.5 % longer than its profile made a held fist's hidden
+joints 20-28 deg too open. Nothing per-frame can tell "bigger hand" from "less flexed".
+
+The frames where every tip is visible can: their joints come from IK, so the profile's model can be
+rendered at exactly that pose and wrist, and the ratio observed / modelled of A, P and aspect is the
+hand's (and the front end's) systematic scale against the model. :class:`SilhouetteScale` keeps the
+median of the last ``window`` such log-ratios (one sample every ``every`` frames at most, each a
+160x120 silhouette render, about 1 ms) and divides the features by it before the table / posture
+look-ups. Until ``min_samples`` samples exist it changes nothing. Ratios beyond ``max_log`` (a
+failed segmentation, a hand half out of the image) are not recorded.
+
+This uses only the stream's own evidence (never the truth), costs one small render on a few frames,
+and is off in the thesis-faithful policy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from glovedrv.estimation.strategy import EstimationContext
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.types import Features, SilhouetteFeatures
+
+log = logging.getLogger(__name__)
+
+RENDER_SIZE = (160, 120)
+
+
+class SilhouetteScale:
+    """Median observed / modelled (area, perimeter, aspect) ratio over recent all-visible frames."""
+
+    def __init__(self, prof: HandProfile, camera: CameraProfile, *, window: int = 15, every: int = 3,
+                 min_samples: int = 3, max_log: float = 0.35, size: tuple[int, int] = RENDER_SIZE) -> None:
+        from glovedrv.render import RenderOptions, SyntheticCamera
+
+        self.prof = prof
+        self.window, self.every, self.min_samples, self.max_log = int(window), int(every), int(min_samples), max_log
+        self.size = size
+        self._cam = SyntheticCamera(prof, camera, RenderOptions(markers=True))
+        self._lens = self._cam.lens_for(size)
+        self._centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        self._logs: deque[tuple[float, float, float]] = deque(maxlen=self.window)
+        self._since = self.every  # sample the first eligible frame at once
+
+    @property
+    def samples(self) -> int:
+        return len(self._logs)
+
+    def log_ratio(self) -> tuple[float, float, float] | None:
+        """(log A ratio, log P ratio, log aspect ratio), or None while there are too few samples."""
+        if len(self._logs) < self.min_samples:
+            return None
+        m = np.median(np.asarray(self._logs), axis=0)
+        return float(m[0]), float(m[1]), float(m[2])
+
+    def observe(self, ctx: EstimationContext) -> None:
+        """Record a sample when every tip was seen and solved by IK this frame (``ctx.answers``)."""
+        self._since += 1
+        f = ctx.features
+        if self._since < self.every or f.marker is None or f.silhouette is None:
+            return
+        if not bool(np.all(f.tip_visible)) or any(r not in ctx.answers or ctx.answers[r].source != "ik"
+                                                 for r in range(5)):
+            return
+        sil = f.silhouette
+        if not (sil.area_mm2 > 0 and sil.perimeter_mm > 0 and math.isfinite(sil.aspect) and sil.aspect > 0):
+            return
+        from glovedrv.features.silhouette import silhouette_features
+
+        angles = np.stack([np.asarray(ctx.answers[r].angles_deg, dtype=float) for r in range(5)])
+        wrist = f.marker.wrist()
+        mask = self._cam.render_silhouette(self._cam.rendered_angles(angles[None])[0], wrist, self.size)
+        m = silhouette_features(mask, f.marker.rotation, f.marker.position_mm, self._centre, self._lens.fx,
+                                self._lens.fy, self._lens.cx, self._lens.cy)
+        if not (m.area_mm2 > 0 and m.perimeter_mm > 0 and math.isfinite(m.aspect) and m.aspect > 0):
+            return
+        logs = (math.log(sil.area_mm2 / m.area_mm2), math.log(sil.perimeter_mm / m.perimeter_mm),
+                math.log(sil.aspect / m.aspect))
+        self._since = 0
+        if max(abs(v) for v in logs) > self.max_log:
+            return
+        self._logs.append(logs)
+
+    def correct(self, features: Features) -> Features:
+        """``features`` with the silhouette divided by the current ratio (unchanged without one)."""
+        r = self.log_ratio()
+        s = features.silhouette
+        if r is None or s is None:
+            return features
+        ka, kp, kx = (math.exp(-v) for v in r)
+        sil: SilhouetteFeatures = replace(s, area_px=s.area_px * ka, area_norm=s.area_norm * ka,
+                                          area_mm2=s.area_mm2 * ka, hull_perimeter_px=s.hull_perimeter_px * kp,
+                                          perimeter_norm=s.perimeter_norm * kp, perimeter_mm=s.perimeter_mm * kp,
+                                          aspect=s.aspect * kx)
+        return replace(features, silhouette=sil)
