@@ -110,3 +110,55 @@ def query_float(target: NetTarget, key: str, default: float, *, lo: float, hi: f
     if not lo <= v <= hi:
         raise SinkError(f"{target.address}: option {key}={raw!r} must be within {lo}..{hi}")
     return v
+
+
+class DatagramSink:
+    """What the UDP and OSC sinks share: one UDP socket to ``self.target``, opened by ``open()``.
+
+    Subclasses set ``self.target`` and ``self.name`` and call :meth:`_send_datagram`.
+    """
+
+    target: NetTarget
+    name: str
+
+    def __init__(self) -> None:
+        self._sock: socket.socket | None = None
+        self._addr: tuple = ()
+        self.sent = 0
+
+    def open(self) -> None:
+        if self._sock is None:
+            self._sock, self._addr = open_udp_socket(self.target, name=self.name)
+
+    def _check_open(self) -> None:
+        if self._sock is None:
+            from glovedrv.errors import SinkError
+
+            raise SinkError(f"{self.name}: send() before open()")
+
+    def _send_datagram(self, data: bytes, what: str) -> None:
+        """Send one datagram; a full buffer or a send error is a SinkError, nobody listening is not."""
+        from glovedrv.errors import SinkError
+
+        assert self._sock is not None
+        try:
+            self._sock.sendto(data, self._addr)
+        except BlockingIOError:
+            raise SinkError(f"{self.name}: socket buffer full, {what} dropped") from None
+        except ConnectionRefusedError:  # ICMP from an earlier datagram on some stacks: nobody listening
+            return
+        except OSError as e:
+            raise SinkError(f"{self.name}: send failed ({e.strerror or e})") from None
+        self.sent += 1
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> DatagramSink:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -19,7 +19,6 @@ The bundle's timetag is the frame's capture time as wall-clock (NTP) time.
 from __future__ import annotations
 
 import logging
-import socket
 import time
 from typing import Any
 
@@ -29,7 +28,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS, JOINTS, AnglesDeg
-from glovedrv.sinks import NetTarget, open_udp_socket, parse_net_url, query_float
+from glovedrv.sinks import DatagramSink, NetTarget, parse_net_url, query_float
 from glovedrv.types import Estimate
 
 log = logging.getLogger(__name__)
@@ -92,10 +91,11 @@ def capture_wallclock_s(timestamp_ns: int, now_mono_ns: int | None = None, now_w
     return wall - age_s
 
 
-class OscSink:
+class OscSink(DatagramSink):
     """Sends one OSC bundle per (rate-capped) estimate."""
 
     def __init__(self, url: str, ctx: Any = None) -> None:
+        super().__init__()
         self.target: NetTarget = parse_net_url(url, scheme="osc", default_port=DEFAULT_PORT,
                                                allowed=("rate", "map", "prefix"))
         self.map = self.target.query.get("map", "both")
@@ -110,15 +110,8 @@ class OscSink:
         self._lo, self._hi = _limits_from_ctx(ctx)
         self._period_ns = int(1e9 / self.rate_hz) if self.rate_hz > 0 else 0
         self._due_ns = 0
-        self._sock: socket.socket | None = None
-        self._addr: tuple = ()
         self._joint_addr = [[f"{prefix}/{f}/{j}" for j in JOINTS[f]] for f in FINGERS]
-        self.sent = 0
         self.skipped = 0
-
-    def open(self) -> None:
-        if self._sock is None:
-            self._sock, self._addr = open_udp_socket(self.target, name=self.name)
 
     def build_bundle(self, est: Estimate) -> bytes:
         """The OSC bundle datagram for one estimate (no rate cap)."""
@@ -150,8 +143,7 @@ class OscSink:
         return bb.build().dgram
 
     def send(self, estimate: Estimate) -> None:
-        if self._sock is None:
-            raise SinkError(f"{self.name}: send() before open()")
+        self._check_open()
         if self._period_ns:
             now = time.monotonic_ns()
             if now < self._due_ns - self._period_ns // 4:  # a quarter period of slack for frame jitter
@@ -160,27 +152,7 @@ class OscSink:
             nxt = self._due_ns + self._period_ns  # keep a fixed grid while on time, restart it when late
             self._due_ns = nxt if nxt >= now else now + self._period_ns
         data = self.build_bundle(estimate)
-        try:
-            self._sock.sendto(data, self._addr)
-        except BlockingIOError:
-            raise SinkError(f"{self.name}: socket buffer full, bundle dropped") from None
-        except ConnectionRefusedError:
-            return
-        except OSError as e:
-            raise SinkError(f"{self.name}: send failed ({e.strerror or e})") from None
-        self.sent += 1
-
-    def close(self) -> None:
-        if self._sock is not None:
-            self._sock.close()
-            self._sock = None
-
-    def __enter__(self) -> OscSink:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        self._send_datagram(data, "bundle")
 
 
 def make_osc_sink(url: str, ctx: Any = None) -> OscSink:
