@@ -49,10 +49,18 @@ def test_plot_writes_pngs(built_dir, tmp_path, capsys):
     (["tables", "build", "--workers", "0"], "--workers"),
     (["tables", "build", "--profile", "no_such_profile"], "no_such_profile"),
     (["tables", "show", "/nonexistent/tables"], "/nonexistent/tables"),
-    (["tables", "show", "--profile", "default_left"], "tables build"),
     (["tables", "plot", "/nonexistent/tables", "--out", "/tmp/x"], "not a table-set directory"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
+
+
+def test_show_for_a_profile_without_tables_says_how_to_build_them(capsys):
+    # the built-in profiles ship tables; a new user profile has none until `tables build`
+    assert main(["profile", "create", "newcomer", "--hand-length", "180", "--hand-breadth", "80"]) == 0
+    capsys.readouterr()
+    assert main(["tables", "show", "--profile", "newcomer"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "tables build" in err and len(err.splitlines()) == 1

@@ -167,6 +167,10 @@ def make_stack(kind: str, key_axes: tuple[str, ...], key_grid: tuple[Arr, ...], 
     grid = tuple(np.atleast_1d(np.asarray(g, dtype=float)) for g in key_grid)
     mesh = np.meshgrid(*grid, indexing="ij")
     keys = np.stack([m.reshape(-1) for m in mesh], axis=-1)
+    # cell values and weights are stored in single precision (save_tables); round them here so a
+    # table set in memory is exactly the one a save and load gives back
+    values = np.asarray(values, dtype=float).astype(np.float32)
+    counts = np.asarray(counts, dtype=float).astype(np.float32)
     arrays = {"keys": keys, "area": area, "perimeter": perimeter, "values": values, "counts": counts}
     km = KindMeta(key_axes=list(key_axes), key_shape=[len(g) for g in grid], value=KINDS[kind][1],
                   tables=max(1, len(keys)), area_cells=max(2, np.shape(area)[-1]),
@@ -328,8 +332,8 @@ def _check_npy_header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: str, nam
             version = fmt.read_magic(fh)
             read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
             shape, _fortran, dtype = read(fh)
-    except (ValueError, OSError, EOFError, SyntaxError, TypeError, zipfile.BadZipFile, zlib.error) as e:
-        raise _err(path, name, f"not a valid .npy array ({e})") from None
+    except Exception as e:  # noqa: BLE001 - numpy's header parser raises many kinds on hostile input
+        raise _err(path, name, f"not a valid .npy array ({type(e).__name__}: {e})".splitlines()[0]) from None
     nbytes = int(np.prod(shape, dtype=object)) * max(int(dtype.itemsize), 1)
     if dtype.hasobject or nbytes > MAX_ARRAY_BYTES:
         raise _err(path, name, f"array {tuple(shape)} of {dtype} is not a table array (limit "
@@ -352,7 +356,8 @@ def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
     kinds = {}
     for kind, st in ts.stacks.items():
         for n in ARRAY_NAMES:
-            # cell values and weights in single precision (1e-5 of a degree; halves the file), axes exact
+            # cell values and weights in single precision (1e-5 of a degree; halves the file; make_stack
+            # already rounded them), axes exact
             dt = np.float32 if n in ("values", "counts") else np.float64
             arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=dt)
         kinds[kind] = _kind_meta(st)
