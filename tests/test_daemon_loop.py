@@ -162,12 +162,14 @@ def test_source_open_failure_is_one_capture_error_and_closes_the_pipeline():
 
 
 def test_shutdown_closes_everything_and_flushes():
-    src, sink = SourceDouble(n=None, fps=300), ListSink()
-    d = Daemon(src, PipelineDouble(), [sink], config=DaemonConfig(frames=10, stats_interval_s=0))
+    src, sink, pipe = SourceDouble(n=None, fps=300), ListSink(), PipelineDouble()
+    d = Daemon(src, pipe, [sink], config=DaemonConfig(frames=10, stats_interval_s=0))
     with d:
         d.run()
     assert src.closed == 1 and sink.opened == 1 and sink.closed == 1
-    assert [e.seq for e in sink.got][-1] == d.processed - 1 + sink.got[0].seq  # last estimate was flushed
+    # every estimate made reached the sink, the last one included (frames the latest-frame slot
+    # skipped under load were never estimated, so they are not expected)
+    assert d.processed == 10 and [e.seq for e in sink.got] == list(pipe.processed)
     assert not d.capture.is_alive()
 
 
