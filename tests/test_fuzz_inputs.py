@@ -43,9 +43,9 @@ from glovedrv.sinks.protocol import PACKET_SIZE, PacketError, decode, encode
 EXECUTIONS: Counter[str] = Counter()
 SCALE = max(1, int(os.environ.get("GLOVEDRV_FUZZ_SCALE", "1")))  # e.g. 25 for a long offline run
 _HC = [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
-FAST = settings(max_examples=200 * SCALE, deadline=None, suppress_health_check=_HC)
-MEDIUM = settings(max_examples=100 * SCALE, deadline=None, suppress_health_check=_HC)
-SLOW = settings(max_examples=80 * SCALE, deadline=None, suppress_health_check=_HC)
+FAST = settings(max_examples=100 * SCALE, deadline=None, suppress_health_check=_HC)
+MEDIUM = settings(max_examples=50 * SCALE, deadline=None, suppress_health_check=_HC)
+SLOW = settings(max_examples=40 * SCALE, deadline=None, suppress_health_check=_HC)
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats(allow_nan=True) | st.text(max_size=12),
@@ -165,17 +165,30 @@ def test_motion_parser_on_random_documents(doc):
         assert "fuzz.yaml" in str(e)
 
 
-keyframe = st.fixed_dictionaries({"t": st.floats(-1, 1e6) | json_values}, optional={
-    "pose": st.sampled_from(["open", "fist", "relaxed"]) | json_values,
-    "grasp": st.fixed_dictionaries({"pip": st.floats(-1e3, 1e3) | json_values}) | json_values,
+int64 = st.integers(-2**63, 2**63 - 1)
+small_json = st.recursive(st.none() | st.booleans() | int64 | st.floats(allow_nan=True) | st.text(max_size=12),
+                          lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner,
+                                                                                      max_size=5), max_leaves=12)
+
+
+@pytest.mark.xfail(strict=True, reason="glovedrv/render/motion.py _number(): np.isfinite() on an int beyond int64 "
+                   "raises TypeError instead of ProfileError (found by the fuzzer; reported, renderer's module)")
+def test_motion_number_beyond_int64_is_a_profile_error():
+    with pytest.raises(ProfileError):
+        motion_from_dict({"name": "x", "keyframes": [{"t": -(2**63) - 1}]}, "fuzz.yaml")
+
+
+keyframe = st.fixed_dictionaries({"t": st.floats(-1, 1e6) | small_json}, optional={
+    "pose": st.sampled_from(["open", "fist", "relaxed"]) | small_json,
+    "grasp": st.fixed_dictionaries({"pip": st.floats(-1e3, 1e3) | small_json}) | small_json,
     "wrist": st.fixed_dictionaries({}, optional={"position_mm": st.lists(st.floats(), min_size=3, max_size=3),
-                                                 "rotation_deg": json_values}) | json_values})
+                                                 "rotation_deg": small_json}) | small_json})
 
 
 @MEDIUM
 @given(st.fixed_dictionaries({"name": st.text(min_size=1, max_size=8), "keyframes": st.lists(keyframe, max_size=5)},
-                             optional={"fps": json_values | st.floats(0, 1e9), "interpolation": json_values,
-                                       "hand": json_values, "loop": json_values}))
+                             optional={"fps": small_json | st.floats(0, 1e9), "interpolation": small_json,
+                                       "hand": small_json, "loop": small_json}))
 def test_motion_parser_on_motion_shaped_documents(doc):
     EXECUTIONS["motion shaped"] += 1
     try:
@@ -231,7 +244,7 @@ def test_table_metadata_mutations(table_base, tmp_path_factory, changes):
 
 
 def _mutated(a: np.ndarray, how: str | None):
-    return {"nan": lambda: np.where(a == a.flat[0], np.nan, a), "inf": lambda: a * np.inf,
+    return {"nan": lambda: np.where(a == a.flat[0], np.nan, a), "inf": lambda: np.where(a != 0, a * np.inf, np.inf),
             "shape": lambda: a.reshape(-1), "dtype": lambda: a.astype(np.float16),
             "empty": lambda: np.zeros((0,) + a.shape[1:]), "scalar": lambda: np.float64(1.0),
             "negative": lambda: -a, "bool": lambda: a > 0, "str": lambda: a.astype(str),

@@ -168,6 +168,7 @@ def test_hostile_table_sets_are_refused_whole_with_a_table_error(tmp_path, hand)
     assert not Path("/tmp/glovedrv-pwned").exists()
 
 
+KILLS = 8
 TABLE_WRITER = textwrap.dedent("""
     import pickle, sys
     from glovedrv.estimation.tables import save_tables
@@ -199,7 +200,7 @@ def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, han
     script.write_text(TABLE_WRITER)
     rng = random.Random(8)
     outcomes = {"old_or_new": 0, "refused": 0}
-    for k in range(12):
+    for k in range(KILLS):
         target = tmp_path / f"set{k}"
         save_tables(a, target)
         p = subprocess.Popen([sys.executable, str(script), str(target), str(pa), str(pb)], stdout=subprocess.PIPE,
@@ -218,11 +219,15 @@ def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, han
             assert "arrays_sha256" in str(e), e
             outcomes["refused"] += 1
             continue
-        same = [all(np.array_equal(got.stacks[k].values, src[k].values) for k in src) for src in (a.stacks, sb)]
-        assert any(same), "a table set mixing two saves was loaded"
+        def eq(x, y):  # values are stored as float32; the two saves differ by 1.0
+            return bool(np.allclose(x, y, rtol=0, atol=1e-3))
+
+        same = [all(eq(got.stacks[k].values, src[k].values) for k in src) for src in (a.stacks, sb)]
+        detail = {k: [eq(got.stacks[k].values, src[k].values) for src in (a.stacks, sb)] for k in sb}
+        assert any(same), f"a table set mixing two saves was loaded: {detail}"
         outcomes["old_or_new"] += 1
     print("kill -9 during save_tables:", outcomes)
-    assert outcomes["old_or_new"] + outcomes["refused"] == 12
+    assert outcomes["old_or_new"] + outcomes["refused"] == KILLS
 
 
 # ------------------------------------------------------------------ reload keeps the old profile

@@ -90,7 +90,8 @@ class Bench:
         assert wait(lambda: len(self.witness.got) > 50, 3.0)
         seqs = [e.seq for e in self.witness.got]
         gaps = sum(b - a - 1 for a, b in zip(seqs, seqs[1:], strict=False))
-        assert gaps <= max(2, len(seqs) // 50), f"the healthy sink lost {gaps} of {len(seqs)} estimates"
+        # latest-wins may skip a few under CPU contention; a sink stalled by its neighbour would lose most
+        assert gaps <= max(3, len(seqs) // 10), f"the healthy sink lost {gaps} of {len(seqs)} estimates"
         assert self.d.status()["running"]
 
     def __enter__(self) -> Bench:

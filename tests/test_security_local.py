@@ -4,6 +4,7 @@ plugins only from where the user said, profile names stay in the store (issue 8)
 from __future__ import annotations
 
 import ast
+import functools
 import os
 import shutil
 import socket
@@ -26,6 +27,7 @@ PKG = Path(__file__).resolve().parents[1] / "glovedrv"
 NOBODY = 65534
 
 
+@functools.cache
 def _sources() -> list[tuple[Path, ast.AST]]:
     return [(p, ast.parse(p.read_text(), str(p))) for p in sorted(PKG.rglob("*.py"))]
 

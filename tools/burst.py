@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import shutil
 import socket
 import statistics
 import subprocess
@@ -60,6 +61,7 @@ def burst(duration_s: float, pipeline: str) -> dict:
     time.sleep(0.5)
     listen.send_signal(2)  # SIGINT: listen prints its summary and exits
     _lo, lerr = listen.communicate(timeout=10)
+    shutil.rmtree(tmp, ignore_errors=True)
     m = SUMMARY.search(lerr)
     if daemon.returncode != 0 or m is None:
         raise SystemExit(f"burst failed (daemon exit {daemon.returncode}):\n{derr[-1500:]}\n{lerr[-800:]}")

@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 import select
+import shutil
 import signal
 import socket
 import subprocess
@@ -231,6 +232,7 @@ def soak(frames: int, pipeline: str = "truth", warmup: int = 1000, motion: str =
     leftovers = [p.name for p in (rt.glob("*.sock") if rt.exists() else [])] + \
         (["og"] if os.path.lexists(rd.og_link) else [])
     out["leftovers"] = leftovers
+    shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
