@@ -8,6 +8,7 @@ reports it, the daemon keeps running) and it delivers again once its peer is bac
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import threading
@@ -243,3 +244,18 @@ def test_a_sink_whose_peer_returns_within_the_backoff_budget_recovers_by_itself(
         assert wait(lambda: len(s.got) >= 10, 3.0), b.worker(0).status()
         assert b.worker(0).state == "ok" and b.worker(0).failures == fail_for
         b.witness_is_gapless()
+
+
+def test_a_disabled_sink_is_retried_slowly_and_recovers_when_its_peer_returns(caplog):
+    """Past max_failures the sink is disabled, but still tried every disabled_retry_s: a device back
+    after a long outage streams again without a reload."""
+    from test_daemon_doubles import RaisingSink
+
+    s = RaisingSink(fail_first=6, name="long-outage")
+    policy = SinkPolicy(max_failures=2, backoff_s=0.01, backoff_max_s=0.02, disabled_retry_s=0.1)
+    with caplog.at_level(logging.WARNING), Bench(s, policy=policy) as b:
+        assert wait(lambda: b.worker(0).state == "disabled", 2.0), b.worker(0).status()
+        assert wait(lambda: len(s.got) >= 5, 5.0), b.worker(0).status()
+        assert b.worker(0).state == "ok" and b.worker(0).failures == 6
+        b.witness_is_gapless()
+    assert "disabled after 2 failures" in caplog.text and "working again" in caplog.text

@@ -7,8 +7,9 @@ newest estimate when it gets back (older ones are counted as ``dropped``).
 A sink whose ``open`` or ``send`` raises is logged with its name, closed, and
 retried after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``
 (estimates in the meantime are ``skipped``); after ``max_failures`` consecutive
-failures it is disabled (state ``disabled``) until a ``reload``. A success resets
-the count.
+failures it is disabled (state ``disabled``): it is then only tried again every
+``disabled_retry_s`` (and at a ``reload``), so a device that comes back after a
+long outage is picked up again by itself. A success resets the count.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class SinkPolicy:
     max_failures: int = 5  # consecutive failures before the sink is disabled
     backoff_s: float = 0.5  # first retry delay; doubles each failure
     backoff_max_s: float = 8.0
+    disabled_retry_s: float = 30.0  # a disabled sink is still tried this often
     stop_timeout_s: float = 2.0  # how long stop() waits for a blocked send
 
 
@@ -64,7 +66,7 @@ class SinkWorker:
 
     def submit(self, estimate: Estimate) -> None:
         """Hand the newest estimate to the worker; never blocks."""
-        if self.state not in ("disabled", "closed", "abandoned"):
+        if self.state not in ("closed", "abandoned"):
             self.slot.put(estimate)
 
     def stop(self) -> None:
@@ -86,9 +88,14 @@ class SinkWorker:
         self.last_error = f"{what}: {type(e).__name__}: {e}".splitlines()[0]
         self._close_quietly()
         if self.consecutive >= self.policy.max_failures:
+            self._retry_at_ns = time.monotonic_ns() + int(self.policy.disabled_retry_s * 1e9)
+            if self.state != "disabled":
+                log.error("sink %s: disabled after %d failures in a row (last: %s); retried every %.0f s, "
+                          "or at once by `glovedrv status --reload`", self.name, self.consecutive,
+                          self.last_error, self.policy.disabled_retry_s)
+            else:
+                log.debug("sink %s: still failing (%s)", self.name, self.last_error)
             self.state = "disabled"
-            log.error("sink %s: disabled after %d failures in a row (last: %s); `glovedrv status --reload` "
-                      "re-enables it", self.name, self.consecutive, self.last_error)
             return
         delay = min(self.policy.backoff_s * 2 ** (self.consecutive - 1), self.policy.backoff_max_s)
         self._retry_at_ns = time.monotonic_ns() + int(delay * 1e9)
@@ -112,9 +119,7 @@ class SinkWorker:
                     if self._stopping.is_set():
                         return
                     continue
-                if self.state == "disabled":
-                    return
-                if self.state == "backoff" and time.monotonic_ns() < self._retry_at_ns:
+                if self.state in ("backoff", "disabled") and time.monotonic_ns() < self._retry_at_ns:
                     self.skipped += 1
                     continue
                 if not self._opened:
@@ -132,6 +137,8 @@ class SinkWorker:
                     continue
                 t1 = time.monotonic_ns()
                 self.sent += 1
+                if self.state == "disabled":
+                    log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
                 self.consecutive = 0
                 self.state = "ok"
                 self.send_ms.add((t1 - t0) / 1e6)
