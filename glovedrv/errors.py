@@ -7,6 +7,12 @@ message on stderr and exit status 2 (bad usage or bad input).
 from __future__ import annotations
 
 
+def short_repr(value: object, limit: int = 40) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for error messages that quote bad input."""
+    r = repr(value)
+    return r if len(r) <= limit else r[: limit - 3] + "..."
+
+
 class GlovedrvError(Exception):
     """Base of every error glovedrv reports to a user (exit status 2)."""
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from glovedrv.errors import ProfileError
+from glovedrv.errors import ProfileError, short_repr
 from glovedrv.geometry import hand_rotation
 from glovedrv.joints import FINGERS, JOINTS, AnglesDeg, angles_from_mapping, angles_to_dict
 
@@ -44,14 +45,21 @@ class Pose:
                 "wrist": self.wrist.to_dict(ndigits)}
 
 
+def finite_number(v: int | float) -> bool:
+    """True for a finite int or float that fits a float (Python ints can be of any size)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _vec3(v: Any, path: str, key: str) -> tuple[float, float, float]:
     if (not isinstance(v, (list, tuple)) or len(v) != 3
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
         raise ProfileError("must be a list of three numbers", path=path, key=key)
-    t = tuple(float(x) for x in v)
-    if not all(np.isfinite(t)):
+    if not all(finite_number(x) for x in v):
         raise ProfileError("must be finite numbers", path=path, key=key)
-    return t  # type: ignore[return-value]
+    return tuple(float(x) for x in v)  # type: ignore[return-value]
 
 
 def wrist_from_dict(data: Any, path: str = "<pose>", key: str = "wrist") -> WristPose:
@@ -85,8 +93,8 @@ def angles_from_dict(data: Any, path: str = "<pose>", key: str = "angles_deg") -
             if j not in JOINTS[f]:
                 raise ProfileError(f"unknown joint (expected one of {', '.join(JOINTS[f])})", path=path,
                                    key=f"{key}.{f}.{j}")
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
-                raise ProfileError(f"must be a finite number of degrees (got {v!r})", path=path,
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not finite_number(v):
+                raise ProfileError(f"must be a finite number of degrees (got {short_repr(v)})", path=path,
                                    key=f"{key}.{f}.{j}")
     return angles_from_mapping(data)
 

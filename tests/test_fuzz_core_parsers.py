@@ -19,7 +19,7 @@ from glovedrv.pose import pose_from_dict
 from glovedrv.profile.io import profile_to_dict, read_yaml, validate
 from glovedrv.profile.models import CameraProfile, HandProfile
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.integers(-10**400, 10**400),
                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
 values = st.recursive(scalars, lambda c: st.one_of(st.lists(c, max_size=4),
                                                    st.dictionaries(st.text(max_size=8), c, max_size=4)),

@@ -171,8 +171,6 @@ small_json = st.recursive(st.none() | st.booleans() | int64 | st.floats(allow_na
                                                                                       max_size=5), max_leaves=12)
 
 
-@pytest.mark.xfail(strict=True, reason="glovedrv/render/motion.py _number(): np.isfinite() on an int beyond int64 "
-                   "raises TypeError instead of ProfileError (found by the fuzzer; reported, renderer's module)")
 def test_motion_number_beyond_int64_is_a_profile_error():
     with pytest.raises(ProfileError):
         motion_from_dict({"name": "x", "keyframes": [{"t": -(2**63) - 1}]}, "fuzz.yaml")

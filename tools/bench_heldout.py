@@ -14,12 +14,13 @@ is the check against that: everything it renders is defined here and was not use
 - **Imaging**: per seed, sensor noise sigma 2-6, blur 0.3-1.2 px, brightness 0.7-1.3, textured
   background and a sleeve.
 
-The features are computed once per (motion, seed) by the front end, cached in ``--cache``, and the
-*same* frames go through the ``thesis`` path (tables + §5 continuation + §6 shadow, policy thesis)
-and the ``best`` path (policy best), as tools/bench_temporal.py builds them, with the table set
-the estimator really uses (``find_tables``: the shipped set). Printed: per motion, hidden-joint MAE
-(the four joints of fingers whose tip the front end did not detect) and all-joint MAE, the median
-over seeds; then the pooled figures over all motions and seeds.
+The features are computed once per (motion, seed) by the front end, cached in ``--cache``, and
+the *same* frames go through the ``thesis`` path (tables + §5 continuation + §6 shadow, policy
+thesis) and the ``best`` path (policy best; ``best-nosize``: best without the size adaptation),
+built as tools/bench_temporal.py builds them, with the table set the estimator really uses
+(``find_tables``: the shipped set). Printed: per motion, hidden-joint MAE (the four joints of
+fingers whose tip the front end did not detect) and all-joint MAE, the median over seeds; then
+the pooled figures over all motions and seeds, and the per-frame estimation time.
 
     python tools/bench_heldout.py                       # 3 seeds, all motions (a few minutes first time)
     python tools/bench_heldout.py --seeds 11,12 --motions fist_hold,pinch --paths best
@@ -32,6 +33,7 @@ import pickle
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -63,8 +65,9 @@ def _t(cm: float, rad: float, mp: float, ip: float) -> dict[str, float]:
     return {"cm_palmar": cm, "cm_radial": rad, "mp": mp, "ip": ip}
 
 
-OPEN = {"thumb": _t(10, 15, 5, 5), "index": _f(5, 5, 3, -4), "middle": _f(5, 5, 3), "ring": _f(5, 5, 3, 3),
-        "little": _f(5, 5, 3, 6)}
+# MP abduction: + spreads the index away from the middle finger, - the ring and little fingers
+OPEN = {"thumb": _t(10, 15, 5, 5), "index": _f(5, 5, 3, 4), "middle": _f(5, 5, 3), "ring": _f(5, 5, 3, -3),
+        "little": _f(5, 5, 3, -6)}
 FIST_LIMIT = {"thumb": _t(55, 40, 45, 55), "index": _f(90, 100, 75), "middle": _f(90, 100, 78),
               "ring": _f(88, 100, 72), "little": _f(90, 100, 70)}
 MOTIONS: dict[str, dict[str, Any]] = {
@@ -109,7 +112,7 @@ MOTIONS: dict[str, dict[str, Any]] = {
         {"t": 2.6, "grasp": {"pip": [70, 74, 73, 78], "thumb_cm": 60, "abd": 3}}]},
     "scissors_tilt": {"keyframes": [  # index + middle extended, slowly, while the wrist tilts
         {"t": 0.0, "angles_deg": OPEN, "wrist": {"rotation_deg": [0, 0, 0]}},
-        {"t": 1.5, "angles_deg": {"index": _f(5, 5, 3, -8), "middle": _f(5, 5, 3, 6), "ring": _f(80, 95, 60),
+        {"t": 1.5, "angles_deg": {"index": _f(5, 5, 3, 8), "middle": _f(5, 5, 3, -6), "ring": _f(80, 95, 60),
                                   "little": _f(82, 92, 58), "thumb": _t(55, 40, 40, 40)},
          "wrist": {"rotation_deg": [10, -20, 0]}},
         {"t": 3.0, "wrist": {"rotation_deg": [-15, 20, 10]}},
@@ -174,6 +177,8 @@ def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
     policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
+    if name == "best-nosize":  # ablation: best without the online size adaptation
+        policy = replace(BEST_POLICY, size_adapt=False)
     return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
 
 
@@ -213,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     pooled: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in paths}
     timing: dict[str, list[float]] = {p: [] for p in paths}
     print(f"held-out: seeds {seeds}; MAE (deg) of a finger's 4 joints; hidden = tip not detected; median over seeds")
-    print(f"{'motion':14s} {'path':7s} {'hidden':>7s} {'all':>6s} {'n_hid':>6s}   per-finger hidden (pooled over seeds)")
+    print(f"{'motion':14s} {'path':11s} {'hidden':>7s} {'all':>6s} {'n_hid':>6s}   per-finger hidden (pooled)")
     for m in motions:
         per_seed = {p: [] for p in paths}
         for s in seeds:
@@ -231,13 +236,13 @@ def main(argv: list[str] | None = None) -> int:
             fing = " ".join(f"{f[:5]}={e_all[h_all[:, j], j].mean():5.1f}" if h_all[:, j].any() else f"{f[:5]}=  -  "
                             for j, f in enumerate(FINGERS))
             hm = statistics.median(hs) if hs else float("nan")
-            print(f"{m:14s} {p:7s} {hm:7.2f} {statistics.median(al):6.2f} {int(h_all.sum()):6d}   {fing}")
+            print(f"{m:14s} {p:11s} {hm:7.2f} {statistics.median(al):6.2f} {int(h_all.sum()):6d}   {fing}")
     print()
     for p in paths:
         e_all = np.concatenate([e for e, _ in pooled[p]])
         h_all = np.concatenate([h for _, h in pooled[p]])
         ms = sorted(timing[p])
-        print(f"{'OVERALL':14s} {p:7s} {e_all[h_all].mean():7.2f} {e_all.mean():6.2f} {int(h_all.sum()):6d}   "
+        print(f"{'OVERALL':14s} {p:11s} {e_all[h_all].mean():7.2f} {e_all.mean():6.2f} {int(h_all.sum()):6d}   "
               f"estimate median {statistics.median(ms):.3f} ms, p90 {ms[int(0.9 * (len(ms) - 1))]:.3f} ms")
     return 0
 

@@ -6,7 +6,16 @@ independent per-finger flexion, so poses like "scissors" are covered), small MP
 abduction, a small scatter of DIP and MP about their synergies, the thumb's CM
 palmar angle uniform over its range (MP, IP, CM radial follow eq. 4.6, 2.3, 4.8, so
 T covers 0..230 deg), and a spread of wrist tilts, in-image rotations, distances
-and offsets. Each pose is rendered as a silhouette
+and offsets. Optionally a share of the poses (``limit_fist_frac``, ``limit_flat_frac``; off
+by default) *dwells at the ends of the range*: the four fingers clenched a few degrees short of
+their flexion limits (DIP 0.85-1.25 x its synergy), or flat near 0. The sampling distribution is
+the tables' prior (a cell holds the median of its samples), and real hands rest at those ends far
+more than a uniform draw says (a fist is at the flexion limits, an open hand at 0; power grasps are
+the most used grasps in daily tasks, Bullock et al., IEEE Trans. Haptics 2013); at the fist end the
+silhouette stops changing, so the prior decides. With the a-priori shares 10 % / 5 % the fist got
+better on both benches but scissors and half-bent hands worse, net neutral on the held-out bench
+(docs/estimation.md), so the shipped tables are built without it.
+Each pose is rendered as a silhouette
 (``SyntheticCamera.render_silhouettes``) and measured with the front end's own
 ``silhouette_features``; the samples are binned (:func:`bin_tables`) into
 
@@ -37,7 +46,7 @@ import numpy.typing as npt
 from glovedrv import __version__
 from glovedrv.estimation.tables import TableSet, TableStack, build_meta, fill_empty, make_stack
 from glovedrv.geometry import hand_rotation
-from glovedrv.joints import DIP, MP_FLEX
+from glovedrv.joints import DIP, MP_FLEX, PIP
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
@@ -67,6 +76,11 @@ class GenerationSettings:
     finger_spread_deg: float = 12.0  # sd of per-finger PIP about the common flexion
     abd_sd_deg: float = 5.0
     synergy_sd_deg: float = 5.0  # sd of DIP and MP about their synergies (real hands deviate)
+    # dwelling at the ends of the range (module docstring): shares of all poses whose four fingers are
+    # clenched a few degrees short of their flexion limits / flat near 0. Off by default: measured mixed
+    # (docs/estimation.md, "Limit dwelling"); 0.10 / 0.05 is the a-priori setting that was measured
+    limit_fist_frac: float = 0.0
+    limit_flat_frac: float = 0.0
     thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
     aspect_step: float = 0.1
     tilt_keys_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)  # pitch keys; () = none
@@ -96,7 +110,10 @@ def sample_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: Generat
     a = grasp_pose(prof, pip, cm, abd=rng.normal(0.0, s.abd_sd_deg, (n, 4)))
     a[:, 1:, DIP] += rng.normal(0.0, s.synergy_sd_deg, (n, 4))
     a[:, 1:, MP_FLEX] += rng.normal(0.0, s.synergy_sd_deg, (n, 4))
-    a = clamp(fill_synergies(a, prof), prof)
+    a = fill_synergies(a, prof)
+    if s.limit_fist_frac > 0 or s.limit_flat_frac > 0:
+        _dwell_at_limits(prof, a, rng, s)
+    a = clamp(a, prof)
     rot = np.column_stack([rng.uniform(-s.tilt_deg, s.tilt_deg, n), rng.uniform(-s.tilt_deg, s.tilt_deg, n),
                            rng.uniform(-s.yaw_deg, s.yaw_deg, n)])
     dist = rng.uniform(s.distance_mm[0], s.distance_mm[1], n)
@@ -108,6 +125,26 @@ def sample_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: Generat
         wrists.append(WristPose((float(off[i, 0] - c[0]), float(off[i, 1] - c[1]), float(dist[i])),
                                 (float(rot[i, 0]), float(rot[i, 1]), float(rot[i, 2]))))
     return a, wrists
+
+
+def _dwell_at_limits(prof: HandProfile, a: Arr, rng: np.random.Generator, s: GenerationSettings) -> None:
+    """In place: a share of the poses clenched at the four fingers' flexion limits, a share flat (docstring)."""
+    n = a.shape[0]
+    u = rng.random(n)
+    fist = u < s.limit_fist_frac
+    flat = (u >= s.limit_fist_frac) & (u < s.limit_fist_frac + s.limit_flat_frac)
+    inward = np.abs(rng.normal(0.0, 4.0, (n, 4, 2)))  # a few degrees short of the limit
+    k_dip = rng.uniform(0.85, 1.25, (n, 4))  # a tight fist presses the DIP past the 2/3 synergy
+    lim = prof.limits_deg
+    for j, name in enumerate(("index", "middle", "ring", "little")):
+        g = getattr(lim, name)
+        pip_f, mp_f = g.pip[1] - inward[:, j, 0], g.mp_flex[1] - inward[:, j, 1]
+        a[fist, j + 1, PIP] = pip_f[fist]
+        a[fist, j + 1, MP_FLEX] = mp_f[fist]
+        a[fist, j + 1, DIP] = np.minimum(prof.synergies.dip_per_pip * pip_f * k_dip[:, j], g.dip[1])[fist]
+        a[flat, j + 1, PIP] = inward[flat, j, 0]
+        a[flat, j + 1, MP_FLEX] = inward[flat, j, 1]
+        a[flat, j + 1, DIP] = prof.synergies.dip_per_pip * inward[flat, j, 0]
 
 
 # ---------------------------------------------------------------- rendering (worker side)

@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from glovedrv.errors import ProfileError
+from glovedrv.errors import ProfileError, short_repr
 from glovedrv.profile.models import CameraProfile, HandProfile
 
 log = logging.getLogger(__name__)
@@ -88,7 +88,7 @@ def _describe(err: dict[str, Any]) -> str:
         return "required key is missing"
     got = err.get("input")
     if isinstance(got, (int, float, str, bool)) or got is None:
-        return f"{msg[0].lower()}{msg[1:]} (got {got!r})"
+        return f"{msg[0].lower()}{msg[1:]} (got {short_repr(got)})"
     return msg[0].lower() + msg[1:]
 
 

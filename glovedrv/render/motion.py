@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from glovedrv.errors import ProfileError
+from glovedrv.errors import ProfileError, short_repr
 from glovedrv.joints import DIP, T_IP
-from glovedrv.pose import Pose, WristPose, angles_from_dict
+from glovedrv.pose import Pose, WristPose, angles_from_dict, finite_number
 from glovedrv.profile.models import HandProfile
 
 F64 = npt.NDArray[np.float64]
@@ -176,8 +176,8 @@ def _interpolate(t: F64, y: F64, nan: npt.NDArray[np.bool_], tq: F64, kind: str)
 # ---------------------------------------------------------------- loading
 
 def _number(v: Any, path: str, key: str, *, positive: bool = False) -> float:
-    if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
-        raise ProfileError(f"must be a finite number (got {v!r})", path=path, key=key)
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not finite_number(v):
+        raise ProfileError(f"must be a finite number (got {short_repr(v)})", path=path, key=key)
     if positive and v <= 0:
         raise ProfileError(f"must be > 0 (got {v!r})", path=path, key=key)
     return float(v)

@@ -15,6 +15,11 @@ it can; later strategies see the earlier answers in ``ctx.answers``):
    prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it.
 4. whatever is still unanswered: ``hold`` (the estimator's).
 
+Policy ``size_adapt`` (``best``): before the stale group, the frame's silhouette features are divided
+by the hand's observed scale against the profile's model (:mod:`glovedrv.temporal.size_adapt`, learnt
+on frames where every tip was seen), so the tables and the posture prior read a hand of the
+profile's size; the thesis policy leaves the features as measured.
+
 Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
 ``extra["why"]`` (``visible`` / ``recent`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
 registry does not have is skipped, so a policy may name optional ones.
@@ -59,6 +64,7 @@ class TemporalCombiner:
     def __init__(self, policy: CombinerPolicy = THESIS_POLICY) -> None:
         self.policy = policy
         self.scale: SilhouetteScale | None = None  # built on first use (needs the frame's profiles)
+        self._scale_failed = False
         self.reset()
 
     def reset(self) -> None:
@@ -126,10 +132,18 @@ class TemporalCombiner:
         """Policy ``size_adapt``: learn the hand's silhouette scale from all-visible frames, correct by it."""
         if not self.policy.size_adapt:
             return ctx
-        if self.scale is None:
-            self.scale = SilhouetteScale(ctx.hand, ctx.camera)
-        self.scale.observe(replace(ctx, answers=dict(answers)))
-        return replace(ctx, features=self.scale.correct(ctx.features))
+        if self._scale_failed:
+            return ctx
+        try:
+            if self.scale is None:
+                self.scale = SilhouetteScale(ctx.hand, ctx.camera)
+            self.scale.observe(ctx, answers)
+            return replace(ctx, features=self.scale.correct(ctx.features))
+        except Exception as e:  # noqa: BLE001 - an optional refinement must never cost the frame
+            self._scale_failed = True
+            log.error("size adaptation failed (%s: %s); features are used as measured from now on",
+                      type(e).__name__, e)
+            return ctx
 
     def _run(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy], names: Sequence[str],
              rows: list[int], answers: dict[int, FingerAnswer], why: Mapping[int, str]) -> None:

@@ -14,6 +14,15 @@ This strategy replaces the equal split with a conditional expectation under a le
 - *wraps* around a sphere or cylinder of radius 15..60 mm: each finger's total curl is its length
   over the radius, shared over MP, PIP and DIP as a wrap shares it;
 - *selective* postures: a random subset of fingers extended, the others flexed to one level;
+- optionally (``limit_shares``, off by default), *limit dwelling*: the four fingers clenched a
+  few degrees short of their flexion limits (DIP 0.85-1.25 x the synergy, as a tight fist presses
+  it), or flat near 0. Real hands rest at the ends of
+  their ranges far more often than a uniform draw over the range says (a clenched fist is at the
+  flexion limits, an open hand at 0; power grasps are the most used grasps in daily tasks, Bullock
+  et al., IEEE Trans. Haptics 2013), and at the fist end the silhouette no longer changes, so
+  there the prior decides. The a-priori shares :data:`LIMIT_SHARES` (10 % fist, 5 % flat) made
+  fists better and half-bent hands worse, net neutral on the held-out bench and worse on the
+  development bench (docs/temporal.md), so the default model is built without them;
 - the thumb, independent of the fingers: CM palmar uniform, MP from its synergy with noise, IP = k MP
   (perturbed), CM radial from eq. 4.8 with noise.
 
@@ -60,6 +69,10 @@ log = logging.getLogger(__name__)
 Arr = npt.NDArray[np.float64]
 
 LIBRARY_SIZE = 100_000
+FAMILY_SHARES = (0.45, 0.35, 0.20)  # synergy grasps, wraps, selective
+# optional limit dwelling, shares of all postures (four fingers clenched at their flexion limits, flat at
+# 0): the a-priori setting that was measured; off by default (docs/temporal.md, measured mixed)
+LIMIT_SHARES = (0.10, 0.05)
 LIBRARY_SEED = 20121
 RENDER_SIZE = (320, 240)
 FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
@@ -73,15 +86,24 @@ def _finger_corr(rho: float = 0.6) -> Arr:
     return rho ** d
 
 
-def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED) -> AnglesDeg:
-    """(n, 5, 4) degrees of synthetic grasp postures (clamped); deterministic for a seed."""
+def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+                  limit_shares: tuple[float, float] = (0.0, 0.0)) -> AnglesDeg:
+    """(n, 5, 4) degrees of synthetic grasp postures (clamped); deterministic for a seed.
+
+    ``limit_shares``: (fist, flat) shares of limit-dwelling postures, taken from the other families
+    in proportion (e.g. :data:`LIMIT_SHARES`); (0, 0), the default, draws exactly as before.
+    """
     rng = np.random.default_rng(seed)
     lim = Limits(prof)
     k_dip = prof.synergies.dip_per_pip
     geom = HandGeometry.from_profile(prof)
     chol = np.linalg.cholesky(_finger_corr() + 1e-9 * np.eye(4))
     a = np.zeros((n, 5, 4))
-    fam = rng.choice(3, size=n, p=[0.45, 0.35, 0.20])
+    dwell = float(sum(limit_shares))
+    if dwell > 0:
+        fam = rng.choice(4, size=n, p=[*(np.asarray(FAMILY_SHARES) * (1.0 - dwell)), dwell])
+    else:
+        fam = rng.choice(3, size=n, p=FAMILY_SHARES)
     # --- synergy grasps
     i = np.flatnonzero(fam == 0)
     level = rng.uniform(0, 100, len(i))[:, None]
@@ -109,6 +131,16 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     a[i, 1:, PIP] = pip
     a[i, 1:, MP_FLEX] = mp_from_pip(prof, pip) + rng.normal(0, 6, pip.shape)
     a[i, 1:, DIP] = k_dip * pip * rng.uniform(0.8, 1.15, pip.shape)
+    # --- dwelling at the ends of the range (a clenched fist, a flat hand), LIMIT_SHARES of the family
+    i = np.flatnonzero(fam == 3)
+    hi = lim.hi[1:]  # (4, 4) upper limits of the fingers
+    fist = rng.random(len(i)) < (limit_shares[0] / dwell if dwell > 0 else 0.0)
+    inward = np.abs(rng.normal(0, 4, (len(i), 4, 3)))  # a few degrees short of the limit
+    pip = np.where(fist[:, None], hi[:, PIP] - inward[..., 0], inward[..., 0])
+    a[i, 1:, PIP] = pip
+    a[i, 1:, MP_FLEX] = np.where(fist[:, None], hi[:, MP_FLEX] - inward[..., 1], inward[..., 1])
+    a[i, 1:, DIP] = np.where(fist[:, None], np.minimum(k_dip * pip * rng.uniform(0.85, 1.25, pip.shape), hi[:, DIP]),
+                             k_dip * pip)
     # abduction: small, wider when extended
     ext_amount = 1.0 - np.clip(a[:, 1:, PIP] / 100.0, 0, 1)
     a[:, 1:, MP_ABD] = rng.normal(0, 9, (n, 4)) * ext_amount * np.array([1.0, 0.7, 0.8, 1.2])
@@ -144,12 +176,14 @@ class PostureModel:
             return cls(np.asarray(z["angles_deg"], float), np.asarray(z["features"], float), str(z["geometry"]))
 
 
-def geometry_key(prof: HandProfile, n: int, seed: int) -> str:
+def geometry_key(prof: HandProfile, n: int, seed: int, limit_shares: tuple[float, float] = (0.0, 0.0)) -> str:
     d = prof.model_dump(mode="json")
     keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
     keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
     keep["aruco"] = d["markers"]["aruco"]["center_mm"]
     keep["n"], keep["seed"], keep["v"] = n, seed, 3  # bump when grasp_library changes
+    if any(limit_shares):
+        keep["limit_shares"] = [float(v) for v in limit_shares]
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -163,7 +197,8 @@ class BuildCancelled(Exception):
 
 
 def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
-                        chunk: int = 1000, stop: threading.Event | None = None) -> PostureModel:
+                        chunk: int = 1000, stop: threading.Event | None = None,
+                        limit_shares: tuple[float, float] = (0.0, 0.0)) -> PostureModel:
     """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
 
     ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
@@ -172,7 +207,7 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
     from glovedrv.pose import WristPose
     from glovedrv.render import RenderOptions, SyntheticCamera
 
-    angles = grasp_library(prof, n, seed)
+    angles = grasp_library(prof, n, seed, limit_shares)
     rng = np.random.default_rng(seed + 1)
     rot = np.column_stack([rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), rng.uniform(-30, 30, n)])
     dist = rng.uniform(250.0, 500.0, n)
@@ -194,7 +229,7 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
                                     lens.cx, lens.cy)
             feats[i] = (f.area_mm2, f.perimeter_mm, f.aspect, rot[i, 0], rot[i, 1])
     ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
-    return PostureModel(sc.rendered_angles(angles[ok]), feats[ok], geometry_key(prof, n, seed))
+    return PostureModel(sc.rendered_angles(angles[ok]), feats[ok], geometry_key(prof, n, seed, limit_shares))
 
 
 def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
