@@ -149,7 +149,7 @@ def rewrite_npz(path: Path, mutate):
 ])
 def test_bad_arrays_are_refused_naming_the_key(tmp_path, hand, mutate, key):
     d = save_tables(make_set(hand), tmp_path / "set")
-    rewrite_npz(d / "tables.npz", mutate)
+    rewrite_npz(tmod.arrays_path(d), mutate)
     meta = yaml.safe_load((d / "tables.yaml").read_text())
     meta["arrays_sha256"] = None  # get past the integrity check to the array checks
     (d / "tables.yaml").write_text(yaml.safe_dump(meta))
@@ -160,7 +160,7 @@ def test_bad_arrays_are_refused_naming_the_key(tmp_path, hand, mutate, key):
 
 def test_partial_write_and_bad_metadata_are_refused(tmp_path, hand, monkeypatch):
     d = save_tables(make_set(hand), tmp_path / "set")
-    rewrite_npz(d / "tables.npz", lambda a: None)  # new bytes, stale hash: a torn write
+    rewrite_npz(tmod.arrays_path(d), lambda a: None)  # new bytes, stale hash: a torn write
     with pytest.raises(TableError, match="arrays_sha256"):
         load_tables(d)
     d = save_tables(make_set(hand), tmp_path / "set2")
@@ -179,6 +179,7 @@ def test_partial_write_and_bad_metadata_are_refused(tmp_path, hand, monkeypatch)
     with pytest.raises(TableError, match="not a table-set directory"):
         load_tables(tmp_path / "nothing")
     (tmp_path / "junk").mkdir()
+    raw.pop("arrays_file")  # the junk set's arrays are in the legacy tables.npz
     (tmp_path / "junk" / "tables.yaml").write_text(yaml.safe_dump(raw))
     with zipfile.ZipFile(tmp_path / "junk" / "tables.npz", "w") as zf:
         zf.writestr("x.txt", "hello")
@@ -225,3 +226,18 @@ def test_reference_errors_are_table_errors(tmp_path):
     bad.write_text("t: {aspect: 1.0, area_edges: [1, 2], perimeter_edges: [1, 2], values: [[1, 2], [3, 4]]}\n")
     with pytest.raises(TableError, match="area_edges"):
         load_reference(bad)
+
+
+def test_save_replaces_the_arrays_file_and_removes_the_old_one(tmp_path, hand):
+    ts = make_set(hand)
+    d = save_tables(ts, tmp_path / "set")
+    first = tmod.arrays_path(d)
+    assert first.name.startswith("tables-") and first.is_file()
+    sb = {k: tmod.make_stack(s.kind, s.key_axes, s.key_grid, s.area, s.perimeter, s.values + 1.0, s.counts)
+          for k, s in ts.stacks.items()}
+    save_tables(tmod.TableSet(ts.meta, sb), d)
+    second = tmod.arrays_path(d)
+    assert second != first and second.is_file() and not first.exists()
+    assert sorted(p.name for p in d.iterdir()) == sorted([second.name, "tables.yaml"])
+    back = load_tables(d)
+    assert np.array_equal(back.stacks["total_flexion"].values, sb["total_flexion"].values)

@@ -32,7 +32,7 @@ from test_estimation_tables import make_set
 from glovedrv.cli.cmd_listen import StreamStats, parse_datagram, short_line
 from glovedrv.daemon import Daemon, DaemonConfig, request, socket_path
 from glovedrv.errors import ProfileError, TableError
-from glovedrv.estimation.tables import load_tables, save_tables
+from glovedrv.estimation.tables import arrays_path, load_tables, save_tables
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS
 from glovedrv.render.motion import motion_from_dict
@@ -205,7 +205,10 @@ def test_motion_parser_on_motion_shaped_documents(doc):
 def table_base(tmp_path_factory, hand):
     d = save_tables(make_set(hand), tmp_path_factory.mktemp("tables") / "base")
     meta = yaml.safe_load((d / "tables.yaml").read_text())
-    with np.load(d / "tables.npz") as z:
+    npz = arrays_path(d)
+    meta.pop("arrays_file")  # the fuzzed copies keep their arrays in the legacy tables.npz
+    (d / "tables.npz").write_bytes(npz.read_bytes())
+    with np.load(npz) as z:
         arrays = {k: z[k] for k in z.files}
     return d, meta, arrays
 

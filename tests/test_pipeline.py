@@ -169,3 +169,40 @@ def test_images_source_skips_masks_and_overlays(frames_dir):
 
     names = [p.name for p in list_images(frames_dir)]
     assert names == [f"{i:06d}.png" for i in range(6)]
+
+
+def test_a_third_party_strategy_under_a_new_name_answers_hidden_fingers(registry, hand, camera):
+    """Installing a strategy plugin takes effect without editing a policy: the combiner tries
+    strategies it does not know first for hidden fingers."""
+    from glovedrv.estimation.strategy import FingerAnswer
+    from glovedrv.temporal.combiner import BUILTIN_STRATEGIES
+
+    class Mine:
+        name = "mine"
+
+        def __init__(self):
+            self.asked = []
+
+        def estimate(self, ctx, fingers):
+            self.asked.append(tuple(fingers))
+            return {r: FingerAnswer(np.full(4, 5.0), "mine", 0.5) for r in fingers if r != 0}
+
+        def reset(self):
+            pass
+
+    mine = Mine()
+    assert "mine" not in BUILTIN_STRATEGIES
+    reg = type(registry)(registry.sources, registry.sinks, registry.extractors,
+                         {**registry.strategies, "mine": lambda ctx: mine})
+    ctx = ComponentContext(hand, camera, {})
+    pipe = build_pipeline(ctx, reg)
+    src = reg.source("synthetic:open_to_fist", ctx)
+    src.open()
+    try:
+        sources = set()
+        for _ in range(45):  # the fist closes: tips vanish
+            est = pipe.process(src.read())
+            sources |= {est.fingers[f].source for f in FINGERS[1:] if not est.fingers[f].visible}
+    finally:
+        src.close()
+    assert mine.asked and "mine" in sources

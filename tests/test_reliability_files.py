@@ -110,7 +110,9 @@ def _npz_with_header(arrays: dict[str, np.ndarray], liar: str, shape: tuple[int,
 def _hostile_table_sets(tmp_path: Path, hand) -> dict[str, Path]:
     base = save_tables(make_set(hand), tmp_path / "base")
     meta = yaml.safe_load((base / "tables.yaml").read_text())
-    with np.load(base / "tables.npz") as z:
+    base_npz = tmod.arrays_path(base)
+    meta.pop("arrays_file")  # the hostile copies below keep their arrays in the legacy tables.npz
+    with np.load(base_npz) as z:
         arrays = {k: z[k] for k in z.files}
     out = {}
 
@@ -121,7 +123,7 @@ def _hostile_table_sets(tmp_path: Path, hand) -> dict[str, Path]:
         if nohash:
             m["arrays_sha256"] = None
         (d / "tables.yaml").write_text(meta_text if meta_text is not None else yaml.safe_dump(m))
-        (d / "tables.npz").write_bytes(npz if npz is not None else (base / "tables.npz").read_bytes())
+        (d / "tables.npz").write_bytes(npz if npz is not None else base_npz.read_bytes())
         out[name] = d
 
     def npz_of(mut) -> bytes:
@@ -131,7 +133,7 @@ def _hostile_table_sets(tmp_path: Path, hand) -> dict[str, Path]:
         np.savez(b, **a)
         return b.getvalue()
 
-    full = (base / "tables.npz").read_bytes()
+    full = base_npz.read_bytes()
     make("truncated_npz", npz=full[: len(full) // 2])
     make("corrupted_npz", npz=bytes(random.Random(2).randrange(256) for _ in range(len(full))))
     make("torn_write", npz=npz_of(lambda a: None), nohash=False)  # new arrays, old hash
@@ -184,9 +186,8 @@ TABLE_WRITER = textwrap.dedent("""
 
 
 def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, hand):
-    """Each file is written atomically and the metadata carries the arrays' hash, so a save killed
-    between the two files leaves a set that is refused whole (TableError: arrays_sha256), never a
-    mix. Counts how often that window was hit: in it the *old* set is lost until rebuilt."""
+    """The arrays go to a new hash-named file and the metadata's atomic rename is the commit point,
+    so a save killed at any moment leaves the old set or the new one, whole and loadable."""
     import pickle
 
     a = make_set(hand)
@@ -227,7 +228,7 @@ def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, han
         assert any(same), f"a table set mixing two saves was loaded: {detail}"
         outcomes["old_or_new"] += 1
     print("kill -9 during save_tables:", outcomes)
-    assert outcomes["old_or_new"] + outcomes["refused"] == KILLS
+    assert outcomes == {"old_or_new": KILLS, "refused": 0}
 
 
 # ------------------------------------------------------------------ reload keeps the old profile

@@ -109,6 +109,8 @@ class TableMeta(_Strict):
     units: Units
     kinds: dict[str, KindMeta]
     arrays_sha256: str | None = None
+    # the arrays' file in the set's directory; None = tables.npz (sets written before it was named by hash)
+    arrays_file: Annotated[str, Field(pattern=r"^tables(-[0-9a-f]{16})?\.npz$")] | None = None
     generated: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -244,12 +246,11 @@ def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None =
                 strict: bool = False) -> TableSet:
     """Load and validate a table set directory; with ``profile``, check it fits (see TableSet.check_profile)."""
     d = Path(directory)
-    meta_p, arr_p = d / META_FILE, d / ARRAYS_FILE
+    meta_p = d / META_FILE
     if not d.is_dir():
         raise TableError(f"{d}: not a table-set directory (build one: glovedrv tables build)")
-    for p in (meta_p, arr_p):
-        if not p.is_file():
-            raise TableError(f"{p}: file not found (a table set needs {META_FILE} and {ARRAYS_FILE})")
+    if not meta_p.is_file():
+        raise TableError(f"{meta_p}: file not found (a table set needs {META_FILE} and its arrays file)")
     if meta_p.stat().st_size > MAX_META_BYTES:
         raise TableError(f"{meta_p}: over {MAX_META_BYTES} bytes; not a table-set metadata file")
     try:
@@ -257,11 +258,14 @@ def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None =
     except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as e:
         raise TableError(f"{meta_p}: unreadable YAML ({(str(e) or type(e).__name__).splitlines()[0]})") from None
     meta = _validate_meta(raw, str(meta_p))
+    arr_p = d / (meta.arrays_file or ARRAYS_FILE)
+    if not arr_p.is_file():
+        raise TableError(f"{arr_p}: file not found ({META_FILE} names it; rebuild the table set)")
     arrays = _read_npz(arr_p, meta)
     if meta.arrays_sha256 is not None:
         digest = _sha256_file(arr_p)
         if digest != meta.arrays_sha256:
-            raise _err(str(meta_p), "arrays_sha256", f"does not match {ARRAYS_FILE} (a partial write? rebuild "
+            raise _err(str(meta_p), "arrays_sha256", f"does not match {arr_p.name} (a partial write? rebuild "
                        "the table set)")
     stacks = {}
     for kind, km in meta.kinds.items():
@@ -348,8 +352,24 @@ def _sha256_file(p: Path) -> str:
     return "sha256:" + h.hexdigest()
 
 
+def arrays_path(directory: str | os.PathLike[str]) -> Path:
+    """The arrays file a table-set directory's metadata names (``tables.npz`` when it names none)."""
+    d = Path(directory)
+    try:
+        raw = yaml.safe_load((d / META_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise TableError(f"{d / META_FILE}: unreadable ({e})") from None
+    name = raw.get("arrays_file") if isinstance(raw, dict) else None
+    return d / (name if isinstance(name, str) else ARRAYS_FILE)
+
+
 def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
-    """Write a table set (arrays first, then the metadata carrying their hash), each file atomically."""
+    """Write a table set so that a crash at any moment leaves the old set or the new one, whole.
+
+    The arrays go to a new file named by their hash (``tables-<sha>.npz``); then ``tables.yaml``,
+    which names that file and carries its hash, is replaced atomically: that rename is the commit
+    point. Arrays files the metadata no longer names are removed afterwards.
+    """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
@@ -361,21 +381,26 @@ def save_tables(ts: TableSet, directory: str | os.PathLike[str]) -> Path:
             dt = np.float32 if n in ("values", "counts") else np.float64
             arrays[f"{kind}__{n}"] = np.asarray(getattr(st, n), dtype=dt)
         kinds[kind] = _kind_meta(st)
-    fd, tmp = tempfile.mkstemp(prefix=f".{ARRAYS_FILE}.", suffix=".tmp", dir=d)
+    fd, tmp = tempfile.mkstemp(prefix=".tables.", suffix=".npz.tmp", dir=d)
     try:
         os.chmod(tmp, 0o644)  # mkstemp makes 0600; a table set is not secret
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, d / ARRAYS_FILE)
+        digest = _sha256_file(Path(tmp))
+        name = f"tables-{digest.removeprefix('sha256:')[:16]}.npz"
+        os.replace(tmp, d / name)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    meta = ts.meta.model_copy(update={"kinds": kinds, "arrays_sha256": _sha256_file(d / ARRAYS_FILE)})
+    meta = ts.meta.model_copy(update={"kinds": kinds, "arrays_sha256": digest, "arrays_file": name})
     from glovedrv.profile.io import atomic_write_text, dump_yaml
 
     atomic_write_text(d / META_FILE, dump_yaml(meta.model_dump(mode="json")))
+    for old in [*d.glob("tables-*.npz"), d / ARRAYS_FILE]:
+        if old.name != name:
+            old.unlink(missing_ok=True)
     return d
 
 

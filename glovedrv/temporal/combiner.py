@@ -52,6 +52,13 @@ class CombinerPolicy:
     max_age_s: float | None = None  # None: the profile's temporal.continuation.max_age_s
     size_adapt: bool = False  # divide the silhouette features by the hand's observed scale (size_adapt.py)
 
+    def names(self) -> frozenset[str]:
+        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback))
+
+
+# every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
+BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
+                                "continuation_plus", "shadow_plus", "posture"})
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
@@ -108,14 +115,20 @@ class TemporalCombiner:
         self.last_groups = out
         return out
 
+    def extra_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
+        """Registered strategies the policy does not name (a third-party plugin's): tried first for
+        hidden fingers, so installing one takes effect; each answers only the fingers it can."""
+        return tuple(n for n in strategies if n not in BUILTIN_STRATEGIES and n not in self.policy.names())
+
     def combine(self, ctx: EstimationContext,
                 strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
         groups = self.groups(ctx)
         answers: dict[int, FingerAnswer] = {}
+        extra = self.extra_strategies(strategies)
         stages: list[tuple[Sequence[str], list[int], str | None]] = [
             (self.policy.visible, [r for r, g in groups.items() if g == "visible"], None),
-            (self.policy.recent, [r for r, g in groups.items() if g == "recent"], None),
-            (self.policy.stale, [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
+            ((*extra, *self.policy.recent), [r for r, g in groups.items() if g == "recent"], None),
+            ((*extra, *self.policy.stale), [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
         ]
         for i, (names, rows, _) in enumerate(stages):
             if i == 2:  # the per-frame silhouette strategies read size-corrected features
