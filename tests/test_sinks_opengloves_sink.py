@@ -97,7 +97,7 @@ def test_created_pty_link_serves_a_late_reader(tmp_path):
         rfd = os.open(link, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
         try:
             sink.send(estimate(1.0))
-            lines = read_lines(rfd, 1)  # returns at the first whole line; the default 2 s is for a loaded machine
+            lines = read_lines(rfd, 4, timeout_s=0.3)  # the whole window: up to STALE_LINES old lines + the new one
         finally:
             os.close(rfd)
     assert 1 <= len(lines) <= 3  # no backlog of the 3000 unread lines

@@ -246,12 +246,17 @@ class PtyWriter:
         pending = struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0]
         if pending > STALE_LINES * len(data):
             termios.tcflush(self.slave, termios.TCIFLUSH)  # nobody reads: keep only fresh lines
-        try:
-            os.write(self.master, data)
-            return True
-        except BlockingIOError:
-            self.dropped += 1
-            return False
+        for attempt in range(2):
+            try:
+                os.write(self.master, data)
+                return True
+            except BlockingIOError:
+                # the count above lags the line discipline (it runs asynchronously), so the buffer can
+                # fill with unread lines anyway: drop those, not the fresh one, and write it again
+                if attempt == 0:
+                    termios.tcflush(self.slave, termios.TCIOFLUSH)
+        self.dropped += 1
+        return False
 
     def close(self) -> None:
         if os.path.islink(self.link):
