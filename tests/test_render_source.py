@@ -76,3 +76,21 @@ def test_factory_and_plugin_registration(hand, camera):
         make_source("", ComponentContext(hand, camera, {"loop": "yes"}))
     with pytest.raises(UsageError):
         make_source("", ComponentContext(hand, camera, {"render": {"noise": 3}}))
+
+
+def test_render_process_gives_the_same_frames_as_rendering_in_process(hand, camera):
+    """--source synthetic in `glovedrv run` renders in a child process; the frames must not change."""
+    import numpy as np
+
+    from glovedrv.capture.synthetic import SyntheticSource
+    from glovedrv.render.motion import load_motion
+
+    motion = load_motion("open_to_fist")
+    with SyntheticSource(hand, camera, motion) as a, SyntheticSource(hand, camera, motion, process=True) as b:
+        for _ in range(4):
+            fa, fb = a.read(), b.read(timeout_s=30.0)
+            assert fb is not None and fa.seq == fb.seq
+            assert np.array_equal(fa.image, fb.image)
+            assert fa.truth["tips_px"] == fb.truth["tips_px"]
+        worker = b._worker.proc
+    assert not worker.is_alive()  # closed with the source

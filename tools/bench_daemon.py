@@ -161,6 +161,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--pipeline", choices=("auto", "estimator", "truth"), default="auto")
     ap.add_argument("--profile", default="default_right")
+    ap.add_argument("--render-process", action=argparse.BooleanOptionalAction, default=True,
+                    help="render the synthetic camera in a child process, as `glovedrv run` does (default on)")
     ap.add_argument("--camera", default="webcam_640x480")
     ap.add_argument("--slow-sink-ms", type=float, default=0.0,
                     help="add a second sink taking this long per send (isolation check: UDP latency must not change)")
@@ -172,11 +174,15 @@ def main() -> int:
     registry = collect(pm)
     hand, cam = load_hand_profile(args.profile), load_camera_profile(args.camera)
     slow = f"; plus a sink taking {args.slow_sink_ms:g} ms per send" if args.slow_sink_ms else ""
+    where = ("rendering in a child process (as glovedrv run does; its CPU is the camera's, not counted)"
+             if args.render_process else "rendering in the daemon's process")
+    print(f"{where}")
     print(f"pipeline: {kind}{slow}; camera {cam.name} {cam.resolution[0]}x{cam.resolution[1]} at {cam.fps:g} fps; "
           f"{args.repeats} x {args.seconds:g} s per mode")
     rt, fast = [], []
     for i in range(args.repeats):
-        r = one_run(kind, {"loop": True, "realtime": True}, args.seconds, registry, hand, cam,
+        r = one_run(kind, {"loop": True, "realtime": True, "render_process": args.render_process}, args.seconds,
+                    registry, hand, cam,
                     slow_sink_ms=args.slow_sink_ms)
         rt.append(r)
         print(f"  realtime #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms p99 {r['lat_p99']:.2f} ms"
@@ -184,7 +190,8 @@ def main() -> int:
               f"CPU {r['cpu_pct']:.1f} % of one core "
               f"({r['render_pct']:.1f} % rendering, {r['cpu_no_render_pct']:.1f} % the rest), "
               f"{r['received']} received, {r['dropped']} dropped")
-        f = one_run(kind, {"loop": True, "realtime": False}, args.seconds, registry, hand, cam)
+        f = one_run(kind, {"loop": True, "realtime": False, "render_process": args.render_process}, args.seconds,
+                    registry, hand, cam)
         fast.append(f)
         print(f"  unthrottled #{i + 1}: {f['fps']:.1f} estimates/s ({f['dropped']} frames dropped by "
               f"latest-frame-wins)")

@@ -36,6 +36,9 @@ def register(sub: Any) -> None:
     p.add_argument("--no-realtime", action="store_true",
                    help="synthetic source: render as fast as possible instead of at the camera's fps")
     p.add_argument("--no-loop", action="store_true", help="synthetic source: play the motion once, then stop")
+    p.add_argument("--render-in-process", action="store_true",
+                   help="synthetic source: render in the daemon's own process (default: a child process, "
+                        "so rendering does not compete with estimation, as a real camera would not)")
     p.add_argument("--pipeline", choices=("estimator", "truth"), default="estimator",
                    help="'truth' echoes the synthetic ground truth instead of estimating (diagnostics, benchmarks)")
     p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
@@ -98,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
     registry = collect(pm)
     dp, dc = default_profile_names()
     current = {"profile": args.profile or dp, "camera": args.camera or dc}
-    settings = {"loop": not args.no_loop, "realtime": not args.no_realtime}
+    settings = {"loop": not args.no_loop, "realtime": not args.no_realtime,
+                "render_process": not args.render_in_process}
     hand, cam = load_profiles(current["profile"], current["camera"])
     ctx = ComponentContext(hand, cam, settings)
     source = registry.source(args.source, ctx)
