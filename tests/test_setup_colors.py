@@ -13,6 +13,7 @@ from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.models import HsvRange
 from glovedrv.render import RenderOptions, SyntheticCamera
 from glovedrv.setup.colors import (
+    PixelScore,
     apply_colors,
     in_range,
     learn_colors,
@@ -71,36 +72,13 @@ def test_learned_ranges_classify_unseen_markers_per_pixel(world):
     hand, cam, rep = world
     assert rep.complete and not rep.warnings, rep.warnings
     ranges = {f: c.hsv_range for f, c in rep.colors.items()}
-    hit = np.zeros(5)
-    core_n = np.zeros(5)
-    false_pos = np.zeros(5)
-    claimed = np.zeros(5)
-    hit_all = np.zeros(5)
-    all_n = np.zeros(5)
+    score = PixelScore(ranges)
     for img, lab, r, clean in _test_scenes(hand, cam, 12, seed=99):
-        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
         # precision is scored on the hand (skin and the other markers: what a colour range must tell
         # apart); background clutter of a marker's very colour cannot be told apart by colour, and is
         # the blob stage's job (size / shape / position checks; the per-blob test below)
-        around = r.mask > 0
-        for i, f in enumerate(FINGERS):
-            mine = (lab == i).astype(np.uint8)
-            core = cv2.erode(mine, K3) > 0
-            near = cv2.dilate(mine, K3, iterations=2) > 0
-            inr = in_range(hsv, ranges[f])
-            if core.any():
-                # the renderer's specular highlight (the sphere's glint: colour washed toward white) is
-                # scored separately: no single hue box can claim it without claiming its neighbours' hues
-                glint = core & (clean[..., 1] < 0.6 * np.median(clean[..., 1][core]))
-                hit[i] += np.count_nonzero(inr & core & ~glint)
-                core_n[i] += np.count_nonzero(core & ~glint)
-                hit_all[i] += np.count_nonzero(inr & core)
-                all_n[i] += np.count_nonzero(core)
-            false_pos[i] += np.count_nonzero(inr & around & ~near)
-            claimed[i] += np.count_nonzero(inr & around)
-    recall = hit / core_n
-    recall_all = hit_all / all_n
-    precision = 1 - false_pos / claimed
+        score.add(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), lab, r.mask > 0, clean)
+    recall, recall_all, precision, core_n = score.recall, score.recall_all, score.precision, score.core
     assert core_n.min() > 500  # the test really saw markers
     assert recall.min() >= 0.99, dict(zip(FINGERS, recall.round(4), strict=True))
     assert recall_all.min() >= 0.97, dict(zip(FINGERS, recall_all.round(4), strict=True))

@@ -22,14 +22,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from test_setup_colors import K3, _test_scenes  # noqa: E402  (the test's scene generator and truth)
+from test_setup_colors import _test_scenes  # noqa: E402  (the test's scene generator and truth)
 from test_setup_hand import odd_hand  # noqa: E402
 
 from glovedrv.features import FrontEnd  # noqa: E402
 from glovedrv.features.aruco import camera_matrix  # noqa: E402
 from glovedrv.joints import FINGERS  # noqa: E402
 from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
-from glovedrv.setup.colors import apply_colors, in_range, learn_colors  # noqa: E402
+from glovedrv.setup.colors import PixelScore, apply_colors, learn_colors  # noqa: E402
 from glovedrv.setup.handmeasure import Observation, measure_hand  # noqa: E402
 from glovedrv.setup.wizard import detect_markers, synthetic_setup_frames  # noqa: E402
 from glovedrv.types import Frame  # noqa: E402
@@ -44,33 +44,19 @@ def colour_scores(hand, cam, seed: int, frames: int) -> dict[str, float]:
     ranges = {f: c.hsv_range for f, c in rep.colors.items()}
     if any(r is None for r in ranges.values()):
         return {"recall": 0.0, "recall_all": 0.0, "precision": 0.0, "blob": 0.0}
-    hit, n, hit_a, n_a, fp, cl = (np.zeros(5) for _ in range(6))
+    score = PixelScore(ranges)
     fe = FrontEnd(apply_colors(hand, ranges), cam)
     ok = tot = 0
     for img, lab, r, clean in _test_scenes(hand, cam, 12, seed=1000 + seed):
-        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-        around = r.mask > 0
-        for i, f in enumerate(FINGERS):
-            mine = (lab == i).astype(np.uint8)
-            core = cv2.erode(mine, K3) > 0
-            near = cv2.dilate(mine, K3, iterations=2) > 0
-            inr = in_range(hsv, ranges[f])
-            if core.any():
-                glint = core & (clean[..., 1] < 0.6 * np.median(clean[..., 1][core]))
-                hit[i] += np.count_nonzero(inr & core & ~glint)
-                n[i] += np.count_nonzero(core & ~glint)
-                hit_a[i] += np.count_nonzero(inr & core)
-                n_a[i] += np.count_nonzero(core)
-            fp[i] += np.count_nonzero(inr & around & ~near)
-            cl[i] += np.count_nonzero(inr & around)
+        score.add(cv2.cvtColor(img, cv2.COLOR_BGR2HSV), lab, r.mask > 0, clean)
         fe.reset()
         ft = fe.extract(Frame(img, 0, 0))
         for i in range(5):
             if r.tip_visible_fraction[i] >= 0.9:
                 tot += 1
                 ok += bool(ft.tip_visible[i] and np.hypot(*(ft.tips_px[i] - r.tips_px[i])) < 2.0)
-    return {"recall": float((hit / n).min()), "recall_all": float((hit_a / n_a).min()),
-            "precision": float((1 - fp / np.maximum(cl, 1)).min()), "blob": ok / max(tot, 1)}
+    return {"recall": float(score.recall.min()), "recall_all": float(score.recall_all.min()),
+            "precision": float(score.precision.min()), "blob": ok / max(tot, 1)}
 
 
 def hand_error(true, template, cam, seed: int, frames: int) -> tuple[float, float, float]:

@@ -316,3 +316,50 @@ def apply_colors(hand: HandProfile, ranges: dict[str, HsvRange]) -> HandProfile:
     upd = {f: getattr(tips, f).model_copy(update={"hsv_range": r}) for f, r in ranges.items()}
     markers = hand.markers.model_copy(update={"tips": tips.model_copy(update=upd)})
     return hand.model_copy(update={"markers": markers})
+
+
+class PixelScore:
+    """Per-finger pixel counts of learned ranges against labelled frames (tests and tools/bench_setup.py).
+
+    ``add`` takes a frame's HSV image, its per-pixel marker labels (finger row, -1 elsewhere), the hand
+    mask and the HSV of the frame before noise (to tell the specular glint apart). Recall is scored on
+    each marker's eroded core, without the glint (``recall``) and with it (``recall_all``); precision on
+    the hand: pixels a range claims outside its own marker's dilated area count against it.
+    """
+
+    KERNEL = np.ones((3, 3), np.uint8)
+
+    def __init__(self, ranges: dict[str, HsvRange]) -> None:
+        self.ranges = ranges
+        self.hit, self.core, self.hit_all, self.all, self.false_pos, self.claimed = (np.zeros(5) for _ in range(6))
+
+    def add(self, hsv: npt.NDArray[np.uint8], labels: npt.NDArray[np.int8], hand_mask: npt.NDArray[np.bool_],
+            clean_hsv: npt.NDArray[np.uint8]) -> None:
+        for i, f in enumerate(FINGERS):
+            mine = (labels == i).astype(np.uint8)
+            core = cv2.erode(mine, self.KERNEL) > 0
+            near = cv2.dilate(mine, self.KERNEL, iterations=2) > 0
+            inr = in_range(hsv, self.ranges[f])
+            if core.any():
+                # the renderer's specular highlight (colour washed toward white) is scored apart: no single
+                # hue box can claim it without claiming its neighbours' hues
+                glint = core & (clean_hsv[..., 1] < 0.6 * np.median(clean_hsv[..., 1][core]))
+                self.hit[i] += np.count_nonzero(inr & core & ~glint)
+                self.core[i] += np.count_nonzero(core & ~glint)
+                self.hit_all[i] += np.count_nonzero(inr & core)
+                self.all[i] += np.count_nonzero(core)
+            self.false_pos[i] += np.count_nonzero(inr & hand_mask & ~near)
+            self.claimed[i] += np.count_nonzero(inr & hand_mask)
+
+    @property
+    def recall(self) -> npt.NDArray[np.float64]:
+        return self.hit / np.maximum(self.core, 1)
+
+    @property
+    def recall_all(self) -> npt.NDArray[np.float64]:
+        return self.hit_all / np.maximum(self.all, 1)
+
+    @property
+    def precision(self) -> npt.NDArray[np.float64]:
+        return 1 - self.false_pos / np.maximum(self.claimed, 1)
+
