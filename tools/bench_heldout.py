@@ -176,6 +176,7 @@ def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
     ctx = ComponentContext(prof, cam, {"posture_model": posture_model_for(prof, cam)})
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
+    strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
     policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
     if name == "best-nosize":  # ablation: best without the online size adaptation
         policy = replace(BEST_POLICY, size_adapt=False)

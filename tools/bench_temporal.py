@@ -110,6 +110,7 @@ def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
     ctx = ComponentContext(prof, cam, {"posture_model": posture_model_for(prof, cam, cache_dir=CACHE)})
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
+    strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
     policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
     return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
 

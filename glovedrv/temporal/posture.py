@@ -345,6 +345,11 @@ class PostureStrategy:
         atexit.register(shutdown)
         thread.start()
 
+    def prebuild(self) -> None:
+        """Build every k-d tree now (what the background load does), so no frame waits for one."""
+        if self.model is not None:
+            self._use(self.model, prebuild=True)
+
     def reset(self) -> None:
         if self.fallback is not None:
             self.fallback.reset()
