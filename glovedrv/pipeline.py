@@ -108,6 +108,7 @@ class EstimationPipeline:
                                    settings=ctx.settings)
         self.output = OutputStage(ctx.hand, filtering=ctx.settings.get("filter"))
         self.frontend_failures = 0
+        self.last_features: Features | None = None  # what the front end saw in the last processed frame
 
     def features(self, frame: Frame) -> Features | None:
         try:
@@ -122,7 +123,7 @@ class EstimationPipeline:
 
     def process(self, frame: Frame) -> Estimate:
         t0 = time.perf_counter()
-        feats = self.features(frame)
+        feats = self.last_features = self.features(frame)
         t1 = time.perf_counter()
         est = None
         if feats is not None and feats.marker is not None:

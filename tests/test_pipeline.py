@@ -206,3 +206,20 @@ def test_a_third_party_strategy_under_a_new_name_answers_hidden_fingers(registry
     finally:
         src.close()
     assert mine.asked and "mine" in sources
+
+
+def test_overlay_shows_the_features_of_the_same_pass(frames_dir, tmp_path, capsys, monkeypatch):
+    """--overlay draws what the estimate was made from: the front end runs once per frame, not twice."""
+    from glovedrv.features.frontend import FrontEnd
+
+    calls = []
+    real = FrontEnd.extract
+
+    def counting(self, frame):
+        calls.append(frame.seq)
+        return real(self, frame)
+
+    monkeypatch.setattr(FrontEnd, "extract", counting)
+    assert main(["estimate", str(frames_dir), "--overlay", str(tmp_path / "ov")]) == 0
+    assert calls == list(range(6))
+    assert len(list((tmp_path / "ov").glob("*.overlay.png"))) == 6

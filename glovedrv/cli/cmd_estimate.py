@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
             obj["frame"] = path.name
             out.write(json.dumps(obj, separators=(",", ":")) + "\n")
             if overlay_dir is not None:
-                feats = pipeline.features(frame)  # the overlay shows what the front end saw
+                feats = pipeline.last_features  # the overlay shows what the front end saw for this frame
                 if feats is not None:
                     cv2.imwrite(str(overlay_dir / f"{path.stem}.overlay.png"), draw_overlay(image, feats, cam))
         out.flush()
