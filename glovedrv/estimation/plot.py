@@ -98,13 +98,17 @@ def plot_set(ts: TableSet, out_dir: str | Path, *, prefix: str = "", cols: int =
         idx = _neutral_indices(st)
         keys = st.keys
         imgs = [table_image(st, k, KEY_LABEL[kind].format(round(float(keys[k, 0]), 3))) for k in idx]
-        m = _mosaic(imgs, min(cols, len(imgs)))
-        m = np.vstack([m, _legend(kind, m.shape[1])])
-        p = out / f"{prefix}{kind}.png"
-        if not cv2.imwrite(str(p), m):
-            raise OSError(f"cannot write {p}")
-        written.append(p)
+        written.append(_write_mosaic(imgs, min(cols, len(imgs)), kind, out / f"{prefix}{kind}.png"))
     return written
+
+
+def _write_mosaic(imgs: list[np.ndarray], cols: int, kind: str, path: Path) -> Path:
+    """Tiles in ``cols`` columns with the kind's colour legend below, written as a PNG."""
+    m = _mosaic(imgs, cols)
+    m = np.vstack([m, _legend(kind, m.shape[1])])
+    if not cv2.imwrite(str(path), m):
+        raise OSError(f"cannot write {path}")
+    return path
 
 
 def plot_comparison(ts: TableSet, ref: TableSet, out_dir: str | Path) -> list[Path]:
@@ -123,10 +127,5 @@ def plot_comparison(ts: TableSet, ref: TableSet, out_dir: str | Path) -> list[Pa
             near = mine[int(np.argmin(np.abs(st.key_grid[0] - key)))]
             pairs.append(table_image(rst, rk, "thesis " + KEY_LABEL[kind].format(key)))
             pairs.append(table_image(st, near, "model " + KEY_LABEL[kind].format(round(float(st.keys[near, 0]), 3))))
-        m = _mosaic(pairs, 2)
-        m = np.vstack([m, _legend(kind, m.shape[1])])
-        p = out / f"compare_{kind}.png"
-        if not cv2.imwrite(str(p), m):
-            raise OSError(f"cannot write {p}")
-        written.append(p)
+        written.append(_write_mosaic(pairs, 2, kind, out / f"compare_{kind}.png"))
     return written
