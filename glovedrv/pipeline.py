@@ -135,6 +135,20 @@ class EstimationPipeline:
         timings.update(frontend=(t1 - t0) * 1e3, estimate=(t2 - t1) * 1e3, output=(t3 - t2) * 1e3)
         return replace(out, timings_ms=timings)
 
+    def warm_up(self) -> None:
+        """Make every strategy ready now (those with a ``warm_up()`` method, e.g. the posture prior's model).
+
+        For batch use, where results must not depend on a background load's progress; a strategy whose
+        warm-up fails is logged and keeps its own fallback.
+        """
+        for name, strat in self.estimator.strategies.items():
+            fn = getattr(getattr(strat, "inner", strat), "warm_up", None)
+            if callable(fn):
+                try:
+                    fn()
+                except Exception as e:  # noqa: BLE001
+                    log.error("occlusion strategy %r could not warm up: %s: %s", name, type(e).__name__, e)
+
     def reset(self) -> None:
         for part in (self.extractor, self.estimator, self.output):
             try:

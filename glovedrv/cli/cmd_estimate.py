@@ -79,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
+    if args.verbose == 0:  # a first-time posture-model build takes ~20 s: say so instead of looking hung
+        logging.getLogger("glovedrv.temporal.posture").setLevel(logging.INFO)
+    pipeline.warm_up()  # stored frames: every strategy ready before the first one, so output is repeatable
     overlay_dir = Path(args.overlay) if args.overlay else None
     if overlay_dir is not None:
         overlay_dir.mkdir(parents=True, exist_ok=True)

@@ -345,6 +345,16 @@ class PostureStrategy:
         atexit.register(shutdown)
         thread.start()
 
+    def warm_up(self) -> None:
+        """Load (or, the first time for a hand, build) the model now, on the caller's thread.
+
+        Batch tools (``glovedrv estimate``) call this before the first frame, so their output does not
+        depend on how far a background load got; the daemon leaves it to the background instead.
+        k-d trees are still built when first needed.
+        """
+        if self.model is None and self.camera is not None:
+            self._use(posture_model_for(self.prof, self.camera))
+
     def prebuild(self) -> None:
         """Build every k-d tree now (what the background load does), so no frame waits for one."""
         if self.model is not None:
