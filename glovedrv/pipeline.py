@@ -12,7 +12,12 @@ use, so both go through the same code. The parts come from the plugin registry:
   thesis-faithful combination);
 - the table set for the hand profile (:func:`glovedrv.estimation.estimator.find_tables`);
 - the output stage (hold / no hand, One Euro filter, sanitising):
-  :class:`glovedrv.temporal.hold.OutputStage`.
+  :class:`glovedrv.temporal.hold.OutputStage`;
+- cut detection (:mod:`glovedrv.temporal.cuts`, ``ctx.settings["cuts"]``: true by default, false,
+  or a mapping of thresholds): a frame that cannot follow the previous one (unrelated stills in a
+  folder, a video cut, the hand back elsewhere) restarts the history, the strategies' memory and
+  the output filter; ``ctx.settings["independent"]`` (``glovedrv estimate --independent``) restarts
+  everything before every frame.
 
 A frame the front end cannot process, or one without the back-of-hand marker,
 goes to the output stage as "no hand" (the last pose is held, then "no hand").
@@ -32,6 +37,7 @@ from glovedrv.estimation.estimator import Estimator, find_tables
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import FeatureExtractor
+from glovedrv.temporal.cuts import CutDetector, CutSettings
 from glovedrv.temporal.hold import OutputStage
 from glovedrv.types import Estimate, Features, Frame
 
@@ -107,6 +113,9 @@ class EstimationPipeline:
         self.estimator = Estimator(ctx.hand, ctx.camera, strategies, make_combiner(policy), tables=tables,
                                    settings=ctx.settings)
         self.output = OutputStage(ctx.hand, filtering=ctx.settings.get("filter"))
+        self.cuts = CutDetector(CutSettings.from_value(ctx.settings.get("cuts")))
+        self.independent = bool(ctx.settings.get("independent", False))  # every frame on its own
+        self.cut_count = 0
         self.frontend_failures = 0
         self.last_features: Features | None = None  # what the front end saw in the last processed frame
 
@@ -123,7 +132,13 @@ class EstimationPipeline:
 
     def process(self, frame: Frame) -> Estimate:
         t0 = time.perf_counter()
+        if self.independent:
+            self.reset()
         feats = self.last_features = self.features(frame)
+        if feats is not None:
+            reason = self.cuts.check(feats)
+            if reason is not None:
+                self.forget_motion(reason, frame.seq)
         t1 = time.perf_counter()
         est = None
         if feats is not None and feats.marker is not None:
@@ -149,7 +164,22 @@ class EstimationPipeline:
                 except Exception as e:  # noqa: BLE001
                     log.error("occlusion strategy %r could not warm up: %s: %s", name, type(e).__name__, e)
 
+    def forget_motion(self, reason: str = "", seq: int | None = None) -> None:
+        """A cut (glovedrv.temporal.cuts): drop what assumes continuity -- the estimate history, the
+        strategies' and the combiner's per-finger memory, the output filter -- and keep what holds for
+        the same hand and camera (the combiner's learnt hand scale, the front end's background)."""
+        self.cut_count += 1
+        log.debug("cut before frame %s (%s): temporal state restarted", seq, reason)
+        est = self.estimator
+        est.history.clear()
+        for s in est.strategies.values():
+            s.reset()
+        forget = getattr(est.combiner, "forget_motion", None)
+        (forget if callable(forget) else est.combiner.reset)()
+        self.output.filter.reset()
+
     def reset(self) -> None:
+        self.cuts.reset()
         for part in (self.extractor, self.estimator, self.output):
             try:
                 part.reset()

@@ -36,6 +36,10 @@ def register(sub: Any) -> None:
                    help="combiner policy: best (default) or the thesis-faithful combination")
     p.add_argument("--tables", metavar="DIR", help="table set to use (default: the profile's)")
     p.add_argument("--no-filter", action="store_true", help="do not smooth the output (One Euro filter off)")
+    p.add_argument("--independent", action="store_true",
+                   help="the frames are unrelated stills: estimate each on its own (no history, no filter). "
+                        "Without it, jumps between frames are detected and restart the temporal state "
+                        "(docs/temporal.md, cuts)")
     p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR")
     p.set_defaults(func=run)
 
@@ -76,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
         settings["tables"] = args.tables
     if args.no_filter:
         settings["filter"] = False
+    if args.independent:
+        settings["independent"] = True
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
