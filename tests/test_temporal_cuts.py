@@ -121,3 +121,16 @@ def test_independent_frames_match_a_fresh_pipeline(hand, camera, rendered):
     outs = [pipe.process(f) for f in rendered[:3]]
     fresh = build_pipeline(ComponentContext(hand, camera, {"cuts": False}), registry).process(rendered[2])
     assert np.allclose(outs[2].angles_deg, fresh.angles_deg)
+
+
+def test_a_cut_keeps_the_learnt_hand_scale_but_forgets_the_fingers(hand, camera, rendered):
+    registry = collect(get_plugin_manager(load_entrypoints=False))
+    pipe = build_pipeline(ComponentContext(hand, camera, {}), registry)
+    for f in rendered[:3]:
+        pipe.process(f)
+    comb = pipe.estimator.combiner
+    assert any(t is not None for t in comb._t_seen)
+    scale = comb.scale
+    assert scale is not None
+    pipe.forget_motion("test")
+    assert all(t is None for t in comb._t_seen) and comb.scale is scale

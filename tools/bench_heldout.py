@@ -16,7 +16,8 @@ is the check against that: everything it renders is defined here and was not use
 
 The features are computed once per (motion, seed) by the front end, cached in ``--cache``, and
 the *same* frames go through the ``thesis`` path (tables + §5 continuation + §6 shadow, policy
-thesis) and the ``best`` path (policy best; ``best-nosize``: best without the size adaptation),
+thesis) and the ``best`` path (policy best; ablations ``best-nosize``: best without the size adaptation,
+``best-nohold``: without the held group),
 built as tools/bench_temporal.py builds them, with the table set the estimator really uses
 (``find_tables``: the shipped set). Printed: per motion, hidden-joint MAE (the four joints of
 fingers whose tip the front end did not detect) and all-joint MAE, the median over seeds; then
@@ -49,7 +50,7 @@ from glovedrv.render.camera import SyntheticCamera
 from glovedrv.render.motion import motion_from_dict
 from glovedrv.render.options import RenderOptions
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
-from glovedrv.temporal.posture import posture_model_for
+from glovedrv.temporal.posture import PostureModel, posture_model_for
 from glovedrv.types import Frame
 
 CACHE = Path("/tmp/glovedrv-bench-heldout")
@@ -167,19 +168,33 @@ def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool
 
 # ---------------------------------------------------------------- paths
 
-def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
-    """The path's estimator, with the strategies built by the factories the plugins register."""
+_LOADED: dict[str, PostureModel] = {}
+
+
+def _load_model(path: str) -> PostureModel:
+    """One PostureModel object per file, so every path shares its k-d trees (they are cached per model)."""
+    if path not in _LOADED:
+        _LOADED[path] = PostureModel.load(path)
+    return _LOADED[path]
+
+
+def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
+    """The path's estimator, with the strategies built by the factories the plugins register
+    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations)."""
     from glovedrv.builtin import temporal as plugin
     from glovedrv.hookspecs import ComponentContext
 
     strategies = builtin_strategies(prof)
-    ctx = ComponentContext(prof, cam, {"posture_model": posture_model_for(prof, cam)})
+    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam)
+    ctx = ComponentContext(prof, cam, {"posture_model": model})
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
     strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
     policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
     if name == "best-nosize":  # ablation: best without the online size adaptation
         policy = replace(BEST_POLICY, size_adapt=False)
+    if name == "best-nohold":  # ablation: best without the held group (stale by age only -> tables)
+        policy = replace(BEST_POLICY, held=())
     return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
 
 
@@ -205,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", default=",".join(map(str, SEEDS)))
     ap.add_argument("--cache", default=str(CACHE), help="where rendered features are cached")
     ap.add_argument("--rerender", action="store_true")
+    ap.add_argument("--posture-model", help="a saved posture model (.npz) instead of the cached one (ablations)")
     args = ap.parse_args(argv)
     motions = [m for m in args.motions.split(",") if m]
     unknown = [m for m in motions if m not in MOTIONS]
@@ -215,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     prof = load_hand_profile(args.profile)
     cam = load_camera_profile(args.camera)
     tables = find_tables(prof)
-    est = {p: build_path(p, prof, cam, tables) for p in paths}
+    est = {p: build_path(p, prof, cam, tables, args.posture_model) for p in paths}
     pooled: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {p: [] for p in paths}
     timing: dict[str, list[float]] = {p: [] for p in paths}
     print(f"held-out: seeds {seeds}; MAE (deg) of a finger's 4 joints; hidden = tip not detected; median over seeds")

@@ -43,7 +43,7 @@ from glovedrv.render.options import RenderOptions
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
 from glovedrv.temporal.filters import OneEuroFilter
 from glovedrv.temporal.hold import OutputStage
-from glovedrv.temporal.posture import posture_model_for
+from glovedrv.temporal.posture import PostureModel, posture_model_for
 from glovedrv.types import Frame
 
 MOTIONS = ("open_to_fist", "scissors", "grasp_ball", "thumb_curl", "hidden_motion", "wrist_tilt")
@@ -99,15 +99,27 @@ def tables_for(prof, cam, args):
 
 # ---------------------------------------------------------------- paths
 
-def build_path(name: str, prof: HandProfile, cam, tables) -> Estimator:
-    """The estimator of one path, with the strategies built by the same factories the plugins register."""
+_LOADED: dict[str, PostureModel] = {}
+
+
+def _load_model(path: str) -> PostureModel:
+    """One PostureModel object per file, so every path shares its k-d trees (they are cached per model)."""
+    if path not in _LOADED:
+        _LOADED[path] = PostureModel.load(path)
+    return _LOADED[path]
+
+
+def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
+    """The estimator of one path, with the strategies built by the same factories the plugins register
+    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations)."""
     from glovedrv.builtin import temporal as plugin
     from glovedrv.hookspecs import ComponentContext
 
     strategies = builtin_strategies(prof)
     if name == "tables":
         return Estimator(prof, cam, strategies, tables=tables)
-    ctx = ComponentContext(prof, cam, {"posture_model": posture_model_for(prof, cam, cache_dir=CACHE)})
+    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam, cache_dir=CACHE)
+    ctx = ComponentContext(prof, cam, {"posture_model": model})
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
     strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
@@ -143,7 +155,7 @@ def mae_table(err: np.ndarray, hidden: np.ndarray) -> tuple[float, float, np.nda
 
 
 def accuracy(args, prof, cam, truth, tables) -> dict[str, list[float]]:
-    paths = {p: build_path(p, prof, cam, tables) for p in args.paths}
+    paths = {p: build_path(p, prof, cam, tables, args.posture_model) for p in args.paths}
     pooled = {p: ([], []) for p in args.paths}
     timing = {p: [] for p in args.paths}
     print(f"\nMAE (deg) of a finger's 4 joints; hidden = tip not detected; hand {args.off:+.0%} off, "
@@ -226,7 +238,7 @@ def lag_ms(y: np.ndarray, ref: np.ndarray, fps: float) -> float:
 
 def filter_tradeoff(args, prof, cam, truth, tables) -> None:
     still, fast = still_and_fast(prof, truth, cam, args)
-    est = build_path("best" if "best" in args.paths else args.paths[-1], prof, cam, tables)
+    est = build_path("best" if "best" in args.paths else args.paths[-1], prof, cam, tables, args.posture_model)
     raw_still = run_path(est, still)[0].reshape(len(still), -1)
     raw_fast = run_path(est, fast)[0].reshape(len(fast), -1)
     truth_fast = np.array([t for _, t, _ in fast]).reshape(len(fast), -1)
@@ -269,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rerender", action="store_true", help="ignore the cached rendered features")
     ap.add_argument("--sources", action="store_true", help="print which sources answered hidden fingers")
     ap.add_argument("--no-filter", action="store_true", help="skip the filter trade-off")
+    ap.add_argument("--posture-model", help="a saved posture model (.npz) instead of the cached one (ablations)")
     args = ap.parse_args(argv)
     args.motions = [m for m in args.motions.split(",") if m]
     args.paths = [p for p in args.paths.split(",") if p]

@@ -10,10 +10,14 @@ it can; later strategies see the earlier answers in ``ctx.answers``):
    they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
    then ``continuation`` alone (policy ``best``: their ``_plus`` variants). Right after a tip
    vanishes the motion is the best evidence.
-3. **stale** hidden tips (hidden longer, or the silhouette changed: the hand did something the
+3. **held** (policy ``held``, ``best``: ``hold``): hidden longer than ``max_age_s``, but the silhouette
+   is still within ``silhouette_change`` of the last frame the tip was seen and the recent / held
+   group answered the finger in every frame since -- nothing says the finger moved, so its previous
+   answer is kept rather than switching to the tables.
+4. **stale** hidden tips (hidden longer, or the silhouette changed: the hand did something the
    history cannot know): the per-frame tables, ``aspect_table`` (thumb) then ``table``; a posture
    prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it.
-4. whatever is still unanswered: ``hold`` (the estimator's).
+5. whatever is still unanswered: ``hold`` (the estimator's).
 
 Policy ``size_adapt`` (``best``): before the stale group, the frame's silhouette features are divided
 by the hand's observed scale against the profile's model (:mod:`glovedrv.temporal.size_adapt`, learnt
@@ -21,7 +25,7 @@ on frames where every tip was seen), so the tables and the posture prior read a 
 profile's size; the thesis policy leaves the features as measured.
 
 Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
-``extra["why"]`` (``visible`` / ``recent`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
+``extra["why"]`` (``visible`` / ``recent`` / ``held`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
 registry does not have is skipped, so a policy may name optional ones.
 """
 
@@ -29,12 +33,13 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.temporal.size_adapt import SilhouetteScale
+from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +56,12 @@ class CombinerPolicy:
     silhouette_change: float = 0.06  # relative change of area or hull perimeter that makes history stale
     max_age_s: float | None = None  # None: the profile's temporal.continuation.max_age_s
     size_adapt: bool = False  # divide the silhouette features by the hand's observed scale (size_adapt.py)
+    # a finger past max_age whose silhouette is still as when its tip was last seen, and that the recent group
+    # (or this one) answered ever since, keeps its previous answer (group "held") instead of the tables
+    held: tuple[str, ...] = ()
 
     def names(self) -> frozenset[str]:
-        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback))
+        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held))
 
 
 # every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
@@ -62,7 +70,7 @@ BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continua
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
-                             size_adapt=True)
+                             size_adapt=True, held=("hold",))
 
 
 class TemporalCombiner:
@@ -77,9 +85,15 @@ class TemporalCombiner:
     def reset(self) -> None:
         if self.scale is not None:
             self.scale.reset()
+        self.forget_motion()
+
+    def forget_motion(self) -> None:
+        """A cut (glovedrv.temporal.cuts): forget when and how each tip was last seen, keep the hand's
+        learnt silhouette scale (same hand, same camera)."""
         self._t_seen: list[float | None] = [None] * 5
         self._sil_seen: list[tuple[float, float] | None] = [None] * 5
         self._t_last: float | None = None
+        self._chain = [False] * 5  # answered by the recent / held group every frame since its tip was last seen
         self.last_groups: dict[int, str] = {}
 
     def _silhouette(self, ctx: EstimationContext) -> tuple[float, float] | None:
@@ -102,13 +116,17 @@ class TemporalCombiner:
         for r in range(5):
             if vis[r]:
                 self._t_seen[r], self._sil_seen[r] = t, sil
+                self._chain[r] = True
                 out[r] = "visible"
                 continue
             seen, s0 = self._t_seen[r], self._sil_seen[r]
+            changed = s0 is not None and sil is not None and max(
+                abs(sil[0] / s0[0] - 1.0), abs(sil[1] / s0[1] - 1.0)) > self.policy.silhouette_change
             if seen is None or t - seen > max_age or r not in self.policy.recent_rows:
-                out[r] = "stale"
-            elif s0 is not None and sil is not None and max(abs(sil[0] / s0[0] - 1.0),
-                                                            abs(sil[1] / s0[1] - 1.0)) > self.policy.silhouette_change:
+                held = bool(self.policy.held) and seen is not None and r in self.policy.recent_rows and not changed \
+                    and sil is not None and self._chain[r]
+                out[r] = "held" if held else "stale"
+            elif changed:
                 out[r] = "silhouette"
             else:
                 out[r] = "recent"
@@ -128,17 +146,23 @@ class TemporalCombiner:
         stages: list[tuple[Sequence[str], list[int], str | None]] = [
             (self.policy.visible, [r for r, g in groups.items() if g == "visible"], None),
             ((*extra, *self.policy.recent), [r for r, g in groups.items() if g == "recent"], None),
+            (self.policy.held, [r for r, g in groups.items() if g == "held"], None),
             ((*extra, *self.policy.stale), [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
         ]
+        temporal: set[int] = set()  # hidden fingers the recent / held group answered
         for i, (names, rows, _) in enumerate(stages):
-            if i == 2:  # the per-frame silhouette strategies read size-corrected features
+            if i == 3:  # the per-frame silhouette strategies read size-corrected features
                 ctx = self._size_corrected(ctx, answers)
+                temporal = {r for r in answers if groups[r] in ("recent", "held")}
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables
         left = [r for r in range(5) if r not in answers and groups[r] != "stale" and groups[r] != "silhouette"]
         self._run(ctx, strategies, self.policy.stale, left, answers, groups)
         left = [r for r in range(5) if r not in answers]
         self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
+        for r, g in groups.items():  # the chain of temporal answers breaks once anything else answers a hidden finger
+            if g != "visible" and r not in temporal:
+                self._chain[r] = False
         return answers
 
     def _size_corrected(self, ctx: EstimationContext, answers: dict[int, FingerAnswer]) -> EstimationContext:
@@ -151,7 +175,8 @@ class TemporalCombiner:
             if self.scale is None:
                 self.scale = SilhouetteScale(ctx.hand, ctx.camera)
             self.scale.observe(ctx, answers)
-            return replace(ctx, features=self.scale.correct(ctx.features))
+            feats = self.scale.correct(ctx.features)
+            return ctx if feats is ctx.features else fast_replace(ctx, features=feats)
         except Exception as e:  # noqa: BLE001 - an optional refinement must never cost the frame
             self._scale_failed = True
             log.error("size adaptation failed (%s: %s); features are used as measured from now on",
@@ -167,7 +192,7 @@ class TemporalCombiner:
             strat = strategies.get(name)
             if strat is None:
                 continue
-            got = strat.estimate(replace(ctx, answers=dict(answers)), todo)
+            got = strat.estimate(fast_replace(ctx, answers=dict(answers)), todo)
             for r, ans in got.items():
                 if r in todo:
-                    answers[r] = replace(ans, extra={**ans.extra, "why": why.get(r, "")})
+                    answers[r] = fast_replace(ans, extra={**ans.extra, "why": why.get(r, "")})

@@ -57,7 +57,7 @@ class OneEuroFilter:
         if not dt > 0.0:
             return self._x.copy()
         dx = (xv - self._x) / dt
-        a_d = _alpha(self.d_cutoff_hz, dt)
+        a_d = 1.0 / (1.0 + (1.0 / (2.0 * math.pi * self.d_cutoff_hz)) / dt)  # _alpha(d_cutoff_hz, dt), a scalar
         self._dx = self._dx + a_d * (dx - self._dx)
         a = _alpha(self.min_cutoff_hz + self.beta * np.abs(self._dx), dt)
         self._x = self._x + a * (xv - self._x)

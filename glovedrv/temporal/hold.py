@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
@@ -28,7 +27,7 @@ import numpy.typing as npt
 from glovedrv.joints import FINGERS, MP_ABD, AnglesDeg
 from glovedrv.profile.models import HandProfile
 from glovedrv.temporal.filters import OneEuroFilter
-from glovedrv.temporal.util import Limits
+from glovedrv.temporal.util import Limits, fast_replace
 from glovedrv.types import Estimate, FingerState
 
 log = logging.getLogger(__name__)
@@ -77,7 +76,8 @@ class OutputStage:
         if a.shape != (5, 4):
             log.warning("estimate angles have shape %s, expected (5, 4); holding the last pose", a.shape)
             return self._last.copy()
-        a = np.where(np.isfinite(a), a, self._last)
+        if not np.isfinite(a).all():
+            a = np.where(np.isfinite(a), a, self._last)
         return self.limits.clamp(a)
 
     def process(self, estimate: Estimate | None, *, seq: int, timestamp_ns: int) -> Estimate:
@@ -92,7 +92,7 @@ class OutputStage:
             self._last, self._t_seen_s, self._present = a, t, True
             fingers = {f: _clean(estimate.fingers.get(f)) for f in FINGERS}
             self._last_conf = {f: s.confidence for f, s in fingers.items()}
-            return replace(estimate, angles_deg=a.copy(), fingers=fingers)
+            return fast_replace(estimate, angles_deg=a.copy(), fingers=fingers)
         self._present = False
         age = np.inf if self._t_seen_s is None else max(t - self._t_seen_s, 0.0)
         hand = self.prof.hand

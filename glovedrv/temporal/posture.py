@@ -48,6 +48,7 @@ import atexit
 import hashlib
 import json
 import logging
+import math
 import os
 import threading
 from collections.abc import Sequence
@@ -75,6 +76,10 @@ FAMILY_SHARES = (0.45, 0.35, 0.20)  # synergy grasps, wraps, selective
 LIMIT_SHARES = (0.10, 0.05)
 LIBRARY_SEED = 20121
 RENDER_SIZE = (320, 240)
+# k-d tree leaf size: exact k-NN answers do not depend on it; 64 neighbours of 100 000 postures in 5-15
+# dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
+# under load)
+LEAF_SIZE = 64
 FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
 # query tolerances: relative for area / perimeter (log scale), absolute for the rest
 TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0, "pitch_deg": 8.0,
@@ -293,6 +298,10 @@ class PostureStrategy:
         self.model: PostureModel | None = None
         self._trees: dict[tuple[int, ...], object] = {}
         self._loader: threading.Thread | None = None
+        hi = self.limits.hi
+        self._full = [float(hi[r, DIP] + hi[r, PIP] + hi[r, MP_FLEX]) for r in range(1, 5)]  # flexion 100 %
+        self._columns: dict[tuple[int, ...], npt.NDArray[np.intp]] = {}
+        self._ridge_eye: dict[int, Arr] = {}
         if model is not None:
             self._use(model)
 
@@ -316,7 +325,8 @@ class PostureStrategy:
             for n in range(6):
                 for answered in combinations(range(5), n):
                     if answered not in trees:
-                        trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]))
+                        trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]),
+                                                   leafsize=LEAF_SIZE)
         self._base, self._per_finger, self._trees = base, per, trees
         self.model = model  # last: a background build publishes the model only when all is ready
 
@@ -370,76 +380,106 @@ class PostureStrategy:
         t = self._trees.get(answered)
         if t is None:
             data = np.column_stack([self._base, *(self._per_finger[r] for r in answered)])
-            t = self._trees[answered] = cKDTree(data)
+            t = self._trees[answered] = cKDTree(data, leafsize=LEAF_SIZE)
         return t
 
     def query_vector(self, ctx: EstimationContext, answered: tuple[int, ...]) -> Arr | None:
+        """The frame's query in tolerance units: (log A, log P, aspect, roll, pitch), then per answered
+        finger its flexion (thumb: total angle) and abduction (thumb: CM radial). Plain floats: with
+        five fingers, per-element numpy calls would cost more than the arithmetic."""
         sil, m = ctx.features.silhouette, ctx.features.marker
-        if sil is None or m is None or not (sil.area_mm2 > 0 and sil.perimeter_mm > 0 and np.isfinite(sil.aspect)):
+        if sil is None or m is None:
             return None
-        from glovedrv.geometry import rotation_to_rpy_deg
+        area, perim, aspect = float(sil.area_mm2), float(sil.perimeter_mm), float(sil.aspect)
+        if not (area > 0 and perim > 0 and math.isfinite(aspect)):
+            return None
+        w = ctx.wrist
+        if w is not None:  # the estimator's marker_wrist: the same angles as rotation_to_rpy_deg(m.rotation)
+            roll, pitch = w.rotation_deg[0], w.rotation_deg[1]
+        else:
+            from glovedrv.geometry import rotation_to_rpy_deg
 
-        roll, pitch, _ = rotation_to_rpy_deg(np.asarray(m.rotation))
-        q = [np.log(sil.area_mm2) / TOL["log_area"], np.log(sil.perimeter_mm) / TOL["log_perimeter"],
-             sil.aspect / TOL["aspect"], roll / TOL["roll_deg"], pitch / TOL["pitch_deg"]]
+            roll, pitch, _ = rotation_to_rpy_deg(np.asarray(m.rotation))
+        q = [math.log(area) / TOL["log_area"], math.log(perim) / TOL["log_perimeter"], aspect / TOL["aspect"],
+             roll / TOL["roll_deg"], pitch / TOL["pitch_deg"]]
         for r in answered:
-            a = np.asarray(ctx.answers[r].angles_deg, dtype=float)
+            a = ctx.answers[r].angles_deg
             if r == 0:
-                q += [float(a[[CM_PALMAR, T_MP, T_IP]].sum()) / TOL["thumb_total_deg"],
+                q += [(float(a[CM_PALMAR]) + float(a[T_MP]) + float(a[T_IP])) / TOL["thumb_total_deg"],
                       float(a[CM_RADIAL]) / TOL["thumb_radial_deg"]]
-            else:
-                q += [float(finger_flexion_pct(np.broadcast_to(a, (5, 4)), self.prof)[r - 1]) / TOL["finger_flex_pct"],
-                      float(a[MP_ABD]) / TOL["finger_abd_deg"]]
-        return np.asarray(q, dtype=float)
+            else:  # synergy.finger_flexion_pct, one finger
+                flex = (float(a[DIP]) + float(a[PIP]) + float(a[MP_FLEX])) / self._full[r - 1] * 100.0
+                q += [flex / TOL["finger_flex_pct"], float(a[MP_ABD]) / TOL["finger_abd_deg"]]
+        return np.array(q)
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
-        hidden = [r for r in fingers if r not in ctx.answers]
+        answers = ctx.answers
+        hidden = [r for r in fingers if r not in answers]
         if not hidden:
             return {}
-        vis = np.asarray(ctx.features.tip_visible, dtype=bool)
-        answered = tuple(r for r in sorted(ctx.answers) if vis[r])  # condition on what was seen, not guessed
+        vis = ctx.features.tip_visible
+        answered = tuple(r for r in sorted(answers) if vis[r])  # condition on what was seen, not guessed
         q = self.query_vector(ctx, answered)
         if q is None:
             return {}
-        if self.model is None:  # loaded / built when first needed, off the frame thread
+        model = self.model
+        if model is None:  # loaded / built when first needed, off the frame thread
             self._load_in_background()
             return self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
         tree = self._tree(answered)
-        dist, idx = tree.query(q, k=min(self.k, self.model.angles_deg.shape[0]))
-        dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
-        h = max(float(np.median(dist)), 1e-6)
+        k = min(self.k, model.angles_deg.shape[0])
+        dist, idx = tree.query(q, k=k)
+        if k == 1:
+            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        mid = (k - 1) // 2  # k-d tree distances come sorted: their median is the middle one (or two)
+        h = max(float(dist[mid]) if k % 2 else 0.5 * (float(dist[mid]) + float(dist[mid + 1])), 1e-6)
         w = np.exp(-0.5 * (dist / h) ** 2)
         w /= w.sum()
-        nb = self.model.angles_deg[idx]  # (k, 5, 4)
-        est = np.tensordot(w, nb, axes=1)
-        spread = np.sqrt(np.tensordot(w, (nb - est) ** 2, axes=1))  # (5, 4) deg
-        if self.aggregate == "median":  # robust, and keeps the mass the joint limits pile up
-            flat = nb.reshape(len(idx), -1)
-            order = np.argsort(flat, axis=0)
-            cols = np.arange(flat.shape[1])
+        # only the hidden fingers' columns of the (k, 20) neighbour angles: every step below is per column
+        cols = self._columns.get(key := tuple(hidden))
+        if cols is None:
+            cols = self._columns[key] = np.concatenate([np.arange(4 * r, 4 * r + 4) for r in hidden])
+        nb = model.angles_deg.reshape(-1, 20)[idx[:, None], cols]  # (k, C), C = 4 * len(hidden)
+        data = tree.data
+        d = data.shape[1]
+        # one weighted covariance of [query features | neighbour angles] serves the spread (its angle
+        # diagonal) and the local linear fit (its feature block and feature-angle block)
+        m = np.concatenate((data[idx], nb), axis=1) if self.local_linear else nb
+        m_mean = w @ m
+        mc = m - m_mean
+        cov = (mc.T * w) @ mc if self.local_linear else None
+        var = cov.diagonal()[d:] if cov is not None else w @ (mc * mc)
+        spread = np.sqrt(var).reshape(-1, 4).mean(axis=1)  # (len(hidden),) deg: the neighbours' weighted std
+        if self.aggregate == "median":  # weighted median: robust, and keeps the mass the joint limits pile up
+            order = np.argsort(nb, axis=0)
             pick = np.argmax(np.cumsum(w[order], axis=0) >= 0.5, axis=0)
-            est = flat[order[pick, cols], cols].reshape(5, 4)
-        if self.local_linear:  # weighted ridge regression on the neighbours removes the first-order bias
-            x = tree.data[idx] - q  # (k, D), query at the origin
-            xm = w @ x
-            xc = x - xm
-            ym = nb.reshape(len(idx), -1) - est.reshape(-1)
-            a = (xc * w[:, None]).T @ xc + self.ridge * np.eye(x.shape[1])
-            beta = np.linalg.solve(a, (xc * w[:, None]).T @ ym)  # (D, 20)
-            est = est - (xm @ beta).reshape(5, 4)
+            ar = np.arange(nb.shape[1])
+            est = nb[order[pick, ar], ar]
+        else:
+            est = m_mean[-nb.shape[1]:]
+        if cov is not None:  # weighted ridge regression on the neighbours removes the first-order bias
+            eye = self._ridge_eye.get(d)
+            if eye is None:
+                eye = self._ridge_eye[d] = self.ridge * np.eye(d)
+            # sum_j w_j xc_j = 0, so the regression of (angles - est) on the centred features is that of
+            # the centred angles: the feature-angle block of cov
+            beta = np.linalg.solve(cov[:d, :d] + eye, cov[:d, d:])  # (D, C)
+            est = est - (m_mean[:d] - q) @ beta  # evaluated at the query: features - mean = q - mean
+        full = np.zeros((5, 4))
+        full[hidden] = est.reshape(-1, 4)
+        full = self.limits.clamp(full)
         # where the library is sparse around the query, lean on the fallback (the table's equal split)
-        w_post = float(np.exp(-0.5 * (dist.min() / self.dense_distance) ** 2))
+        nearest = float(dist[0])
+        w_post = math.exp(-0.5 * (nearest / self.dense_distance) ** 2)
         fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
         out = {}
-        for r in hidden:
-            conf = float(np.clip(w_post * np.exp(-spread[r].mean() / 15.0), 0.05, 0.9))
-            a = self.limits.clamp_finger(r, est[r])
-            if r in fb:
-                a = w_post * a + (1.0 - w_post) * np.asarray(fb[r].angles_deg, dtype=float)
-                conf = w_post * conf + (1.0 - w_post) * float(fb[r].confidence)
-            out[r] = FingerAnswer(a, self.name, conf, {"nearest": float(dist.min()), "prior_weight": w_post,
-                                                       "spread_deg": float(spread[r].mean())})
-        for r in hidden:  # fingers the prior could not place but the fallback could
-            if r not in out and r in fb:
-                out[r] = fb[r]
+        for j, r in enumerate(hidden):
+            sp = float(spread[j])
+            conf = min(max(w_post * math.exp(-sp / 15.0), 0.05), 0.9)
+            a = full[r]
+            got = fb.get(r)
+            if got is not None:
+                a = w_post * a + (1.0 - w_post) * np.asarray(got.angles_deg, dtype=float)
+                conf = w_post * conf + (1.0 - w_post) * float(got.confidence)
+            out[r] = FingerAnswer(a, self.name, conf, {"nearest": nearest, "prior_weight": w_post, "spread_deg": sp})
         return out

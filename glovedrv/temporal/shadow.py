@@ -125,35 +125,48 @@ def in_shadow(points_cam: Arr, caps: Capsules) -> Arr:
     return np.any((dist < caps.radius_mm[None]) & (s < 1.0 - 1e-9), axis=1)
 
 
-def _in_polygon(xy: Arr, poly: Arr) -> Arr:
-    """(k,) bool, crossing-number test of points (k, 2) in a polygon (m, 2)."""
-    x, y = xy[:, 0:1], xy[:, 1:2]
-    x1, y1 = poly[:, 0][None], poly[:, 1][None]
-    x2, y2 = np.roll(poly[:, 0], -1)[None], np.roll(poly[:, 1], -1)[None]
-    crosses = (y1 > y) != (y2 > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xint = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-    return (np.sum(crosses & (x < xint), axis=1) % 2) == 1
-
-
 def behind_palm(points_cam: Arr, view: View, prof: HandProfile) -> Arr:
     """(k,) bool: the camera segment to each point crosses a face of the palm slab before the point."""
-    pts = np.atleast_2d(points_cam)
-    rot = view.rotation
-    o_h = -rot.T @ view.position_mm  # camera centre in the hand frame
-    p_h = (pts - view.position_mm) @ rot  # points in the hand frame
-    poly = np.asarray(prof.palm.outline_mm, dtype=float)
-    if prof.hand == "left":
-        poly = poly * [-1.0, 1.0]
-    out = np.zeros(pts.shape[0], dtype=bool)
-    for z0 in (prof.palm.back_z_mm, prof.palm.back_z_mm - prof.palm.thickness_mm):
-        dz = p_h[:, 2] - o_h[2]
+    return PalmSlab(prof).behind(points_cam, view)
+
+
+class PalmSlab:
+    """The palm slab of one profile (its outline polygon's edges and the two faces' heights), prepared
+    once so the per-frame test (:meth:`behind`) runs both faces in one vectorised pass."""
+
+    def __init__(self, prof: HandProfile) -> None:
+        poly = np.asarray(prof.palm.outline_mm, dtype=float)
+        if prof.hand == "left":
+            poly = poly * [-1.0, 1.0]
+        self._x1, self._y1 = poly[:, 0][None], poly[:, 1][None]
+        self._x2, self._y2 = np.roll(poly[:, 0], -1)[None], np.roll(poly[:, 1], -1)[None]
+        self._dx = self._x2 - self._x1
+        self._dy = self._y2 - self._y1
+        self._z = np.array([prof.palm.back_z_mm, prof.palm.back_z_mm - prof.palm.thickness_mm])  # (2,) faces
+
+    def _in_polygon(self, x: Arr, y: Arr) -> Arr:
+        """(k,) bool, crossing-number test of points with (k, 1) coordinates x, y in the outline."""
+        crosses = (self._y1 > y) != (self._y2 > y)
         with np.errstate(divide="ignore", invalid="ignore"):
-            s = (z0 - o_h[2]) / dz
-        hit = o_h[None, :2] + s[:, None] * (p_h[:, :2] - o_h[None, :2])
+            xint = self._x1 + (y - self._y1) * self._dx / self._dy
+        return (np.sum(crosses & (x < xint), axis=1) % 2) == 1
+
+    def behind(self, points_cam: Arr, view: View) -> Arr:
+        """(k,) bool: as :func:`behind_palm` (the same arithmetic, both faces at once)."""
+        pts = np.atleast_2d(points_cam)
+        rot = view.rotation
+        o_h = -rot.T @ view.position_mm  # camera centre in the hand frame
+        p_h = (pts - view.position_mm) @ rot  # points in the hand frame
+        k = pts.shape[0]
+        dz = (p_h[:, 2] - o_h[2])[:, None]  # (k, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (self._z[None] - o_h[2]) / dz  # (k, 2): where the segment meets each face
+        hx = o_h[0] + s * (p_h[:, 0:1] - o_h[0])
+        hy = o_h[1] + s * (p_h[:, 1:2] - o_h[1])
         ok = np.isfinite(s) & (s > 0) & (s < 1.0 - 1e-9)
-        out |= ok & _in_polygon(np.where(ok[:, None], hit, 0.0), poly)
-    return out
+        hx, hy = np.where(ok, hx, 0.0), np.where(ok, hy, 0.0)
+        inside = self._in_polygon(hx.reshape(-1, 1), hy.reshape(-1, 1)).reshape(k, 2)
+        return np.any(ok & inside, axis=1)
 
 
 class ShadowModel:
@@ -175,6 +188,7 @@ class ShadowModel:
         # per finger row: the capsule indices (row, link) of the occluders, in a flat 15-capsule layout
         self._others = [np.array([q * 3 + d for q in range(5) if q != r for d in range(3)]) for r in range(5)]
         self._radii = self.geom.radii.reshape(15) + self.cfg.margin_mm
+        self._palm = PalmSlab(prof)
 
     # ------------------------------------------------------------ inside / outside
 
@@ -192,7 +206,7 @@ class ShadowModel:
         dist, s = segment_distances(tips, a_all[occ], b_all[occ])
         inside = np.any((dist < self._radii[occ]) & (s < 1.0 - 1e-9), axis=1)
         if self.cfg.palm:
-            inside |= behind_palm(tips, view, self.prof)
+            inside |= self._palm.behind(tips, view)
         return inside if k else np.zeros(0, dtype=bool)
 
     def inside(self, row: int, finger_poses: Arr, view: View) -> Arr:
@@ -212,7 +226,7 @@ class ShadowModel:
             d, s = segment_distances(tips, own[:, None, 0], own[:, None, 1])
             inside |= (d[:, 0] < self._radii[row * 3]) & (s[:, 0] < 1.0 - 1e-9)
         if self.cfg.palm:
-            inside |= behind_palm(tips, view, self.prof)
+            inside |= self._palm.behind(tips, view)
         return inside
 
     # ------------------------------------------------------------ Table 2.5

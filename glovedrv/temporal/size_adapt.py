@@ -28,12 +28,12 @@ import logging
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.temporal.util import fast_replace
 from glovedrv.types import Features, SilhouetteFeatures
 
 log = logging.getLogger(__name__)
@@ -114,8 +114,8 @@ class SilhouetteScale:
         ka, kp, kx = (math.exp(-v) for v in r)
         if not self.aspect:
             kx = 1.0
-        sil: SilhouetteFeatures = replace(s, area_px=s.area_px * ka, area_norm=s.area_norm * ka,
-                                          area_mm2=s.area_mm2 * ka, hull_perimeter_px=s.hull_perimeter_px * kp,
-                                          perimeter_norm=s.perimeter_norm * kp, perimeter_mm=s.perimeter_mm * kp,
-                                          aspect=s.aspect * kx)
-        return replace(features, silhouette=sil)
+        sil: SilhouetteFeatures = fast_replace(s, area_px=s.area_px * ka, area_norm=s.area_norm * ka,
+                                               area_mm2=s.area_mm2 * ka, hull_perimeter_px=s.hull_perimeter_px * kp,
+                                               perimeter_norm=s.perimeter_norm * kp, perimeter_mm=s.perimeter_mm * kp,
+                                               aspect=s.aspect * kx)
+        return fast_replace(features, silhouette=sil)

@@ -1,6 +1,10 @@
-"""Small helpers shared by the temporal strategies: fast clamping, one-finger forward kinematics."""
+"""Small helpers shared by the temporal strategies: fast clamping, one-finger forward kinematics, and a
+cheap :func:`fast_replace` for the per-frame value objects."""
 
 from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -11,6 +15,37 @@ from glovedrv.profile.models import HandProfile
 from glovedrv.synergy import limit_arrays
 
 Arr = npt.NDArray[np.float64]
+T = TypeVar("T")
+
+_PLAIN: dict[type, frozenset[str] | None] = {}
+
+
+def _plain_fields(cls: type) -> frozenset[str] | None:
+    """The init fields of a dataclass that :func:`fast_replace` may copy, or None (use dataclasses.replace)."""
+    got = _PLAIN.get(cls, False)
+    if got is False:
+        ok = dataclasses.is_dataclass(cls) and not hasattr(cls, "__post_init__") and "__slots__" not in cls.__dict__
+        if ok:  # fields() leaves out InitVar pseudo-fields, __dataclass_fields__ does not
+            fields = dataclasses.fields(cls)
+            ok = all(f.init for f in fields) and len(fields) == len(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+        got = _PLAIN[cls] = frozenset(f.name for f in dataclasses.fields(cls)) if ok else None
+    return got  # type: ignore[return-value]
+
+
+def fast_replace(obj: T, **changes: Any) -> T:
+    """``dataclasses.replace(obj, **changes)`` without its per-call introspection (~1 us instead of 2-4 us).
+
+    Only for plain dataclasses (no ``__post_init__``, no ``__slots__``, no init=False / InitVar fields),
+    where replace amounts to a copy of the instance dict; anything else goes through ``dataclasses.replace``.
+    """
+    names = _plain_fields(type(obj))
+    if names is None or not names.issuperset(changes):
+        return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+    new = object.__new__(type(obj))
+    d = new.__dict__
+    d.update(obj.__dict__)
+    d.update(changes)
+    return new
 
 
 class Limits:
@@ -21,6 +56,7 @@ class Limits:
         self.mid = 0.5 * (self.lo + self.hi)
         self.narrow_start = prof.abduction_narrowing.start_deg
         self.narrow_slope = prof.abduction_narrowing.slope
+        self._lo_abd, self._hi_abd, self._mid_abd = (v[:, MP_ABD].tolist() for v in (self.lo, self.hi, self.mid))
 
     def _narrow(self, a: Arr, lo_abd: Arr, hi_abd: Arr, mid_abd: Arr) -> None:
         """eq. 2.1 in place on (..., 4) long-finger rows (same rule as synergy.abduction_bounds)."""
@@ -41,6 +77,8 @@ class Limits:
     def clamp(self, angles_deg: AnglesDeg) -> AnglesDeg:
         """Clamp a (..., 5, 4) array; NaN or inf become the range centre (never emitted)."""
         a = np.asarray(angles_deg, dtype=float)
+        if a.shape == (5, 4):
+            return self._clamp_hand(a)
         a = np.where(np.isfinite(a), a, self.mid)
         a = np.minimum(np.maximum(a, self.lo), self.hi)
         sub = a[..., 1:, :]
@@ -48,6 +86,26 @@ class Limits:
         a[..., 1:, :] = sub
         return a
 
+    def _clamp_hand(self, a: Arr) -> Arr:
+        """:meth:`clamp` of one (5, 4) hand (the per-frame case): the same values with fewer numpy calls,
+        eq. 2.1 on plain floats (four fingers)."""
+        if not np.isfinite(a).all():
+            a = np.where(np.isfinite(a), a, self.mid)
+        a = np.minimum(np.maximum(a, self.lo), self.hi)
+        start, slope = self.narrow_start, self.narrow_slope
+        rows = a.tolist()
+        for r in range(1, 5):
+            mp = rows[r][MP_FLEX]
+            if mp > start:  # below the start the range is not narrowed (and a is already within it)
+                shrink = slope * (mp - start)
+                mid = self._mid_abd[r]
+                alo = min(self._lo_abd[r] + shrink, mid)
+                ahi = max(self._hi_abd[r] - shrink, mid)
+                v = rows[r][MP_ABD]
+                c = min(max(v, alo), ahi)
+                if c != v:
+                    a[r, MP_ABD] = c
+        return a
 
 def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:
     """One finger's joints for many poses: (k, 4) degrees -> (k, 4, 3) hand frame mm (base, 2nd, 3rd, tip).
