@@ -7,7 +7,8 @@ Goals: fingertips of random poses on the grasp synergies (per-finger PIP 0..100,
 base frame. Both solvers start from the straight finger. Printed per solver: median and 95th
 percentile tip error (mm) and joint error (deg, max over the finger's joints), and the median
 time per finger-solve (batched over all goals as in table generation, and one finger at a time
-as in the per-frame path). The thumb: damped least squares (3 DoF) vs CCD on random thumb goals.
+as in the per-frame path). The thumb: damped least squares (3 DoF; numpy and the per-frame plain-Python
+version) vs CCD on random thumb goals.
 """
 
 from __future__ import annotations
@@ -84,7 +85,10 @@ def main(argv=None):
     th[:, 1] = rng.uniform(0, 60, nt)
     goals = thumb_tip_base(th, geom.lengths[0])
     init = np.array([30.0, 20.0, 20.0, 26.7])
-    for name, solver in (("thumb damped least squares", tm.solve_newton), ("thumb CCD", tm.solve_ccd)):
+    init_t = tuple(init.tolist())
+    for name, solver in (("thumb damped least squares", tm.solve_newton),
+                         ("thumb DLS, plain Python", lambda g, init_deg: tm.solve_newton1(tuple(g.tolist()), init_t)),
+                         ("thumb CCD", tm.solve_ccd)):
         res, t = timed(lambda s=solver: [s(g, init_deg=init) for g in goals], args.repeat)
         err_mm = np.array([r[1] for r in res])
         err_deg = np.array([np.abs(r[0] - th[i]).max() for i, r in enumerate(res)])

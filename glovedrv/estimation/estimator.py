@@ -22,7 +22,6 @@ different :class:`~glovedrv.estimation.strategy.Combiner`.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
@@ -81,14 +80,20 @@ class PlanCombiner:
     def combine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
         answers: dict[int, FingerAnswer] = {}
         declined: set[int] = set()
-        visible = ctx.features.tip_visible
-        live = dataclasses.replace(ctx, answers=types.MappingProxyType(answers))
+        visible = ctx.features.tip_visible.tolist()
+        live = EstimationContext(ctx.features, ctx.hand, ctx.geom, ctx.camera, types.MappingProxyType(answers),
+                                 ctx.history, ctx.tables, ctx.settings, ctx.wrist)  # = replace(ctx, answers=...)
         for step in self.plan:
             strat = strategies.get(step.strategy)
             if strat is None:
                 continue
-            todo = [i for i in step.fingers if i not in answers and (
-                step.when == "any" or (step.when == "visible") == (bool(visible[i]) and i not in declined))]
+            when = step.when
+            if when == "any":
+                todo = [i for i in step.fingers if i not in answers]
+            else:
+                want_vis = when == "visible"
+                todo = [i for i in step.fingers if i not in answers
+                        and want_vis == (bool(visible[i]) and i not in declined)]
             if not todo:
                 continue
             got = strat.estimate(live, todo)
@@ -131,6 +136,7 @@ class Estimator:
         n = hand.abduction_narrowing
         self._narrow = (n.start_deg, n.slope)
         self._mid_abd = 0.5 * (lo[1:, MP_ABD] + hi[1:, MP_ABD])
+        self._lo_l, self._hi_l, self._mid_abd_l = lo.tolist(), hi.tolist(), self._mid_abd.tolist()
         if self.tables is None:
             log.warning("no table set for hand profile %r: hidden fingers are held, not estimated "
                         "(build one: glovedrv tables build --profile %s)", hand.name, hand.name)
@@ -162,18 +168,37 @@ class Estimator:
             if a is None:  # a combiner that left a finger out: hold it
                 if rest is None:
                     rest = self.history[-1].angles_deg if self.history else np.zeros((5, 4))
-                rows.append(rest[i])
+                rows.append(rest[i].tolist())
                 states[f] = FingerState(bool(vis[i]), "hold", 0.0)
             else:
-                rows.append(a.angles_deg)
-                states[f] = FingerState(bool(vis[i]), a.source, min(max(float(a.confidence), 0.0), 1.0))
-        angles = self._clamp(np.array(rows, dtype=float))
+                rows.append(np.asarray(a.angles_deg, dtype=float).tolist())
+                c = float(a.confidence)
+                states[f] = FingerState(bool(vis[i]), a.source, 0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
+        angles = np.array(self._clamp_rows(rows))
         est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
                        angles_deg=angles, wrist=wrist, fingers=states,
                        hand_present=m is not None or bool(self.history),
                        timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
         self.history.append(est)
         return est
+
+    def _clamp_rows(self, rows: list[list[float]]) -> list[list[float]]:
+        """:meth:`_clamp` in plain Python on five rows of four angles (the per-frame path; tests compare them)."""
+        start, slope = self._narrow
+        out = []
+        for i, (r, lo, hi) in enumerate(zip(rows, self._lo_l, self._hi_l, strict=True)):
+            if len(r) != 4:
+                raise ValueError(f"finger {FINGERS[i]}: expected 4 angles, got {len(r)}")
+            row = [lw if x != x else (h if x > h else (lw if x < lw else x))  # NaN -> lower limit
+                   for x, lw, h in zip(r, lo, hi, strict=True)]
+            if i:  # eq. 2.1
+                shrink = slope * max(row[MP_FLEX] - start, 0.0)
+                mid = self._mid_abd_l[i - 1]
+                alo, ahi = min(lo[MP_ABD] + shrink, mid), max(hi[MP_ABD] - shrink, mid)
+                x = row[MP_ABD]
+                row[MP_ABD] = ahi if x > ahi else (alo if x < alo else x)
+            out.append(row)
+        return out
 
     def _clamp(self, a: np.ndarray) -> np.ndarray:
         """Clamp to the ranges and eq. 2.1 (as synergy.clamp); NaN becomes the lower limit. In place."""

@@ -80,6 +80,49 @@ def rays_to_base(dirs_cam: Arr, rotation: Arr, position_mm: Arr, geom: HandGeome
     return o_b, d_b
 
 
+class RayCaster:
+    """:func:`pixel_rays_cam` + :func:`rays_to_base` in plain Python for the few fingers of one frame
+    (the per-frame path; numpy's per-call overhead dominates on 1-4 rays). Tests check they agree."""
+
+    def __init__(self, geom: HandGeometry) -> None:
+        self.geom = geom
+        self.mirror = bool(geom.mirror)
+        self.bases = [(geom.base_rot[i].tolist(), geom.base_pos[i].tolist()) for i in range(len(geom.base_pos))]
+
+    def rays(self, pixels: Arr, camera: CameraProfile, rotation: Arr, position_mm: Arr,
+             rows: list[int]) -> tuple[Arr, Arr]:
+        """Origins and unit directions (F, 3) in the base frames of fingers ``rows`` (FINGERS rows) for their
+        tips' ``pixels`` (F, 2), hand pose ``rotation``/``position_mm`` (hand -> camera), as :func:`rays_to_base`."""
+        if any(camera.distortion):
+            return rays_to_base(pixel_rays_cam(pixels, camera), rotation, position_mm, self.geom,
+                                np.asarray(rows, dtype=np.intp))
+        k = camera.intrinsics
+        fx, fy, cx, cy = k.fx, k.fy, k.cx, k.cy
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=float).tolist()
+        p0, p1, p2 = np.asarray(position_mm, dtype=float).tolist()
+        sgn = -1.0 if self.mirror else 1.0
+        ohx = -(r00 * p0 + r10 * p1 + r20 * p2) * sgn  # camera centre in the hand frame (mirrored: canonical)
+        ohy = -(r01 * p0 + r11 * p1 + r21 * p2)
+        ohz = -(r02 * p0 + r12 * p1 + r22 * p2)
+        px = np.asarray(pixels, dtype=float).tolist()
+        o_out, d_out = [], []
+        for n, row in enumerate(rows):
+            u, v = px[n]
+            a, b = (u - cx) / fx, (v - cy) / fy
+            nn = math.sqrt(a * a + b * b + 1.0)
+            a, b, c = a / nn, b / nn, 1.0 / nn
+            dhx = (a * r00 + b * r10 + c * r20) * sgn
+            dhy = a * r01 + b * r11 + c * r21
+            dhz = a * r02 + b * r12 + c * r22
+            (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = self.bases[row][0]
+            qx, qy, qz = (ohx - self.bases[row][1][0], ohy - self.bases[row][1][1], ohz - self.bases[row][1][2])
+            o_out.append((qx * b00 + qy * b10 + qz * b20, qx * b01 + qy * b11 + qz * b21,
+                          qx * b02 + qy * b12 + qz * b22))
+            d_out.append((dhx * b00 + dhy * b10 + dhz * b20, dhx * b01 + dhy * b11 + dhz * b21,
+                          dhx * b02 + dhy * b12 + dhz * b22))
+        return np.array(o_out), np.array(d_out)
+
+
 def base_to_hand(points_b: Arr, geom: HandGeometry, rows: npt.NDArray[np.intp]) -> Arr:
     """Base-frame points (F, 3) of fingers ``rows`` -> hand frame (mirrored for a left hand)."""
     p = np.einsum("fij,fj->fi", geom.base_rot[rows], points_b) + geom.base_pos[rows]
@@ -118,6 +161,8 @@ class FingerModel:
         lim = np.radians(self.abd_lim_grid)
         object.__setattr__(self, "abd_trig", np.stack([np.cos(lim[..., 0]), np.sin(lim[..., 0]),
                                                        np.cos(lim[..., 1]), np.sin(lim[..., 1])]))  # (4, F, K)
+        c_lo, s_lo, c_hi, s_hi = self.abd_trig
+        object.__setattr__(self, "wedge_trig", (np.stack([c_hi, -c_lo]), np.stack([-s_hi, s_lo])))  # 2 x (2, F, K)
         for name, val in (("lengths_l", self.lengths.tolist()), ("lo_l", self.lo.tolist()),
                           ("hi_l", self.hi.tolist()), ("d2_l", self.d2_grid.tolist()),
                           ("neg_d2_l", (-self.d2_grid).tolist())):
@@ -141,6 +186,16 @@ class FingerModel:
         d2 = _dist2(pj[None, :], geom.lengths[1:, :, None], k)
         return cls(geom.lengths[1:].copy(), k, lo[1:].copy(), hi[1:].copy(), n.start_deg, n.slope,
                    pip, mp, u, v, np.stack([alo, ahi], axis=-1), d2)
+
+    def rows_for(self, idx: npt.NDArray[np.intp]) -> tuple[Arr, Arr, Arr, Arr]:
+        """(u_grid, v_grid, wedge cos, wedge sin) rows of fingers ``idx``, gathered once per finger subset."""
+        key = tuple(idx.tolist())
+        cache = self.__dict__.setdefault("_rows_cache", {})
+        got = cache.get(key)
+        if got is None:
+            cw, sw = self.wedge_trig
+            got = cache[key] = (self.u_grid[idx], self.v_grid[idx], cw[:, idx], sw[:, idx])
+        return got
 
     def abd_bounds(self, mp_deg: Arr, idx: npt.NDArray[np.intp]) -> tuple[Arr, Arr]:
         """eq. 2.1 bounds (deg) for fingers ``idx`` (0..3) at MP flexion ``mp_deg``."""
@@ -203,21 +258,23 @@ def select_goal(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
     (in-plane radial residual and sideways excess over the abduction range, combined) and
     reports that distance as ``miss_mm``.
     """
-    u_g, v_g = model.u_grid[idx], model.v_grid[idx]  # (F, K)
+    u_g, v_g, cw, sw = model.rows_for(idx)  # (F, K) curve, (2, F, K) wedge trig of these fingers
     dz = d[:, 2:3]
-    dz = np.where(np.abs(dz) < 1e-9, 1e-9, dz)
+    if min(abs(v) for v in dz.ravel().tolist()) < 1e-9:
+        dz = np.where(np.abs(dz) < 1e-9, 1e-9, dz)
     t = (v_g - o[:, 2:3]) / dz
     x = o[:, 0:1] + t * d[:, 0:1]
     y = o[:, 1:2] + t * d[:, 1:2]
     s = np.where(y >= 0.0, 1.0, -1.0)
     sx, sy = s * x, s * y
     e = s * np.sqrt(x * x + y * y) - u_g
-    # sideways distance outside the abduction wedge [lo, hi] (eq. 2.1 at the synergy MP), by cross products
-    c_lo, s_lo, c_hi, s_hi = model.abd_trig[:, idx]
-    side = np.maximum(np.maximum(sx * c_hi - sy * s_hi, sy * s_lo - sx * c_lo), 0.0)
-    ok = (side <= ABD_TOL_MM) & (t > 0)  # near the axis the abduction is ill-defined: judge in mm
+    # sideways distance outside the abduction wedge [lo, hi] (eq. 2.1 at the synergy MP), by cross products:
+    # both cross products at once, (2, F, K) = sx * [c_hi, -c_lo] + sy * [-s_hi, s_lo]
+    ab = sx * cw + sy * sw
+    side = np.maximum(ab[0], ab[1])
+    ok = (side <= ABD_TOL_MM) & (t > 0)  # near the axis the abduction is ill-defined: judge in mm (side <= 0: inside)
     e0, e1 = e[:, :-1], e[:, 1:]
-    cross = (e0 * e1 <= 0.0) & (np.abs(e0 - e1) < JUMP_TOL_MM) & ok[:, :-1] & ok[:, 1:]
+    cross = (e0 * e1 <= 0.0) & (np.abs(e0 - e1) < JUMP_TOL_MM) & (ok[:, :-1] & ok[:, 1:])
     f_n = len(idx)
     point = np.empty((f_n, 3))
     hit = np.zeros(f_n, dtype=bool)
@@ -253,6 +310,7 @@ def select_goal(model: FingerModel, idx: npt.NDArray[np.intp], o: Arr, d: Arr,
             pip[f] = model.pip_grid[k] + fr * PROFILE_STEP_DEG
         else:  # no crossing: the nearest curve sample in front of the camera
             if far is None:
+                side = np.maximum(side, 0.0)
                 far = np.where(t > 0, np.sqrt(e * e + side * side), np.inf)
             k = int(np.argmin(far[f]))
             tk = float(t[f, k])

@@ -46,11 +46,12 @@ class TableStack:
         strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
         # plain-Python copies for the per-frame scalar path (list indexing beats numpy scalars)
         na, np_ = self.values.shape[1:]
-        tabs = [(float(a[0]), 1.0 / float(a[1] - a[0]), float(na - 1), float(p[0]), 1.0 / float(p[1] - p[0]),
-                 float(np_ - 1), v, q)
+        tabs = [(float(a[0]), 1.0 / float(a[1] - a[0]), float(na - 1), na - 2, float(p[0]), 1.0 / float(p[1] - p[0]),
+                 float(np_ - 1), np_ - 2, v, q)
                 for a, p, v, q in zip(self.area, self.perimeter, self.values.tolist(), _quality(self.counts).tolist(),
                                       strict=True)]
-        object.__setattr__(self, "_fast", ([g.tolist() for g in self.key_grid], strides, tabs))
+        axes = [(g.tolist(), len(g) - 2, stride) for g, stride in zip(self.key_grid, strides, strict=True)]
+        object.__setattr__(self, "_fast", (axes, tabs))
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -133,31 +134,43 @@ class TableStack:
 
     # -- the same, for one point, in plain Python (the per-frame path; tests check it equals lookup)
     def lookup1(self, area: float, perimeter: float, *keys: float) -> tuple[float, float]:
-        grid, strides, tabs = self._fast  # type: ignore[attr-defined]
+        axes, tabs = self._fast  # type: ignore[attr-defined]
+        if len(keys) != len(axes):
+            raise ValueError(f"{self.kind}: expected {len(axes)} keys ({', '.join(self.key_axes)})")
+        base = 0
         terms: list[tuple[int, float]] = [(0, 1.0)]
-        for g, stride, x in zip(grid, strides, keys, strict=True):
-            n = len(g)
-            if n == 1:
+        for (g, jmax, stride), x in zip(axes, keys, strict=True):
+            if jmax < 0:  # a single key
                 continue
-            xc = min(max(x, g[0]), g[-1])
-            j = min(bisect.bisect_right(g, xc) - 1, n - 2)
+            xc = g[0] if x < g[0] else (g[-1] if x > g[-1] else x)
+            j = bisect.bisect_right(g, xc) - 1
+            if j > jmax:
+                j = jmax
             wh = (xc - g[j]) / (g[j + 1] - g[j])
-            terms = [(f + (j + b) * stride, w * (wh if b else 1.0 - wh)) for f, w in terms for b in (0, 1)]
+            wl = 1.0 - wh
+            base += j * stride
+            terms = [t for f, w in terms for t in ((f, w * wl), (f + stride, w * wh))]
         val = conf = 0.0
         for k, w in terms:
             if w <= 0.0:
                 continue
-            a0, ia, amax, p0, ip, pmax, tk, qk = tabs[k]
+            a0, ia, amax, imax, p0, ip, pmax, jmax, tk, qk = tabs[base + k]
             fa_raw, fp_raw = (area - a0) * ia, (perimeter - p0) * ip
             fa = amax if fa_raw > amax else (0.0 if fa_raw < 0.0 else fa_raw)
             fp = pmax if fp_raw > pmax else (0.0 if fp_raw < 0.0 else fp_raw)
-            i, j = min(int(fa), int(amax) - 1), min(int(fp), int(pmax) - 1)
+            i, j = int(fa), int(fp)
+            if i > imax:
+                i = imax
+            if j > jmax:
+                j = jmax
             ws, wr = fa - i, fp - j  # = (S - s1)/(s2 - s1), (R - r1)/(r2 - r1)
-            w00, w01, w10, w11 = (1 - wr) * (1 - ws), wr * (1 - ws), (1 - wr) * ws, wr * ws
+            vs, vr = 1 - ws, 1 - wr
+            w00, w01, w10, w11 = vr * vs, wr * vs, vr * ws, wr * ws
             r0, r1, q0, q1 = tk[i], tk[i + 1], qk[i], qk[i + 1]
             v = r0[j] * w00 + r0[j + 1] * w01 + r1[j] * w10 + r1[j + 1] * w11  # eq. 3.1
-            c = (q0[j] * w00 + q0[j + 1] * w01 + q1[j] * w10 + q1[j + 1] * w11) / (
-                1.0 + abs(fa_raw - fa) + abs(fp_raw - fp))
+            c = q0[j] * w00 + q0[j + 1] * w01 + q1[j] * w10 + q1[j + 1] * w11
+            if fa != fa_raw or fp != fp_raw:  # beyond the table's edge: lower the confidence
+                c /= 1.0 + abs(fa_raw - fa) + abs(fp_raw - fp)
             val += w * v  # eq. 3.4 (and its tilt analogue)
             conf += w * c
         return val, conf

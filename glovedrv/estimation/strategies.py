@@ -62,6 +62,7 @@ class IKStrategy:
             raise ValueError(f"ik_solver must be 'analytic' or 'ccd', got {self.solver!r}")
         self.geom = HandGeometry.from_profile(hand)
         self.model = ikm.FingerModel.from_profile(hand, self.geom)
+        self.rays = ikm.RayCaster(self.geom)
         self.thumb = ThumbModel(hand, self.geom, radial=str(_opt(settings, "thumb_radial", "solved")))
 
     def reset(self) -> None:
@@ -74,29 +75,31 @@ class IKStrategy:
         if m is None:
             return out
         tips = f.tips_px
-        want = [i for i in fingers if np.isfinite(tips[i, 0]) and np.isfinite(tips[i, 1])]
-        longs = np.array([i for i in want if i > 0], dtype=np.intp)
+        tl = tips.tolist()
+        want = [i for i in fingers if math.isfinite(tl[i][0]) and math.isfinite(tl[i][1])]
+        longs_l = [i for i in want if i > 0]
         prev = ctx.history[-1].angles_deg if ctx.history else None
-        if len(longs):
+        if longs_l:
+            longs = np.array(longs_l, dtype=np.intp)
             idx = longs - 1
-            dirs = ikm.pixel_rays_cam(tips[longs], ctx.camera)
-            o, d = ikm.rays_to_base(dirs, m.rotation, m.position_mm, self.geom, longs)
+            o, d = self.rays.rays(tips[longs], ctx.camera, m.rotation, m.position_mm, longs_l)
             goal = ikm.select_goal(self.model, idx, o, d, prev[longs] if prev is not None else None)
             if self.solver == "ccd":
                 init = prev[longs] if prev is not None else None
                 ang, err, _ = ikm.solve_ccd(self.model, idx, goal.point, init, max_iter=CCD_MAX_ITER)
+                err = err.tolist()
             else:
-                ang = np.empty((len(idx), 4))
-                err = np.empty(len(idx))
-                for n, (f_i, g) in enumerate(zip(idx.tolist(), goal.point.tolist(), strict=True)):
-                    a_n, err[n] = ikm.solve_analytic1(self.model, f_i, g[0], g[1], g[2])
-                    ang[n] = a_n
+                sols = [ikm.solve_analytic1(self.model, i - 1, g[0], g[1], g[2])
+                        for i, g in zip(longs_l, goal.point.tolist(), strict=True)]
+                ang = [np.array(a_n) for a_n, _ in sols]
+                err = [e_n for _, e_n in sols]
             miss = goal.miss_mm.tolist()
-            for n, i in enumerate(longs.tolist()):
+            hits = goal.hit.tolist()
+            for n, i in enumerate(longs_l):
                 if miss[n] > IK_REJECT_MM:
                     continue
                 conf = math.exp(-(miss[n] + float(err[n])) / IK_MISS_CONF_MM)
-                out[i] = FingerAnswer(ang[n], "ik", conf, {"goal_base_mm": goal.point[n], "hit": bool(goal.hit[n])})
+                out[i] = FingerAnswer(ang[n], "ik", conf, {"goal_base_mm": goal.point[n], "hit": hits[n]})
         if 0 in want:
             r = self.thumb.solve_pixel(tips[0], m.rotation, m.position_mm, ctx.camera,
                                        solver="ccd" if self.solver == "ccd" else "newton")
@@ -151,6 +154,10 @@ class TableStrategy:
         a = grasp_pose(hand, np.repeat(pip[:, None], 4, axis=1), 0.0)
         flex = (a[:, 1:, DIP] + a[:, 1:, PIP] + a[:, 1:, MP_FLEX]) / np.asarray(self.full) * 100.0
         self._inv = [(np.maximum.accumulate(flex[:, j]).tolist(), a[:, 1 + j, PIP].tolist()) for j in range(4)]
+        # fingers whose PIP-from-TF_i answer is the same function (same inverse and PIP limits; pip_for)
+        keys = [(tuple(self._inv[j][0]), tuple(self._inv[j][1]), float(lo[1 + j, PIP]), float(hi[1 + j, PIP]))
+                for j in range(4)]
+        self._group = [keys.index(k) for k in keys]
 
     def reset(self) -> None:
         pass
@@ -190,18 +197,23 @@ class TableStrategy:
         for i, ans in ctx.answers.items():
             if i > 0:
                 v = ans.angles_deg
-                known += (v[DIP] + v[PIP] + v[MP_FLEX]) / self.full[i - 1] * 100.0
+                known += (float(v[DIP]) + float(v[PIP]) + float(v[MP_FLEX])) / self.full[i - 1] * 100.0
         rest = (tf - known) / len(hidden)
         if rest < 0.0 or rest > 100.0:  # the visible fingers explain more (or less) than the table allows
             conf *= math.exp(-abs(rest - min(max(rest, 0.0), 100.0)) / 25.0)
         rest = min(max(rest, 0.0), 100.0)
         out = {}
         a3, b3, c3 = self.mp_cubic
+        conf = float(conf)
+        done: dict[int, list[float]] = {}  # fingers with the same inverse (the same limits) share the joints
         for i in hidden:
-            pip = self.pip_for(i, rest)
-            mp = min(max(((a3 * pip + b3) * pip + c3) * pip, self.mp_lo), self.mp_hi)  # eq. 3.3 (mp_from_pip)
-            ang = np.array([mp, 0.0, pip, self.k * pip])
-            out[i] = FingerAnswer(ang, "table", float(conf), {"total_flexion_pt": tf, "finger_flexion_pct": rest})
+            g = self._group[i - 1]
+            row = done.get(g)
+            if row is None:
+                pip = self.pip_for(i, rest)
+                mp = min(max(((a3 * pip + b3) * pip + c3) * pip, self.mp_lo), self.mp_hi)  # eq. 3.3 (mp_from_pip)
+                row = done[g] = [mp, 0.0, pip, self.k * pip]
+            out[i] = FingerAnswer(np.array(row), "table", conf, {"total_flexion_pt": tf, "finger_flexion_pct": rest})
         return out
 
 

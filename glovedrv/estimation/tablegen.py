@@ -15,6 +15,15 @@ the most used grasps in daily tasks, Bullock et al., IEEE Trans. Haptics 2013); 
 silhouette stops changing, so the prior decides. With the a-priori shares 10 % / 5 % the fist got
 better on both benches but scissors and half-bent hands worse, net neutral on the held-out bench
 (docs/estimation.md), so the shipped tables are built without it.
+
+What the shipped tables do use is that prior *confined to where the silhouette carries no
+information* (``fist_prior_frac``, on by default): a share of poses with the four fingers clenched
+a few degrees short of their limits, DIP on its synergy, is rendered in addition to the grasp
+prior and enters only the ``total_flexion`` cells that are saturated -- cells whose grasp-prior
+samples lie (their lower quartile) past the flexion at which the dorsal silhouette stops changing
+(PIP ``saturation_pip_deg`` = 80 on the synergies). There the cell holds the median of both
+together; every other cell, the tables' axes and the ``thumb_total`` tables are exactly what the
+grasp prior alone gives (so half-bent hands, scissors and the thumb are untouched).
 Each pose is rendered as a silhouette
 (``SyntheticCamera.render_silhouettes``) and measured with the front end's own
 ``silhouette_features``; the samples are binned (:func:`bin_tables`) into
@@ -33,6 +42,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import multiprocessing as mp
 import os
 import time
@@ -58,7 +68,10 @@ HAND_CENTRE_PER_LENGTH = 0.27  # hand-frame y of the middle of the open hand (ma
 MIN_TABLE_SAMPLES = 8  # a table with fewer samples copies its nearest neighbour in key space
 CHUNK = 1000  # poses per work unit (each seeded from (seed, chunk index))
 SAMPLE_COLUMNS = ("area_mm2", "perimeter_mm", "aspect", "thumb_total_deg", "total_flexion_pt", "roll_deg",
-                  "pitch_deg", "yaw_deg", "distance_mm")
+                  "pitch_deg", "yaw_deg", "distance_mm", "prior")
+PRIOR_COLUMN = SAMPLE_COLUMNS.index("prior")  # 0: a pose of the grasp prior; 1: a fist-prior pose (see fist_prior_frac)
+FIST_INWARD_SD_DEG = 4.0  # fist-prior poses: PIP and MP a half-normal "few degrees" short of their limits
+FIST_STREAM = 1  # fist-prior chunks draw from the seed sequence (seed, chunk, FIST_STREAM), apart from the base chunks
 
 
 @dataclass(frozen=True)
@@ -81,6 +94,14 @@ class GenerationSettings:
     # (docs/estimation.md, "Limit dwelling"); 0.10 / 0.05 is the a-priori setting that was measured
     limit_fist_frac: float = 0.0
     limit_flat_frac: float = 0.0
+    # the fist prior of the total-flexion tables' saturated cells (module docstring): this share of ``poses`` is
+    # rendered *in addition*, the four fingers clenched at their limits (DIP on its synergy); these poses enter only
+    # the total_flexion cells whose grasp-prior samples lie (lower quartile) past ``saturation_pip_deg`` (the four
+    # fingers at that PIP on the synergies), where the silhouette no longer tells the flexion apart. 0: off.
+    # The share is the a-priori 10 % of the limit-dwelling experiment (docs/estimation.md).
+    fist_prior_frac: float = 0.10
+    saturation_pip_deg: float = 80.0  # docs/estimation.md "Limits": past about PIP 80 the silhouette stops changing
+    saturation_quantile: float = 0.25  # saturated cell: its grasp-prior samples' lower quartile is past that point
     thumb_keys_deg: tuple[float, ...] = tuple(float(t) for t in range(0, 231, 10))
     aspect_step: float = 0.1
     tilt_keys_deg: tuple[float, ...] = (-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0)  # pitch keys; () = none
@@ -89,6 +110,11 @@ class GenerationSettings:
     perimeter_cells: int = 24
     coverage: tuple[float, float] = (0.5, 99.5)  # percentiles of A and P each table spans
     cell_statistic: str = "median"  # per cell: weighted "median" (minimises the mean absolute error) or "mean"
+
+    @property
+    def fist_poses(self) -> int:
+        """Number of fist-prior poses rendered in addition to ``poses``."""
+        return int(round(self.poses * max(self.fist_prior_frac, 0.0)))
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -147,6 +173,29 @@ def _dwell_at_limits(prof: HandProfile, a: Arr, rng: np.random.Generator, s: Gen
         a[flat, j + 1, DIP] = prof.synergies.dip_per_pip * inward[flat, j, 0]
 
 
+def sample_fist_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: GenerationSettings,
+                      ) -> tuple[Arr, list[WristPose]]:
+    """``n`` fist-prior poses: :func:`sample_poses` (thumb, abduction, wrist as the grasp prior) with the four
+    fingers clenched a few degrees short of their PIP and MP flexion limits, DIP on its synergy (eq. 2.2) with
+    the usual scatter (``synergy_sd_deg``)."""
+    a, wrists = sample_poses(prof, n, rng, s)
+    inward = np.abs(rng.normal(0.0, FIST_INWARD_SD_DEG, (n, 4, 2)))
+    scatter = rng.normal(0.0, s.synergy_sd_deg, (n, 4))
+    lim = prof.limits_deg
+    for j, name in enumerate(("index", "middle", "ring", "little")):
+        g = getattr(lim, name)
+        a[:, j + 1, PIP] = g.pip[1] - inward[:, j, 0]
+        a[:, j + 1, MP_FLEX] = g.mp_flex[1] - inward[:, j, 1]
+        a[:, j + 1, DIP] = prof.synergies.dip_per_pip * a[:, j + 1, PIP] + scatter[:, j]
+    return clamp(a, prof), wrists
+
+
+def saturation_flexion_pt(prof: HandProfile, s: GenerationSettings) -> float:
+    """TF (pt) of the four fingers at ``s.saturation_pip_deg`` on the synergies: cells answering more are saturated."""
+    a = grasp_pose(prof, np.full(4, float(s.saturation_pip_deg)), 0.0)
+    return float(np.asarray(total_flexion_pt(a[None], prof)).reshape(-1)[0])
+
+
 # ---------------------------------------------------------------- rendering (worker side)
 
 _WORKER: dict[str, Any] = {}
@@ -168,15 +217,21 @@ def _render_chunk(chunk: int) -> tuple[int, Arr]:
     s: GenerationSettings = _WORKER["settings"]
     sc = _WORKER["cam"]
     lens = _WORKER["lens"]
-    n = min(CHUNK, s.poses - chunk * CHUNK)
-    rng = np.random.default_rng([s.seed, chunk])
-    a, wrists = sample_poses(prof, n, rng, s)
+    n_base = (s.poses + CHUNK - 1) // CHUNK
+    if chunk < n_base:
+        n = min(CHUNK, s.poses - chunk * CHUNK)
+        a, wrists = sample_poses(prof, n, np.random.default_rng([s.seed, chunk]), s)
+    else:  # a fist-prior chunk
+        fc = chunk - n_base
+        n = min(CHUNK, s.fist_poses - fc * CHUNK)
+        a, wrists = sample_fist_poses(prof, n, np.random.default_rng([s.seed, fc, FIST_STREAM]), s)
     masks = sc.render_silhouettes(a, wrists, s.size)
     a_r = sc.rendered_angles(a)
     centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
     out = np.full((n, len(SAMPLE_COLUMNS)), np.nan)
     out[:, 3] = thumb_total_deg(a_r)
     out[:, 4] = total_flexion_pt(a_r, prof)
+    out[:, PRIOR_COLUMN] = 0.0 if chunk < n_base else 1.0
     for i in range(n):
         w = wrists[i]
         m = masks[i]
@@ -192,8 +247,20 @@ def _render_chunk(chunk: int) -> tuple[int, Arr]:
 
 def render_samples(prof: HandProfile, cam: CameraProfile, s: GenerationSettings, workers: int | None = None,
                    progress: Callable[[int], None] | None = None) -> Arr:
-    """Render and measure ``s.poses`` poses; (poses, 5) in :data:`SAMPLE_COLUMNS` order, pose order."""
-    n_chunks = (s.poses + CHUNK - 1) // CHUNK
+    """Render and measure ``s.poses`` poses, then ``s.fist_poses`` fist-prior poses; (poses + fist_poses,
+    len(SAMPLE_COLUMNS)) in :data:`SAMPLE_COLUMNS` order, pose order. ``progress`` is told the work done in
+    units of ``s.poses`` (so a bar over ``s.poses`` ends full)."""
+    n_chunks = (s.poses + CHUNK - 1) // CHUNK + (s.fist_poses + CHUNK - 1) // CHUNK
+    scale = s.poses / max(s.poses + s.fist_poses, 1)
+    done = [0, 0]  # poses rendered, poses reported
+
+    def report(k: int) -> None:
+        done[0] += k
+        step = round(done[0] * scale) - done[1]
+        done[1] += step
+        if progress and step:
+            progress(step)
+
     workers = max(1, min(workers or os.cpu_count() or 1, n_chunks))
     args = (prof.model_dump(mode="json"), cam.model_dump(mode="json"), s)
     parts: dict[int, Arr] = {}
@@ -202,15 +269,13 @@ def render_samples(prof: HandProfile, cam: CameraProfile, s: GenerationSettings,
         for c in range(n_chunks):
             k, arr = _render_chunk(c)
             parts[k] = arr
-            if progress:
-                progress(len(arr))
+            report(len(arr))
     else:
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
         with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:
             for k, arr in pool.imap_unordered(_render_chunk, range(n_chunks)):
                 parts[k] = arr
-                if progress:
-                    progress(len(arr))
+                report(len(arr))
     return np.concatenate([parts[c] for c in range(n_chunks)])
 
 
@@ -225,18 +290,15 @@ def _key_weights(x: Arr, keys: Arr) -> tuple[npt.NDArray[np.intp], Arr]:
     return j, (xc - keys[j]) / (keys[j + 1] - keys[j])
 
 
-def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], key_axes: Sequence[str],
-               key_grid: Sequence[Arr], value: Arr, s: GenerationSettings) -> TableStack:
-    """Bin samples into one table per point of the key grid (see the module docstring).
+def _spread(key_values: Sequence[Arr], key_grid: Sequence[Arr], n: int,
+            ) -> tuple[npt.NDArray[np.intp], Arr, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Spread n samples over the 2^d surrounding points of the key grid with multilinear weights.
 
-    ``key_values``: per key axis the samples' values (N,); ``key_grid``: per axis its keys.
-    A sample is spread over the 2^d surrounding grid points with multilinear weights.
-    """
+    Returns (table, weight, sample index) sorted by table, and the bounds of each table's run."""
     shape = tuple(len(g) for g in key_grid)
     strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
     bw = [_key_weights(np.asarray(x, float), np.asarray(g, float)) for x, g in zip(key_values, key_grid, strict=True)]
     tab_l, w_l, idx_l = [], [], []
-    n = len(area)
     for corner in itertools.product((0, 1), repeat=len(shape)):
         if any(b and shape[ax] == 1 for ax, b in enumerate(corner)):
             continue
@@ -253,8 +315,37 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], 
     tab, wts, sidx = np.concatenate(tab_l), np.concatenate(w_l), np.concatenate(idx_l)
     order = np.argsort(tab, kind="stable")
     tab, wts, sidx = tab[order], wts[order], sidx[order]
+    return tab, wts, sidx, np.searchsorted(tab, np.arange(int(np.prod(shape)) + 1))
+
+
+def _cells(aa: Arr, pp: Arr, ax_a: Arr, ax_p: Arr) -> npt.NDArray[np.intp]:
+    """Flat cell index (area-major) of each (A, P) sample on a table's axes (nearest centre, clipped)."""
+    na, np_ = len(ax_a), len(ax_p)
+    ia = np.clip(np.rint((aa - ax_a[0]) / (ax_a[-1] - ax_a[0]) * (na - 1)).astype(np.intp), 0, na - 1)
+    ip = np.clip(np.rint((pp - ax_p[0]) / (ax_p[-1] - ax_p[0]) * (np_ - 1)).astype(np.intp), 0, np_ - 1)
+    return ia * np_ + ip
+
+
+def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], key_axes: Sequence[str],
+               key_grid: Sequence[Arr], value: Arr, s: GenerationSettings,
+               extra: tuple[Arr, Arr, Sequence[Arr], Arr] | None = None, merge_above: float = math.inf,
+               ) -> TableStack:
+    """Bin samples into one table per point of the key grid (see the module docstring).
+
+    ``key_values``: per key axis the samples' values (N,); ``key_grid``: per axis its keys.
+    A sample is spread over the 2^d surrounding grid points with multilinear weights.
+    ``extra`` (area, perimeter, key values, value) of prior samples (the fist prior): they do not
+    move the tables' axes, and enter only the cells whose samples' ``s.saturation_quantile`` quantile
+    is at least ``merge_above`` (saturated cells: nearly all of them past it), or that no other sample
+    reached; there the cell holds the statistic of both together and counts both.
+    """
+    shape = tuple(len(g) for g in key_grid)
+    n = len(area)
+    tab, wts, sidx, bounds = _spread(key_values, key_grid, n)
+    if extra is not None:
+        ea, ep, ekv, ev = extra
+        _, ewts, esidx, ebounds = _spread(ekv, key_grid, len(ea))
     n_t = int(np.prod(shape))
-    bounds = np.searchsorted(tab, np.arange(n_t + 1))
     na, np_ = s.area_cells, s.perimeter_cells
     ax_a, ax_p = np.empty((n_t, na)), np.empty((n_t, np_))
     vals, cnts = np.empty((n_t, na, np_)), np.empty((n_t, na, np_))
@@ -271,16 +362,17 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], 
         a_hi = max(a_hi, a_lo + 1.0)
         p_hi = max(p_hi, p_lo + 1.0)
         ax_a[k], ax_p[k] = np.linspace(a_lo, a_hi, na), np.linspace(p_lo, p_hi, np_)
-        ia = np.clip(np.rint((aa - a_lo) / (a_hi - a_lo) * (na - 1)).astype(np.intp), 0, na - 1)
-        ip = np.clip(np.rint((pp - p_lo) / (p_hi - p_lo) * (np_ - 1)).astype(np.intp), 0, np_ - 1)
-        wsum = np.zeros((na, np_))
-        vsum = np.zeros((na, np_))
-        np.add.at(wsum, (ia, ip), ww)
-        np.add.at(vsum, (ia, ip), ww * vv)
+        ci = _cells(aa, pp, ax_a[k], ax_p[k])
+        wsum = np.bincount(ci, ww, na * np_).reshape(na, np_)
         if s.cell_statistic == "median":
-            cell = _weighted_medians(ia * np_ + ip, vv, ww, na * np_).reshape(na, np_)
+            cell = _weighted_medians(ci, vv, ww, na * np_).reshape(na, np_)
         else:
+            vsum = np.bincount(ci, ww * vv, na * np_).reshape(na, np_)
             cell = np.divide(vsum, wsum, out=np.zeros_like(vsum), where=wsum > 0)
+        if extra is not None and ebounds[k + 1] > ebounds[k]:
+            cell, wsum = _merge_prior(cell, wsum, ci, vv, ww, ax_a[k], ax_p[k], ea, ep, ev,
+                                      esidx[ebounds[k]:ebounds[k + 1]], ewts[ebounds[k]:ebounds[k + 1]],
+                                      merge_above, s)
         vals[k] = fill_empty(cell, wsum)
         cnts[k] = wsum
     if len(empty) == n_t:
@@ -296,8 +388,28 @@ def bin_tables(kind: str, area: Arr, perimeter: Arr, key_values: Sequence[Arr], 
     return make_stack(kind, tuple(key_axes), tuple(np.asarray(g, float) for g in key_grid), ax_a, ax_p, vals, cnts)
 
 
-def _weighted_medians(cell: npt.NDArray[np.intp], v: Arr, w: Arr, n_cells: int) -> Arr:
-    """Weighted median of ``v`` per cell index (0 where a cell has no sample), vectorised."""
+def _merge_prior(cell: Arr, wsum: Arr, ci: npt.NDArray[np.intp], vv: Arr, ww: Arr, ax_a: Arr, ax_p: Arr,
+                 ea: Arr, ep: Arr, ev: Arr, esel: npt.NDArray[np.intp], ew: Arr, merge_above: float,
+                 s: GenerationSettings) -> tuple[Arr, Arr]:
+    """One table's cells with the prior samples ``esel`` (weights ``ew``) merged where saturated (bin_tables)."""
+    na, np_ = cell.shape
+    eci = _cells(ea[esel], ep[esel], ax_a, ax_p)
+    esum = np.bincount(eci, ew, na * np_).reshape(na, np_)
+    low = _weighted_medians(ci, vv, ww, na * np_, s.saturation_quantile).reshape(na, np_)
+    sat = (esum > 0) & ((wsum <= 0) | (low >= merge_above))
+    if not sat.any():
+        return cell, wsum
+    ci2, vv2, ww2 = np.concatenate([ci, eci]), np.concatenate([vv, ev[esel]]), np.concatenate([ww, ew])
+    if s.cell_statistic == "median":
+        both = _weighted_medians(ci2, vv2, ww2, na * np_).reshape(na, np_)
+    else:
+        both = (np.bincount(ci2, ww2 * vv2, na * np_).reshape(na, np_) / np.maximum(wsum + esum, 1e-300))
+    return np.where(sat, both, cell), np.where(sat, wsum + esum, wsum)
+
+
+def _weighted_medians(cell: npt.NDArray[np.intp], v: Arr, w: Arr, n_cells: int, frac: float = 0.5) -> Arr:
+    """Weighted median (``frac`` 0.5; another quantile for other ``frac``) of ``v`` per cell index (0 where a
+    cell has no sample), vectorised."""
     order = np.lexsort((v, cell))
     c, vs, ws = cell[order], v[order], w[order]
     cw = np.cumsum(ws)
@@ -306,7 +418,7 @@ def _weighted_medians(cell: npt.NDArray[np.intp], v: Arr, w: Arr, n_cells: int) 
     out = np.zeros(n_cells)
     has = ends > starts
     base = np.where(starts > 0, cw[np.maximum(starts - 1, 0)], 0.0)
-    half = base + 0.5 * (cw[np.maximum(ends - 1, 0)] - base)
+    half = base + frac * (cw[np.maximum(ends - 1, 0)] - base)
     idx = np.searchsorted(cw, half, side="left")
     out[has] = vs[np.clip(idx[has], starts[has], ends[has] - 1)]
     return out
@@ -318,21 +430,32 @@ def aspect_keys(aspect: Arr, step: float) -> Arr:
     return np.round(np.arange(k0, k1 + step / 2, step), 6)
 
 
-def bin_samples(sm: Arr, s: GenerationSettings) -> dict[str, TableStack]:
-    """Both kinds from valid samples (rows in :data:`SAMPLE_COLUMNS` order)."""
+def bin_samples(sm: Arr, s: GenerationSettings, prof: HandProfile | None = None) -> dict[str, TableStack]:
+    """Both kinds from valid samples (rows in :data:`SAMPLE_COLUMNS` order; without the ``prior`` column all
+    are grasp-prior samples). Fist-prior samples enter only the total_flexion tables' saturated cells, at or
+    above :func:`saturation_flexion_pt` of ``prof`` (needed when there are any)."""
+    fist = sm[:, PRIOR_COLUMN] > 0.5 if sm.shape[1] > PRIOR_COLUMN else np.zeros(len(sm), bool)
+    fs, sm = sm[fist], sm[~fist]
     area, per, asp, tot, tf, roll, pitch = (sm[:, i] for i in range(7))
     tilt_axes: tuple[str, ...] = ()
-    tilt_vals: list[Arr] = []
     tilt_grid: list[Arr] = []
+    tilt_cols: list[int] = []
     if s.tilt_keys_deg:
-        tilt_axes, tilt_vals, tilt_grid = ("pitch_deg",), [pitch], [np.asarray(s.tilt_keys_deg, float)]
+        tilt_axes, tilt_cols, tilt_grid = ("pitch_deg",), [6], [np.asarray(s.tilt_keys_deg, float)]
     if s.roll_keys_deg:
-        tilt_axes, tilt_vals = (*tilt_axes, "roll_deg"), [*tilt_vals, roll]
+        tilt_axes, tilt_cols = (*tilt_axes, "roll_deg"), [*tilt_cols, 5]
         tilt_grid = [*tilt_grid, np.asarray(s.roll_keys_deg, float)]
+    tilt_vals = [sm[:, c] for c in tilt_cols]
     tf_keys = np.asarray(s.thumb_keys_deg, dtype=float)
+    extra, above = None, math.inf
+    if len(fs):
+        if prof is None:
+            raise ValueError("fist-prior samples need the hand profile (for the saturation flexion)")
+        extra = (fs[:, 0], fs[:, 1], [fs[:, 3], *(fs[:, c] for c in tilt_cols)], fs[:, 4])
+        above = saturation_flexion_pt(prof, s)
     return {
         "total_flexion": bin_tables("total_flexion", area, per, [tot, *tilt_vals], ("thumb_total_deg", *tilt_axes),
-                                    [tf_keys, *tilt_grid], tf, s),
+                                    [tf_keys, *tilt_grid], tf, s, extra=extra, merge_above=above),
         "thumb_total": bin_tables("thumb_total", area, per, [asp, *tilt_vals], ("aspect", *tilt_axes),
                                   [aspect_keys(asp, s.aspect_step), *tilt_grid], tot, s),
     }
@@ -359,14 +482,16 @@ def build_table_set(prof: HandProfile, cam: CameraProfile, s: GenerationSettings
     sm = samples[ok]
     if len(sm) < 100:
         raise ValueError(f"only {len(sm)} of {len(samples)} poses gave a silhouette (check the camera/wrist ranges)")
-    stacks = bin_samples(sm, s)
+    stacks = bin_samples(sm, s, prof)
     secs = time.perf_counter() - t0
+    fist = samples[:, PRIOR_COLUMN] > 0.5 if samples.shape[1] > PRIOR_COLUMN else np.zeros(len(samples), bool)
     gen = {"method": "render", "code_version": f"glovedrv {__version__}", "poses": int(s.poses),
-           "valid_poses": int(ok.sum()), "seed": int(s.seed), "camera": cam.name,
+           "valid_poses": int((ok & ~fist).sum()), "fist_prior_poses": int((ok & fist).sum()),
+           "seed": int(s.seed), "camera": cam.name,
            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(secs, 2),
            "settings": s.to_dict()}
     meta = build_meta(prof.name, prof, "metric", gen, stacks)
-    rep = BuildReport(int(s.poses), int(ok.sum()), secs, n_workers,
+    rep = BuildReport(int(s.poses), int((ok & ~fist).sum()), secs, n_workers,
                       {k: round(v.sampled_fraction(), 3) for k, v in stacks.items()})
     return TableSet(meta, stacks, None), rep, samples
 

@@ -35,6 +35,7 @@ Arr = npt.NDArray[np.float64]
 GRID_STEP_DEG = 3.0  # coarse surface grid for the visible-thumb search
 GN_STEPS = 5  # Gauss-Newton refinements of the grid's best point
 FD_DEG = 0.05  # finite-difference step of the Jacobians
+_RAD = math.pi / 180.0  # math.radians(x) == x * _RAD exactly
 
 
 # ---------------------------------------------------------------- eq. 4.7
@@ -106,14 +107,15 @@ class ThumbSynergy:
     def total1(self, cm: float) -> float:
         """Scalar :meth:`total`."""
         a, b, c = self.mp_cubic
-        mp = min(max(((a * cm + b) * cm + c) * cm, self.lo[T_MP]), self.hi[T_MP])
-        return cm + mp + min(max(self.k_ip * mp, self.lo[T_IP]), self.hi[T_IP])
+        lo, hi = self._lo_l, self._hi_l  # type: ignore[attr-defined]
+        mp = min(max(((a * cm + b) * cm + c) * cm, lo[T_MP]), hi[T_MP])
+        return cm + mp + min(max(self.k_ip * mp, lo[T_IP]), hi[T_IP])
 
     def cm_from_total(self, total: float) -> float:
         """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
         a, b, c = self.mp_cubic
         k1 = 1.0 + self.k_ip
-        lo, hi = float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR])
+        lo, hi = self._lo_l[CM_PALMAR], self._hi_l[CM_PALMAR]  # type: ignore[attr-defined]
         t_lo, t_hi = self.total1(lo), self.total1(hi)
         t = min(max(float(total), min(t_lo, t_hi)), max(t_lo, t_hi))
         roots = [r for r in real_cubic_roots(k1 * a, k1 * b, k1 * c + 1.0, -t) if lo - 1e-6 <= r <= hi + 1e-6]
@@ -121,22 +123,49 @@ class ThumbSynergy:
             r = min(max(r, lo), hi)
             if abs(self.total1(r) - t) < 0.25:  # the clamps of MP / IP did not bite
                 return r
-        grid = np.linspace(lo, hi, 901)  # clamps bite: invert the monotone total numerically
-        tg = self.total(grid)
-        order = np.argsort(tg)
-        return float(np.interp(t, tg[order], grid[order]))
+        tg, grid = self._inverse_grid()  # clamps bite: invert the monotone total numerically
+        return float(np.interp(t, tg, grid))
+
+    def _inverse_grid(self) -> tuple[Arr, Arr]:
+        """(T, CM) on a 0.1-degree CM grid, sorted by T (built once)."""
+        cached = self.__dict__.get("_inv_grid")
+        if cached is None:
+            grid = np.linspace(float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR]), 901)
+            tg = self.total(grid)
+            order = np.argsort(tg)
+            cached = (tg[order], grid[order])
+            object.__setattr__(self, "_inv_grid", cached)
+        return cached
 
 
 def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
     """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
     cm = syn.cm_from_total(total_deg)
     a, b, c = syn.mp_cubic
-    lo, hi = syn.lo, syn.hi
+    lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
     mp = min(max(((a * cm + b) * cm + c) * cm, lo[T_MP]), hi[T_MP])
     ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
     ra, rb, rc, rd = syn.radial_cubic
     t = cm + mp + ip
     return np.array([cm, min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL]), mp, ip])
+
+
+def _solve_small(h: list[list[float]], b: list[float]) -> list[float]:
+    """Solve the 2x2 or 3x3 system h x = b (Cramer's rule; h symmetric positive definite here)."""
+    if len(b) == 2:
+        (a, c), (_, d) = h
+        det = a * d - c * h[1][0]
+        return [(b[0] * d - c * b[1]) / det, (a * b[1] - h[1][0] * b[0]) / det]
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = h
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    b0, b1, b2 = b
+    x0 = (b0 * c00 + a01 * (a12 * b2 - b1 * a22) + a02 * (b1 * a21 - a11 * b2)) / det
+    x1 = (a00 * (b1 * a22 - a12 * b2) + b0 * c01 + a02 * (a10 * b2 - b1 * a20)) / det
+    x2 = (a00 * (a11 * b2 - b1 * a21) + a01 * (b1 * a20 - a10 * b2) + b0 * c02) / det
+    return [x0, x1, x2]
 
 
 # ---------------------------------------------------------------- thumb FK in its base frame
@@ -213,6 +242,7 @@ class ThumbModel:
         self.grid_params = mesh
         self.grid_params_l = mesh.tolist()
         self.grid_base = thumb_tip_base(self.angles(mesh), self.lengths)
+        self._grid_h = np.vstack([self.grid_base.T, np.ones(len(mesh))])  # (4, N) homogeneous, rows contiguous
         self._len = tuple(self.lengths.tolist())
 
     def angles(self, params: Arr) -> Arr:
@@ -231,7 +261,7 @@ class ThumbModel:
         """Scalar :meth:`angles` (the per-frame path)."""
         syn = self.syn
         a, b, c = syn.mp_cubic
-        lo, hi = syn.lo, syn.hi
+        lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
         if self.radial_mode == "solved":
             mp = min(max(((a * q0 + b) * q0 + c) * q0, lo[T_MP]), hi[T_MP])
             ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
@@ -245,12 +275,14 @@ class ThumbModel:
 
     def _tip1(self, ang: tuple[float, float, float, float]) -> tuple[float, float, float]:
         """Scalar :func:`thumb_tip_base`."""
-        cm, r, mp, ip = (math.radians(x) for x in ang)
+        cm, r, mp, ip = ang
+        cm, r, mp, ip = cm * _RAD, r * _RAD, mp * _RAD, ip * _RAD  # = math.radians, without the calls
         l3, l2, l1 = self._len
-        u = l3 + l2 * math.cos(mp) + l1 * math.cos(mp + ip)
-        v = l2 * math.sin(mp) + l1 * math.sin(mp + ip)
-        cr, sr, sp = math.cos(r), math.sin(r), math.sin(cm)
-        return u * cr * sp - v * sr, u * math.cos(cm), u * sr * sp + v * cr
+        cos, sin = math.cos, math.sin
+        u = l3 + l2 * cos(mp) + l1 * cos(mp + ip)
+        v = l2 * sin(mp) + l1 * sin(mp + ip)
+        cr, sr, sp = cos(r), sin(r), sin(cm)
+        return u * cr * sp - v * sr, u * cos(cm), u * sr * sp + v * cr
 
     def solve_pixel(self, pixel: Arr, rotation: Arr, position_mm: Arr, camera: CameraProfile,
                     solver: str = "newton") -> ThumbIKResult:
@@ -271,9 +303,12 @@ class ThumbModel:
         pos_h = self.pos * np.array([-1.0, 1.0, 1.0]) if self.mirror else self.pos
         mm = r @ rot_h
         cc = r @ pos_h + t
-        pc = self.grid_base @ mm.T + cc
-        du = fx * pc[:, 0] / pc[:, 2] + cx - px
-        dv = fy * pc[:, 1] / pc[:, 2] + cy - py
+        # project the grid: with K' = [[fx, 0, cx - px], [0, fy, cy - py], [0, 0, 1]], q = K' (M p + c) holds the
+        # pixel offsets times depth, (du, dv) = q[:2] / q[2]; one matmul instead of per-column arithmetic
+        # (rows of a 3 x N product are contiguous: far cheaper than column views of an N x 3 one)
+        kp = np.array([[fx, 0.0, cx - px], [0.0, fy, cy - py], [0.0, 0.0, 1.0]])
+        x, y, z = (kp @ np.column_stack([mm, cc])) @ self._grid_h
+        du, dv = x / z, y / z
         best = int(np.argmin(du * du + dv * dv))
         q0, q1 = self.grid_params_l[best]
         (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = mm.tolist()
@@ -307,21 +342,85 @@ class ThumbModel:
             if f0 * f0 + f1 * f1 >= e0 * e0 + e1 * e1:
                 break
             q0, q1, e0, e1 = n0, n1, f0, f1
-        ang = np.array(self._angles1(q0, q1))
-        pb = np.array(self._tip1(tuple(ang.tolist())))  # type: ignore[arg-type]
+        ang_t = self._angles1(q0, q1)
+        bx, by, bz = self._tip1(ang_t)
         res_px = math.hypot(e0, e1)
-        # the 3-D goal: the ray point nearest the surface point (the surface point itself when it projects exactly)
-        ray = np.array([(px - cx) / fx, (py - cy) / fy, 1.0]) @ mm  # direction in the base frame
-        ray /= np.linalg.norm(ray)
-        o_b = -(cc @ mm)  # camera centre in the base frame (mm is orthonormal)
-        goal = o_b + float((pb - o_b) @ ray) * ray
+        # the 3-D goal: the ray point nearest the surface point (the surface point itself when it projects exactly);
+        # in the base frame (mm is orthonormal): ray = (d_cam @ mm) / |.|, camera centre o = -(cc @ mm)
+        dxc, dyc = (px - cx) / fx, (py - cy) / fy
+        rx, ry, rz = dxc * m00 + dyc * m10 + m20, dxc * m01 + dyc * m11 + m21, dxc * m02 + dyc * m12 + m22
+        nr = math.sqrt(rx * rx + ry * ry + rz * rz)
+        rx, ry, rz = rx / nr, ry / nr, rz / nr
+        ox, oy, oz = (-(c0 * m00 + c1 * m10 + c2 * m20), -(c0 * m01 + c1 * m11 + c2 * m21),
+                      -(c0 * m02 + c1 * m12 + c2 * m22))
+        tr = (bx - ox) * rx + (by - oy) * ry + (bz - oz) * rz
+        gx, gy, gz = ox + tr * rx, oy + tr * ry, oz + tr * rz
+        goal = np.array([gx, gy, gz])
+        ang = np.array(ang_t)
         if res_px < 0.5:  # the surface point is on the ray: IK to it returns it unchanged
-            return ThumbIKResult(ang, goal, res_px, float(np.linalg.norm(pb - goal)))
+            return ThumbIKResult(ang, goal, res_px, math.sqrt((bx - gx) ** 2 + (by - gy) ** 2 + (bz - gz) ** 2))
         if solver == "ccd":
             ang2, err = self.solve_ccd(goal, init_deg=ang)
         else:
-            ang2, err = self.solve_newton(goal, init_deg=ang)
+            ang2, err = self.solve_newton1((gx, gy, gz), ang_t)
         return ThumbIKResult(ang2, goal, res_px, err)
+
+    def _clamp1(self, a: list[float]) -> list[float]:
+        """Scalar :meth:`_clamp` on a list of four angles (in place; returns it)."""
+        syn = self.syn
+        lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
+        for j in range(4):
+            x = a[j]
+            a[j] = hi[j] if x > hi[j] else (lo[j] if x < lo[j] else x)
+        ip = syn.k_ip * a[T_MP]
+        a[T_IP] = hi[T_IP] if ip > hi[T_IP] else (lo[T_IP] if ip < lo[T_IP] else ip)
+        if self.radial_mode == "synergy":
+            ra, rb, rc, rd = syn.radial_cubic
+            t = a[CM_PALMAR] + a[T_MP] + a[T_IP]
+            r = ((ra * t + rb) * t + rc) * t + rd
+            a[CM_RADIAL] = hi[CM_RADIAL] if r > hi[CM_RADIAL] else (lo[CM_RADIAL] if r < lo[CM_RADIAL] else r)
+        return a
+
+    def solve_newton1(self, goal_base: tuple[float, float, float], init_deg: tuple[float, ...] | list[float],
+                      max_iter: int = 20, tol_mm: float = 0.05) -> tuple[Arr, float]:
+        """:meth:`solve_newton` in plain Python (the per-frame path: 2-3 unknowns; tests compare them)."""
+        gx, gy, gz = goal_base
+        free = (CM_PALMAR, T_MP, CM_RADIAL) if self.radial_mode == "solved" else (CM_PALMAR, T_MP)
+        n = len(free)
+        tip1, clamp1 = self._tip1, self._clamp1
+        ang = clamp1(list(init_deg))
+        lam = 1e-2
+        for _ in range(max_iter):
+            x0, y0, z0 = tip1(ang)  # type: ignore[arg-type]
+            f0, f1, f2 = x0 - gx, y0 - gy, z0 - gz
+            err = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+            if err < tol_mm:
+                break
+            cols = []
+            for j in free:
+                tr = list(ang)
+                tr[j] += FD_DEG
+                x1, y1, z1 = tip1(clamp1(tr))  # type: ignore[arg-type]
+                cols.append(((x1 - x0) / FD_DEG, (y1 - y0) / FD_DEG, (z1 - z0) / FD_DEG))
+            # (J^T J + lam I) delta = -J^T f, solved by Cramer's rule (n = 2 or 3)
+            h = [[cols[i][0] * cols[j][0] + cols[i][1] * cols[j][1] + cols[i][2] * cols[j][2]
+                  + (lam if i == j else 0.0) for j in range(n)] for i in range(n)]
+            b = [-(c[0] * f0 + c[1] * f1 + c[2] * f2) for c in cols]
+            delta = _solve_small(h, b)
+            cand = list(ang)
+            for j, dj in zip(free, delta, strict=True):
+                cand[j] += -20.0 if dj < -20.0 else (20.0 if dj > 20.0 else dj)
+            clamp1(cand)
+            x2, y2, z2 = tip1(cand)  # type: ignore[arg-type]
+            e2 = math.sqrt((x2 - gx) ** 2 + (y2 - gy) ** 2 + (z2 - gz) ** 2)
+            if e2 < err:
+                ang, lam = cand, max(lam * 0.3, 1e-6)
+            else:
+                lam *= 10.0
+                if lam > 1e6:
+                    break
+        x0, y0, z0 = tip1(ang)  # type: ignore[arg-type]
+        return np.array(ang), math.sqrt((x0 - gx) ** 2 + (y0 - gy) ** 2 + (z0 - gz) ** 2)
 
     def _clamp(self, ang: Arr) -> Arr:
         a = np.clip(ang, self.syn.lo, self.syn.hi)

@@ -1,0 +1,94 @@
+"""The per-frame plain-Python paths agree with the vectorised / numpy code they replace (issue 4 speed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glovedrv.estimation import Estimator, ik
+from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, _solve_small, thumb_tip_base
+from glovedrv.geometry import hand_rotation
+from glovedrv.kinematics import HandGeometry
+from glovedrv.synergy import clamp, grasp_pose
+
+
+def test_clamp_rows_equals_the_numpy_clamp(hand, camera):
+    est = Estimator(hand, camera, tables=None)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.uniform(-40, 140, (5, 4))
+        a[rng.random((5, 4)) < 0.1] = np.nan
+        ref = est._clamp(a.copy())
+        got = np.array(est._clamp_rows(a.tolist()))
+        assert np.array_equal(got, ref)
+        assert np.allclose(got, clamp(np.nan_to_num(a, nan=-1e9), hand))  # = synergy.clamp (NaN -> lower limit)
+
+
+@pytest.mark.parametrize("which", ["right", "left"])
+def test_ray_caster_equals_the_vectorised_rays(which, hand, left_hand, camera):
+    prof = hand if which == "right" else left_hand
+    geom = HandGeometry.from_profile(prof)
+    caster = ik.RayCaster(geom)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        rot = hand_rotation(rng.uniform(-30, 30, 3))
+        pos = np.array([rng.uniform(-50, 50), rng.uniform(-50, 50), rng.uniform(250, 450)])
+        rows = sorted(rng.choice(np.arange(1, 5), size=int(rng.integers(1, 5)), replace=False).tolist())
+        px = rng.uniform([0, 0], [640, 480], (len(rows), 2))
+        o_ref, d_ref = ik.rays_to_base(ik.pixel_rays_cam(px, camera), rot, pos, geom, np.array(rows))
+        o, d = caster.rays(px, camera, rot, pos, rows)
+        assert np.allclose(o, o_ref, atol=1e-9) and np.allclose(d, d_ref, atol=1e-12)
+    distorted = camera.model_copy(update={"distortion": [0.05, -0.01, 0.0, 0.0, 0.0]})
+    px = np.array([[100.0, 80.0], [500.0, 400.0]])
+    o_ref, d_ref = ik.rays_to_base(ik.pixel_rays_cam(px, distorted), rot, pos, geom, np.array([1, 3]))
+    o, d = caster.rays(px, distorted, rot, pos, [1, 3])
+    assert np.allclose(o, o_ref) and np.allclose(d, d_ref)
+    assert not np.allclose(d, caster.rays(px, camera, rot, pos, [1, 3])[1])  # the distortion is used
+
+
+def test_small_solver_matches_numpy():
+    rng = np.random.default_rng(5)
+    for n in (2, 3):
+        for _ in range(50):
+            m = rng.normal(size=(n, n))
+            h = m @ m.T + 0.05 * np.eye(n)
+            b = rng.normal(size=n)
+            assert np.allclose(_solve_small(h.tolist(), b.tolist()), np.linalg.solve(h, b), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("radial", ["solved", "synergy"])
+def test_scalar_thumb_newton_equals_the_numpy_one(radial, hand, geom):
+    tm = ThumbModel(hand, geom, radial=radial)
+    rng = np.random.default_rng(6)
+    agree = 0
+    for _ in range(40):
+        truth = grasp_pose(hand, 30.0, rng.uniform(5, 85))[0]
+        truth[1] = rng.uniform(5, 55)
+        goal = thumb_tip_base(truth, tm.lengths) + rng.normal(0, 2.0, 3)
+        init = tuple(tm._clamp(truth + rng.normal(0, 12.0, 4)).tolist())
+        a_ref, e_ref = tm.solve_newton(goal, init_deg=np.array(init))
+        a, e = tm.solve_newton1(tuple(goal.tolist()), init)
+        assert abs(e - float(np.linalg.norm(thumb_tip_base(a, tm.lengths) - goal))) < 1e-9
+        agree += bool(np.allclose(a, a_ref, atol=1e-6) and abs(e - e_ref) < 1e-6)
+    assert agree >= 38  # identical up to rounding (a rare near-tie of the accept test may branch differently)
+
+
+def test_cm_from_total_uses_the_numeric_inverse_where_the_clamps_bite(hand):
+    syn = ThumbSynergy.from_profile(hand)
+    grid = np.linspace(float(syn.lo[0]), float(syn.hi[0]), 9001)
+    tg = syn.total(grid)
+    for t in np.linspace(tg.min(), tg.max(), 41):
+        cm = syn.cm_from_total(float(t))
+        assert abs(syn.total1(cm) - t) < 0.3
+    assert syn.cm_from_total(-50.0) == pytest.approx(float(syn.lo[0]), abs=1e-6)  # below the span: clamped
+
+
+def test_lookup1_rejects_a_wrong_number_of_keys():
+    from glovedrv.estimation.tables import make_stack
+
+    st = make_stack("total_flexion", ("thumb_total_deg",), (np.array([0.0, 100.0]),),
+                    np.tile(np.linspace(1, 2, 3), (2, 1)), np.tile(np.linspace(1, 2, 3), (2, 1)),
+                    np.ones((2, 3, 3)), np.ones((2, 3, 3)))
+    assert st.lookup1(1.5, 1.5, 50.0)[0] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="expected 1 keys"):
+        st.lookup1(1.5, 1.5, 50.0, 0.0)
