@@ -86,7 +86,17 @@ def frames_for(name: str, truth, prof, cam, args):
 
 
 def tables_for(prof, cam, args):
-    d = CACHE / f"tables_{prof.name}"
+    """The table set the product uses (find_tables: the user's store, else the shipped set); with
+    ``--table-poses N`` a set of N poses built by the current generator and cached (ablations)."""
+    if not args.table_poses:
+        from glovedrv.estimation.estimator import find_tables
+
+        ts = find_tables(prof)
+        if ts is not None:
+            return ts
+        print(f"no table set for {prof.name}: building one with 60000 poses", file=sys.stderr)
+        args.table_poses = 60000
+    d = CACHE / f"tables_{prof.name}_{args.table_poses}"
     if (d / "tables.yaml").is_file():
         return load_tables(d, prof)
     from glovedrv.estimation.tablegen import GenerationSettings, build_table_set
@@ -277,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=3.0, help="sensor noise sigma (8-bit levels)")
     ap.add_argument("--off", type=float, default=0.04, help="rendered hand this much longer (and half narrower)")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--table-poses", type=int, default=60000)
+    ap.add_argument("--table-poses", type=int, default=0,
+                    help="build (and cache) a table set of this many poses instead of using the shipped one")
     ap.add_argument("--rerender", action="store_true", help="ignore the cached rendered features")
     ap.add_argument("--sources", action="store_true", help="print which sources answered hidden fingers")
     ap.add_argument("--no-filter", action="store_true", help="skip the filter trade-off")
