@@ -138,8 +138,10 @@ class Estimator:
         self._mid_abd = 0.5 * (lo[1:, MP_ABD] + hi[1:, MP_ABD])
         self._lo_l, self._hi_l, self._mid_abd_l = lo.tolist(), hi.tolist(), self._mid_abd.tolist()
         if self.tables is None:
-            log.warning("no table set for hand profile %r: hidden fingers are held, not estimated "
-                        "(build one: glovedrv tables build --profile %s)", hand.name, hand.name)
+            log.warning("no table set for hand profile %r: the table strategies cannot answer, so hidden fingers "
+                        "come from the posture prior or the temporal strategies where the policy has them, else "
+                        "are held (build a set, about a minute: glovedrv tables build --profile %s)",
+                        hand.name, hand.name)
 
     def reset(self) -> None:
         """Forget the history and every strategy's state (new sequence)."""
