@@ -5,36 +5,23 @@ grasp synergy's joints (METHOD.md §7, §10-11), so neighbouring fingers that di
 synergies do not describe, come out wrong; and a table cell holds the mean of very different poses.
 This strategy replaces the equal split with a conditional expectation under a learned prior.
 
-**The prior** (:func:`grasp_library`): synthetic whole-hand postures from parametric grasp families
--- none of them a benchmark keyframe:
-
-- *synergy grasps*: one shared flexion level with correlated per-finger deviations (neighbouring
-  fingers move together: a Gaussian whose correlation falls off with the distance between fingers),
-  MP from a perturbed S cubic, DIP = k PIP (perturbed);
-- *wraps* around a sphere or cylinder of radius 15..60 mm: each finger's total curl is its length
-  over the radius, shared over MP, PIP and DIP as a wrap shares it;
-- *selective* postures: a random subset of fingers extended, the others flexed to one level;
-- optionally (``limit_shares``, off by default), *limit dwelling*: the four fingers clenched a
-  few degrees short of their flexion limits (DIP 0.85-1.25 x the synergy, as a tight fist presses
-  it), or flat near 0. Real hands rest at the ends of
-  their ranges far more often than a uniform draw over the range says (a clenched fist is at the
-  flexion limits, an open hand at 0; power grasps are the most used grasps in daily tasks, Bullock
-  et al., IEEE Trans. Haptics 2013), and at the fist end the silhouette no longer changes, so
-  there the prior decides. The a-priori shares :data:`LIMIT_SHARES` (10 % fist, 5 % flat) made
-  fists better and half-bent hands worse, net neutral on the held-out bench and worse on the
-  development bench (docs/temporal.md), so the default model is built without them;
-- the thumb, independent of the fingers: CM palmar uniform, MP from its synergy with noise, IP = k MP
-  (perturbed), CM radial from eq. 4.8 with noise.
+**The prior** (:mod:`glovedrv.temporal.posture_library`): synthetic whole-hand postures from
+parametric grasp families and gestures (none of them a benchmark keyframe), and how likely each
+would hide each fingertip.
 
 **The model** (:class:`PostureModel`, :func:`build_posture_model`): each posture is rendered as a
 silhouette by the synthetic camera at a random wrist (tilt, distance, offset as the table generator
 draws them) and measured with the front end's ``silhouette_features``: metric area, hull perimeter,
-aspect, plus the wrist's roll and pitch. Built once per profile geometry and cached (``.npz``).
+aspect, plus the wrist's roll and pitch. The first :data:`VISIBILITY_SAMPLE` postures' tip markers are
+ray-cast as the renderer's ground truth does, giving ``hidden_p``: P(tip hidden | the finger's flexion)
+per finger (:func:`hidden_curve`). Built once per profile geometry and cached (``.npz``).
 
 **The estimate** (:meth:`PostureStrategy.estimate`): the query is the frame's (A, P, aspect, roll,
 pitch) and the flexion and abduction of every finger whose tip was seen and solved this frame (thumb:
-total angle and CM radial), each scaled by a tolerance; the ``k`` nearest postures (a KD-tree per set of
-seen fingers, built on first use) give the hidden fingers' joints as their Gaussian-weighted mean,
+total angle and CM radial), each scaled by a tolerance, and for every other finger whether its tip was
+seen (a hidden tip asks for a posture whose P(tip hidden) is at least :data:`HIDDEN_SATURATION`: an
+extended finger, which would show its tip, is no answer for a hidden one); the ``k`` nearest postures
+(a KD-tree per set of seen fingers, built on first use) give the hidden fingers' joints as their Gaussian-weighted mean,
 corrected to first order by a weighted ridge regression on the neighbours (local linear) -- each
 finger its own, correlated with the visible ones, not an equal split. Where the library is sparse
 around the query (nearest posture ``d`` tolerance units away), the answer is blended with a fallback
@@ -59,22 +46,33 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
-from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
-from glovedrv.kinematics import HandGeometry
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import finger_flexion_pct, mp_from_pip, thumb_mp_from_cm, thumb_radial_from_total
+from glovedrv.synergy import finger_flexion_pct
+from glovedrv.temporal.posture_library import (  # the library's names are part of this module's API
+    FAMILY_NAMES as FAMILY_NAMES,
+)
+from glovedrv.temporal.posture_library import (
+    FAMILY_SHARES,
+    GESTURE_SCATTER_DEG,
+    HIDDEN_GRID_PCT,
+    LIBRARY_SEED,
+    LIBRARY_SIZE,
+    VISIBILITY_SAMPLE,
+    flexion_share_pct,
+    grasp_library,
+    hidden_curve,
+    tip_visibility,
+)
+from glovedrv.temporal.posture_library import LIMIT_SHARES as LIMIT_SHARES
+from glovedrv.temporal.posture_library import VISIBLE_FRACTION as VISIBLE_FRACTION
+from glovedrv.temporal.posture_library import library_families as library_families
 from glovedrv.temporal.util import Limits
 
 log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
 
-LIBRARY_SIZE = 100_000
-FAMILY_SHARES = (0.45, 0.35, 0.20)  # synergy grasps, wraps, selective
-# optional limit dwelling, shares of all postures (four fingers clenched at their flexion limits, flat at
-# 0): the a-priori setting that was measured; off by default (docs/temporal.md, measured mixed)
-LIMIT_SHARES = (0.10, 0.05)
-LIBRARY_SEED = 20121
 RENDER_SIZE = (320, 240)
 # k-d tree leaf size: exact k-NN answers do not depend on it; 64 neighbours of 100 000 postures in 5-15
 # dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
@@ -83,110 +81,53 @@ LEAF_SIZE = 64
 FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
 # query tolerances: relative for area / perimeter (log scale), absolute for the rest
 TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0, "pitch_deg": 8.0,
-       "finger_flex_pct": 6.0, "finger_abd_deg": 5.0, "thumb_total_deg": 15.0, "thumb_radial_deg": 10.0}
-
-
-def _finger_corr(rho: float = 0.6) -> Arr:
-    d = np.abs(np.subtract.outer(np.arange(4), np.arange(4)))
-    return rho ** d
-
-
-def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
-                  limit_shares: tuple[float, float] = (0.0, 0.0)) -> AnglesDeg:
-    """(n, 5, 4) degrees of synthetic grasp postures (clamped); deterministic for a seed.
-
-    ``limit_shares``: (fist, flat) shares of limit-dwelling postures, taken from the other families
-    in proportion (e.g. :data:`LIMIT_SHARES`); (0, 0), the default, draws exactly as before.
-    """
-    rng = np.random.default_rng(seed)
-    lim = Limits(prof)
-    k_dip = prof.synergies.dip_per_pip
-    geom = HandGeometry.from_profile(prof)
-    chol = np.linalg.cholesky(_finger_corr() + 1e-9 * np.eye(4))
-    a = np.zeros((n, 5, 4))
-    dwell = float(sum(limit_shares))
-    if dwell > 0:
-        fam = rng.choice(4, size=n, p=[*(np.asarray(FAMILY_SHARES) * (1.0 - dwell)), dwell])
-    else:
-        fam = rng.choice(3, size=n, p=FAMILY_SHARES)
-    # --- synergy grasps
-    i = np.flatnonzero(fam == 0)
-    level = rng.uniform(0, 100, len(i))[:, None]
-    dev = (rng.standard_normal((len(i), 4)) @ chol.T) * rng.uniform(3, 18, (len(i), 1))
-    pip = np.clip(level + dev, 0, 100)
-    a[i, 1:, PIP] = pip
-    a[i, 1:, MP_FLEX] = mp_from_pip(prof, pip) + rng.normal(0, 8, pip.shape)
-    a[i, 1:, DIP] = k_dip * pip * rng.uniform(0.7, 1.2, pip.shape)
-    # --- wraps around an object of radius R: total curl = length / R, shared MP : PIP : DIP
-    i = np.flatnonzero(fam == 1)
-    radius = rng.uniform(15, 60, len(i))[:, None]
-    length = geom.lengths[1:].sum(axis=1)[None]  # (1, 4)
-    curl = np.degrees(length / radius) * rng.uniform(0.8, 1.1, (len(i), 4))
-    share = np.array([0.30, 0.42, 0.28]) + rng.normal(0, 0.05, (len(i), 1, 3))
-    share = np.clip(share, 0.1, None)
-    share = share / share.sum(axis=-1, keepdims=True)
-    a[i, 1:, MP_FLEX] = curl * share[..., 0]
-    a[i, 1:, PIP] = curl * share[..., 1]
-    a[i, 1:, DIP] = curl * share[..., 2]
-    # --- selective: some fingers extended, the others flexed to one level
-    i = np.flatnonzero(fam == 2)
-    ext = rng.random((len(i), 4)) < 0.45
-    lvl = rng.uniform(50, 100, (len(i), 1)) + rng.normal(0, 6, (len(i), 4))
-    pip = np.where(ext, rng.uniform(0, 15, (len(i), 4)), lvl)
-    a[i, 1:, PIP] = pip
-    a[i, 1:, MP_FLEX] = mp_from_pip(prof, pip) + rng.normal(0, 6, pip.shape)
-    a[i, 1:, DIP] = k_dip * pip * rng.uniform(0.8, 1.15, pip.shape)
-    # --- dwelling at the ends of the range (a clenched fist, a flat hand), LIMIT_SHARES of the family
-    i = np.flatnonzero(fam == 3)
-    hi = lim.hi[1:]  # (4, 4) upper limits of the fingers
-    fist = rng.random(len(i)) < (limit_shares[0] / dwell if dwell > 0 else 0.0)
-    inward = np.abs(rng.normal(0, 4, (len(i), 4, 3)))  # a few degrees short of the limit
-    pip = np.where(fist[:, None], hi[:, PIP] - inward[..., 0], inward[..., 0])
-    a[i, 1:, PIP] = pip
-    a[i, 1:, MP_FLEX] = np.where(fist[:, None], hi[:, MP_FLEX] - inward[..., 1], inward[..., 1])
-    a[i, 1:, DIP] = np.where(fist[:, None], np.minimum(k_dip * pip * rng.uniform(0.85, 1.25, pip.shape), hi[:, DIP]),
-                             k_dip * pip)
-    # abduction: small, wider when extended
-    ext_amount = 1.0 - np.clip(a[:, 1:, PIP] / 100.0, 0, 1)
-    a[:, 1:, MP_ABD] = rng.normal(0, 9, (n, 4)) * ext_amount * np.array([1.0, 0.7, 0.8, 1.2])
-    # --- thumb, independent of the fingers
-    cm = rng.uniform(0, 90, n)
-    mp = thumb_mp_from_cm(prof, cm) + rng.normal(0, 8, n)
-    a[:, 0, CM_PALMAR] = cm
-    a[:, 0, T_MP] = mp
-    a[:, 0, T_IP] = prof.synergies.ip_per_mp * mp * rng.uniform(0.7, 1.2, n)
-    total = a[:, 0, CM_PALMAR] + a[:, 0, T_MP] + a[:, 0, T_IP]
-    a[:, 0, CM_RADIAL] = thumb_radial_from_total(prof, total) + rng.normal(0, 6, n)
-    return lim.clamp(a)
+       "finger_flex_pct": 6.0, "finger_abd_deg": 5.0, "thumb_total_deg": 15.0, "thumb_radial_deg": 10.0,
+       "hidden_p": 0.075}
+# a posture that hides the tip at least one time in four is as good as any for a hidden tip: P(hidden)
+# enters the query capped here, so it rules out extended fingers without pulling hidden ones toward a fist
+# (the front end also misses tips the renderer shows in part)
+HIDDEN_SATURATION = 0.25
 
 
 @dataclass(frozen=True)
 class PostureModel:
-    """Rendered posture samples: ``angles_deg`` (N, 5, 4) and ``features`` (N, 5) in :data:`FEATURES` order."""
+    """Rendered posture samples: ``angles_deg`` (N, 5, 4) and ``features`` (N, 5) in :data:`FEATURES` order.
+
+    ``hidden_p``: (5, len(:data:`HIDDEN_GRID_PCT`)) probability that a finger's tip is hidden in the
+    rendered view at each grid flexion (None in models saved before it existed: no hidden conditioning).
+    """
 
     angles_deg: Arr
     features: Arr
     geometry: str = ""
+    hidden_p: Arr | None = None
 
     def save(self, path: str | os.PathLike[str]) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.npz")  # per process: concurrent savers never collide
-        np.savez_compressed(tmp, angles_deg=self.angles_deg, features=self.features, geometry=self.geometry)
+        extra = {} if self.hidden_p is None else {"hidden_p": self.hidden_p}
+        np.savez_compressed(tmp, angles_deg=self.angles_deg, features=self.features, geometry=self.geometry,
+                            **extra)
         os.replace(tmp, p)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> PostureModel:
         with np.load(path, allow_pickle=False) as z:
-            return cls(np.asarray(z["angles_deg"], float), np.asarray(z["features"], float), str(z["geometry"]))
+            hp = np.asarray(z["hidden_p"], float) if "hidden_p" in z.files else None
+            return cls(np.asarray(z["angles_deg"], float), np.asarray(z["features"], float), str(z["geometry"]), hp)
 
-
-def geometry_key(prof: HandProfile, n: int, seed: int, limit_shares: tuple[float, float] = (0.0, 0.0)) -> str:
+def geometry_key(prof: HandProfile, n: int, seed: int, limit_shares: tuple[float, float] = (0.0, 0.0),
+                 family_shares: Sequence[float] = FAMILY_SHARES) -> str:
     d = prof.model_dump(mode="json")
     keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
     keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
     keep["aruco"] = d["markers"]["aruco"]["center_mm"]
-    keep["n"], keep["seed"], keep["v"] = n, seed, 3  # bump when grasp_library changes
+    keep["tips"] = d["markers"].get("tips")  # the marker size sets which tips the visibility curve hides
+    # bump when grasp_library or the model changes (4: the gesture family and the visibility curve)
+    keep["n"], keep["seed"], keep["v"] = n, seed, 5
+    keep["family_shares"] = [float(v) for v in family_shares]
+    keep["gesture_scatter_deg"] = GESTURE_SCATTER_DEG
     if any(limit_shares):
         keep["limit_shares"] = [float(v) for v in limit_shares]
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
@@ -203,7 +144,8 @@ class BuildCancelled(Exception):
 
 def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
                         chunk: int = 1000, stop: threading.Event | None = None,
-                        limit_shares: tuple[float, float] = (0.0, 0.0)) -> PostureModel:
+                        limit_shares: tuple[float, float] = (0.0, 0.0),
+                        family_shares: Sequence[float] = FAMILY_SHARES) -> PostureModel:
     """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
 
     ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
@@ -212,7 +154,7 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
     from glovedrv.pose import WristPose
     from glovedrv.render import RenderOptions, SyntheticCamera
 
-    angles = grasp_library(prof, n, seed, limit_shares)
+    angles = grasp_library(prof, n, seed, limit_shares, family_shares)
     rng = np.random.default_rng(seed + 1)
     rot = np.column_stack([rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), rng.uniform(-30, 30, n)])
     dist = rng.uniform(250.0, 500.0, n)
@@ -234,7 +176,14 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
                                     lens.cx, lens.cy)
             feats[i] = (f.area_mm2, f.perimeter_mm, f.aspect, rot[i, 0], rot[i, 1])
     ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
-    return PostureModel(sc.rendered_angles(angles[ok]), feats[ok], geometry_key(prof, n, seed, limit_shares))
+    if stop is not None and stop.is_set():
+        raise BuildCancelled()
+    m = min(VISIBILITY_SAMPLE, n)  # the library's order is random: its first postures are a fair sample
+    sample = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
+              for i in range(m)]
+    rendered = sc.rendered_angles(angles)
+    curve = hidden_curve(flexion_share_pct(rendered[:m], prof), tip_visibility(sc, rendered[:m], sample, RENDER_SIZE))
+    return PostureModel(rendered[ok], feats[ok], geometry_key(prof, n, seed, limit_shares, family_shares), curve)
 
 
 def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
@@ -276,6 +225,15 @@ def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int,
     return model
 
 
+def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...]) -> Arr:
+    """The k-d tree's data for a set of answered fingers: base features, the answered fingers' columns,
+    then (when the model has a visibility curve) the other fingers' P(hidden) columns."""
+    cols = [base, *(per[r] for r in answered)]
+    if hidden is not None:
+        cols += [hidden[r] for r in range(5) if r not in answered]
+    return np.column_stack(cols)
+
+
 class PostureStrategy:
     """Hidden fingers as the k-nearest-postures mean given the silhouette, the wrist and the answered fingers."""
 
@@ -301,6 +259,7 @@ class PostureStrategy:
         hi = self.limits.hi
         self._full = [float(hi[r, DIP] + hi[r, PIP] + hi[r, MP_FLEX]) for r in range(1, 5)]  # flexion 100 %
         self._columns: dict[tuple[int, ...], npt.NDArray[np.intp]] = {}
+        self._hidden: list[Arr] | None = None
         self._ridge_eye: dict[int, Arr] = {}
         if model is not None:
             self._use(model)
@@ -314,6 +273,14 @@ class PostureStrategy:
         per = [np.column_stack([a[:, 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=1) / TOL["thumb_total_deg"],
                                 a[:, 0, CM_RADIAL] / TOL["thumb_radial_deg"]])]
         per += [np.column_stack([flex[:, j], abd[:, j]]) for j in range(4)]
+        # the fingers not seen: how likely each posture would hide their tips (the query says 1 for a
+        # hidden tip, 0 for a seen but unsolved one), so an extended finger is not the answer for a hidden one
+        hid: list[Arr] | None = None
+        if model.hidden_p is not None:
+            share = flexion_share_pct(a, self.prof)  # (N, 5)
+            cap = HIDDEN_SATURATION
+            hid = [np.minimum(np.interp(share[:, r], HIDDEN_GRID_PCT, model.hidden_p[r]), cap)[:, None]
+                   / TOL["hidden_p"] for r in range(5)]
         # one set of trees per model and process (the query space depends only on the model)
         with _BUILD_LOCK:
             trees = _TREES.setdefault(id(model), {})
@@ -325,9 +292,8 @@ class PostureStrategy:
             for n in range(6):
                 for answered in combinations(range(5), n):
                     if answered not in trees:
-                        trees[answered] = cKDTree(np.column_stack([base, *(per[r] for r in answered)]),
-                                                   leafsize=LEAF_SIZE)
-        self._base, self._per_finger, self._trees = base, per, trees
+                        trees[answered] = cKDTree(_columns(base, per, hid, answered), leafsize=LEAF_SIZE)
+        self._base, self._per_finger, self._hidden, self._trees = base, per, hid, trees
         self.model = model  # last: a background build publishes the model only when all is ready
 
     def _load_in_background(self) -> None:
@@ -379,7 +345,7 @@ class PostureStrategy:
 
         t = self._trees.get(answered)
         if t is None:
-            data = np.column_stack([self._base, *(self._per_finger[r] for r in answered)])
+            data = _columns(self._base, self._per_finger, self._hidden, answered)
             t = self._trees[answered] = cKDTree(data, leafsize=LEAF_SIZE)
         return t
 
@@ -410,6 +376,9 @@ class PostureStrategy:
             else:  # synergy.finger_flexion_pct, one finger
                 flex = (float(a[DIP]) + float(a[PIP]) + float(a[MP_FLEX])) / self._full[r - 1] * 100.0
                 q += [flex / TOL["finger_flex_pct"], float(a[MP_ABD]) / TOL["finger_abd_deg"]]
+        if self._hidden is not None:
+            vis, one = ctx.features.tip_visible, HIDDEN_SATURATION / TOL["hidden_p"]
+            q += [0.0 if vis[r] else one for r in range(5) if r not in answered]
         return np.array(q)
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
@@ -441,10 +410,12 @@ class PostureStrategy:
             cols = self._columns[key] = np.concatenate([np.arange(4 * r, 4 * r + 4) for r in hidden])
         nb = model.angles_deg.reshape(-1, 20)[idx[:, None], cols]  # (k, C), C = 4 * len(hidden)
         data = tree.data
-        d = data.shape[1]
+        # the P(hidden) columns (last) only select neighbours: the query sits at their cap, so a regression
+        # on them would extrapolate every hidden finger toward a fist
+        d = 5 + 2 * len(answered)
         # one weighted covariance of [query features | neighbour angles] serves the spread (its angle
         # diagonal) and the local linear fit (its feature block and feature-angle block)
-        m = np.concatenate((data[idx], nb), axis=1) if self.local_linear else nb
+        m = np.concatenate((data[idx, :d], nb), axis=1) if self.local_linear else nb
         m_mean = w @ m
         mc = m - m_mean
         cov = (mc.T * w) @ mc if self.local_linear else None
@@ -464,7 +435,7 @@ class PostureStrategy:
             # sum_j w_j xc_j = 0, so the regression of (angles - est) on the centred features is that of
             # the centred angles: the feature-angle block of cov
             beta = np.linalg.solve(cov[:d, :d] + eye, cov[:d, d:])  # (D, C)
-            est = est - (m_mean[:d] - q) @ beta  # evaluated at the query: features - mean = q - mean
+            est = est - (m_mean[:d] - q[:d]) @ beta  # evaluated at the query: features - mean = q - mean
         full = np.zeros((5, 4))
         full[hidden] = est.reshape(-1, 4)
         full = self.limits.clamp(full)
