@@ -62,3 +62,15 @@ def test_bad_files_exit_2_naming_file_and_line(tmp_path, capsys):
     bad.write_text('{"seq": 0, "angles_deg": {"thumb": {}}}\n')
     assert score.main([str(bad), str(good)]) == 2
     assert "angles_deg is incomplete" in capsys.readouterr().err
+
+
+def test_groups_by_a_truth_key(tmp_path, capsys):
+    truth = [{"seq": i, "set": "fist" if i < 2 else "ball", "angles_deg": pose(10)} for i in range(4)]
+    est = [{"seq": i, "angles_deg": pose(10 + (4 if i < 2 else 2))} for i in range(4)]
+    e, t = write(tmp_path / "e.jsonl", est), write(tmp_path / "t.jsonl", truth)
+    assert score.main([str(e), str(t), "--by", "set"]) == 0
+    out = capsys.readouterr().out
+    assert "set ball: 2 frames, MAE hidden - deg, all 2.0 deg" in out and "set fist: 2 frames" in out
+    assert score.main([str(e), str(t), "--by", "set", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["groups"]["fist"]["all_mae_deg"] == pytest.approx(4.0) and r["all_mae_deg"] == pytest.approx(3.0)

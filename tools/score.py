@@ -3,7 +3,7 @@
 
     glovedrv render --profile default_right --motion profiles/motions/open_to_fist.yaml --out /tmp/seq
     glovedrv estimate --profile default_right /tmp/seq --json > /tmp/est.jsonl
-    python tools/score.py /tmp/est.jsonl /tmp/seq/truth.jsonl [--json]
+    python tools/score.py /tmp/est.jsonl /tmp/seq/truth.jsonl [--json] [--by KEY]
 
 Frames are matched by ``seq`` (estimates without a matching truth line are counted and left out).
 A finger is *hidden* in a frame when its tip marker is less than half visible in the truth
@@ -100,12 +100,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("estimates", type=Path, help="JSON lines from `glovedrv estimate --json`")
     ap.add_argument("truth", type=Path, help="truth.jsonl from `glovedrv render --motion ... --out DIR`")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    ap.add_argument("--by", metavar="KEY", help="also score each group of truth lines with the same KEY value "
+                                                "(e.g. a pose-set or motion name the renderer wrote)")
     args = ap.parse_args(argv)
     try:
-        r = score(read_jsonl(args.estimates), read_jsonl(args.truth))
+        est, truth = read_jsonl(args.estimates), read_jsonl(args.truth)
+        r = score(est, truth)
+        groups = {}
+        if args.by:
+            names = sorted({str(t.get(args.by)) for t in truth})
+            for g in names:
+                part = [t for t in truth if str(t.get(args.by)) == g]
+                seqs = {int(t.get("seq", -1)) for t in part}
+                groups[g] = score([e for e in est if int(e.get("seq", -2)) in seqs], part)
     except ScoreError as e:
         print(f"score: {e}", file=sys.stderr)
         return 2
+    if groups:
+        r["groups"] = {g: {k: v for k, v in x.items() if k != "fingers"} for g, x in groups.items()}
     if args.json:
         print(json.dumps(r))
         return 0
@@ -121,6 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{f:8} {hid} {np.mean(list(p['all'].values())):6.2f}  "
               + " ".join(f"{j} {v:.1f}" for j, v in part.items()))
     print(f"hidden fingers answered by: {r['hidden_sources']}")
+    for g, x in r.get("groups", {}).items():
+        hm = x["hidden_mae_deg"]
+        print(f"{args.by} {g}: {x['frames']} frames, MAE hidden {hm if hm is not None else '-'} deg, "
+              f"all {x['all_mae_deg']} deg")
     return 0
 
 
