@@ -7,7 +7,10 @@ Per repeat:
   * realtime run at the camera fps, one UDP sink to a loopback listener: end-to-end
     latency capture timestamp -> datagram received (p50, p99), the daemon's own
     capture -> sendto() returned, and CPU % of one core (process CPU time / wall
-    time), also without the synthetic renderer's share (a real camera does not render);
+    time). With --render-process (the default, as `glovedrv run`) the renderer runs in
+    a child process whose CPU is not counted (a real camera does not render), but the
+    capture thread's reading of frames from it is, as a camera driver's would be; with
+    --no-render-process the renderer's share (read() on the capture thread) is taken out;
   * unthrottled run (no pacing): estimates per second the daemon sustains.
 Prints each repeat and the medians over repeats. Targets (issue 6): latency p50 < 5 ms,
 p99 < 10 ms, CPU < 25 % of one core.
@@ -119,6 +122,7 @@ def make_pipeline(kind, ctx, registry):
 def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, warmup_s: float = 1.0,
             slow_sink_ms: float = 0.0) -> dict:
     ctx = ComponentContext(hand, cam, ctx_settings)
+    render_process = bool(ctx_settings.get("render_process"))
     source = CpuMeteredSource(registry.source("synthetic:demo", ctx))
     listener = Listener()
     sink = UdpSink(f"udp://127.0.0.1:{listener.port}")
@@ -148,8 +152,10 @@ def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, 
         "send_p50": float(np.percentile(own, 50)) if own.size else float("nan"),
         "pipeline_p50": float(np.percentile(d.pipeline_ms.values(), 50)),
         "cpu_pct": 100 * (c1 - c0) / wall,
-        "cpu_no_render_pct": 100 * ((c1 - c0) - (r1 - r0) / 1e9) / wall,
+        # in a child process the renderer's CPU is not in RUSAGE_SELF: read() is receiving frames, and counts
+        "cpu_no_render_pct": 100 * ((c1 - c0) - (0 if render_process else (r1 - r0) / 1e9)) / wall,
         "render_pct": 100 * (r1 - r0) / 1e9 / wall,
+        "pipeline_cpu_p50": float(np.percentile(d.pipeline_cpu_ms.values(), 50)),
         "received": int(lat.size),
         "dropped": d.status()["source"]["dropped"],
     }
@@ -186,9 +192,10 @@ def main() -> int:
                     slow_sink_ms=args.slow_sink_ms)
         rt.append(r)
         print(f"  realtime #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms p99 {r['lat_p99']:.2f} ms"
-              f" (capture->sendto p50 {r['send_p50']:.2f} ms, of which pipeline {r['pipeline_p50']:.2f} ms), "
-              f"CPU {r['cpu_pct']:.1f} % of one core "
-              f"({r['render_pct']:.1f} % rendering, {r['cpu_no_render_pct']:.1f} % the rest), "
+              f" (capture->sendto p50 {r['send_p50']:.2f} ms, of which pipeline {r['pipeline_p50']:.2f} ms, "
+              f"{r['pipeline_cpu_p50']:.2f} ms CPU), CPU {r['cpu_pct']:.1f} % of one core "
+              f"({r['render_pct']:.1f} % {'reading frames' if args.render_process else 'rendering'}, "
+              f"{r['cpu_no_render_pct']:.1f} % {'counted' if args.render_process else 'the rest'}), "
               f"{r['received']} received, {r['dropped']} dropped")
         f = one_run(kind, {"loop": True, "realtime": False, "render_process": args.render_process}, args.seconds,
                     registry, hand, cam)
@@ -198,9 +205,9 @@ def main() -> int:
     med = {k: statistics.median(r[k] for r in rt) for k in rt[0]}
     fmax = statistics.median(f["fps"] for f in fast)
     print(f"median realtime: latency p50 {med['lat_p50']:.2f} ms (target < 5), p99 {med['lat_p99']:.2f} ms "
-          f"(target < 10); CPU {med['cpu_pct']:.1f} % of one core incl. rendering, "
-          f"{med['cpu_no_render_pct']:.1f} % without (target < 25); {med['fps']:.1f} fps; "
-          f"pipeline p50 {med['pipeline_p50']:.2f} ms")
+          f"(target < 10); CPU {med['cpu_no_render_pct']:.1f} % of one core without rendering (target < 25; "
+          f"{med['render_pct']:.1f} % of it {'reading frames' if args.render_process else 'rendering, not counted'}); "
+          f"{med['fps']:.1f} fps; pipeline p50 {med['pipeline_p50']:.2f} ms ({med['pipeline_cpu_p50']:.2f} ms CPU)")
     print(f"median unthrottled: {fmax:.1f} estimates/s")
     return 0
 

@@ -52,6 +52,7 @@ def speed(args: argparse.Namespace) -> None:
         fe = FrontEnd(hand, cam)
         times: dict[str, list[float]] = {k: [] for k in STAGES}
         cpu: list[float] = []
+        roi_share: list[float] = []  # per frame: share of the frame processed (1 = whole, untracked)
         for _ in range(args.repeat):
             last = None
             for name, seq, image in frames:
@@ -61,6 +62,9 @@ def speed(args: argparse.Namespace) -> None:
                 c0 = time.thread_time_ns()
                 f = fe.extract(Frame(image, seq, 0))
                 cpu.append((time.thread_time_ns() - c0) / 1e6)
+                roi = getattr(fe, "last_roi", None)
+                h2, w2 = f.mask.shape if f.mask is not None else (1, 1)
+                roi_share.append(1.0 if roi is None else (roi[2] - roi[0]) * (roi[3] - roi[1]) / (w2 * h2))
                 for k in STAGES:
                     times[k].append(f.timings_ms[k])
         print(f"\ncv2 threads = {threads}" + (" (default)" if threads == default_threads else ""))
@@ -70,6 +74,10 @@ def speed(args: argparse.Namespace) -> None:
             print(f"  {k:<11} {np.median(a):>10.3f} {np.percentile(a, 99):>9.3f}")
         if threads == 1:  # CPU time of this thread: what the work costs, whatever else runs on the machine
             print(f"  {'total cpu':<11} {np.median(cpu):>10.3f} {np.percentile(cpu, 99):>9.3f}  (thread CPU time)")
+            r = np.asarray(roi_share)
+            print(f"  tracking: {100 * np.mean(r < 1):.0f} % of frames in an ROI, median ROI "
+                  f"{100 * np.median(r):.0f} % of the frame; {getattr(fe, 'roi_fallbacks', 0)} redone whole "
+                  "(hand reached the ROI's edge)")
         med = float(np.median(times["total"]))
         print(f"  whole front end {med:.2f} ms median = {THESIS_MS / med:.1f}x faster than the thesis's "
               f"{THESIS_MS} ms (noise removal + fingertip location; marker pose was another 0.9 ms)")

@@ -6,20 +6,33 @@ and ``timestamp_ns = offset_ns + round(seq / fps * 1e9)`` -- a synthetic clock, 
 runs are reproducible; ``realtime=True`` additionally paces ``read`` to the fps.
 A finite (non-looping) source reports ``SourceState.ENDED`` after the last frame.
 
-``process=True`` renders in a child process, one frame ahead, the way a real
-camera delivers frames while the host computes: the renderer's ~4 ms of Python
-per frame then does not compete with the estimator for the interpreter lock.
+``process=True`` renders in a child process, the way a real camera delivers
+frames while the host computes: the renderer's ~4 ms of Python per frame then
+does not compete with the estimator for the interpreter lock. Paced
+(``realtime``), each frame is asked for one render time (recent p90 x 1.25 +
+4 ms, but not within 8 ms after the previous frame was due) before it is due,
+so the stand-in camera works while the daemon idles
+instead of beside the estimator; unpaced, the next frame is rendered while this
+one is used. The child runs at a lower priority (niceness +10), and frames come
+back through shared memory (the first through the pipe, to size the block).
 ``glovedrv run`` turns it on (``--render-in-process`` turns it off); tests and
 ``glovedrv render`` render in process.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
+import os
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
+from multiprocessing import shared_memory
 from typing import Any
+
+import numpy as np
+import numpy.typing as npt
 
 from glovedrv.errors import UsageError
 from glovedrv.interfaces import SourceState
@@ -32,45 +45,124 @@ from glovedrv.types import Frame
 log = logging.getLogger(__name__)
 
 DEFAULT_MOTION = "demo"
+START_TIMEOUT_S = 60.0  # open() waits at most this long for the render process's first frame
+LEAVE_S = 0.008  # paced: no render request within this long after a frame is due (the daemon's busy time)
+RENDER_NICE = 10  # the render process's niceness increment: a real camera costs the host no CPU
 OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "scale", "markers", "aruco", "sleeve")
 
 
 def _render_worker(conn: Any, hand_data: dict[str, Any], camera_data: dict[str, Any],
-                   options: RenderOptions) -> None:
-    """Child process: render ``(seq, pose)`` requests until ``None`` or the parent goes away."""
+                   options: RenderOptions, motion: Motion | None = None) -> None:
+    """Child process: render ``(seq, pose or motion time s, shm name or None)`` requests until ``None``
+    or the parent goes away (a motion time is turned into a pose here, with ``motion``).
+
+    With a shared-memory block named in the request (and big enough), the image goes there and
+    the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
+    """
+    with contextlib.suppress(OSError):  # the stand-in camera yields the CPU to the daemon it feeds
+        os.nice(RENDER_NICE)
     hand = HandProfile.model_validate(hand_data)
     camera = CameraProfile.model_validate(camera_data)
     cam = SyntheticCamera(hand, camera, options)
-    while True:
+    blocks: dict[str, shared_memory.SharedMemory] = {}
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg is None:
+                return
+            seq, pose = msg[0], msg[1]
+            shm = _attach(blocks, msg[2]) if len(msg) > 2 and msg[2] else None
+            try:
+                t0 = time.perf_counter()
+                if isinstance(pose, float):
+                    assert motion is not None
+                    pose = motion.pose_at(pose)
+                res = cam.render(pose, seq)
+                image: Any = res.image
+                if shm is not None and image.nbytes <= shm.size:
+                    np.ndarray(image.shape, image.dtype, buffer=shm.buf)[...] = image
+                    image = ("shm", image.shape, image.dtype.str)
+                conn.send((seq, image, res.truth, None, time.perf_counter() - t0))
+            except Exception as e:  # noqa: BLE001 - reported to the parent, which stops the source
+                conn.send((seq, None, None, f"{type(e).__name__}: {e}"))
+    finally:
+        for block in blocks.values():
+            block.close()
+
+
+def _attach(blocks: dict[str, shared_memory.SharedMemory], name: str) -> shared_memory.SharedMemory | None:
+    """The parent's block ``name`` (attached once); the parent owns it and unlinks it."""
+    if name not in blocks:
         try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            return
-        if msg is None:
-            return
-        seq, pose = msg
-        try:
-            res = cam.render(pose, seq)
-            conn.send((seq, res.image, res.truth, None))
-        except Exception as e:  # noqa: BLE001 - reported to the parent, which stops the source
-            conn.send((seq, None, None, f"{type(e).__name__}: {e}"))
+            block = shared_memory.SharedMemory(name=name)
+        except OSError:
+            return None
+        # (Python < 3.13 registers an attached block with the resource tracker too; a spawned child
+        # shares the parent's tracker, which keeps one entry per name, so the parent's unlink clears it)
+        blocks[name] = block
+    return blocks[name]
 
 
 class _RenderProcess:
-    """A render worker process (spawned, daemonic) and the pipe to it."""
+    """A render worker process (spawned, daemonic) and the pipe to it.
 
-    def __init__(self, hand: HandProfile, camera: CameraProfile, options: RenderOptions) -> None:
+    Frames come back through a shared-memory block once the first one (pickled through the
+    pipe) has given the image size: one ``memcpy`` out of the block instead of pickling ~1 MB
+    through the pipe (which cost the capture thread ~1.3 ms of CPU per 640x480 frame). One block
+    is enough: the next frame is requested only after this one has been copied out.
+    """
+
+    def __init__(self, hand: HandProfile, camera: CameraProfile, options: RenderOptions,
+                 motion: Motion | None = None, use_shm: bool = True) -> None:
         mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
         self.conn, child = mp.Pipe()
         self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
-                               args=(child, hand.model_dump(mode="json"), camera.model_dump(mode="json"), options))
+                               args=(child, hand.model_dump(mode="json"), camera.model_dump(mode="json"), options,
+                                     motion))
         self.proc.start()
         child.close()
         self.pending: int | None = None
+        self.use_shm = use_shm
+        self.shm: shared_memory.SharedMemory | None = None
+        self.render_s: deque[float] = deque(maxlen=30)  # how long the last renders took (child's wall time)
+
+    def lead_s(self, period_s: float) -> float:
+        """How long before a frame is due to ask for it: the renders' p90 x 1.25 + 4 ms, but not earlier
+        than ``LEAVE_S`` after the previous frame was due (the daemon is busy with that one then)."""
+        if len(self.render_s) < 5:
+            return period_s
+        p90 = sorted(self.render_s)[int(0.9 * (len(self.render_s) - 1))]
+        return min(max(period_s - LEAVE_S, 0.5 * period_s), 1.25 * p90 + 0.004)
 
     def request(self, seq: int, pose: Any) -> None:
-        self.conn.send((seq, pose))
+        """Ask for frame ``seq`` showing ``pose`` (a Pose, or a motion time in seconds as a float)."""
+        self.conn.send((seq, pose, self.shm.name if self.shm is not None else None))
         self.pending = seq
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Wait until the requested frame is ready (or the child died / ``timeout_s`` passed)."""
+        end = time.monotonic() + timeout_s
+        while not self.conn.poll(0.05):
+            if not self.proc.is_alive() or time.monotonic() > end:
+                return False
+        return True
+
+    def image(self, got: Any) -> npt.NDArray[np.uint8]:
+        """The frame from an answer's image field: a copy out of the block, or the pickled array."""
+        if isinstance(got, tuple) and got and got[0] == "shm":
+            assert self.shm is not None
+            _, shape, dtype = got
+            return np.ndarray(shape, np.dtype(dtype), buffer=self.shm.buf).copy()
+        if self.use_shm and self.shm is None and isinstance(got, np.ndarray):
+            try:
+                self.shm = shared_memory.SharedMemory(create=True, size=max(int(got.nbytes), 1))
+            except OSError as e:  # no /dev/shm: keep pickling
+                log.info("synthetic source: no shared memory (%s); frames go through the pipe", e)
+                self.use_shm = False
+        return got
 
     def close(self) -> None:
         try:
@@ -82,6 +174,11 @@ class _RenderProcess:
             self.proc.terminate()
             self.proc.join(1.0)
         self.conn.close()
+        if self.shm is not None:
+            self.shm.close()
+            with contextlib.suppress(OSError):
+                self.shm.unlink()
+            self.shm = None
 
 
 class SyntheticSource:
@@ -127,7 +224,11 @@ class SyntheticSource:
     def open(self) -> None:
         self._state = SourceState.OPENING
         if self._process:
-            self._worker = _RenderProcess(self.hand, self.camera, self.options)
+            self._worker = _RenderProcess(self.hand, self.camera, self.options, self.motion)
+            # the clock starts once the child renders (its start-up takes ~1 s): a paced source
+            # would otherwise begin a second behind and deliver a burst of late frames
+            self._worker.request(0, float(self.time_of(0)))
+            self._worker.wait_ready(START_TIMEOUT_S)
         else:
             self._cam = SyntheticCamera(self.hand, self.camera, self.options)
         self._seq = 0
@@ -149,7 +250,19 @@ class SyntheticSource:
             self._state = SourceState.ENDED
             return None
         if self.realtime:
-            wait = self._t0 + seq / self.motion.fps - self._clock()
+            due = self._t0 + seq / self.motion.fps
+            w = self._worker
+            if w is not None and w.pending != seq:
+                # just in time: ask for the frame one render time before it is due, so the stand-in
+                # camera renders while the daemon idles rather than while it estimates the last frame
+                # (on 2 cores that overlap cost the pipeline ~1 ms of CPU per frame)
+                ask = due - w.lead_s(1.0 / self.motion.fps) - self._clock()
+                if ask > 0:
+                    self._sleep(min(ask, max(timeout_s, 0.0)))
+                    if ask > timeout_s:
+                        return None
+                w.request(seq, float(self.time_of(seq)))
+            wait = due - self._clock()
             if wait > 0:
                 self._sleep(min(wait, max(timeout_s, 0.0)))
                 if wait > timeout_s:
@@ -176,20 +289,24 @@ class SyntheticSource:
         w = self._worker
         assert w is not None
         if w.pending != seq:
-            w.request(seq, self.motion.pose_at(self.time_of(seq)))
+            w.request(seq, float(self.time_of(seq)))  # the child turns the motion time into a pose
         if not w.conn.poll(max(timeout_s, 0.0)):
             if not w.proc.is_alive():
                 log.error("%s: the render process died (exit code %s)", self.name, w.proc.exitcode)
                 self._state = SourceState.FAILED
             return None
-        got_seq, image, truth, error = w.conn.recv()
+        msg = w.conn.recv()
+        got_seq, image, truth, error = msg[:4]
+        if len(msg) > 4 and msg[4] is not None:
+            w.render_s.append(float(msg[4]))
         if error is not None or got_seq != seq:
             log.error("%s: render process failed on frame %d: %s", self.name, got_seq, error or "out of order")
             self._state = SourceState.FAILED
             return None
+        image = w.image(image)  # copied out of shared memory before the next frame is asked for
         nxt = seq + 1
-        if self.loop or nxt < self.motion.frame_count:
-            w.request(nxt, self.motion.pose_at(self.time_of(nxt)))  # rendered while this one is used
+        if not self.realtime and (self.loop or nxt < self.motion.frame_count):
+            w.request(nxt, float(self.time_of(nxt)))  # unpaced: rendered while this one is used
         return image, truth
 
     def close(self) -> None:

@@ -41,6 +41,9 @@ def register(sub: Any) -> None:
                         "so rendering does not compete with estimation, as a real camera would not)")
     p.add_argument("--pipeline", choices=("estimator", "truth"), default="estimator",
                    help="'truth' echoes the synthetic ground truth instead of estimating (diagnostics, benchmarks)")
+    p.add_argument("--warm-up", type=float, default=30.0, metavar="SECONDS", dest="warm_up",
+                   help="before streaming, wait at most this long for the estimator to be ready (posture model, "
+                        "k-d trees; 0 = stream at once, the strategies use fallbacks meanwhile)")
     p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
     p.add_argument("--no-control", action="store_true", help="do not open the control socket")
     p.set_defaults(func=run)
@@ -92,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
     _positive("--duration", args.duration)
     if args.stats_interval < 0:
         raise UsageError(f"--stats-interval must be >= 0 (got {args.stats_interval})")
+    if not args.warm_up >= 0:
+        raise UsageError(f"--warm-up must be >= 0 seconds (got {args.warm_up})")
     if args.verbose == 0:  # the periodic statistics line is INFO: show it unless asked to be quiet
         logging.getLogger("glovedrv.daemon").setLevel(logging.INFO)
     urls = args.sink or [DEFAULT_SINK]
@@ -119,7 +124,8 @@ def run(args: argparse.Namespace) -> int:
         return Components(new_ctx, new_pipeline, new_source)
 
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
-                          control_path=None if args.no_control else socket_path(args.instance))
+                          control_path=None if args.no_control else socket_path(args.instance),
+                          warm_up_s=args.warm_up)
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
     with daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled too
         log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import os
 import signal
@@ -68,6 +69,26 @@ class DaemonConfig:
     pipeline_reset_after: int = 3  # consecutive pipeline errors before pipeline.reset()
     stall_warn_s: float = 1.0  # log a warning when one pipeline.process call runs longer
     pipeline_stop_timeout_s: float = 3.0  # at stop, how long to wait for the frame being processed
+    warm_up_s: float = 30.0  # before streaming, wait this long at most for the pipeline to be ready (0 = don't)
+    freeze_gc: bool = True  # after start-up, move every object to the GC's permanent generation (gc.freeze)
+
+
+def warm_pipeline(pipeline: Any) -> None:
+    """``pipeline.warm_up()`` (if it has one), then ``prebuild()`` of every strategy that has one.
+
+    A strategy's ``prebuild`` failing is logged and left to its own fallback.
+    """
+    warm = getattr(pipeline, "warm_up", None)
+    if callable(warm):
+        warm()
+    strategies = getattr(getattr(pipeline, "estimator", None), "strategies", None) or {}
+    for name, strat in dict(strategies).items():
+        fn = getattr(getattr(strat, "inner", strat), "prebuild", None)
+        if callable(fn):
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001
+                log.error("occlusion strategy %r: prebuild failed: %s: %s", name, type(e).__name__, e)
 
 
 class Daemon:
@@ -95,6 +116,7 @@ class Daemon:
         self._busy_seq = -1
         self._pipeline_abandoned = False
         self._started_ns = 0
+        self._froze_gc = False
         self._entered = False
         self.processed = 0
         self.pipeline_errors = 0
@@ -104,6 +126,7 @@ class Daemon:
         self._dropped_base = 0
         self.fps = RateMeter()
         self.pipeline_ms = Window()
+        self.pipeline_cpu_ms = Window()  # the pipeline thread's CPU time per frame (less than pipeline_ms when waiting)
         self.wait_ms = Window()  # capture arrival -> pipeline start (hand-off age)
         self.ready_ms = Window()  # capture timestamp -> estimate ready (before the sinks)
         self.stage_ms: dict[str, Window] = {}
@@ -111,6 +134,14 @@ class Daemon:
     # ---------------------------------------------------------------- lifecycle
 
     def __enter__(self) -> Daemon:
+        try:
+            # before the source opens: a camera would queue stale frames meanwhile, and a paced
+            # source would fall behind its clock and then deliver a burst
+            self.warm_up()
+        except BaseException:
+            with contextlib.suppress(Exception):
+                self.pipeline.close()
+            raise
         try:
             self.source.open()
         except BaseException as e:
@@ -136,6 +167,44 @@ class Daemon:
             call_lifecycle(self.pm, "glovedrv_startup", ctx=self.ctx)
         return self
 
+    def warm_up(self) -> float:
+        """Make the pipeline ready before the first frame; returns the seconds it took.
+
+        Strategies with a ``warm_up()`` (the posture prior loads its model) and a ``prebuild()``
+        (its k-d trees, ~4 s of CPU) otherwise do that work on a background thread while the
+        stream runs, which doubled the latency of the first seconds (tools/bench_daemon.py). At
+        most ``config.warm_up_s`` is waited for (a first run may build a model from scratch: that
+        goes on in the background). Then, with ``config.freeze_gc``, everything allocated so far
+        (profiles, tables, models, trees) is moved out of the garbage collector's sight
+        (``gc.freeze``), so the collections during streaming only walk per-frame objects.
+        """
+        budget = self.config.warm_up_s
+        t0 = time.monotonic()
+        if budget > 0:
+            done = threading.Event()
+            pipeline = self.pipeline
+
+            def work() -> None:
+                try:
+                    warm_pipeline(pipeline)
+                except Exception as e:  # noqa: BLE001 - the pipeline still runs, only less ready
+                    log.error("pipeline warm-up failed: %s: %s", type(e).__name__, e)
+                finally:
+                    done.set()
+
+            threading.Thread(target=work, name="glovedrv-warm-up", daemon=True).start()
+            if not done.wait(budget):
+                log.warning("the pipeline is not ready after %.0f s (building a model?): streaming now; "
+                            "hidden fingers use fallbacks until it is", budget)
+        took = time.monotonic() - t0
+        if took > 0.5:
+            log.info("pipeline ready in %.1f s", took)
+        if self.config.freeze_gc and not self._froze_gc:
+            gc.collect()
+            gc.freeze()
+            self._froze_gc = True
+        return took
+
     def __exit__(self, *exc: object) -> None:
         if not self._entered:
             return
@@ -156,6 +225,9 @@ class Daemon:
             log.warning("source %s: close raised %s", getattr(self.source, "name", "?"), e)
         self._fail_pending_actions("daemon stopped")
         call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
+        if self._froze_gc:  # hand the start-up objects back to the collector (a process may run daemons in turn)
+            self._froze_gc = False
+            gc.unfreeze()
         log.info("stopped (%s) after %d estimates", self.stop_reason, self.processed)
 
     def _start_capture(self) -> None:
@@ -263,6 +335,7 @@ class Daemon:
         self.wait_ms.add((t0 - item.arrival_ns) / 1e6)
         self._busy_seq = item.frame.seq
         self._busy_since_ns = t0
+        c0 = time.thread_time_ns()
         try:
             est = self.pipeline.process(item.frame)
         except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
@@ -280,6 +353,7 @@ class Daemon:
         finally:
             self._busy_since_ns = 0
         t1 = time.monotonic_ns()
+        c1 = time.thread_time_ns()
         self._consecutive_errors = 0
         out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
         for w in self.workers:
@@ -287,6 +361,7 @@ class Daemon:
         self.processed += 1
         self.fps.tick(t1)
         self.pipeline_ms.add((t1 - t0) / 1e6)
+        self.pipeline_cpu_ms.add((c1 - c0) / 1e6)
         self.ready_ms.add((t1 - item.capture_ns) / 1e6)
         for k, v in est.timings_ms.items():
             win = self.stage_ms.get(k)
@@ -413,7 +488,8 @@ class Daemon:
             "source": src,
             "pipeline": {"estimates": self.processed, "fps": round(self.fps.rate(now), 2),
                          "errors": self.pipeline_errors, "last_error": self.last_pipeline_error,
-                         "ms": self.pipeline_ms.summary(), "wait_ms": self.wait_ms.summary(),
+                         "ms": self.pipeline_ms.summary(), "cpu_ms": self.pipeline_cpu_ms.summary(),
+                         "wait_ms": self.wait_ms.summary(),
                          "stages_ms": {k: w.summary() for k, w in dict(self.stage_ms).items()}},
             "ready_latency_ms": self.ready_ms.summary(),
             "sinks": [w.status() for w in self.workers],

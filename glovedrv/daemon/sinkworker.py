@@ -10,6 +10,13 @@ retried after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``
 failures it is disabled (state ``disabled``): it is then only tried again every
 ``disabled_retry_s`` (and at a ``reload``), so a device that comes back after a
 long outage is picked up again by itself. A success resets the count.
+
+Inline sends: a sink that cannot block (``inline_ok(sink)``: it says ``nonblocking = True``,
+or it is the built-in UDP sink, whose socket is non-blocking) is sent to directly on the
+caller's thread while it is healthy -- no thread hand-off between the estimate and the
+datagram (about 0.2-0.5 ms of latency on a busy 2-core machine, tools/bench_daemon.py). Opening,
+retrying after a failure and closing stay on the worker thread; a failed inline send hands the
+sink back to the worker thread until it works again.
 """
 
 from __future__ import annotations
@@ -36,11 +43,26 @@ class SinkPolicy:
     stop_timeout_s: float = 2.0  # how long stop() waits for a blocked send
 
 
+def inline_ok(sink: Sink) -> bool:
+    """True when ``sink.send`` never blocks, so it may run on the pipeline thread."""
+    flag = getattr(sink, "nonblocking", None)
+    if flag is not None:
+        return bool(flag)
+    try:
+        from glovedrv.sinks.udp import UdpSink
+    except ImportError:  # pragma: no cover - the sinks are part of the package
+        return False
+    return type(sink) is UdpSink  # a subclass may add blocking work
+
+
 class SinkWorker:
     """Owns one sink: opens it, sends the newest estimate, isolates its failures, closes it."""
 
-    def __init__(self, sink: Sink, policy: SinkPolicy = SinkPolicy()) -> None:
+    def __init__(self, sink: Sink, policy: SinkPolicy = SinkPolicy(), *, inline: bool | None = None) -> None:
         self.sink = sink
+        self.inline = inline_ok(sink) if inline is None else bool(inline)
+        self.inline_sent = 0  # of ``sent``, how many went out on the caller's thread
+        self._io = threading.Lock()  # one thread at a time in the sink (inline sends vs the worker)
         self.name = str(getattr(sink, "name", type(sink).__name__))
         self.policy = policy
         self.slot: LatestSlot[Estimate] = LatestSlot()
@@ -65,9 +87,20 @@ class SinkWorker:
         self._thread.start()
 
     def submit(self, estimate: Estimate) -> None:
-        """Hand the newest estimate to the worker; never blocks."""
-        if self.state not in ("closed", "abandoned"):
-            self.slot.put(estimate)
+        """Hand the newest estimate to the worker (or send it now, inline); never blocks."""
+        if self.state in ("closed", "abandoned"):
+            return
+        if self.inline and self.state == "ok" and self._opened and not self._stopping.is_set() \
+                and self._io.acquire(blocking=False):
+            try:
+                if self.state == "ok" and self._opened:
+                    self._deliver(estimate)
+                    if self.state == "ok":
+                        self.inline_sent += 1
+                    return
+            finally:
+                self._io.release()
+        self.slot.put(estimate)
 
     def stop(self) -> None:
         """Send what is pending (flush), close the sink, join; abandon a sink blocked past the timeout."""
@@ -122,31 +155,38 @@ class SinkWorker:
                 if self.state in ("backoff", "disabled") and time.monotonic_ns() < self._retry_at_ns:
                     self.skipped += 1
                     continue
-                if not self._opened:
-                    try:
-                        self.sink.open()
-                    except Exception as e:  # noqa: BLE001
-                        self._fail("open", e)
-                        continue
-                    self._opened = True
-                t0 = time.monotonic_ns()
-                try:
-                    self.sink.send(est)
-                except Exception as e:  # noqa: BLE001
-                    self._fail("send", e)
-                    continue
-                t1 = time.monotonic_ns()
-                self.sent += 1
-                if self.state == "disabled":
-                    log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
-                self.consecutive = 0
-                self.state = "ok"
-                self.send_ms.add((t1 - t0) / 1e6)
-                self.latency_ms.add((t1 - est.timestamp_ns) / 1e6)
+                with self._io:
+                    if not self._opened:
+                        try:
+                            self.sink.open()
+                        except Exception as e:  # noqa: BLE001
+                            self._fail("open", e)
+                            continue
+                        self._opened = True
+                    self._deliver(est)
         finally:
-            self._close_quietly()
+            with self._io:
+                self._close_quietly()
+
+    def _deliver(self, est: Estimate) -> None:
+        """Send one estimate to the open sink (caller holds ``_io``); failures go to :meth:`_fail`."""
+        t0 = time.monotonic_ns()
+        try:
+            self.sink.send(est)
+        except Exception as e:  # noqa: BLE001
+            self._fail("send", e)
+            return
+        t1 = time.monotonic_ns()
+        self.sent += 1
+        if self.state == "disabled":
+            log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
+        self.consecutive = 0
+        self.state = "ok"
+        self.send_ms.add((t1 - t0) / 1e6)
+        self.latency_ms.add((t1 - est.timestamp_ns) / 1e6)
 
     def status(self) -> dict:
-        return {"name": self.name, "state": self.state, "sent": self.sent, "dropped": self.dropped,
+        return {"name": self.name, "state": self.state, "sent": self.sent, "inline": self.inline_sent,
+                "dropped": self.dropped,
                 "skipped": self.skipped, "failures": self.failures, "last_error": self.last_error,
                 "send_ms": self.send_ms.summary(), "latency_ms": self.latency_ms.summary()}

@@ -9,8 +9,10 @@ hand origin is ``t_marker - R @ center_mm``.
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -83,33 +85,37 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
     """
     c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     c = c0
-    t = np.linspace(0.2, 0.8, n_t)
+    t = _linspace(n_t)
     for _ in range(iters):
-        p1 = np.roll(c, -1, axis=0)
+        p1 = c[_NEXT]
         d = p1 - c
         ln = np.hypot(d[:, 0], d[:, 1])
-        if (ln < 4).any():
+        if ln.min() < 4:
             return c0
         u = d / ln[:, None]
-        nrm = np.stack([u[:, 1], -u[:, 0]], axis=1)
-        nrm[np.einsum("ij,ij->i", nrm, 0.5 * (c + p1) - c.mean(axis=0)) < 0] *= -1.0  # outward
+        nrm = np.empty_like(u)
+        nrm[:, 0], nrm[:, 1] = u[:, 1], -u[:, 0]
+        nrm[((nrm * (0.5 * (c + p1) - c.mean(axis=0))).sum(axis=1)) < 0] *= -1.0  # outward
         w = max(1.5, min(4.0, 0.7 * float(ln.mean()) / n_modules))
         s = np.arange(-w, w + 1e-9, 0.5)
+        ns = len(s)
         base = c[:, None, :] + t[None, :, None] * d[:, None, :]  # (4, T, 2)
-        pts = (base[:, :, None, :] + s[None, None, :, None] * nrm[:, None, None, :]).reshape(4 * n_t, len(s), 2)
-        prof = cv2.remap(gray, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+        pts = (base[:, :, None, :] + s[None, None, :, None] * nrm[:, None, None, :]).reshape(4 * n_t, ns, 2)
+        # one two-channel float32 map (same samples as separate x / y maps)
+        prof = cv2.remap(gray, pts.astype(np.float32), None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        lo, hi = prof[:, :3].mean(axis=1), prof[:, -3:].mean(axis=1)  # ink inside, paper outside
+        lo, hi = prof[:, :3].sum(axis=1) / 3, prof[:, -3:].sum(axis=1) / 3  # ink inside, paper outside
         mid = 0.5 * (lo + hi)
-        idx = np.argmax(prof >= mid[:, None], axis=1)  # first sample at or above the mid level
-        rows = np.arange(prof.shape[0])
+        idx = (prof >= mid[:, None]).argmax(axis=1)  # first sample at or above the mid level
+        rows = _rows(4 * n_t)
         i0 = np.maximum(idx - 1, 0)
         v0, v1 = prof[rows, i0], prof[rows, idx]
         dv = v1 - v0
-        frac = np.where(dv > 0, (mid - v0) / np.where(dv > 0, dv, 1.0), 0.5)
+        pos = dv > 0
+        frac = np.where(pos, (mid - v0) / np.where(pos, dv, 1.0), 0.5)
         wgt = (((hi - lo) > 25) & (idx > 0)).reshape(4, n_t).astype(np.float64)
         n_ok = wgt.sum(axis=1)
-        if (n_ok < 4).any():
+        if n_ok.min() < 4:
             return c0
         if method == "area":
             # the bright share of the profile, integrated: exact for area-sampled edges of any
@@ -123,11 +129,13 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
         e = base + off.reshape(4, n_t)[..., None] * nrm[:, None, :]  # edge points
         m = (e * wgt[..., None]).sum(axis=1) / n_ok[:, None]
         q = (e - m[:, None, :]) * np.sqrt(wgt)[..., None]
-        ang = 0.5 * np.arctan2(2 * (q[..., 0] * q[..., 1]).sum(1), (q[..., 0] ** 2).sum(1) - (q[..., 1] ** 2).sum(1))
-        dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        da, ma = np.roll(dirs, 1, axis=0), np.roll(m, 1, axis=0)  # corner k: side k-1 meets side k
+        qx, qy = q[..., 0], q[..., 1]
+        ang = 0.5 * np.arctan2(2 * (qx * qy).sum(1), (qx ** 2).sum(1) - (qy ** 2).sum(1))
+        dirs = np.empty((4, 2))
+        dirs[:, 0], dirs[:, 1] = np.cos(ang), np.sin(ang)
+        da, ma = dirs[_PREV], m[_PREV]  # corner k: side k-1 meets side k
         det = da[:, 1] * dirs[:, 0] - da[:, 0] * dirs[:, 1]
-        if (np.abs(det) < 1e-6).any():
+        if np.abs(det).min() < 1e-6:
             return c0
         rhs = m - ma
         a = (rhs[:, 1] * dirs[:, 0] - rhs[:, 0] * dirs[:, 1]) / det
@@ -136,6 +144,49 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
             return c0
         c = new
     return c
+
+
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
+
+
+@functools.lru_cache(maxsize=8)
+def _linspace(n: int) -> npt.NDArray[np.float64]:
+    t = np.linspace(0.2, 0.8, n)
+    t.flags.writeable = False
+    return t
+
+
+@functools.lru_cache(maxsize=8)
+def _rows(n: int) -> npt.NDArray[np.intp]:
+    r = np.arange(n)
+    r.flags.writeable = False
+    return r
+
+
+_EDGE_PAD = 8  # grey pixels around the corners' box that the edge refinement reads (profiles reach ~5)
+
+
+class _GraySource:
+    """Grey pixels for the marker stage: a whole grey array, or a Prepared frame converting on demand."""
+
+    def __init__(self, src: Any) -> None:
+        if isinstance(src, np.ndarray):
+            self._arr: npt.NDArray[np.uint8] | None = src
+            self._prep = None
+            self.shape = (int(src.shape[0]), int(src.shape[1]))
+        else:
+            self._arr = None
+            self._prep = src
+            self.shape = (int(src.full.shape[0]), int(src.full.shape[1]))
+
+    def region(self, x0: int, y0: int, x1: int, y1: int) -> npt.NDArray[np.uint8]:
+        if self._arr is not None:
+            return self._arr[y0:y1, x0:x1]
+        return self._prep.gray_region(x0, y0, x1, y1)
+
+    def whole(self) -> npt.NDArray[np.uint8]:
+        return self._arr if self._arr is not None else self._prep.gray
 
 
 class MarkerDetector:
@@ -163,7 +214,7 @@ class MarkerDetector:
         self.camera = camera
         self.dist = np.asarray(camera.distortion, dtype=np.float64)
         self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None
-        self.last_search = ""  # "roi" or "full", for timings and tests
+        self.last_search = ""  # "roi", "full", "full-slow" or "none", for timings and tests
 
     def _k(self, width: int) -> npt.NDArray[np.float64]:
         if self._k_cache is None or self._k_cache[0] != width:
@@ -181,18 +232,34 @@ class MarkerDetector:
                 return c.reshape(4, 2).astype(np.float64)
         return None
 
-    def find_corners(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+    def find_corners(self, gray: npt.NDArray[np.uint8] | Any,
+                     prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
         """(4, 2) full-resolution corners in OpenCV order, or None.
 
-        Search order: the fast detector in an ROI around the previous corners, then on the full
-        frame, then the slow detector on the full frame.
+        ``gray``: the full-resolution grey frame, or a :class:`~glovedrv.features.denoise.Prepared`
+        (then only the rectangles searched are converted to grey). Search order: the fast
+        detector in an ROI around the previous corners, then on the full frame, then the slow
+        detector on the full frame.
         """
-        c = self._search(gray, prev)
+        src = _GraySource(gray)
+        c = self._search(src, prev)
         if c is not None and self.settings.corner_refine == "edges":
-            c = refine_corners_edges(gray, c, self.n_modules, method=self.settings.edge_method)
+            c = self._refine(src, c)
         return c
 
-    def _search(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+    def _refine(self, src: _GraySource, c: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Edge refinement of corners ``c``, reading grey only around their box."""
+        h, w = src.shape
+        lo, hi = c.min(axis=0), c.max(axis=0)
+        x0, y0 = max(0, int(lo[0]) - _EDGE_PAD), max(0, int(lo[1]) - _EDGE_PAD)
+        x1, y1 = min(w, int(hi[0]) + _EDGE_PAD + 1), min(h, int(hi[1]) + _EDGE_PAD + 1)
+        off = np.array([x0, y0], dtype=np.float64)
+        return refine_corners_edges(src.region(x0, y0, x1, y1), c - off, self.n_modules,
+                                    method=self.settings.edge_method) + off
+
+    def _search(self, gray: _GraySource | Any, prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+        if not isinstance(gray, _GraySource):
+            gray = _GraySource(gray)
         h, w = gray.shape
         st = self.settings
         fast, slow = self._detectors
@@ -202,12 +269,13 @@ class MarkerDetector:
             x0, y0 = (int(max(0, v)) for v in lo - m)
             x1, y1 = int(min(w, hi[0] + m[0])), int(min(h, hi[1] + m[1]))
             if x1 - x0 > 16 and y1 - y0 > 16:
-                c = self._find(fast, gray[y0:y1, x0:x1])
+                c = self._find(fast, gray.region(x0, y0, x1, y1))
                 if c is not None:
                     self.last_search = "roi"
                     return c + [x0, y0]
+        whole = gray.whole()
         for name, det in (("full", fast), ("full-slow", slow)):
-            c = self._find(det, gray)
+            c = self._find(det, whole)
             if c is not None:
                 self.last_search = name
                 return c
@@ -235,23 +303,27 @@ class MarkerDetector:
             if not ok or not np.all(np.isfinite(rv)):
                 return None
             rvecs, tvecs, ippe_err = (rv,), (tv,), None
-        cands = []
-        for j, (rv, tv) in enumerate(zip(rvecs, tvecs, strict=True)):
-            if j > 0 and ippe_err is not None and ippe_err[j] > max(ippe_err[0] * self.settings.ambiguity_ratio, 0.05):
-                cands.append((float(ippe_err[j]), cv2.Rodrigues(rv)[0], tv.reshape(3)))  # clearly worse: no LM
-                continue
-            if self.settings.refine_lm:
-                rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy(), _LM)
-                if np.all(np.isfinite(rv2)) and np.all(np.isfinite(tv2)):  # LM can fail on exactly frontal views
-                    rv, tv = rv2, tv2
-            proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)
-            err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img.reshape(4, 2)) ** 2, axis=1))))
-            cands.append((err, cv2.Rodrigues(rv)[0], tv.reshape(3)))
-        cands.sort(key=lambda c: c[0])
-        best = cands[0]
-        if prev is not None and len(cands) == 2 and cands[1][0] <= max(best[0] * self.settings.ambiguity_ratio, 0.05):
-            # the two poses reproject almost equally (a near-frontal, ambiguous view): continue the last pose
-            best = max(cands, key=lambda c: float(np.trace(prev.rotation.T @ c[1])))
+        ratio = self.settings.ambiguity_ratio
+        n = len(rvecs)
+        sols = [(rv, tv.reshape(3, 1), float(ippe_err[j]) if ippe_err is not None else float("nan"),
+                 cv2.Rodrigues(rv)[0]) for j, (rv, tv) in enumerate(zip(rvecs, tvecs, strict=True))]
+        ambiguous = n == 2 and ippe_err is not None and ippe_err[1] <= max(ippe_err[0] * ratio, 0.05)
+        if ambiguous and prev is not None:
+            # the two poses reproject almost equally (a near-frontal view): refine the one continuing
+            # the last pose first, and the other only when the refined first could be clearly worse
+            order = sorted(range(2), key=lambda j: -float(np.trace(prev.rotation.T @ sols[j][3])))
+            first = self._refined(sols[order[0]], img, k)
+            if first[0] <= max(sols[order[1]][2] * ratio, 0.05):
+                best = first
+            else:
+                cands = sorted([first, self._refined(sols[order[1]], img, k)], key=lambda c: c[0])
+                best = cands[0]
+                if cands[1][0] <= max(best[0] * ratio, 0.05):
+                    best = max(cands, key=lambda c: float(np.trace(prev.rotation.T @ c[1])))
+        elif ambiguous:  # first frame: no pose to continue, the better refined one
+            best = min((self._refined(sol, img, k) for sol in sols), key=lambda c: c[0])
+        else:  # one clear solution (the second, if any, reprojects clearly worse: no refinement)
+            best = self._refined(sols[0], img, k)
         err, r, t_marker = best
         if not (np.isfinite(err) and t_marker[2] > 0):
             return None
@@ -259,8 +331,22 @@ class MarkerDetector:
         return MarkerPose(rotation=r, position_mm=position, corners_px=np.asarray(corners, dtype=np.float64),
                           reprojection_error_px=err)
 
-    def detect(self, gray: npt.NDArray[np.uint8], prev: MarkerPose | None = None) -> MarkerPose | None:
+    def _refined(self, sol: tuple[Any, Any, float, npt.NDArray[np.float64]], img: npt.NDArray[np.float64],
+                 k: npt.NDArray[np.float64]) -> tuple[float, npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(reprojection error px, rotation, marker translation) of one PnP solution after LM refinement."""
+        rv, tv, _, rot = sol
+        if self.settings.refine_lm:
+            rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy(), _LM)
+            if np.all(np.isfinite(rv2)) and np.all(np.isfinite(tv2)):  # LM can fail on exactly frontal views
+                rv, tv = rv2, tv2
+                rot = cv2.Rodrigues(rv)[0]
+        proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)
+        err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img.reshape(4, 2)) ** 2, axis=1))))
+        return err, rot, tv.reshape(3)
+
+    def detect(self, gray: npt.NDArray[np.uint8] | Any, prev: MarkerPose | None = None) -> MarkerPose | None:
+        """``gray``: the full-resolution grey frame, or a Prepared frame (see :meth:`find_corners`)."""
         corners = self.find_corners(gray, prev)
         if corners is None:
             return None
-        return self.pose(corners, gray.shape[1], prev)
+        return self.pose(corners, _GraySource(gray).shape[1], prev)

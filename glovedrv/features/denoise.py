@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -35,19 +36,42 @@ class DenoiseSettings:
             raise UsageError(f"front end setting denoise.median_ksize={self.median_ksize}: use 0, 3 or 5")
 
 
+Roi = tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive) at the processing resolution
+
+
 @dataclass(frozen=True)
 class Prepared:
     """One frame at full and processing resolution.
 
     ``small`` pixel ``j`` covers full pixels ``scale*j .. scale*j + scale-1``, so a small-image
     coordinate ``q`` is the full-image coordinate ``scale*q + (scale-1)/2``.
+
+    ``roi`` (processing-resolution ``x0, y0, x1, y1``): when set, ``small`` and ``hsv`` hold the
+    frame only inside it (zeros elsewhere) -- the front end tracks the hand and leaves the rest
+    of the frame alone. ``gray`` (full-resolution grey, for ArUco) is converted when first read;
+    :meth:`gray_region` converts only a rectangle when the whole has not been needed.
     """
 
     full: BGRBuffer  # (H, W, 3) as captured
-    gray: npt.NDArray[np.uint8]  # (H, W) full-resolution grey (ArUco)
     small: BGRBuffer  # (H/scale, W/scale, 3) denoised
     hsv: npt.NDArray[np.uint8]  # (H/scale, W/scale, 3) HSV of ``small`` (H 0..179)
     scale: int
+    roi: Roi | None = None
+
+    @cached_property
+    def gray(self) -> npt.NDArray[np.uint8]:
+        """(H, W) full-resolution grey."""
+        return cv2.cvtColor(self.full, cv2.COLOR_BGR2GRAY)
+
+    def gray_region(self, x0: int, y0: int, x1: int, y1: int) -> npt.NDArray[np.uint8]:
+        """Full-resolution grey of ``full[y0:y1, x0:x1]`` (a view of :attr:`gray` once that exists)."""
+        if "gray" in self.__dict__:
+            return self.gray[y0:y1, x0:x1]
+        return cv2.cvtColor(self.full[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+
+    @property
+    def small_shape(self) -> tuple[int, int]:
+        return self.small.shape[0], self.small.shape[1]
 
     def to_full(self, q: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Small-image pixel coordinates -> full-image pixel coordinates."""
@@ -58,20 +82,49 @@ class Prepared:
 
 
 class Denoiser:
-    """Replaceable first stage: ``Denoiser(settings)(image) -> Prepared``."""
+    """Replaceable first stage: ``Denoiser(settings)(image, roi=None) -> Prepared``."""
 
     def __init__(self, settings: DenoiseSettings | None = None) -> None:
         self.settings = settings or DenoiseSettings()
 
-    def __call__(self, image: BGRBuffer) -> Prepared:
+    def __call__(self, image: BGRBuffer, roi: Roi | None = None) -> Prepared:
+        """``roi`` (processing-resolution rectangle): denoise and convert only that part of the frame.
+
+        Inside the ROI the result equals the whole-frame result (``INTER_AREA`` at an integer
+        scale averages aligned blocks; with a median filter the ROI's outer ``ksize // 2`` pixels
+        see the ROI's border instead of their neighbours, which a tracking margin absorbs).
+        """
         s = self.settings
         h, w = image.shape[:2]
+        sh, sw = h // s.scale, w // s.scale
+        if roi is not None and (h % s.scale or w % s.scale):
+            roi = None  # a non-integer resize ratio: blocks would not align
+        if roi is not None:
+            x0, y0, x1, y1 = max(0, roi[0]), max(0, roi[1]), min(sw, roi[2]), min(sh, roi[3])
+            if x0 <= 0 and y0 <= 0 and x1 >= sw and y1 >= sh:
+                roi = None
+            elif x1 - x0 < 2 or y1 - y0 < 2:
+                roi = None
+            else:
+                roi = (x0, y0, x1, y1)
+        if roi is None:
+            small = self._small(image, sw, sh)
+            return Prepared(image, small, cv2.cvtColor(small, cv2.COLOR_BGR2HSV), s.scale)
+        x0, y0, x1, y1 = roi
+        k = s.scale
+        part = self._small(image[y0 * k:y1 * k, x0 * k:x1 * k], x1 - x0, y1 - y0)
+        small = np.zeros((sh, sw, 3), np.uint8)
+        hsv = np.zeros((sh, sw, 3), np.uint8)
+        small[y0:y1, x0:x1] = part
+        hsv[y0:y1, x0:x1] = cv2.cvtColor(part, cv2.COLOR_BGR2HSV)
+        return Prepared(image, small, hsv, s.scale, roi)
+
+    def _small(self, image: BGRBuffer, sw: int, sh: int) -> BGRBuffer:
+        s = self.settings
         if s.scale == 1:
             small = image
         else:
-            small = cv2.resize(image, (w // s.scale, h // s.scale), interpolation=cv2.INTER_AREA)
+            small = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA)
         if s.median_ksize:
             small = cv2.medianBlur(small, s.median_ksize)
-        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
-        return Prepared(image, gray, small, hsv, s.scale)
+        return small

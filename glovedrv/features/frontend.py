@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import numpy.typing as npt
 
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matrix
-from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared
+from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi
 from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhouette_features
 from glovedrv.features.tips import TipDetector, TipSettings
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -55,6 +56,9 @@ class FrontEndSettings:
     marker_fill: float = 1.45  # marker quad (grown by this about its centre, for the white border) counts as hand
     tip_hold_frames: int = 5  # remember a lost tip's last position this long for blob tracking
     background_image: str | None = None  # BGR image of the empty scene (segmentation.mode background/both)
+    track: bool = True  # after a frame with the marker, process only the hand's region (ROI) of the next frame
+    track_margin: float = 0.25  # ROI = last hand box grown by this x its larger side on each side ...
+    track_min_px: int = 16  # ... and at least this many processing pixels
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None) -> FrontEndSettings:
@@ -109,6 +113,11 @@ class FrontEnd:
         self._prev_marker: MarkerPose | None = None
         self._prev_tips = np.full((5, 2), np.nan)
         self._lost_for = np.zeros(5, dtype=int)
+        # tracking: the hand's box (processing resolution) in the last frame, None = search the whole frame
+        self._hand_box: Roi | None = None
+        self._can_track = isinstance(self.denoiser, Denoiser) and isinstance(self.segmenter, Segmenter)
+        self.last_roi: Roi | None = None  # the ROI the last frame was processed in (None = whole frame)
+        self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
         if s.background_image:
             img = cv2.imread(str(Path(s.background_image).expanduser()), cv2.IMREAD_COLOR)
             if img is None:
@@ -121,6 +130,7 @@ class FrontEnd:
         self._prev_marker = None
         self._prev_tips[:] = np.nan
         self._lost_for[:] = 0
+        self._hand_box = None
 
     def learn_background(self, image: npt.NDArray[np.uint8]) -> None:
         """Use ``image`` (the scene without the hand, full resolution BGR) for background subtraction."""
@@ -140,16 +150,25 @@ class FrontEnd:
         t0 = time.perf_counter()
         image = frame.image
         self._check(image, f"frame {frame.seq} from {frame.source or 'source'}")
-        prep = self.denoiser(image)
+        roi = self._track_roi(image.shape) if self._hand_box is not None else None
+        prep = self.denoiser(image, roi) if roi is not None else self.denoiser(image)
         t1 = time.perf_counter()
-        marker = self.marker_detector.detect(prep.gray, self._prev_marker)
+        marker = self._detect_marker(prep)
         t2 = time.perf_counter()
-        raw = self.segmenter.raw_mask(prep.small, prep.hsv)
-        tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
-        t3 = time.perf_counter()
-        mask, sil = self._silhouette(prep, marker, raw, tips.blobs)
+        if prep.roi is not None and (marker is None or not self._quad_inside(prep, marker)):
+            prep = self.denoiser(image)  # lost (the marker stage searched the whole frame) or leaving the ROI
+        tips, mask, sil, t3 = self._rest(prep, marker)
+        bbox = cv2.boundingRect(mask)
+        if prep.roi is not None and self._reaches_roi_edge(bbox, mask.shape, prep.roi):
+            self.roi_fallbacks += 1  # the hand grew or moved past the margin: the whole frame, as untracked
+            prep = self.denoiser(image)
+            tips, mask, sil, _ = self._rest(prep, marker)
+            bbox = cv2.boundingRect(mask)
         t4 = time.perf_counter()
+        self.last_roi = prep.roi
         self._prev_marker = marker
+        track = self.settings.track and self._can_track
+        self._hand_box = self._box(prep, marker, bbox, mask.shape) if track else None
         self._update_tracks(tips.tips_px, tips.visible)
         h, w = image.shape[:2]
         return Features(
@@ -160,29 +179,122 @@ class FrontEnd:
                         "silhouette": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3},
         )
 
+    def _detect_marker(self, prep: Prepared) -> MarkerPose | None:
+        if isinstance(self.marker_detector, MarkerDetector):
+            return self.marker_detector.detect(prep, self._prev_marker)  # converts only what it searches
+        return self.marker_detector.detect(prep.gray, self._prev_marker)
+
+    def _rest(self, prep: Prepared, marker: MarkerPose | None) -> tuple[Any, MaskBuffer, Any, float]:
+        if prep.roi is not None:
+            raw = self.segmenter.raw_mask(prep.small, prep.hsv, roi=prep.roi)
+        else:
+            raw = self.segmenter.raw_mask(prep.small, prep.hsv)
+        tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
+        t3 = time.perf_counter()
+        mask, sil = self._silhouette(prep, marker, raw, tips.blobs)
+        return tips, mask, sil, t3
+
+    # ------------------------------------------------------------ tracking
+
+    def _track_roi(self, shape: tuple[int, ...]) -> Roi | None:
+        """The last hand box grown by the tracking margin (processing resolution), or None."""
+        box = self._hand_box
+        if box is None:
+            return None
+        st = self.settings
+        x0, y0, x1, y1 = box
+        m = max(st.track_min_px, int(math.ceil(st.track_margin * max(x1 - x0, y1 - y0))))
+        k = self.denoiser.settings.scale if isinstance(self.denoiser, Denoiser) else st.denoise.scale
+        sw, sh = shape[1] // k, shape[0] // k
+        return max(0, x0 - m), max(0, y0 - m), min(sw, x1 + m), min(sh, y1 + m)
+
+    def _guard(self) -> int:
+        """How near the ROI's edge (processing px) the hand may come before the frame is redone whole:
+        the edge refinement reads ``edge_window_px`` around the boundary band."""
+        return int(self.settings.segmentation.edge_window_px) + 3
+
+    def _quad_inside(self, prep: Prepared, marker: MarkerPose) -> bool:
+        assert prep.roi is not None
+        q = prep.to_small(self._grown_quad(marker))
+        x0, y0, x1, y1 = prep.roi
+        g = self._guard()
+        h, w = prep.small_shape
+        lo, hi = q.min(axis=0), q.max(axis=0)
+        return bool((x0 == 0 or lo[0] >= x0 + g) and (y0 == 0 or lo[1] >= y0 + g)
+                    and (x1 == w or hi[0] <= x1 - 1 - g) and (y1 == h or hi[1] <= y1 - 1 - g))
+
+    def _reaches_roi_edge(self, bbox: tuple[int, int, int, int], shape: tuple[int, ...], roi: Roi) -> bool:
+        """True when the hand mask (box ``bbox``) comes within the guard of an ROI side that is not
+        the frame's edge."""
+        x, y, bw, bh = bbox
+        if bw == 0 or bh == 0:
+            return True  # the hand vanished from the ROI: look at the whole frame
+        x0, y0, x1, y1 = roi
+        h, w = shape[:2]
+        g = self._guard()
+        return bool((x0 > 0 and x < x0 + g) or (y0 > 0 and y < y0 + g)
+                    or (x1 < w and x + bw > x1 - g) or (y1 < h and y + bh > y1 - g))
+
+    def _box(self, prep: Prepared, marker: MarkerPose | None, bbox: tuple[int, int, int, int],
+             shape: tuple[int, ...]) -> Roi | None:
+        """The hand's box in this frame (mask box ``bbox`` and marker quad), the next frame's ROI seed;
+        None without marker."""
+        if marker is None:
+            return None
+        q = prep.to_small(self._grown_quad(marker))
+        lo, hi = np.floor(q.min(axis=0)), np.ceil(q.max(axis=0)) + 1
+        x, y, bw, bh = bbox
+        if bw and bh:
+            lo = np.minimum(lo, (x, y))
+            hi = np.maximum(hi, (x + bw, y + bh))
+        h, w = shape[:2]
+        x0, y0 = int(max(0, lo[0])), int(max(0, lo[1]))
+        x1, y1 = int(min(w, hi[0])), int(min(h, hi[1]))
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
+    def _grown_quad(self, marker: MarkerPose) -> npt.NDArray[np.float64]:
+        c = marker.corners_px
+        mid = c.mean(axis=0)
+        return mid + (c - mid) * self.settings.marker_fill
+
     def _update_tracks(self, tips: npt.NDArray[np.float64], vis: npt.NDArray[np.bool_]) -> None:
         self._lost_for = np.where(vis, 0, self._lost_for + 1)
         self._prev_tips[vis] = tips[vis]
         self._prev_tips[self._lost_for > self.settings.tip_hold_frames] = np.nan
 
     def _silhouette(self, prep: Prepared, marker: MarkerPose | None, raw: MaskBuffer, blobs: MaskBuffer):
+        """Hand mask (processing resolution, whole frame) and its features.
+
+        Tracked (``prep.roi``), the clean-up runs on the ROI only: the hand lies inside it with a
+        guard band (else the frame is redone whole), so the result is the whole-frame one.
+        """
+        x0 = y0 = 0
+        small = prep.small
+        if prep.roi is not None:
+            x0, y0, x1, y1 = prep.roi
+            raw, blobs, small = raw[y0:y1, x0:x1], blobs[y0:y1, x0:x1], small[y0:y1, x0:x1]
+        off = np.array([x0, y0], dtype=np.float64)
         # marker/skin mixed pixels at a tip's rim have a hue between both ranges: grow the tip
         # pixels by one so skin and marker join (the boundary is re-decided by refine_edges)
         extra = cv2.dilate(blobs, _K3)
         seed = None
         if marker is not None:
-            c = marker.corners_px
-            mid = c.mean(axis=0)
-            quad = prep.to_small(mid + (c - mid) * self.settings.marker_fill)
+            mid = marker.corners_px.mean(axis=0)
+            quad = prep.to_small(self._grown_quad(marker)) - off
             extra = extra.copy()
             cv2.fillConvexPoly(extra, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
-            seed = tuple(prep.to_small(mid))
-        mask = self.segmenter.finish(raw, prep.small, extra, seed)
+            seed = tuple(prep.to_small(mid) - off)
+        part = self.segmenter.finish(raw, small, extra, seed)
+        if prep.roi is None:
+            mask = part
+        else:
+            mask = np.zeros(prep.small_shape, np.uint8)
+            mask[y0:y0 + part.shape[0], x0:x0 + part.shape[1]] = part
         if marker is None:
             return mask, None
         k = camera_matrix(self.camera, prep.full.shape[1])
         s = prep.scale
-        sil = silhouette_features(mask, marker.rotation, marker.position_mm, self.marker_center_mm,
-                                  k[0, 0] / s, k[1, 1] / s, (k[0, 2] - (s - 1) / 2) / s, (k[1, 2] - (s - 1) / 2) / s,
-                                  pixel_scale=s)
+        sil = silhouette_features(part, marker.rotation, marker.position_mm, self.marker_center_mm,
+                                  k[0, 0] / s, k[1, 1] / s, (k[0, 2] - (s - 1) / 2) / s - x0,
+                                  (k[1, 2] - (s - 1) / 2) / s - y0, pixel_scale=s)
         return mask, sil

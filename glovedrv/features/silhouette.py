@@ -216,19 +216,36 @@ class Segmenter:
     def set_background(self, bgr_small: npt.NDArray[np.uint8] | None) -> None:
         self.background = None if bgr_small is None else bgr_small.copy()
 
-    def raw_mask(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8]) -> MaskBuffer:
-        """Pixels of hand colour and/or differing from the background (before clean-up)."""
+    def raw_mask(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
+                 roi: tuple[int, int, int, int] | None = None) -> MaskBuffer:
+        """Pixels of hand colour and/or differing from the background (before clean-up).
+
+        ``roi`` (``x0, y0, x1, y1``): test only that rectangle; the mask is zero elsewhere.
+        """
+        bg = self.background
+        if bg is not None and bg.shape != bgr_small.shape:
+            bg = None
+        if roi is not None:
+            x0, y0, x1, y1 = roi
+            out = np.zeros(bgr_small.shape[:2], np.uint8)
+            out[y0:y1, x0:x1] = self._raw(bgr_small[y0:y1, x0:x1], hsv_small[y0:y1, x0:x1],
+                                          None if bg is None else bg[y0:y1, x0:x1])
+            return out
+        return self._raw(bgr_small, hsv_small, bg)
+
+    def _raw(self, bgr: npt.NDArray[np.uint8], hsv: npt.NDArray[np.uint8],
+             bg: npt.NDArray[np.uint8] | None) -> MaskBuffer:
         s = self.settings
         masks = []
         if s.mode in ("color", "both", "and"):
-            masks.append(in_hsv_range(hsv_small, self._low, self._high, self._wraps))
+            masks.append(in_hsv_range(hsv, self._low, self._high, self._wraps))
         if s.mode in ("background", "both", "and"):
-            if self.background is None or self.background.shape != bgr_small.shape:
+            if bg is None:
                 if s.mode == "background":
                     raise UsageError("front end: segmentation.mode=background needs a background image "
                                      "(FrontEnd.learn_background or settings background_image)")
             else:
-                diff = cv2.absdiff(bgr_small, self.background)
+                diff = cv2.absdiff(bgr, bg)
                 fg = cv2.threshold(cv2.max(cv2.max(diff[..., 0], diff[..., 1]), diff[..., 2]), s.bg_threshold, 255,
                                    cv2.THRESH_BINARY)[1]
                 masks.append(fg)
@@ -272,10 +289,9 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
     (which keeps pixels that are only partly skin) whatever the background, and costs ~0.2 ms
     on a 320x240 mask since only a bounding box of the hand is filtered.
     """
-    pts = cv2.findNonZero(mask)
-    if pts is None:
+    x, y, w, h = cv2.boundingRect(mask)
+    if w == 0 or h == 0:
         return mask
-    x, y, w, h = cv2.boundingRect(pts)
     pad = window
     H, W = mask.shape
     x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(W, x + w + pad), min(H, y + h + pad)
@@ -284,26 +300,33 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
     inner = cv2.erode(m, _K3)
     outer_m = cv2.dilate(m, _K3)
     band = cv2.subtract(outer_m, inner)
-    ys, xs = np.nonzero(band)
-    if ys.size == 0:
+    pts = cv2.findNonZero(band)  # x, y of each, in row-major order (~5x cheaper than np.nonzero)
+    if pts is None:
         return mask
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]
+    flat = ys * (x1 - x0) + xs
     # reference colours from the rings just inside and just outside the band (a shaded rim,
     # a vignetted wall: the nearest pixels are the ones the boundary pixel is a mix of)
     ring_in = cv2.subtract(inner, cv2.erode(inner, _K3))
     ring_out = cv2.subtract(cv2.dilate(outer_m, _K3), outer_m)
     ksz = (window, window)
+    # one 4-channel box sum per ring: B, G, R of the ring's pixels and 255 x their count (alpha)
+    img4 = cv2.cvtColor(img, cv2.COLOR_BGR2BGRA)
 
-    def box(a: npt.NDArray[np.uint8]) -> npt.NDArray[np.float32]:
-        return cv2.boxFilter(a, cv2.CV_32F, ksz, normalize=False)[ys, xs]
+    def box(ring: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+        b4 = cv2.boxFilter(cv2.bitwise_and(img4, img4, mask=ring), cv2.CV_32F, ksz, normalize=False)
+        b4 = np.take(b4.reshape(-1, 4), flat, axis=0)
+        n = b4[:, 3] * (1.0 / 255.0)
+        return n, b4[:, :3] / np.maximum(n, 1)[:, None]
 
-    n_in = box(ring_in) * (1.0 / 255.0)
-    n_out = box(ring_out) * (1.0 / 255.0)
-    s_in = box(cv2.bitwise_and(img, img, mask=ring_in)) / np.maximum(n_in, 1)[:, None]
-    s_out = box(cv2.bitwise_and(img, img, mask=ring_out)) / np.maximum(n_out, 1)[:, None]
+    n_in, s_in = box(ring_in)
+    n_out, s_out = box(ring_out)
     d = s_in - s_out
     dd = (d * d).sum(axis=1)
     ok = (n_in > 0.5) & (n_out > 0.5) & (dd >= min_contrast * min_contrast)
-    a = ((img[ys, xs].astype(np.float32) - s_out) * d).sum(axis=1) / np.maximum(dd, 1e-6)
+    col = np.take(img4.reshape(-1, 4), flat, axis=0)[:, :3].astype(np.float32)
+    a = ((col - s_out) * d).sum(axis=1) / np.maximum(dd, 1e-6)
     out = mask.copy()
     sub = out[y0:y1, x0:x1]
     sub[ys[ok], xs[ok]] = np.where(a[ok] >= alpha, 255, 0).astype(np.uint8)

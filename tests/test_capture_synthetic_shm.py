@@ -1,0 +1,75 @@
+"""The synthetic source's render process hands frames over through shared memory, not the pipe."""
+
+from __future__ import annotations
+
+from multiprocessing import shared_memory
+
+import numpy as np
+import pytest
+
+pytest.importorskip("glovedrv.render", reason="the synthetic camera (glovedrv.render) is not built yet")
+
+from glovedrv.capture.synthetic import SyntheticSource  # noqa: E402
+from glovedrv.render.motion import load_motion  # noqa: E402
+
+
+def test_frames_come_through_shared_memory_and_match_in_process_rendering(hand, camera):
+    motion = load_motion("grasp_ball", hand)  # moves from its first frame on
+    with SyntheticSource(hand, camera, motion) as a, SyntheticSource(hand, camera, motion, process=True) as b:
+        w = b._worker
+        pairs = []
+        for _ in range(5):
+            fa, fb = a.read(), b.read(5.0)
+            assert fb is not None and fb.seq == fa.seq
+            assert fa.truth["tips_px"] == fb.truth["tips_px"]
+            pairs.append((fa.image, fb.image))
+        assert w.shm is not None and w.shm.size >= pairs[0][1].nbytes  # set up after the first (pickled) frame
+        name = w.shm.name
+        # every frame is its own copy: reusing the block for the next frames did not change earlier ones
+        for ia, ib in pairs:
+            np.testing.assert_array_equal(ia, ib)
+        assert not np.array_equal(pairs[1][1], pairs[4][1])
+    with pytest.raises(FileNotFoundError):  # closing the source unlinked the block
+        shared_memory.SharedMemory(name=name)
+
+
+def test_without_shared_memory_frames_still_come_through_the_pipe(hand, camera, monkeypatch):
+    import glovedrv.capture.synthetic as syn
+
+    def no_shm(*a, **k):
+        raise OSError("no /dev/shm here")
+
+    monkeypatch.setattr(syn.shared_memory, "SharedMemory", no_shm)
+    motion = load_motion("open_to_fist", hand)
+    with SyntheticSource(hand, camera, motion, process=True) as b:
+        frames = [b.read(5.0) for _ in range(3)]
+        assert all(f is not None and f.image.shape == (camera.height, camera.width, 3) for f in frames)
+        assert b._worker.shm is None and not b._worker.use_shm
+
+
+def test_paced_frames_are_asked_for_just_in_time_unpaced_ones_ahead(hand, camera):
+    motion = load_motion("grasp_ball", hand)
+    with SyntheticSource(hand, camera, motion, realtime=True, process=True) as paced, \
+            SyntheticSource(hand, camera, motion, process=True) as unpaced:
+        for _ in range(3):
+            f = paced.read(2.0)
+            assert f is not None and paced._worker.pending == f.seq  # the next one is not asked for yet
+            g = unpaced.read(5.0)
+            assert g is not None and unpaced._worker.pending == g.seq + 1  # rendered while this one is used
+        assert len(paced._worker.render_s) >= 3 and all(0 < r < 5 for r in paced._worker.render_s)
+
+
+def test_lead_time_follows_the_render_time_within_bounds():
+    from collections import deque
+
+    from glovedrv.capture.synthetic import LEAVE_S, _RenderProcess
+
+    class Stub:
+        def __init__(self, times):
+            self.render_s = deque(times, maxlen=30)
+
+    period = 1 / 30
+    assert _RenderProcess.lead_s(Stub([0.005] * 3), period) == period  # too little history: ask at once
+    assert _RenderProcess.lead_s(Stub([0.006] * 20), period) == pytest.approx(1.25 * 0.006 + 0.004)
+    assert _RenderProcess.lead_s(Stub([0.05] * 20), period) == pytest.approx(period - LEAVE_S)  # slow renders
+    assert _RenderProcess.lead_s(Stub([0.05] * 20), 1 / 100) == pytest.approx(0.5 / 100)
