@@ -34,13 +34,12 @@ import pickle
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from glovedrv.estimation.estimator import Estimator, builtin_strategies, find_tables
+from glovedrv.estimation.estimator import Estimator, find_tables
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.joints import FINGERS
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
@@ -49,8 +48,6 @@ from glovedrv.profile.scale import scaled
 from glovedrv.render.camera import SyntheticCamera
 from glovedrv.render.motion import motion_from_dict
 from glovedrv.render.options import RenderOptions
-from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
-from glovedrv.temporal.posture import PostureModel, posture_model_for
 from glovedrv.types import Frame
 
 CACHE = Path("/tmp/glovedrv-bench-heldout")
@@ -168,34 +165,12 @@ def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool
 
 # ---------------------------------------------------------------- paths
 
-_LOADED: dict[str, PostureModel] = {}
-
-
-def _load_model(path: str) -> PostureModel:
-    """One PostureModel object per file, so every path shares its k-d trees (they are cached per model)."""
-    if path not in _LOADED:
-        _LOADED[path] = PostureModel.load(path)
-    return _LOADED[path]
-
-
 def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
-    """The path's estimator, with the strategies built by the factories the plugins register
-    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations)."""
-    from glovedrv.builtin import temporal as plugin
-    from glovedrv.hookspecs import ComponentContext
+    """tools/bench_temporal.py's paths (thesis, best, best-nosize, best-nohold), with the product's posture cache."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_temporal import build_path as temporal_path
 
-    strategies = builtin_strategies(prof)
-    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam)
-    ctx = ComponentContext(prof, cam, {"posture_model": model})
-    for sname, factory in plugin.FACTORIES.items():
-        strategies[sname] = factory(ctx)
-    strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
-    policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
-    if name == "best-nosize":  # ablation: best without the online size adaptation
-        policy = replace(BEST_POLICY, size_adapt=False)
-    if name == "best-nohold":  # ablation: best without the held group (stale by age only -> tables)
-        policy = replace(BEST_POLICY, held=())
-    return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
+    return temporal_path(name, prof, cam, tables, posture_model, cache_dir=None)
 
 
 def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float]]:

@@ -26,6 +26,7 @@ import pickle
 import statistics
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -119,21 +120,26 @@ def _load_model(path: str) -> PostureModel:
     return _LOADED[path]
 
 
-def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
+def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None,
+               cache_dir: Path | None = CACHE) -> Estimator:
     """The estimator of one path, with the strategies built by the same factories the plugins register
-    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations)."""
+    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations;
+    ``cache_dir``: where the posture model is cached, None for the product's cache). Paths: ``tables``,
+    ``thesis``, ``best``, and the ablations ``best-nosize`` (no online size adaptation) and
+    ``best-nohold`` (no held group: stale by age only -> tables). tools/bench_heldout.py uses it too."""
     from glovedrv.builtin import temporal as plugin
     from glovedrv.hookspecs import ComponentContext
 
     strategies = builtin_strategies(prof)
     if name == "tables":
         return Estimator(prof, cam, strategies, tables=tables)
-    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam, cache_dir=CACHE)
+    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam, cache_dir=cache_dir)
     ctx = ComponentContext(prof, cam, {"posture_model": model})
     for sname, factory in plugin.FACTORIES.items():
         strategies[sname] = factory(ctx)
     strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
-    policy = THESIS_POLICY if name == "thesis" else BEST_POLICY
+    policy = {"thesis": THESIS_POLICY, "best-nosize": replace(BEST_POLICY, size_adapt=False),
+              "best-nohold": replace(BEST_POLICY, held=())}.get(name, BEST_POLICY)
     return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
 
 
