@@ -27,6 +27,15 @@ finger its own, correlated with the visible ones, not an equal split. Where the 
 around the query (nearest posture ``d`` tolerance units away), the answer is blended with a fallback
 strategy (the table's equal split) with weight ``exp(-d^2 / (2 dense_distance^2))`` on the prior.
 Source ``posture``; confidence from the neighbours' spread and that weight.
+
+**Saturation** (:meth:`PostureStrategy.saturation`): past about PIP 80 on the synergies the dorsal silhouette
+stops changing, so there a prior decides the flexion. The table sets built with the fist prior of saturated
+cells (glovedrv/estimation/tablegen.py, docs/estimation.md) answer a clenched fist there; the library has no
+such prior (its neighbours of a fist silhouette spread from half bent to clenched, median ~25 pt TF low). When
+both readings put the frame past :func:`glovedrv.estimation.tablegen.saturation_flexion_pt` of the table set's
+own generation settings -- the table's total flexion and the prior's answer (the neighbours' weighted median of
+four-finger flexion) -- the hidden long fingers take the table's answer (source ``table``,
+``extra["posture"] = "saturated"``). Table sets without the fist prior never defer (docs/temporal.md).
 """
 
 from __future__ import annotations
@@ -48,7 +57,7 @@ import numpy.typing as npt
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import finger_flexion_pct
+from glovedrv.synergy import finger_flexion_pct, total_flexion_pt
 from glovedrv.temporal.posture_library import (  # the library's names are part of this module's API
     FAMILY_NAMES as FAMILY_NAMES,
 )
@@ -67,7 +76,7 @@ from glovedrv.temporal.posture_library import (
 from glovedrv.temporal.posture_library import LIMIT_SHARES as LIMIT_SHARES
 from glovedrv.temporal.posture_library import VISIBLE_FRACTION as VISIBLE_FRACTION
 from glovedrv.temporal.posture_library import library_families as library_families
-from glovedrv.temporal.util import Limits
+from glovedrv.temporal.util import Limits, fast_replace
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +96,10 @@ TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0,
 # enters the query capped here, so it rules out extended fingers without pulling hidden ones toward a fist
 # (the front end also misses tips the renderer shows in part)
 HIDDEN_SATURATION = 0.25
+# when the hidden long fingers take the fallback table's fist-prior answer (PostureStrategy.defer_saturated):
+# "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
+# "table" the table's reading alone, "off" never (the behaviour before; ablations)
+SATURATION_RULES = ("both", "table", "off")
 
 
 @dataclass(frozen=True)
@@ -241,7 +254,7 @@ class PostureStrategy:
 
     def __init__(self, prof: HandProfile, model: PostureModel | None = None, *, camera: CameraProfile | None = None,
                  k: int = 64, local_linear: bool = True, ridge: float = 1.0, fallback: OcclusionStrategy | None = None,
-                 dense_distance: float = 1.5, aggregate: str = "median") -> None:
+                 dense_distance: float = 1.5, aggregate: str = "median", defer_saturated: str = "both") -> None:
         if model is None and camera is None:
             raise ValueError("PostureStrategy needs a PostureModel or a camera profile to build one")
         self.prof = prof
@@ -253,6 +266,9 @@ class PostureStrategy:
         if aggregate not in ("mean", "median"):
             raise ValueError(f"aggregate must be 'mean' or 'median', got {aggregate!r}")
         self.aggregate = aggregate
+        if defer_saturated not in SATURATION_RULES:
+            raise ValueError(f"defer_saturated must be one of {', '.join(SATURATION_RULES)}, got {defer_saturated!r}")
+        self.defer_saturated = defer_saturated
         self.model: PostureModel | None = None
         self._trees: dict[tuple[int, ...], object] = {}
         self._loader: threading.Thread | None = None
@@ -261,6 +277,8 @@ class PostureStrategy:
         self._columns: dict[tuple[int, ...], npt.NDArray[np.intp]] = {}
         self._hidden: list[Arr] | None = None
         self._ridge_eye: dict[int, Arr] = {}
+        self._tf: Arr | None = None  # (N,) four-finger total flexion (pt) of each model posture
+        self._sat_for: tuple[object, float | None] | None = None  # (tables, saturation(tables)), by identity
         if model is not None:
             self._use(model)
 
@@ -294,6 +312,7 @@ class PostureStrategy:
                     if answered not in trees:
                         trees[answered] = cKDTree(_columns(base, per, hid, answered), leafsize=LEAF_SIZE)
         self._base, self._per_finger, self._hidden, self._trees = base, per, hid, trees
+        self._tf = np.asarray(total_flexion_pt(a, self.prof), dtype=float)
         self.model = model  # last: a background build publishes the model only when all is ready
 
     def _load_in_background(self) -> None:
@@ -339,6 +358,32 @@ class PostureStrategy:
     def reset(self) -> None:
         if self.fallback is not None:
             self.fallback.reset()
+
+    def saturation(self, tables: object) -> float | None:
+        """The saturation point (four-finger total flexion, pt) as ``tables`` define it, or None.
+
+        From the table set's generation settings (``generated.settings`` in its metadata): the four fingers at
+        ``saturation_pip_deg`` on this profile's synergies
+        (:func:`~glovedrv.estimation.tablegen.saturation_flexion_pt`).
+        None -- never defer -- when there are no tables, or they were built without the fist prior of saturated
+        cells (``fist_prior_frac`` 0 or absent, or no fist-prior pose valid): their saturated cells hold no
+        clenched prior.
+        """
+        if tables is None:
+            return None
+        if self._sat_for is not None and self._sat_for[0] is tables:
+            return self._sat_for[1]
+        out: float | None = None
+        gen = getattr(getattr(tables, "meta", None), "generated", None)
+        st = gen.get("settings") if isinstance(gen, dict) else None
+        if isinstance(st, dict) and float(st.get("fist_prior_frac") or 0.0) > 0 \
+                and int(gen.get("fist_prior_poses") or 0) > 0 and "saturation_pip_deg" in st:
+            from glovedrv.estimation.tablegen import GenerationSettings, saturation_flexion_pt
+
+            gs = GenerationSettings(saturation_pip_deg=float(st["saturation_pip_deg"]))
+            out = saturation_flexion_pt(self.prof, gs)
+        self._sat_for = (tables, out)  # holding it: an id() could be reused
+        return out
 
     def _tree(self, answered: tuple[int, ...]):  # type: ignore[no-untyped-def]
         from scipy.spatial import cKDTree
@@ -404,6 +449,21 @@ class PostureStrategy:
         h = max(float(dist[mid]) if k % 2 else 0.5 * (float(dist[mid]) + float(dist[mid + 1])), 1e-6)
         w = np.exp(-0.5 * (dist / h) ** 2)
         w /= w.sum()
+        # where the library is sparse around the query, lean on the fallback (the table's equal split)
+        nearest = float(dist[0])
+        w_post = math.exp(-0.5 * (nearest / self.dense_distance) ** 2)
+        fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
+        out: dict[int, FingerAnswer] = {}
+        sat = self.saturation(ctx.tables) if fb and self.defer_saturated != "off" else None
+        if sat is not None and self._saturated(sat, fb, idx, w):
+            # the silhouette is past the point where it tells flexion apart: the table's fist prior answers
+            for r, got in fb.items():
+                if r in hidden and r > 0:
+                    out[r] = fast_replace(got, extra={**got.extra, "posture": "saturated", "nearest": nearest,
+                                                      "prior_weight": 0.0})
+            hidden = [r for r in hidden if r not in out]
+        if not hidden:
+            return out
         # only the hidden fingers' columns of the (k, 20) neighbour angles: every step below is per column
         cols = self._columns.get(key := tuple(hidden))
         if cols is None:
@@ -439,11 +499,6 @@ class PostureStrategy:
         full = np.zeros((5, 4))
         full[hidden] = est.reshape(-1, 4)
         full = self.limits.clamp(full)
-        # where the library is sparse around the query, lean on the fallback (the table's equal split)
-        nearest = float(dist[0])
-        w_post = math.exp(-0.5 * (nearest / self.dense_distance) ** 2)
-        fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
-        out = {}
         for j, r in enumerate(hidden):
             sp = float(spread[j])
             conf = min(max(w_post * math.exp(-sp / 15.0), 0.05), 0.9)
@@ -454,3 +509,18 @@ class PostureStrategy:
                 conf = w_post * conf + (1.0 - w_post) * float(got.confidence)
             out[r] = FingerAnswer(a, self.name, conf, {"nearest": nearest, "prior_weight": w_post, "spread_deg": sp})
         return out
+
+    def _saturated(self, pt: float, fb: dict[int, FingerAnswer], idx: npt.NDArray[np.intp], w: Arr) -> bool:
+        """The frame is past the saturation point ``pt`` by both readings: the table's total flexion
+        and the prior's own answer, the neighbours' weighted median of four-finger flexion. Either alone is not
+        enough (docs/temporal.md, "The fist through the product path"): the size-corrected table reads hands at
+        PIP 60-80 past it, the library's neighbours of a held-out fist spread down to PIP 70."""
+        tf = next((got.extra.get("total_flexion_pt") for got in fb.values()), None)
+        if tf is None or not float(tf) >= pt or self._tf is None:
+            return False
+        if self.defer_saturated == "table":
+            return True
+        v = self._tf[idx]
+        order = np.argsort(v)
+        cw = np.cumsum(w[order])
+        return bool(v[order[min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(v) - 1)]] >= pt)
