@@ -74,3 +74,22 @@ def test_groups_by_a_truth_key(tmp_path, capsys):
     assert score.main([str(e), str(t), "--by", "set", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["groups"]["fist"]["all_mae_deg"] == pytest.approx(4.0) and r["all_mae_deg"] == pytest.approx(3.0)
+
+
+def test_render_stills_then_score_end_to_end(tmp_path, capsys):
+    import render_stills
+
+    from glovedrv.cli.main import main as glovedrv
+
+    out = tmp_path / "stills"
+    assert render_stills.main([str(out), "--per-set", "1", "--seed", "3"]) == 0
+    truth = [json.loads(line) for line in (out / "truth.jsonl").read_text().splitlines()]
+    assert sorted(t["set"] for t in truth) == ["ball", "fist", "random", "scissors"]
+    assert sorted(p.name for p in out.glob("*.png")) == [f"{i:06d}.png" for i in range(4)]
+    capsys.readouterr()
+    assert glovedrv(["estimate", str(out), "--json"]) == 0
+    (tmp_path / "e.jsonl").write_text(capsys.readouterr().out)
+    assert score.main([str(tmp_path / "e.jsonl"), str(out / "truth.jsonl"), "--by", "set", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["frames"] == 4 and set(r["groups"]) == {"ball", "fist", "random", "scissors"}
+    assert 0 < r["all_mae_deg"] < 30  # a rough sanity bound: a broken pipeline reads 40-90 deg off
