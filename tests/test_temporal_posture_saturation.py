@@ -127,3 +127,51 @@ def test_a_hidden_thumb_keeps_the_priors_answer_when_the_fingers_defer():
         ctx(fist_tables()), [0, 1, 2, 3, 4])
     assert np.allclose(got[0].angles_deg, ref[0].angles_deg)  # per-column: the thumb's answer is unchanged
     assert np.all(np.isfinite([got[r].angles_deg[[MP_FLEX, PIP, DIP]] for r in range(5)]))
+
+
+def unseen_ctx(tables, rows) -> EstimationContext:
+    """The context the combiner's stale group passes: ``rows`` hidden with no sighting since the last cut."""
+    from dataclasses import replace
+
+    from glovedrv.temporal.combiner import NEVER_SEEN
+
+    return replace(ctx(tables), settings={NEVER_SEEN: frozenset(rows)})
+
+
+def test_a_finger_never_seen_defers_on_the_tables_reading_alone():
+    table = Table(97.0)  # the table reads past the saturation point, the prior's neighbours are half bent
+    s = PostureStrategy(PROF, model_at(60.0), fallback=table)
+    seen = s.estimate(ctx(fist_tables()), [1, 2, 3, 4])
+    assert all(a.source == "posture" for a in seen.values())  # seen fingers: both readings are needed
+    none = s.estimate(unseen_ctx(fist_tables(), [1, 2, 3, 4]), [1, 2, 3, 4])
+    for r in (1, 2, 3, 4):
+        assert none[r].source == "table" and none[r].extra["posture"] == "saturated"
+        assert none[r].extra["never_seen"] is True
+        assert np.allclose(none[r].angles_deg, table.angles[r])
+    # per finger: the two never seen defer, the two seen keep the prior's (half-bent) answer
+    mixed = s.estimate(unseen_ctx(fist_tables(), [3, 4]), [1, 2, 3, 4])
+    assert [mixed[r].source for r in (1, 2, 3, 4)] == ["posture", "posture", "table", "table"]
+    assert all(mixed[r].angles_deg[PIP] < 80.0 for r in (1, 2))
+    # the table below the point: nobody defers, seen or not
+    low = PostureStrategy(PROF, model_at(60.0), fallback=Table(60.0))
+    assert all(a.source == "posture" for a in low.estimate(unseen_ctx(fist_tables(), [1, 2, 3, 4]),
+                                                           [1, 2, 3, 4]).values())
+    # a table set without the fist prior never defers
+    assert all(a.source == "posture" for a in s.estimate(unseen_ctx(fist_tables(frac=0.0), [1, 2, 3, 4]),
+                                                         [1, 2, 3, 4]).values())
+
+
+def test_the_never_seen_rule_is_a_setting():
+    table = Table(97.0)
+    old = PostureStrategy(PROF, model_at(60.0), fallback=table, defer_unseen="both")  # the rule before
+    assert all(a.source == "posture" for a in old.estimate(unseen_ctx(fist_tables(), [1, 2, 3, 4]),
+                                                           [1, 2, 3, 4]).values())
+    # "off" for seen fingers does not stop a never-seen one, and the other way round
+    s = PostureStrategy(PROF, model_at(95.0), fallback=table, defer_saturated="off")
+    got = s.estimate(unseen_ctx(fist_tables(), [2]), [1, 2, 3, 4])
+    assert [got[r].source for r in (1, 2, 3, 4)] == ["posture", "table", "posture", "posture"]
+    s = PostureStrategy(PROF, model_at(95.0), fallback=table, defer_unseen="off")
+    got = s.estimate(unseen_ctx(fist_tables(), [2]), [1, 2, 3, 4])
+    assert [got[r].source for r in (1, 2, 3, 4)] == ["table", "posture", "table", "table"]
+    with pytest.raises(ValueError):
+        PostureStrategy(PROF, model_at(60.0), defer_unseen="never")

@@ -6,7 +6,8 @@
   :func:`glovedrv.temporal.strategies.plus_settings` (observed-only history, palm and own-phalanx
   occluders, no pattern-4 ray); their answers still say ``source: continuation`` / ``shadow``;
 - ``posture``: the posture prior (:mod:`glovedrv.temporal.posture`), blended with the table's equal
-  split where the prior is sparse.
+  split where the prior is sparse; saturated fists go to the table's fist prior (hidden fingers never seen
+  since the last cut on the table's reading alone, the combiner's ``NEVER_SEEN`` setting).
 
 Registered through ``glovedrv_register_occlusion_strategies`` like any third-party plugin. The
 combiner that chooses between them per finger and frame is

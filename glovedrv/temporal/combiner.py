@@ -24,6 +24,11 @@ by the hand's observed scale against the profile's model (:mod:`glovedrv.tempora
 on frames where every tip was seen), so the tables and the posture prior read a hand of the
 profile's size; the thesis policy leaves the features as measured.
 
+The stale group's strategies see, in ``ctx.settings[NEVER_SEEN]``, the hidden fingers whose tips have not been seen
+since the start or the last cut (``forget_motion``): no temporal evidence about them at all, as in every
+unrelated still. The posture prior reads it (its saturation rule, docs/temporal.md); the key is absent when every
+hidden finger has been seen.
+
 Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
 ``extra["why"]`` (``visible`` / ``recent`` / ``held`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
 registry does not have is skipped, so a policy may name optional ones.
@@ -64,6 +69,10 @@ class CombinerPolicy:
         return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held))
 
 
+# ctx.settings key of the stale group's contexts: frozenset of the hidden rows (0 thumb .. 4 little) whose tips
+# were not seen since the start or the last cut (present only when there are any)
+NEVER_SEEN = "temporal.never_seen"
+
 # every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
 BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
                                 "continuation_plus", "shadow_plus", "posture"})
@@ -95,6 +104,7 @@ class TemporalCombiner:
         self._t_last: float | None = None
         self._chain = [False] * 5  # answered by the recent / held group every frame since its tip was last seen
         self.last_groups: dict[int, str] = {}
+        self.last_never_seen: frozenset[int] = frozenset()  # hidden rows not seen since the start / last cut
 
     def _silhouette(self, ctx: EstimationContext) -> tuple[float, float] | None:
         s = ctx.features.silhouette
@@ -131,6 +141,7 @@ class TemporalCombiner:
             else:
                 out[r] = "recent"
         self.last_groups = out
+        self.last_never_seen = frozenset(r for r in range(5) if not vis[r] and self._t_seen[r] is None)
         return out
 
     def extra_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
@@ -153,6 +164,8 @@ class TemporalCombiner:
         for i, (names, rows, _) in enumerate(stages):
             if i == 3:  # the per-frame silhouette strategies read size-corrected features
                 ctx = self._size_corrected(ctx, answers)
+                if self.last_never_seen:  # ... and learn which hidden fingers have no history at all
+                    ctx = fast_replace(ctx, settings={**ctx.settings, NEVER_SEEN: self.last_never_seen})
                 temporal = {r for r in answers if groups[r] in ("recent", "held")}
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables

@@ -35,7 +35,10 @@ such prior (its neighbours of a fist silhouette spread from half bent to clenche
 both readings put the frame past :func:`glovedrv.estimation.tablegen.saturation_flexion_pt` of the table set's
 own generation settings -- the table's total flexion and the prior's answer (the neighbours' weighted median of
 four-finger flexion) -- the hidden long fingers take the table's answer (source ``table``,
-``extra["posture"] = "saturated"``). Table sets without the fist prior never defer (docs/temporal.md).
+``extra["posture"] = "saturated"``). A finger not seen since the start or the last cut (the combiner's
+:data:`NEVER_SEEN` setting: every unrelated still) has no history to guard against the table's over-reading, and
+defers on the table's reading alone (``defer_unseen``). Table sets without the fist prior never defer
+(docs/temporal.md).
 """
 
 from __future__ import annotations
@@ -100,6 +103,9 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (the behaviour before; ablations)
 SATURATION_RULES = ("both", "table", "off")
+# the combiner's settings key naming the hidden fingers with no sighting since the start / last cut
+# (glovedrv.temporal.combiner.NEVER_SEEN; repeated here so this module does not import the combiner)
+NEVER_SEEN = "temporal.never_seen"
 
 
 @dataclass(frozen=True)
@@ -254,7 +260,8 @@ class PostureStrategy:
 
     def __init__(self, prof: HandProfile, model: PostureModel | None = None, *, camera: CameraProfile | None = None,
                  k: int = 64, local_linear: bool = True, ridge: float = 1.0, fallback: OcclusionStrategy | None = None,
-                 dense_distance: float = 1.5, aggregate: str = "median", defer_saturated: str = "both") -> None:
+                 dense_distance: float = 1.5, aggregate: str = "median", defer_saturated: str = "both",
+                 defer_unseen: str = "table") -> None:
         if model is None and camera is None:
             raise ValueError("PostureStrategy needs a PostureModel or a camera profile to build one")
         self.prof = prof
@@ -268,7 +275,10 @@ class PostureStrategy:
         self.aggregate = aggregate
         if defer_saturated not in SATURATION_RULES:
             raise ValueError(f"defer_saturated must be one of {', '.join(SATURATION_RULES)}, got {defer_saturated!r}")
-        self.defer_saturated = defer_saturated
+        if defer_unseen not in SATURATION_RULES:
+            raise ValueError(f"defer_unseen must be one of {', '.join(SATURATION_RULES)}, got {defer_unseen!r}")
+        # the rule for fingers seen since the last cut (defer_saturated) and for those never seen (defer_unseen)
+        self.defer_saturated, self.defer_unseen = defer_saturated, defer_unseen
         self.model: PostureModel | None = None
         self._trees: dict[tuple[int, ...], object] = {}
         self._loader: threading.Thread | None = None
@@ -454,13 +464,15 @@ class PostureStrategy:
         w_post = math.exp(-0.5 * (nearest / self.dense_distance) ** 2)
         fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
         out: dict[int, FingerAnswer] = {}
-        sat = self.saturation(ctx.tables) if fb and self.defer_saturated != "off" else None
-        if sat is not None and self._saturated(sat, fb, idx, w):
+        rules = (self.defer_saturated, self.defer_unseen)
+        sat = self.saturation(ctx.tables) if fb and rules != ("off", "off") else None
+        if sat is not None:
             # the silhouette is past the point where it tells flexion apart: the table's fist prior answers
-            for r, got in fb.items():
-                if r in hidden and r > 0:
-                    out[r] = fast_replace(got, extra={**got.extra, "posture": "saturated", "nearest": nearest,
-                                                      "prior_weight": 0.0})
+            unseen = ctx.settings.get(NEVER_SEEN, ()) if hasattr(ctx.settings, "get") else ()
+            for r in self._deferred(sat, fb, idx, w, [r for r in hidden if r > 0 and r in fb], unseen):
+                got = fb[r]
+                out[r] = fast_replace(got, extra={**got.extra, "posture": "saturated", "nearest": nearest,
+                                                  "prior_weight": 0.0, "never_seen": r in unseen})
             hidden = [r for r in hidden if r not in out]
         if not hidden:
             return out
@@ -510,16 +522,25 @@ class PostureStrategy:
             out[r] = FingerAnswer(a, self.name, conf, {"nearest": nearest, "prior_weight": w_post, "spread_deg": sp})
         return out
 
-    def _saturated(self, pt: float, fb: dict[int, FingerAnswer], idx: npt.NDArray[np.intp], w: Arr) -> bool:
-        """The frame is past the saturation point ``pt`` by both readings: the table's total flexion
-        and the prior's own answer, the neighbours' weighted median of four-finger flexion. Either alone is not
-        enough (docs/temporal.md, "The fist through the product path"): the size-corrected table reads hands at
-        PIP 60-80 past it, the library's neighbours of a held-out fist spread down to PIP 70."""
+    def _deferred(self, pt: float, fb: dict[int, FingerAnswer], idx: npt.NDArray[np.intp], w: Arr,
+                  rows: list[int], unseen: Sequence[int] | frozenset[int]) -> list[int]:
+        """The ``rows`` (hidden long fingers the table answered) that take the table's answer: its total flexion is
+        past the saturation point ``pt`` and, under rule ``both``, so is the prior's own answer. Fingers seen since
+        the last cut follow ``defer_saturated`` (the table reads hands at PIP 60-80 past the point), fingers in
+        ``unseen`` (no sighting since the start / last cut) ``defer_unseen`` (docs/temporal.md, "No history")."""
+        if not rows or self._tf is None:
+            return []
         tf = next((got.extra.get("total_flexion_pt") for got in fb.values()), None)
-        if tf is None or not float(tf) >= pt or self._tf is None:
-            return False
-        if self.defer_saturated == "table":
-            return True
+        if tf is None or not float(tf) >= pt:
+            return []
+        rule = {r: self.defer_unseen if r in unseen else self.defer_saturated for r in rows}
+        if "both" in rule.values() and not self._prior_saturated(pt, idx, w):
+            return [r for r in rows if rule[r] == "table"]
+        return [r for r in rows if rule[r] != "off"]
+
+    def _prior_saturated(self, pt: float, idx: npt.NDArray[np.intp], w: Arr) -> bool:
+        """The prior's answer -- the neighbours' weighted median of four-finger flexion -- is past ``pt``."""
+        assert self._tf is not None
         v = self._tf[idx]
         order = np.argsort(v)
         cw = np.cumsum(w[order])

@@ -1,0 +1,86 @@
+"""The combiner tells the stale group which hidden fingers were never seen since the start / last cut."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.kinematics import HandGeometry
+from glovedrv.pose import WristPose
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.temporal.combiner import BEST_POLICY, NEVER_SEEN, THESIS_POLICY, TemporalCombiner
+from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
+
+PROF = load_hand_profile("default_right")
+CAM = load_camera_profile("webcam_640x480")
+GEOM = HandGeometry.from_profile(PROF)
+WRIST = WristPose((0.0, 0.0, 350.0), (0.0, 0.0, 0.0))
+MARKER = MarkerPose(WRIST.rotation_matrix(), np.array(WRIST.position_mm), np.zeros((4, 2)))
+FPS = 30.0
+
+
+def ctx(seq, visible, settings=None, area=20000.0):
+    vis = np.asarray(visible, dtype=bool)
+    tips = np.where(vis[:, None], 100.0, np.nan) * np.ones((5, 2))
+    feat = Features(seq, int(seq / FPS * 1e9), (640, 480), MARKER, tips, vis,
+                    SilhouetteFeatures(0, 0, area, 0, 0, 700.0, 0, 0, 1.5))
+    return EstimationContext(feat, PROF, GEOM, CAM, {}, (), None, settings or {})
+
+
+class Recorder:
+    """Answers every finger it is asked for; records the settings it saw."""
+
+    def __init__(self, name, rows=range(5)):
+        self.name, self.rows, self.seen = name, set(rows), []
+
+    def estimate(self, c, fingers):
+        self.seen.append((list(fingers), dict(c.settings)))
+        return {r: FingerAnswer(np.zeros(4), self.name, 0.5) for r in fingers if r in self.rows}
+
+    def reset(self):
+        pass
+
+
+def strategies():
+    return {n: Recorder(n, (0,) if n == "aspect_table" else range(5))  # like the real one: the thumb only
+            for n in ("ik", "shadow_plus", "continuation_plus", "hold", "posture", "table", "aspect_table", "shadow",
+                      "continuation")}
+
+
+def test_stale_strategies_learn_which_hidden_fingers_were_never_seen():
+    comb = TemporalCombiner(replace(BEST_POLICY, size_adapt=False))
+    s = strategies()
+    got = comb.combine(ctx(0, [True, True, False, False, True], {"user": 1}), s)  # 2, 3 hidden from the start
+    assert got[2].extra["why"] == "stale"
+    _, settings = s["aspect_table"].seen[-1]
+    assert settings[NEVER_SEEN] == frozenset({2, 3}) and settings["user"] == 1  # the user's settings are kept
+    assert comb.last_never_seen == frozenset({2, 3})
+    assert all(NEVER_SEEN not in st for _, st in s["ik"].seen)  # only the stale group is told
+    comb.combine(ctx(1, [True, True, True, False, True]), s)  # finger 2 seen
+    late = 1 + int(FPS * 2)  # hidden for 2 s: stale by age, but seen since the start
+    s = strategies()
+    comb.combine(ctx(late, [True, True, False, False, True], area=26000.0), s)  # the hand changed shape
+    assert comb.last_groups[2] == "stale"
+    assert s["posture"].seen[-1] == ([2, 3], {NEVER_SEEN: frozenset({3})})
+    comb.combine(ctx(late + 1, [True] * 5), s)  # everything seen: no key
+    comb.combine(ctx(late + 2 + int(FPS * 2), [True, False, True, True, True], area=14000.0), s)
+    fingers, settings = s["posture"].seen[-1]
+    assert fingers == [1] and NEVER_SEEN not in settings
+    comb.forget_motion()  # a cut: no finger has been seen since
+    comb.combine(ctx(late + 100, [True, False, True, True, True], area=14000.0), s)
+    assert s["posture"].seen[-1][1][NEVER_SEEN] == frozenset({1})
+    comb.reset()
+    assert comb.last_never_seen == frozenset()
+
+
+def test_the_thesis_policy_passes_it_to_its_tables_too():
+    comb = TemporalCombiner(THESIS_POLICY)
+    s = strategies()
+    comb.combine(ctx(0, [False, True, True, True, False]), s)
+    assert s["aspect_table"].seen[-1][1][NEVER_SEEN] == frozenset({0, 4})
+    assert s["table"].seen[-1] == ([4], {NEVER_SEEN: frozenset({0, 4})})
+    assert s["posture"].seen == []  # not in the thesis policy
+    comb.combine(ctx(1, [True] * 5), s)
+    assert comb.last_never_seen == frozenset()
