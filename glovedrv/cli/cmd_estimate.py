@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
     if args.verbose == 0:  # a first-time posture-model build takes ~20 s: say so instead of looking hung
-        logging.getLogger("glovedrv.temporal.posture").setLevel(logging.INFO)
+        logging.getLogger("glovedrv.temporal.posture_model").setLevel(logging.INFO)
     pipeline.warm_up()  # stored frames: every strategy ready before the first one, so output is repeatable
     overlay_dir = Path(args.overlay) if args.overlay else None
     if overlay_dir is not None:

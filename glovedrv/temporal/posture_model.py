@@ -1,0 +1,177 @@
+"""The posture prior's model: the rendered library (angles + silhouette features), its cache and build.
+
+Split from :mod:`glovedrv.temporal.posture` (which re-exports every name here): the library's postures
+come from :mod:`glovedrv.temporal.posture_library`; this module renders them at random wrists, measures
+the front end's silhouette features, adds the tips' visibility curve, and caches the result per profile
+geometry in ``$XDG_CACHE_HOME/glovedrv/posture`` (docs/temporal.md, "Beyond the thesis: the posture prior").
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.temporal.posture_library import (
+    FAMILY_SHARES,
+    GESTURE_SCATTER_DEG,
+    LIBRARY_SEED,
+    LIBRARY_SIZE,
+    VISIBILITY_SAMPLE,
+    flexion_share_pct,
+    grasp_library,
+    hidden_curve,
+    tip_visibility,
+)
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+
+RENDER_SIZE = (320, 240)
+FEATURES = ("area_mm2", "perimeter_mm", "aspect", "roll_deg", "pitch_deg")
+
+
+@dataclass(frozen=True)
+class PostureModel:
+    """Rendered posture samples: ``angles_deg`` (N, 5, 4) and ``features`` (N, 5) in :data:`FEATURES` order.
+
+    ``hidden_p``: (5, len(:data:`HIDDEN_GRID_PCT`)) probability that a finger's tip is hidden in the
+    rendered view at each grid flexion (None in models saved before it existed: no hidden conditioning).
+    """
+
+    angles_deg: Arr
+    features: Arr
+    geometry: str = ""
+    hidden_p: Arr | None = None
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.npz")  # per process: concurrent savers never collide
+        extra = {} if self.hidden_p is None else {"hidden_p": self.hidden_p}
+        np.savez_compressed(tmp, angles_deg=self.angles_deg, features=self.features, geometry=self.geometry,
+                            **extra)
+        os.replace(tmp, p)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> PostureModel:
+        with np.load(path, allow_pickle=False) as z:
+            hp = np.asarray(z["hidden_p"], float) if "hidden_p" in z.files else None
+            return cls(np.asarray(z["angles_deg"], float), np.asarray(z["features"], float), str(z["geometry"]), hp)
+
+def geometry_key(prof: HandProfile, n: int, seed: int, limit_shares: tuple[float, float] = (0.0, 0.0),
+                 family_shares: Sequence[float] = FAMILY_SHARES) -> str:
+    d = prof.model_dump(mode="json")
+    keep = {k: d[k] for k in ("hand", "fingers", "palm", "limits_deg", "abduction_narrowing")}
+    keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
+    keep["aruco"] = d["markers"]["aruco"]["center_mm"]
+    keep["tips"] = d["markers"].get("tips")  # the marker size sets which tips the visibility curve hides
+    # bump when grasp_library or the model changes (5: the gesture family and the visibility curve)
+    keep["n"], keep["seed"], keep["v"] = n, seed, 5
+    keep["family_shares"] = [float(v) for v in family_shares]
+    keep["gesture_scatter_deg"] = GESTURE_SCATTER_DEG
+    if any(limit_shares):
+        keep["limit_shares"] = [float(v) for v in limit_shares]
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "glovedrv" / "posture"
+
+
+class BuildCancelled(Exception):
+    """A background posture-model build was told to stop (interpreter shutdown)."""
+
+
+def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+                        chunk: int = 1000, stop: threading.Event | None = None,
+                        limit_shares: tuple[float, float] = (0.0, 0.0),
+                        family_shares: Sequence[float] = FAMILY_SHARES) -> PostureModel:
+    """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
+
+    ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
+    """
+    from glovedrv.features.silhouette import silhouette_features
+    from glovedrv.pose import WristPose
+    from glovedrv.render import RenderOptions, SyntheticCamera
+
+    angles = grasp_library(prof, n, seed, limit_shares, family_shares)
+    rng = np.random.default_rng(seed + 1)
+    rot = np.column_stack([rng.uniform(-30, 30, n), rng.uniform(-30, 30, n), rng.uniform(-30, 30, n)])
+    dist = rng.uniform(250.0, 500.0, n)
+    off = rng.uniform(-0.12, 0.12, (n, 2)) * dist[:, None]
+    sc = SyntheticCamera(prof, camera, RenderOptions(markers=True))
+    lens = sc.lens_for(RENDER_SIZE)
+    centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
+    feats = np.full((n, len(FEATURES)), np.nan)
+    for s in range(0, n, chunk):
+        if stop is not None and stop.is_set():
+            raise BuildCancelled()
+        idx = range(s, min(s + chunk, n))
+        wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
+                  for i in idx]
+        masks = sc.render_silhouettes(angles[s:s + len(idx)], wrists, RENDER_SIZE)
+        for j, i in enumerate(idx):
+            w = wrists[j]
+            f = silhouette_features(masks[j], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
+                                    lens.cx, lens.cy)
+            feats[i] = (f.area_mm2, f.perimeter_mm, f.aspect, rot[i, 0], rot[i, 1])
+    ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
+    if stop is not None and stop.is_set():
+        raise BuildCancelled()
+    m = min(VISIBILITY_SAMPLE, n)  # the library's order is random: its first postures are a fair sample
+    sample = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
+              for i in range(m)]
+    rendered = sc.rendered_angles(angles)
+    curve = hidden_curve(flexion_share_pct(rendered[:m], prof), tip_visibility(sc, rendered[:m], sample, RENDER_SIZE))
+    return PostureModel(rendered[ok], feats[ok], geometry_key(prof, n, seed, limit_shares, family_shares), curve)
+
+
+def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+                      cache_dir: str | os.PathLike[str] | None = None,
+                      stop: threading.Event | None = None) -> PostureModel:
+    """The cached model for this profile geometry (built and cached on first use).
+
+    One build per process and file: concurrent callers (several pipelines starting at
+    once) wait for the first one's result instead of rendering the library again.
+    """
+    key = geometry_key(prof, n, seed)
+    path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = path / f"{prof.name}-{key}.npz"
+    with _BUILD_LOCK:
+        model = _MODELS.get(path)
+        if model is None:
+            model = _MODELS[path] = _load_or_build(prof, camera, path, n, seed, stop)
+    return model
+
+
+_BUILD_LOCK = threading.Lock()
+_MODELS: dict[Path, PostureModel] = {}
+_TREES: dict[int, dict[tuple[int, ...], object]] = {}  # id(model) -> k-d trees by answered fingers
+
+
+def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int, seed: int,
+                   stop: threading.Event | None) -> PostureModel:
+    if path.is_file():
+        try:
+            return PostureModel.load(path)
+        except (OSError, ValueError, KeyError) as e:
+            log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
+    log.info("building the posture model for %s (%d postures; cached in %s)", prof.name, n, path)
+    model = build_posture_model(prof, camera, n, seed, stop=stop)
+    try:
+        model.save(path)
+    except OSError as e:
+        log.warning("%s: cannot cache the posture model (%s)", path, e)
+    return model
