@@ -77,3 +77,36 @@ def test_estimate_cli_warms_the_pipeline_before_the_first_frame(tmp_path, monkey
                         lambda self, frame: (order.append("frame"), real_process(self, frame))[1])
     assert main(["estimate", str(out), "--json"]) == 0
     assert order == ["warm", "frame", "frame"]
+
+
+def test_model_build_reports_progress_and_the_cache_is_seen(hand, camera, tmp_path):
+    from glovedrv.temporal.posture_model import is_cached
+
+    done = []
+    m = build_posture_model(hand, camera, n=250, seed=8, chunk=100, progress=done.append)
+    assert done == [100, 100, 50] and len(m.angles_deg) > 200
+    assert not is_cached(hand, n=250, seed=8, cache_dir=tmp_path)
+    posture_mod.posture_model_for(hand, camera, n=250, seed=8, cache_dir=tmp_path)
+    assert is_cached(hand, n=250, seed=8, cache_dir=tmp_path)
+
+
+def test_estimate_cli_shows_a_bar_while_building_the_model(tmp_path, monkeypatch, capsys, tiny_model):
+    import glovedrv.temporal.posture_model as pm
+
+    out = tmp_path / "frames"
+    assert main(["render", "--motion", "open_to_fist", "--out", str(out), "--frames", "1"]) == 0
+    calls = []
+
+    def fake(prof, cam, *, progress=None, **kw):
+        calls.append(progress)
+        if progress is not None:
+            progress(pm.LIBRARY_SIZE)
+        return tiny_model
+
+    monkeypatch.setattr(pm, "is_cached", lambda prof, **kw: False)
+    monkeypatch.setattr(pm, "posture_model_for", fake)
+    monkeypatch.setattr(posture_mod, "posture_model_for", fake)
+    capsys.readouterr()
+    assert main(["estimate", str(out), "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "building the posture model" in err and calls and callable(calls[0])

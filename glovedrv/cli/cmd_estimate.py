@@ -61,6 +61,24 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
     return out
 
 
+def _posture_model_with_progress(hand: Any, cam: Any) -> None:
+    """A first-time posture-model build for this hand (~30 s) shows a progress bar instead of looking hung;
+    the pipeline's warm-up then finds the model in memory."""
+    from glovedrv.temporal.posture_model import LIBRARY_SIZE, is_cached, posture_model_for
+
+    if is_cached(hand):
+        return
+    from tqdm import tqdm
+
+    print(f"building the posture model for {hand.name} once (cached for later runs)", file=sys.stderr)
+    with tqdm(total=LIBRARY_SIZE, unit="posture", desc=f"posture model {hand.name}", disable=None,
+              file=sys.stderr) as bar:
+        try:
+            posture_model_for(hand, cam, progress=bar.update)
+        except Exception as e:  # noqa: BLE001 - the pipeline's warm-up reports it and the fallback answers
+            log.debug("posture model build failed here: %s", e)
+
+
 def run(args: argparse.Namespace) -> int:
     import cv2
 
@@ -85,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
-    if args.verbose == 0:  # a first-time posture-model build takes ~20 s: say so instead of looking hung
-        logging.getLogger("glovedrv.temporal.posture_model").setLevel(logging.INFO)
+    if "posture" in pipeline.estimator.strategies:
+        _posture_model_with_progress(hand, cam)
     pipeline.warm_up()  # stored frames: every strategy ready before the first one, so output is repeatable
     overlay_dir = Path(args.overlay) if args.overlay else None
     if overlay_dir is not None:

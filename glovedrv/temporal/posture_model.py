@@ -13,7 +13,7 @@ import json
 import logging
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,10 +97,12 @@ class BuildCancelled(Exception):
 def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
                         chunk: int = 1000, stop: threading.Event | None = None,
                         limit_shares: tuple[float, float] = (0.0, 0.0),
-                        family_shares: Sequence[float] = FAMILY_SHARES) -> PostureModel:
+                        family_shares: Sequence[float] = FAMILY_SHARES,
+                        progress: Callable[[int], None] | None = None) -> PostureModel:
     """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
 
     ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
+    ``progress``: called with the number of postures done after each chunk (a progress bar).
     """
     from glovedrv.features.silhouette import silhouette_features
     from glovedrv.pose import WristPose
@@ -127,6 +129,8 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
             f = silhouette_features(masks[j], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
                                     lens.cx, lens.cy)
             feats[i] = (f.area_mm2, f.perimeter_mm, f.aspect, rot[i, 0], rot[i, 1])
+        if progress is not None:
+            progress(len(idx))
     ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
     if stop is not None and stop.is_set():
         raise BuildCancelled()
@@ -140,8 +144,10 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
 
 def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
                       cache_dir: str | os.PathLike[str] | None = None,
-                      stop: threading.Event | None = None) -> PostureModel:
-    """The cached model for this profile geometry (built and cached on first use).
+                      stop: threading.Event | None = None,
+                      progress: Callable[[int], None] | None = None) -> PostureModel:
+    """The cached model for this profile geometry (built and cached on first use; ``progress`` as in
+    :func:`build_posture_model`, called only when it is built).
 
     One build per process and file: concurrent callers (several pipelines starting at
     once) wait for the first one's result instead of rendering the library again.
@@ -152,7 +158,7 @@ def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBR
     with _BUILD_LOCK:
         model = _MODELS.get(path)
         if model is None:
-            model = _MODELS[path] = _load_or_build(prof, camera, path, n, seed, stop)
+            model = _MODELS[path] = _load_or_build(prof, camera, path, n, seed, stop, progress)
     return model
 
 
@@ -161,15 +167,23 @@ _MODELS: dict[Path, PostureModel] = {}
 _TREES: dict[int, dict[tuple[int, ...], object]] = {}  # id(model) -> k-d trees by answered fingers
 
 
+def is_cached(prof: HandProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
+              cache_dir: str | os.PathLike[str] | None = None) -> bool:
+    """Whether :func:`posture_model_for` would load (not build) the model: in memory or in the cache."""
+    path = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / \
+        f"{prof.name}-{geometry_key(prof, n, seed)}.npz"
+    return path in _MODELS or path.is_file()
+
+
 def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int, seed: int,
-                   stop: threading.Event | None) -> PostureModel:
+                   stop: threading.Event | None, progress: Callable[[int], None] | None = None) -> PostureModel:
     if path.is_file():
         try:
             return PostureModel.load(path)
         except (OSError, ValueError, KeyError) as e:
             log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
     log.info("building the posture model for %s (%d postures; cached in %s)", prof.name, n, path)
-    model = build_posture_model(prof, camera, n, seed, stop=stop)
+    model = build_posture_model(prof, camera, n, seed, stop=stop, progress=progress)
     try:
         model.save(path)
     except OSError as e:
