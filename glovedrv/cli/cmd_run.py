@@ -99,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--warm-up must be >= 0 seconds (got {args.warm_up})")
     if args.verbose == 0:  # the periodic statistics line is INFO: show it unless asked to be quiet
         logging.getLogger("glovedrv.daemon").setLevel(logging.INFO)
+        # and the first-run posture-model build (~25 s during the warm-up), so start-up does not look hung
+        logging.getLogger("glovedrv.temporal.posture_model").setLevel(logging.INFO)
     urls = args.sink or [DEFAULT_SINK]
     urls = [u for u in urls if u != "none"]
 

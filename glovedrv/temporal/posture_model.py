@@ -182,7 +182,8 @@ def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int,
             return PostureModel.load(path)
         except (OSError, ValueError, KeyError) as e:
             log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
-    log.info("building the posture model for %s (%d postures; cached in %s)", prof.name, n, path)
+    log.info("building the posture model for %s once (%d postures, about 30 s on 2 cores; later runs load it "
+             "from %s)", prof.name, n, path)
     model = build_posture_model(prof, camera, n, seed, stop=stop, progress=progress)
     try:
         model.save(path)
