@@ -81,11 +81,42 @@ class Prepared:
         return (np.asarray(p, dtype=np.float64) - (self.scale - 1) / 2.0) / self.scale
 
 
-class Denoiser:
-    """Replaceable first stage: ``Denoiser(settings)(image, roi=None) -> Prepared``."""
+class RoiCanvas:
+    """A reusable zero-filled buffer for ROI results: :meth:`take` clears only what the last user wrote
+    (the previous ROI) instead of allocating and zeroing a whole frame (~0.1 ms and ~0.5 MB of cache
+    traffic per tracked frame). The array it returns is valid until the next :meth:`take`."""
 
-    def __init__(self, settings: DenoiseSettings | None = None) -> None:
+    def __init__(self) -> None:
+        self._buf: npt.NDArray[np.uint8] | None = None
+        self._dirty: Roi | None = None
+
+    def take(self, shape: tuple[int, ...], roi: Roi) -> npt.NDArray[np.uint8]:
+        """The buffer (``shape``, uint8), zero everywhere but possibly inside ``roi`` (the caller fills it)."""
+        buf = self._buf
+        if buf is None or buf.shape != tuple(shape):
+            buf = self._buf = np.zeros(shape, np.uint8)
+        elif self._dirty is not None:
+            x0, y0, x1, y1 = self._dirty
+            buf[y0:y1, x0:x1] = 0
+        self._dirty = roi
+        return buf
+
+    def mark(self, roi: Roi) -> None:
+        """Say what the last user actually wrote (when it was not the ``roi`` given to :meth:`take`)."""
+        self._dirty = roi
+
+
+class Denoiser:
+    """Replaceable first stage: ``Denoiser(settings)(image, roi=None) -> Prepared``.
+
+    ``reuse_buffers=True`` (what :class:`~glovedrv.features.frontend.FrontEnd` uses): an ROI call's
+    ``small`` and ``hsv`` live in buffers the next ROI call overwrites -- use one Prepared at a time.
+    """
+
+    def __init__(self, settings: DenoiseSettings | None = None, *, reuse_buffers: bool = False) -> None:
         self.settings = settings or DenoiseSettings()
+        self.reuse_buffers = bool(reuse_buffers)
+        self._canvas = (RoiCanvas(), RoiCanvas())
 
     def __call__(self, image: BGRBuffer, roi: Roi | None = None) -> Prepared:
         """``roi`` (processing-resolution rectangle): denoise and convert only that part of the frame.
@@ -113,10 +144,12 @@ class Denoiser:
         x0, y0, x1, y1 = roi
         k = s.scale
         part = self._small(image[y0 * k:y1 * k, x0 * k:x1 * k], x1 - x0, y1 - y0)
-        small = np.zeros((sh, sw, 3), np.uint8)
-        hsv = np.zeros((sh, sw, 3), np.uint8)
+        if self.reuse_buffers:
+            small, hsv = self._canvas[0].take((sh, sw, 3), roi), self._canvas[1].take((sh, sw, 3), roi)
+        else:
+            small, hsv = np.zeros((sh, sw, 3), np.uint8), np.zeros((sh, sw, 3), np.uint8)
         small[y0:y1, x0:x1] = part
-        hsv[y0:y1, x0:x1] = cv2.cvtColor(part, cv2.COLOR_BGR2HSV)
+        cv2.cvtColor(part, cv2.COLOR_BGR2HSV, dst=hsv[y0:y1, x0:x1])
         return Prepared(image, small, hsv, s.scale, roi)
 
     def _small(self, image: BGRBuffer, sw: int, sh: int) -> BGRBuffer:

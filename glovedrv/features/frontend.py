@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matrix
-from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi
+from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi, RoiCanvas
 from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhouette_features
 from glovedrv.features.tips import TipDetector, TipSettings
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -105,7 +105,7 @@ class FrontEnd:
         self.settings = settings if isinstance(settings, FrontEndSettings) else FrontEndSettings.from_mapping(settings)
         s = self.settings
         self.hand, self.camera = hand, camera
-        self.denoiser = denoiser or Denoiser(s.denoise)
+        self.denoiser = denoiser or Denoiser(s.denoise, reuse_buffers=True)  # one Prepared per frame
         self.marker_detector = marker or MarkerDetector(hand, camera, s.marker)
         self.tip_detector = tips or TipDetector(hand, camera, s.tips)
         self.segmenter = segmenter or Segmenter(hand.skin.color_bgr, s.segmentation)
@@ -118,6 +118,7 @@ class FrontEnd:
         self._can_track = isinstance(self.denoiser, Denoiser) and isinstance(self.segmenter, Segmenter)
         self.last_roi: Roi | None = None  # the ROI the last frame was processed in (None = whole frame)
         self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
+        self._raw_canvas, self._blob_canvas = RoiCanvas(), RoiCanvas()  # tracked frames' raw / blob masks
         if s.background_image:
             img = cv2.imread(str(Path(s.background_image).expanduser()), cv2.IMREAD_COLOR)
             if img is None:
@@ -186,10 +187,19 @@ class FrontEnd:
 
     def _rest(self, prep: Prepared, marker: MarkerPose | None) -> tuple[Any, MaskBuffer, Any, float]:
         if prep.roi is not None:
-            raw = self.segmenter.raw_mask(prep.small, prep.hsv, roi=prep.roi)
+            shape = prep.small_shape
+            raw = self.segmenter.raw_mask(prep.small, prep.hsv, roi=prep.roi,
+                                          out=self._raw_canvas.take(shape, prep.roi))
+            if isinstance(self.tip_detector, TipDetector):
+                blobs = self._blob_canvas.take(shape, (0, 0, 0, 0))
+                tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw, blobs_out=blobs)
+                x, y, w, h = cv2.boundingRect(tips.blobs)
+                self._blob_canvas.mark((x, y, x + w, y + h))  # what the next frame must clear
+            else:
+                tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
         else:
             raw = self.segmenter.raw_mask(prep.small, prep.hsv)
-        tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
+            tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
         t3 = time.perf_counter()
         mask, sil = self._silhouette(prep, marker, raw, tips.blobs)
         return tips, mask, sil, t3

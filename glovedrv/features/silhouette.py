@@ -217,17 +217,19 @@ class Segmenter:
         self.background = None if bgr_small is None else bgr_small.copy()
 
     def raw_mask(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
-                 roi: tuple[int, int, int, int] | None = None) -> MaskBuffer:
+                 roi: tuple[int, int, int, int] | None = None, out: MaskBuffer | None = None) -> MaskBuffer:
         """Pixels of hand colour and/or differing from the background (before clean-up).
 
-        ``roi`` (``x0, y0, x1, y1``): test only that rectangle; the mask is zero elsewhere.
+        ``roi`` (``x0, y0, x1, y1``): test only that rectangle; the mask is zero elsewhere. ``out``
+        (with ``roi``): a (h, w) uint8 buffer, already zero outside ``roi``, to write the mask into.
         """
         bg = self.background
         if bg is not None and bg.shape != bgr_small.shape:
             bg = None
         if roi is not None:
             x0, y0, x1, y1 = roi
-            out = np.zeros(bgr_small.shape[:2], np.uint8)
+            if out is None or out.shape != bgr_small.shape[:2]:
+                out = np.zeros(bgr_small.shape[:2], np.uint8)
             out[y0:y1, x0:x1] = self._raw(bgr_small[y0:y1, x0:x1], hsv_small[y0:y1, x0:x1],
                                           None if bg is None else bg[y0:y1, x0:x1])
             return out

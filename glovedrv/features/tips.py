@@ -98,9 +98,11 @@ class TipDetector:
 
     def detect(self, prep: Prepared, marker: MarkerPose | None,
                prev_tips: npt.NDArray[np.float64] | None = None,
-               support: npt.NDArray[np.uint8] | None = None) -> TipResult:
+               support: npt.NDArray[np.uint8] | None = None,
+               blobs_out: npt.NDArray[np.uint8] | None = None) -> TipResult:
         """``support``: the hand-colour mask at processing resolution (skin); a tip marker sits on a
-        fingertip, so a blob with no skin around it is rejected."""
+        fingertip, so a blob with no skin around it is rejected. ``blobs_out``: an all-zero (h, w)
+        uint8 buffer (processing resolution) to draw :attr:`TipResult.blobs` into instead of a new one."""
         st = self.settings
         k = prep.scale
         r_lo, r_hi = self._radius_bounds(marker, prep.full.shape[1])
@@ -108,7 +110,8 @@ class TipDetector:
         a_max = 1.3 * math.pi * (r_hi + k) ** 2 / (k * k)
         tips = np.full((5, 2), np.nan)
         vis = np.zeros(5, dtype=bool)
-        blobs = np.zeros(prep.hsv.shape[:2], np.uint8)
+        blobs = blobs_out if blobs_out is not None and blobs_out.shape == prep.hsv.shape[:2] else \
+            np.zeros(prep.hsv.shape[:2], np.uint8)
         hsv, off = prep.hsv, (0, 0)
         if support is not None:
             # tip markers touch skin: search the bounding box of the hand-coloured pixels only

@@ -27,6 +27,7 @@ profile's limits by the caller (:func:`glovedrv.temporal.util.clamp_finger`).
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -50,27 +51,40 @@ class FingerHistory:
         self._t: deque[float] = deque(maxlen=maxlen)
         self._a: deque[FingerAngles] = deque(maxlen=maxlen)
         self.equal_tol_deg = float(equal_tol_deg)
+        self._last: list[float] | None = None  # the newest frame's angles as floats (the equality test)
+        self._arrays: tuple[Vec, FingerAngles] | None = None  # arrays() until the next change
 
     def __len__(self) -> int:
         return len(self._t)
 
     def push(self, t_s: float, angles_deg: FingerAngles) -> bool:
-        """Add a frame; returns False (and adds nothing) when it equals the previous one or is not newer."""
+        """Add a frame; returns False (and adds nothing) when it equals the previous one or is not newer.
+
+        Plain-float arithmetic on the four angles (the strategies push up to a history's worth of frames
+        at once when a tip hides: numpy's per-call overhead made that a ~2 ms spike)."""
         a = np.asarray(angles_deg, dtype=float).reshape(4)
-        if not np.all(np.isfinite(a)) or not np.isfinite(t_s):
+        v = a.tolist()
+        if not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2]) and math.isfinite(v[3])
+                and math.isfinite(t_s)):
             return False
-        if self._t:
+        last = self._last
+        if last is not None and self._t:
             if t_s <= self._t[-1]:
                 return False
-            if np.max(np.abs(a - self._a[-1])) <= self.equal_tol_deg:
+            if max(abs(v[0] - last[0]), abs(v[1] - last[1]), abs(v[2] - last[2]),
+                   abs(v[3] - last[3])) <= self.equal_tol_deg:
                 return False
         self._t.append(float(t_s))
         self._a.append(a.copy())
+        self._last = v
+        self._arrays = None
         return True
 
     def clear(self) -> None:
         self._t.clear()
         self._a.clear()
+        self._last = None
+        self._arrays = None
 
     @property
     def last_t(self) -> float | None:
@@ -81,10 +95,20 @@ class FingerHistory:
         return self._a[-1].copy() if self._a else None
 
     def arrays(self) -> tuple[Vec, FingerAngles]:
-        """``(t (n,) seconds, angles (n, 4) degrees)``, oldest first."""
-        if not self._t:
-            return np.zeros(0), np.zeros((0, 4))
-        return np.fromiter(self._t, float, len(self._t)), np.stack(self._a)
+        """``(t (n,) seconds, angles (n, 4) degrees)``, oldest first.
+
+        Read-only, and the same two objects until the history changes: while a finger stays hidden its
+        (observed-only) history does not change, and :func:`fit_fingers` reuses its last fits for them."""
+        got = self._arrays
+        if got is None:
+            if not self._t:
+                t, a = np.zeros(0), np.zeros((0, 4))
+            else:
+                t, a = np.fromiter(self._t, float, len(self._t)), np.stack(self._a)
+            t.flags.writeable = False
+            a.flags.writeable = False
+            got = self._arrays = (t, a)
+        return got
 
 
 def _vander(x: Vec, deg: int) -> Vec:
@@ -183,10 +207,41 @@ def fit_finger(t_s: Vec, angles_deg: FingerAngles, cfg: ContinuationSettings,
                            float(derived_ratio), cfg.max_extrapolation_s, t.copy())
 
 
+_FIT_CACHE: deque[tuple[list[tuple[Vec, FingerAngles]], ContinuationSettings, list[float],
+                        list[ContinuationFit | None]]] = deque(maxlen=8)
+
+
+def _cached_fits(histories: list[tuple[Vec, FingerAngles]], cfg: ContinuationSettings,
+                 derived_ratios: list[float]) -> list[ContinuationFit | None] | None:
+    """The result of an earlier call with the very same read-only history arrays (what
+    :meth:`FingerHistory.arrays` hands out until the history changes), the same settings and ratios."""
+    for h, c, r, got in tuple(_FIT_CACHE):  # a snapshot (another thread may append)
+        if len(h) == len(histories) and c is cfg and r == derived_ratios and all(
+                x[0] is y[0] and x[1] is y[1] for x, y in zip(h, histories, strict=True)):
+            return list(got)
+    return None
+
+
 def fit_fingers(histories: list[tuple[Vec, FingerAngles]], cfg: ContinuationSettings,
                 derived_ratios: list[float]) -> list[ContinuationFit | None]:
     """:func:`fit_finger` for several fingers at once (same results; batched numpy for the common
-    case of at least four frames each, which keeps the per-frame cost down)."""
+    case of at least four frames each, which keeps the per-frame cost down).
+
+    Called again with the same read-only arrays (a hidden finger's unchanged history, frame after frame),
+    it returns the fits it computed then (they are immutable) instead of refitting."""
+    frozen = all(not t.flags.writeable and not a.flags.writeable for t, a in histories)
+    if frozen:
+        got = _cached_fits(histories, cfg, derived_ratios)
+        if got is not None:
+            return got
+    out = _fit_fingers(histories, cfg, derived_ratios)
+    if frozen:
+        _FIT_CACHE.append((list(histories), cfg, list(derived_ratios), list(out)))
+    return out
+
+
+def _fit_fingers(histories: list[tuple[Vec, FingerAngles]], cfg: ContinuationSettings,
+                 derived_ratios: list[float]) -> list[ContinuationFit | None]:
     out: list[ContinuationFit | None] = [None] * len(histories)
     batch = [i for i, (t, _) in enumerate(histories) if len(t) >= max(cfg.min_frames, 4)]
     for i, (t, a) in enumerate(histories):
