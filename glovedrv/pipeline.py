@@ -80,6 +80,18 @@ class IsolatedStrategy:
             log.error("occlusion strategy %r failed to reset: %s", self.name, e)
 
 
+def call_strategies(strategies: Mapping[str, Any], method: str) -> None:
+    """Call ``method()`` on every strategy that has it (through an :class:`IsolatedStrategy` wrapper);
+    one that raises is logged with its name and the others still run (its own fallback answers later)."""
+    for name, strat in dict(strategies).items():
+        fn = getattr(getattr(strat, "inner", strat), method, None)
+        if callable(fn):
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - isolate a plugin's bug from the stream
+                log.error("occlusion strategy %r: %s() failed: %s: %s", name, method, type(e).__name__, e)
+
+
 def build_strategies(ctx: ComponentContext, factories: Mapping[str, Any]) -> dict[str, OcclusionStrategy]:
     """Instantiate every registered strategy; one whose factory raises is logged and left out."""
     out: dict[str, OcclusionStrategy] = {}
@@ -156,13 +168,7 @@ class EstimationPipeline:
         For batch use, where results must not depend on a background load's progress; a strategy whose
         warm-up fails is logged and keeps its own fallback.
         """
-        for name, strat in self.estimator.strategies.items():
-            fn = getattr(getattr(strat, "inner", strat), "warm_up", None)
-            if callable(fn):
-                try:
-                    fn()
-                except Exception as e:  # noqa: BLE001
-                    log.error("occlusion strategy %r could not warm up: %s: %s", name, type(e).__name__, e)
+        call_strategies(self.estimator.strategies, "warm_up")
 
     def forget_motion(self, reason: str = "", seq: int | None = None) -> None:
         """A cut (glovedrv.temporal.cuts): drop what assumes continuity -- the estimate history, the

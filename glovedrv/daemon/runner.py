@@ -82,13 +82,10 @@ def warm_pipeline(pipeline: Any) -> None:
     if callable(warm):
         warm()
     strategies = getattr(getattr(pipeline, "estimator", None), "strategies", None) or {}
-    for name, strat in dict(strategies).items():
-        fn = getattr(getattr(strat, "inner", strat), "prebuild", None)
-        if callable(fn):
-            try:
-                fn()
-            except Exception as e:  # noqa: BLE001
-                log.error("occlusion strategy %r: prebuild failed: %s: %s", name, type(e).__name__, e)
+    if strategies:
+        from glovedrv.pipeline import call_strategies
+
+        call_strategies(strategies, "prebuild")
 
 
 class Daemon:
