@@ -3,23 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from combiner_helpers import CAM, FPS, GEOM, MARKER, PROF, WRIST, Scripted
 
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.estimation.strategy import EstimationContext
 from glovedrv.joints import FINGERS
-from glovedrv.kinematics import HandGeometry
-from glovedrv.pose import WristPose
-from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.synergy import grasp_pose
 from glovedrv.temporal.combiner import BEST_POLICY, TemporalCombiner
 from glovedrv.temporal.strategies import ContinuationStrategy, ShadowStrategy
-from glovedrv.types import Estimate, Features, FingerState, MarkerPose, SilhouetteFeatures
-
-PROF = load_hand_profile("default_right")
-CAM = load_camera_profile("webcam_640x480")
-GEOM = HandGeometry.from_profile(PROF)
-WRIST = WristPose((0.0, 0.0, 350.0), (0.0, 0.0, 0.0))
-MARKER = MarkerPose(WRIST.rotation_matrix(), np.array(WRIST.position_mm), np.zeros((4, 2)))
-FPS = 30.0
+from glovedrv.types import Estimate, Features, FingerState, SilhouetteFeatures
 
 
 def sil(area=20000.0, perim=700.0):
@@ -69,24 +60,11 @@ def test_shadow_strategy_reports_its_pattern():
     assert strat.estimate(ctx(features(8, [True] * 5, marker=None), hist), [2]) == {}
 
 
-class Fixed:
-    """A scripted strategy: answers the fingers in ``rows`` with its name as source; records calls."""
-
-    def __init__(self, name, rows=range(5)):
-        self.name, self.rows, self.calls = name, set(rows), []
-
-    def estimate(self, c, fingers):
-        self.calls.append((list(fingers), dict(c.answers)))
-        return {r: FingerAnswer(np.zeros(4), self.name, 0.5) for r in fingers if r in self.rows}
-
-    def reset(self):
-        pass
-
 
 def strategies(**rows):
     names = ("ik", "shadow", "continuation", "aspect_table", "posture", "table", "hold")
     default = {"aspect_table": [0]}  # like the real one: the thumb only
-    return {n: Fixed(n, rows.get(n, default.get(n, range(5)))) for n in names}
+    return {n: Scripted(n, rows.get(n, default.get(n, range(5)))) for n in names}
 
 
 def test_combiner_picks_per_finger_and_passes_answers_on():

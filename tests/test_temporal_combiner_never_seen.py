@@ -5,20 +5,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from combiner_helpers import CAM, FPS, GEOM, MARKER, PROF, Scripted
 
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
-from glovedrv.kinematics import HandGeometry
-from glovedrv.pose import WristPose
-from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.estimation.strategy import EstimationContext
 from glovedrv.temporal.combiner import BEST_POLICY, NEVER_SEEN, THESIS_POLICY, TemporalCombiner
-from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
-
-PROF = load_hand_profile("default_right")
-CAM = load_camera_profile("webcam_640x480")
-GEOM = HandGeometry.from_profile(PROF)
-WRIST = WristPose((0.0, 0.0, 350.0), (0.0, 0.0, 0.0))
-MARKER = MarkerPose(WRIST.rotation_matrix(), np.array(WRIST.position_mm), np.zeros((4, 2)))
-FPS = 30.0
+from glovedrv.types import Features, SilhouetteFeatures
 
 
 def ctx(seq, visible, settings=None, area=20000.0):
@@ -29,22 +20,9 @@ def ctx(seq, visible, settings=None, area=20000.0):
     return EstimationContext(feat, PROF, GEOM, CAM, {}, (), None, settings or {})
 
 
-class Recorder:
-    """Answers every finger it is asked for; records the settings it saw."""
-
-    def __init__(self, name, rows=range(5)):
-        self.name, self.rows, self.seen = name, set(rows), []
-
-    def estimate(self, c, fingers):
-        self.seen.append((list(fingers), dict(c.settings)))
-        return {r: FingerAnswer(np.zeros(4), self.name, 0.5) for r in fingers if r in self.rows}
-
-    def reset(self):
-        pass
-
 
 def strategies():
-    return {n: Recorder(n, (0,) if n == "aspect_table" else range(5))  # like the real one: the thumb only
+    return {n: Scripted(n, (0,) if n == "aspect_table" else range(5))  # like the real one: the thumb only
             for n in ("ik", "shadow_plus", "continuation_plus", "hold", "posture", "table", "aspect_table", "shadow",
                       "continuation")}
 

@@ -4,20 +4,12 @@ was last seen, and that the temporal strategies answered throughout, keeps its p
 from __future__ import annotations
 
 import numpy as np
+from combiner_helpers import CAM, FPS, GEOM, MARKER, PROF, Scripted
 
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
-from glovedrv.kinematics import HandGeometry
-from glovedrv.pose import WristPose
-from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.estimation.strategy import EstimationContext
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
-from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
+from glovedrv.types import Features, SilhouetteFeatures
 
-PROF = load_hand_profile("default_right")
-CAM = load_camera_profile("webcam_640x480")
-GEOM = HandGeometry.from_profile(PROF)
-WRIST = WristPose((0.0, 0.0, 350.0), (0.0, 0.0, 0.0))
-MARKER = MarkerPose(WRIST.rotation_matrix(), np.array(WRIST.position_mm), np.zeros((4, 2)))
-FPS = 30.0
 NAMES = ("ik", "shadow_plus", "continuation_plus", "aspect_table", "posture", "table", "hold",
          "shadow", "continuation")
 
@@ -28,19 +20,9 @@ def feat(seq, visible, area=20000.0):
     return Features(seq, int(seq / FPS * 1e9), (640, 480), MARKER, np.zeros((5, 2)), vis, sil)
 
 
-class Fixed:
-    def __init__(self, name, rows=range(5)):
-        self.name, self.rows = name, set(rows)
-
-    def estimate(self, c, fingers):
-        return {r: FingerAnswer(np.zeros(4), self.name, 0.5) for r in fingers if r in self.rows}
-
-    def reset(self):
-        pass
-
 
 def strats(**rows):
-    return {n: Fixed(n, rows.get(n, [0] if n == "aspect_table" else range(5))) for n in NAMES}
+    return {n: Scripted(n, rows.get(n, [0] if n == "aspect_table" else range(5))) for n in NAMES}
 
 
 def run(comb, s, frames):
