@@ -5,6 +5,7 @@
 - ``SourceDouble``: a CaptureSource yielding small frames at a given fps, then ENDED (or forever).
 - ``UdpCollector``: a loopback UDP socket on an ephemeral port that records every datagram.
 - ``RaisingSink`` / ``BlockingSink`` / ``ListSink``: sinks that fail, block, or record.
+- ``run_daemon`` / ``FAST``: run a Daemon to its end with quick sink retries.
 
 The few tests at the bottom check the doubles themselves, so a broken double cannot make
 the daemon tests pass vacuously.
@@ -18,11 +19,24 @@ import time
 
 import numpy as np
 
+from glovedrv.daemon import Daemon, DaemonConfig, SinkPolicy
 from glovedrv.errors import SinkError
 from glovedrv.interfaces import SourceState
 from glovedrv.joints import FINGERS
 from glovedrv.pose import WristPose
 from glovedrv.types import Estimate, FingerState, Frame
+
+FAST = SinkPolicy(max_failures=3, backoff_s=0.01, backoff_max_s=0.02, stop_timeout_s=0.5)  # quick retries
+
+
+def run_daemon(source, pipeline, sinks, **cfg):
+    """Run a Daemon to its end with quick sink retries and no statistics line; returns it (closed)."""
+    cfg.setdefault("stats_interval_s", 0)
+    cfg.setdefault("sink_policy", FAST)
+    d = Daemon(source, pipeline, sinks, config=DaemonConfig(**cfg))
+    with d:
+        d.run()
+    return d
 
 
 def angles_for(seq: int) -> np.ndarray:

@@ -7,14 +7,11 @@ import gc
 import threading
 import time
 
-from test_daemon_doubles import ListSink, PipelineDouble, RaisingSink, SourceDouble, UdpCollector
+from test_daemon_doubles import ListSink, PipelineDouble, RaisingSink, SourceDouble, UdpCollector, run_daemon
 
-from glovedrv.daemon import Daemon, DaemonConfig, SinkPolicy
 from glovedrv.daemon.runner import warm_pipeline
 from glovedrv.daemon.sinkworker import SinkWorker, inline_ok
 from glovedrv.sinks.udp import UdpSink
-
-FAST = SinkPolicy(max_failures=3, backoff_s=0.01, backoff_max_s=0.02, stop_timeout_s=0.5)
 
 
 class Prebuilding:
@@ -52,19 +49,12 @@ class WarmPipeline(PipelineDouble):
         return super().process(frame)
 
 
-def run(source, pipeline, sinks, **cfg):
-    cfg.setdefault("stats_interval_s", 0)
-    cfg.setdefault("sink_policy", FAST)
-    d = Daemon(source, pipeline, sinks, config=DaemonConfig(**cfg))
-    with d:
-        d.run()
-    return d
 
 
 def test_warm_up_and_prebuild_run_before_the_first_frame_and_the_gc_is_frozen_meanwhile():
     before = gc.get_freeze_count()
     p = WarmPipeline()
-    d = run(SourceDouble(n=5, fps=50), p, [ListSink()])
+    d = run_daemon(SourceDouble(n=5, fps=50), p, [ListSink()])
     assert d.processed >= 4  # (latest-frame-wins may drop one on a busy machine)
     assert p.log[:2] == ["warm_up", "prebuild"] and p.log[2:] == ["frame"] * d.processed
     assert p.frozen_at_first_frame > before  # start-up objects were out of the collector's sight while streaming
@@ -74,18 +64,18 @@ def test_warm_up_and_prebuild_run_before_the_first_frame_and_the_gc_is_frozen_me
 def test_warm_up_waits_at_most_its_budget(caplog):
     p = WarmPipeline(warm_s=1.5)
     t0 = time.monotonic()
-    d = run(SourceDouble(n=3, fps=50), p, [ListSink()], warm_up_s=0.1, freeze_gc=False)
+    d = run_daemon(SourceDouble(n=3, fps=50), p, [ListSink()], warm_up_s=0.1, freeze_gc=False)
     assert d.processed >= 1 and time.monotonic() - t0 < 1.4
     assert any("not ready" in r.getMessage() for r in caplog.records)
 
 
 def test_warm_up_off_and_failures_do_not_stop_the_stream(caplog):
     p = WarmPipeline(fail_prebuild=True)
-    d = run(SourceDouble(n=3, fps=50), p, [ListSink()])
+    d = run_daemon(SourceDouble(n=3, fps=50), p, [ListSink()])
     assert d.processed >= 2 and "prebuild" in p.log
     assert any("no trees today" in r.getMessage() for r in caplog.records)
     p2 = WarmPipeline()
-    run(SourceDouble(n=2, fps=50), p2, [ListSink()], warm_up_s=0)
+    run_daemon(SourceDouble(n=2, fps=50), p2, [ListSink()], warm_up_s=0)
     assert "warm_up" not in p2.log
     warm_pipeline(object())  # nothing to warm: no error
 
@@ -107,7 +97,7 @@ class ThreadSink(ListSink):
 
 def test_nonblocking_sinks_are_sent_on_the_pipeline_thread_others_on_their_worker():
     fast, slow = ThreadSink("fast", nonblocking=True), ThreadSink("slow")
-    d = run(SourceDouble(n=30, fps=100), PipelineDouble(), [fast, slow])
+    d = run_daemon(SourceDouble(n=30, fps=100), PipelineDouble(), [fast, slow])
     assert d.processed >= 25 and len(fast.got) == d.processed
     w_fast, w_slow = d.workers
     assert w_fast.inline and not w_slow.inline
@@ -118,7 +108,7 @@ def test_nonblocking_sinks_are_sent_on_the_pipeline_thread_others_on_their_worke
 
 def test_a_failing_inline_sink_goes_back_to_its_worker_and_recovers():
     s = ThreadSink("flaky", nonblocking=True, fail_on={5})
-    d = run(SourceDouble(n=40, fps=100), PipelineDouble(), [s])
+    d = run_daemon(SourceDouble(n=40, fps=100), PipelineDouble(), [s])
     w = d.workers[0]
     assert w.failures == 1 and w.state in ("ok", "closed")
     assert w.inline_sent > 10 and w.sent >= 25  # reopened on the worker, then inline again
@@ -129,7 +119,7 @@ def test_the_udp_sink_is_inline_and_streams():
     assert inline_ok(UdpSink("udp://127.0.0.1:9")) and not inline_ok(ListSink()) and not inline_ok(RaisingSink())
     assert not SinkWorker(UdpSink("udp://127.0.0.1:9"), inline=False).inline
     with UdpCollector() as col:
-        d = run(SourceDouble(n=20, fps=100), PipelineDouble(), [UdpSink(f"udp://127.0.0.1:{col.port}")])
+        d = run_daemon(SourceDouble(n=20, fps=100), PipelineDouble(), [UdpSink(f"udp://127.0.0.1:{col.port}")])
         assert col.wait_for(d.processed) and d.processed >= 16
     assert d.workers[0].inline_sent >= d.processed - 3 and d.workers[0].status()["inline"] == d.workers[0].inline_sent
 

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 from test_daemon_doubles import (
+    FAST,
     BlockingSink,
     ListSink,
     PipelineDouble,
@@ -16,24 +17,14 @@ from test_daemon_doubles import (
     SourceDouble,
     UdpCollector,
     angles_for,
+    run_daemon,
 )
 
-from glovedrv.daemon import Daemon, DaemonConfig, LatestSlot, SinkPolicy
+from glovedrv.daemon import Daemon, DaemonConfig, LatestSlot
 from glovedrv.daemon.capture import capture_time_ns
 from glovedrv.errors import CaptureError
 from glovedrv.sinks.protocol import decode
 from glovedrv.sinks.udp import UdpSink
-
-FAST = SinkPolicy(max_failures=3, backoff_s=0.01, backoff_max_s=0.02, stop_timeout_s=0.5)
-
-
-def run_daemon(source, pipeline, sinks, **cfg):
-    cfg.setdefault("stats_interval_s", 0)
-    cfg.setdefault("sink_policy", FAST)
-    d = Daemon(source, pipeline, sinks, config=DaemonConfig(**cfg))
-    with d:
-        d.run()
-    return d
 
 
 def test_latest_slot_keeps_only_the_newest_and_counts_drops():
