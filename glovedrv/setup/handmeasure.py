@@ -244,24 +244,10 @@ def intersect_lines(lines: Sequence[tuple[F64, F64]]) -> F64 | None:
 
 
 def _width_at(mask: MaskBuffer, p: F64, normal: F64, max_px: float) -> float:
-    """Length (px) of the mask run through ``p`` along ``normal``, sampled every 0.25 px; NaN if p is outside."""
-    s = np.arange(-max_px, max_px + 1e-9, 0.25)
-    pts = p[None, :] + s[:, None] * normal[None, :]
-    u = np.clip(np.rint(pts[:, 0]).astype(int), 0, mask.shape[1] - 1)
-    v = np.clip(np.rint(pts[:, 1]).astype(int), 0, mask.shape[0] - 1)
-    inside = mask[v, u] > 0
-    mid = len(s) // 2
-    if not inside[mid]:
-        return float("nan")
-    lo = mid
-    while lo > 0 and inside[lo - 1]:
-        lo -= 1
-    hi = mid
-    while hi < len(s) - 1 and inside[hi + 1]:
-        hi += 1
-    if lo == 0 or hi == len(s) - 1:
-        return float("nan")  # ran off the sampling window: merged with something
-    return (hi - lo + 1) * 0.25
+    """Length (px) of the mask run through ``p`` along ``normal`` (:func:`_run_at`); NaN if p is outside or the
+    run leaves the sampling window (merged with something)."""
+    run = _run_at(mask, p, normal, max_px)
+    return float("nan") if run is None else run[1] - run[0]
 
 
 def segment_widths(obs: Sequence[Observation], k: F64, finger: int, base_xy: F64, tips: F64, split: F64,
