@@ -99,17 +99,22 @@ def open_udp_socket(target: NetTarget, *, name: str) -> tuple[socket.socket, tup
     return sock, addr
 
 
-def query_float(target: NetTarget, key: str, default: float, *, lo: float, hi: float) -> float:
-    raw = target.query.get(key)
+def float_option(where: str, key: str, raw: str | None, default: float, *, lo: float, hi: float) -> float:
+    """A sink URL's numeric option: ``default`` when absent, else a number within lo..hi (SinkError naming
+    ``where`` and the option otherwise)."""
     if raw is None:
         return default
     try:
         v = float(raw)
     except ValueError:
-        raise SinkError(f"{target.address}: option {key}={raw!r} must be a number") from None
+        raise SinkError(f"{where}: option {key}={raw!r} must be a number") from None
     if not lo <= v <= hi:
-        raise SinkError(f"{target.address}: option {key}={raw!r} must be within {lo}..{hi}")
+        raise SinkError(f"{where}: option {key}={raw!r} must be within {lo:g}..{hi:g}")
     return v
+
+
+def query_float(target: NetTarget, key: str, default: float, *, lo: float, hi: float) -> float:
+    return float_option(target.address, key, target.query.get(key), default, lo=lo, hi=hi)
 
 
 class DatagramSink:

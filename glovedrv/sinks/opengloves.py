@@ -54,6 +54,7 @@ import numpy.typing as npt
 from glovedrv.errors import SinkError
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import Limits
+from glovedrv.sinks import float_option
 from glovedrv.sinks.hid.file_backend import NonBlockingWriter
 from glovedrv.types import Estimate
 
@@ -320,15 +321,7 @@ class WindowsPipeWriter:
 # ---------------------------------------------------------------- the sink
 
 def _option(url: str, q: dict[str, str], key: str, default: float, lo: float, hi: float) -> float:
-    if key not in q:
-        return default
-    try:
-        v = float(q[key])
-    except ValueError:
-        raise SinkError(f"--sink {url!r}: option {key}={q[key]!r} must be a number") from None
-    if not lo <= v <= hi:
-        raise SinkError(f"--sink {url!r}: option {key}={q[key]!r} must be within {lo:g}..{hi:g}")
-    return v
+    return float_option(f"--sink {url!r}", key, q.get(key), default, lo=lo, hi=hi)
 
 
 class OpenGlovesSink:
