@@ -176,12 +176,7 @@ class EstimationPipeline:
         the same hand and camera (the combiner's learnt hand scale, the front end's background)."""
         self.cut_count += 1
         log.debug("cut before frame %s (%s): temporal state restarted", seq, reason)
-        est = self.estimator
-        est.history.clear()
-        for s in est.strategies.values():
-            s.reset()
-        forget = getattr(est.combiner, "forget_motion", None)
-        (forget if callable(forget) else est.combiner.reset)()
+        self.estimator.forget_motion()
         self.output.filter.reset()
 
     def reset(self) -> None:

@@ -150,6 +150,18 @@ class Estimator:
         for s in self.strategies.values():
             s.reset()
 
+    def forget_motion(self) -> None:
+        """A cut (glovedrv.temporal.cuts): like :meth:`reset`, but a combiner with a ``forget_motion()``
+        (the temporal one) keeps what holds for the same hand and camera (its learnt hand scale)."""
+        forget = getattr(self.combiner, "forget_motion", None)
+        if not callable(forget):
+            self.reset()
+            return
+        self.history.clear()
+        forget()
+        for s in self.strategies.values():
+            s.reset()
+
     def context(self, features: Features, wrist: WristPose | None = None) -> EstimationContext:
         if wrist is None and features.marker is not None:
             wrist = features.marker.wrist()
