@@ -141,6 +141,15 @@ SATURATION_RULES = ("both", "table", "off")
 NEVER_SEEN = "temporal.never_seen"
 
 
+def _weighted_median(values: Arr, w: Arr) -> Arr:
+    """Per column of ``values`` (k, C), the weighted median under weights ``w`` (k,) summing to 1: the
+    first value, in sorted order, where the cumulative weight reaches one half."""
+    order = np.argsort(values, axis=0)
+    pick = np.argmax(np.cumsum(w[order], axis=0) >= 0.5, axis=0)
+    cols = np.arange(values.shape[1])
+    return values[order[pick, cols], cols]
+
+
 def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...]) -> Arr:
     """The k-d tree's data for a set of answered fingers: base features, the answered fingers' columns,
     then (when the model has a visibility curve) the other fingers' P(hidden) columns."""
@@ -391,10 +400,7 @@ class PostureStrategy:
         var = cov.diagonal()[d:] if cov is not None else w @ (mc * mc)
         spread = np.sqrt(var).reshape(-1, 4).mean(axis=1)  # (len(hidden),) deg: the neighbours' weighted std
         if self.aggregate == "median":  # weighted median: robust, and keeps the mass the joint limits pile up
-            order = np.argsort(nb, axis=0)
-            pick = np.argmax(np.cumsum(w[order], axis=0) >= 0.5, axis=0)
-            ar = np.arange(nb.shape[1])
-            est = nb[order[pick, ar], ar]
+            est = _weighted_median(nb, w)
         else:
             est = m_mean[-nb.shape[1]:]
         if cov is not None:  # weighted ridge regression on the neighbours removes the first-order bias
@@ -438,7 +444,4 @@ class PostureStrategy:
     def _prior_saturated(self, pt: float, idx: npt.NDArray[np.intp], w: Arr) -> bool:
         """The prior's answer -- the neighbours' weighted median of four-finger flexion -- is past ``pt``."""
         assert self._tf is not None
-        v = self._tf[idx]
-        order = np.argsort(v)
-        cw = np.cumsum(w[order])
-        return bool(v[order[min(int(np.searchsorted(cw, 0.5 * cw[-1])), len(v) - 1)]] >= pt)
+        return bool(_weighted_median(self._tf[idx][:, None], w)[0] >= pt)
