@@ -12,7 +12,7 @@ failures it is disabled (state ``disabled``): it is then only tried again every
 long outage is picked up again by itself. A success resets the count.
 
 Inline sends: a sink that cannot block (``inline_ok(sink)``: it says ``nonblocking = True``,
-or it is the built-in UDP sink, whose socket is non-blocking) is sent to directly on the
+as the built-in UDP sink does, whose socket is non-blocking) is sent to directly on the
 caller's thread while it is healthy -- no thread hand-off between the estimate and the
 datagram (about 0.2-0.5 ms of latency on a busy 2-core machine, tools/bench_daemon.py). Opening,
 retrying after a failure and closing stay on the worker thread; a failed inline send hands the
@@ -44,15 +44,8 @@ class SinkPolicy:
 
 
 def inline_ok(sink: Sink) -> bool:
-    """True when ``sink.send`` never blocks, so it may run on the pipeline thread."""
-    flag = getattr(sink, "nonblocking", None)
-    if flag is not None:
-        return bool(flag)
-    try:
-        from glovedrv.sinks.udp import UdpSink
-    except ImportError:  # pragma: no cover - the sinks are part of the package
-        return False
-    return type(sink) is UdpSink  # a subclass may add blocking work
+    """True when the sink says ``nonblocking = True`` (``send`` never blocks), so it may run on the pipeline thread."""
+    return bool(getattr(sink, "nonblocking", False))
 
 
 class SinkWorker:

@@ -35,6 +35,8 @@ def estimate_json_line(est: Estimate, counter: int = 0) -> bytes:
 class UdpSink(DatagramSink):
     """Sends each estimate as one UDP datagram."""
 
+    nonblocking = True  # a non-blocking socket: the daemon may send inline, on the pipeline thread (sinkworker.py)
+
     def __init__(self, url: str) -> None:
         super().__init__()
         self.target: NetTarget = parse_net_url(url, scheme="udp", default_port=DEFAULT_PORT, allowed=("format",))
