@@ -34,7 +34,7 @@ from typing import Any
 
 from glovedrv.errors import PluginError
 from glovedrv.estimation.estimator import Estimator, find_tables
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy, call_strategies
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import FeatureExtractor
 from glovedrv.temporal.cuts import CutDetector, CutSettings
@@ -78,18 +78,6 @@ class IsolatedStrategy:
             self.inner.reset()
         except Exception as e:  # noqa: BLE001
             log.error("occlusion strategy %r failed to reset: %s", self.name, e)
-
-
-def call_strategies(strategies: Mapping[str, Any], method: str) -> None:
-    """Call ``method()`` on every strategy that has it (through an :class:`IsolatedStrategy` wrapper);
-    one that raises is logged with its name and the others still run (its own fallback answers later)."""
-    for name, strat in dict(strategies).items():
-        fn = getattr(getattr(strat, "inner", strat), method, None)
-        if callable(fn):
-            try:
-                fn()
-            except Exception as e:  # noqa: BLE001 - isolate a plugin's bug from the stream
-                log.error("occlusion strategy %r: %s() failed: %s: %s", name, method, type(e).__name__, e)
 
 
 def build_strategies(ctx: ComponentContext, factories: Mapping[str, Any]) -> dict[str, OcclusionStrategy]:
@@ -142,7 +130,10 @@ class EstimationPipeline:
                           self.frontend_failures)
             return None
 
-    def process(self, frame: Frame) -> Estimate:
+    def process(self, frame: Frame, *, defer_after_frame: bool = False) -> Estimate:
+        """The estimate for ``frame``. ``defer_after_frame``: leave :meth:`after_frame` to the caller (the
+        daemon runs it once the frame's datagrams are out); by default it runs here, so batch use and the
+        daemon go through the same code."""
         t0 = time.perf_counter()
         if self.independent:
             self.reset()
@@ -160,7 +151,16 @@ class EstimationPipeline:
         t3 = time.perf_counter()
         timings = dict(feats.timings_ms) if feats is not None else {}
         timings.update(frontend=(t1 - t0) * 1e3, estimate=(t2 - t1) * 1e3, output=(t3 - t2) * 1e3)
+        if not defer_after_frame:
+            self.after_frame()
         return replace(out, timings_ms=timings)
+
+    def after_frame(self) -> None:
+        """Work for the next frame that this frame's output does not wait for: every strategy's optional
+        ``after_frame(history)`` (history ingest, caches keyed by this frame). Answers are the same whether
+        or not it runs (the strategies' contract, glovedrv.estimation.strategy); the daemon runs it after
+        the frame's datagrams were sent, off the latency path."""
+        self.estimator.after_frame()
 
     def warm_up(self) -> None:
         """Make every strategy ready now (those with a ``warm_up()`` method, e.g. the posture prior's model).

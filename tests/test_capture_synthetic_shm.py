@@ -73,3 +73,24 @@ def test_lead_time_follows_the_render_time_within_bounds():
     assert _RenderProcess.lead_s(Stub([0.006] * 20), period) == pytest.approx(1.25 * 0.006 + 0.004)
     assert _RenderProcess.lead_s(Stub([0.05] * 20), period) == pytest.approx(period - LEAVE_S)  # slow renders
     assert _RenderProcess.lead_s(Stub([0.05] * 20), 1 / 100) == pytest.approx(0.5 / 100)
+
+
+def test_a_paced_frame_is_received_before_it_is_due_and_kept_across_a_timeout(hand, camera):
+    """The stand-in camera's transport (render, copy out of shared memory) happens before the frame's
+    timestamp; a read that times out before the frame is due keeps the received frame for the next read."""
+    motion = load_motion("grasp_ball", hand)
+    now = [0.0]
+    sleeps = []  # (seconds, frame in hand?)
+    with SyntheticSource(hand, camera, motion, realtime=True, process=True,
+                         clock=lambda: now[0], sleep=lambda s: sleeps.append((s, src._ready is not None))) as src:
+        assert src.read(2.0) is not None  # frame 0: due at once
+        w = src._worker
+        w.request(1, float(src.time_of(1)))  # asked for and rendered ahead ...
+        assert w.wait_ready(10.0)
+        now[0] = src._t0 + 1 / motion.fps - 1.0  # ... but due only in 1 s
+        assert src.read(0.05) is None and src._ready is not None and src._seq == 1
+        assert sleeps[-1] == (0.05, True)  # waited for the due time with the frame received
+        now[0] += 1.0  # due now
+        f = src.read(0.05)
+        assert f is not None and f.seq == 1 and src._ready is None
+        assert f.timestamp_ns == round(1 / motion.fps * 1e9)

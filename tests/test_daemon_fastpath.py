@@ -124,6 +124,58 @@ def test_the_udp_sink_is_inline_and_streams():
     assert d.workers[0].inline_sent >= d.processed - 3 and d.workers[0].status()["inline"] == d.workers[0].inline_sent
 
 
+class AfterFramePipeline(PipelineDouble):
+    """A pipeline with ``after_frame``: records the order of process / after_frame calls."""
+
+    def __init__(self, log, fail_after_on=frozenset(), **kw):
+        super().__init__(**kw)
+        self.log, self.fail_after_on, self.deferred = log, set(fail_after_on), []
+
+    def process(self, frame, *, defer_after_frame=False):
+        self.deferred.append(defer_after_frame)
+        est = super().process(frame)
+        self.log.append(("process", frame.seq))
+        return est
+
+    def after_frame(self):
+        seq = self.processed[-1]
+        self.log.append(("after", seq))
+        if seq in self.fail_after_on:
+            raise RuntimeError("double: after_frame failure")
+
+
+class LoggingSink(ListSink):
+    nonblocking = True
+
+    def __init__(self, log):
+        super().__init__("logging")
+        self.log = log
+
+    def send(self, estimate):
+        super().send(estimate)
+        self.log.append(("send", estimate.seq))
+
+
+def test_after_frame_runs_once_the_inline_datagram_is_out_and_its_failure_is_isolated(caplog):
+    log: list = []
+    pipe = AfterFramePipeline(log, fail_after_on={4})
+    d = run_daemon(SourceDouble(n=20, fps=100), pipe, [LoggingSink(log)])
+    assert d.processed == 20 and all(pipe.deferred)
+    inline = [seq for kind, seq in log if kind == "send"][1:]  # frame 0's send ran on the worker (opening)
+    for seq in inline:
+        i = log.index(("process", seq))
+        assert log[i + 1:i + 3] == [("send", seq), ("after", seq)]
+    assert len(inline) >= 15 and ("after", 4) in log and ("process", 5) in log
+    assert "after_frame raised on frame 4" in caplog.text
+    assert "after_frame" in d.status()["pipeline"]["stages_ms"]
+
+
+def test_a_pipeline_without_after_frame_is_called_as_before():
+    pipe = PipelineDouble()  # process(frame) only: no keyword
+    d = run_daemon(SourceDouble(n=10, fps=100), pipe, [ListSink()])
+    assert d.processed == 10 and "after_frame" not in d.status()["pipeline"]["stages_ms"]
+
+
 def test_run_rejects_a_negative_warm_up(capsys, tmp_path, monkeypatch):
     from glovedrv.cli.main import main
 

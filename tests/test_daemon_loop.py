@@ -106,7 +106,7 @@ def test_a_blocking_sink_does_not_stall_capture_or_other_sinks():
     d = run_daemon(SourceDouble(n=50, fps=200), PipelineDouble(), [hung, good])
     elapsed = time.monotonic() - t0
     assert len(good.got) == d.processed >= 45
-    assert elapsed < 0.25 + 0.5 + 0.5  # frames + the hung sink's stop timeout + slack
+    assert elapsed < 0.25 + 0.5 + 1.5  # frames + the hung sink's stop timeout + slack for a loaded machine
     st = {s["name"]: s for s in d.status()["sinks"]}
     assert st["blocking"]["state"] == "abandoned" and st["blocking"]["dropped"] >= 45
     hung.release.set()

@@ -223,3 +223,41 @@ def test_overlay_shows_the_features_of_the_same_pass(frames_dir, tmp_path, capsy
     assert main(["estimate", str(frames_dir), "--overlay", str(tmp_path / "ov")]) == 0
     assert calls == list(range(6))
     assert len(list((tmp_path / "ov").glob("*.overlay.png"))) == 6
+
+
+def test_after_frame_reaches_the_strategies_the_policy_can_call_with_the_history(registry, hand, camera):
+    """``process`` runs ``after_frame`` itself unless the caller defers it (the daemon, after sending);
+    a registered built-in the policy never calls (``continuation`` under ``best``) gets none."""
+    calls = {"mine": [], "continuation": []}
+
+    class Recorder:
+        def __init__(self, name):
+            self.name = name
+
+        def estimate(self, ctx, fingers):
+            return {}
+
+        def reset(self):
+            pass
+
+        def after_frame(self, history):
+            calls[self.name].append(history[-1].seq)
+
+    reg = type(registry)(registry.sources, registry.sinks, registry.extractors,
+                         {**registry.strategies, "mine": lambda ctx: Recorder("mine"),
+                          "continuation": lambda ctx: Recorder("continuation")})
+    ctx = ComponentContext(hand, camera, {"policy": "best"})
+    pipe = build_pipeline(ctx, reg)
+    src = reg.source("synthetic:open_to_fist", ctx)
+    src.open()
+    try:
+        f0, f1 = src.read(), src.read()
+        pipe.process(f0)
+        assert calls["mine"] == [f0.seq]
+        pipe.process(f1, defer_after_frame=True)
+        assert calls["mine"] == [f0.seq]
+        pipe.after_frame()
+        assert calls["mine"] == [f0.seq, f1.seq]
+    finally:
+        src.close()
+    assert calls["continuation"] == []

@@ -5,7 +5,8 @@
 
 Pre-renders ``--frames`` frames of the synthetic ``demo`` motion (640x480), builds the pipeline
 ``glovedrv run`` uses (posture trees prebuilt, GC frozen as the daemon does), and times
-``EstimationPipeline.process`` per frame in three modes: back to back; after sleeping ``--gap-ms``
+``EstimationPipeline.process`` per frame (its ``after_frame`` part left out, as the daemon runs it after
+sending) in three modes: back to back; after sleeping ``--gap-ms``
 (a 30 fps camera's idle time); after busy-waiting the same time. Prints the median / p90 / p99 of
 wall time per mode, median over repeats. On the 2-core development VM the same work costs ~1.8x
 more after a sleep (docs/daemon.md): this is what separates the daemon's pipeline time from the
@@ -74,8 +75,9 @@ def main(argv: list[str] | None = None) -> int:
             for f in frames:
                 wait(mode, args.gap_ms / 1e3)
                 t0 = time.perf_counter()
-                pipe.process(f)
+                pipe.process(f, defer_after_frame=True)
                 ms.append((time.perf_counter() - t0) * 1e3)
+                pipe.after_frame()  # as the daemon: after the datagram, not timed
             med.append(float(np.median(ms)))
             p90.append(float(np.percentile(ms, 90)))
             p99.append(float(np.percentile(ms, 99)))

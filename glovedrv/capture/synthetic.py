@@ -22,9 +22,12 @@ back through shared memory (the first through the pipe, to size the block).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import multiprocessing
 import os
+import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -46,6 +49,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_MOTION = "demo"
 START_TIMEOUT_S = 60.0  # open() waits at most this long for the render process's first frame
+PR_SET_TIMERSLACK = 29  # prctl(2)
 LEAVE_S = 0.008  # paced: no render request within this long after a frame is due (the daemon's busy time)
 RENDER_NICE = 10  # the render process's niceness increment: a real camera costs the host no CPU
 OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "scale", "markers", "aruco", "sleeve")
@@ -104,6 +108,20 @@ def _attach(blocks: dict[str, shared_memory.SharedMemory], name: str) -> shared_
         # shares the parent's tracker, which keeps one entry per name, so the parent's unlink clears it)
         blocks[name] = block
     return blocks[name]
+
+
+_SLACK_SET = threading.local()
+
+
+def _tight_timer_slack() -> None:
+    """Linux: 1 us timer slack for the calling thread (once), so a paced source wakes when its frame is due
+    instead of up to the default 50 us later (that lateness would count as latency). No-op elsewhere."""
+    if getattr(_SLACK_SET, "done", False):
+        return
+    _SLACK_SET.done = True
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1000, 0, 0, 0)
 
 
 class _RenderProcess:
@@ -201,6 +219,7 @@ class SyntheticSource:
         self._cam: SyntheticCamera | None = None
         self._process = process
         self._worker: _RenderProcess | None = None
+        self._ready: tuple[Any, dict[str, Any]] | None = None  # paced: frame ``_seq`` received, not yet due
         self._seq = 0
         self._t0 = 0.0
         self._state = SourceState.CLOSED
@@ -232,6 +251,7 @@ class SyntheticSource:
         else:
             self._cam = SyntheticCamera(self.hand, self.camera, self.options)
         self._seq = 0
+        self._ready = None
         self._t0 = self._clock()
         self._state = SourceState.STREAMING
         log.info("%s: %d frames at %.3g fps%s", self.name, self.motion.frame_count, self.fps,
@@ -262,13 +282,23 @@ class SyntheticSource:
                     if ask > timeout_s:
                         return None
                 w.request(seq, float(self.time_of(seq)))
+            if w is not None and self._ready is None:
+                # the stand-in camera's own transport (the render, the copy out of shared memory) happens
+                # before the frame is due, as a real camera's exposure and readout happen before its
+                # timestamp: the frame is handed over at its capture time, not a copy later
+                got = self._from_worker(seq, timeout_s)
+                if got is None:
+                    return None
+                self._ready = got
+            _tight_timer_slack()
             wait = due - self._clock()
             if wait > 0:
                 self._sleep(min(wait, max(timeout_s, 0.0)))
                 if wait > timeout_s:
                     return None
         if self._worker is not None:
-            got = self._from_worker(seq, timeout_s)
+            got = self._ready if self._ready is not None else self._from_worker(seq, timeout_s)
+            self._ready = None
             if got is None:
                 return None
             image, raw_truth = got

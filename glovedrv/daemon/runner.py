@@ -44,6 +44,9 @@ class Pipeline(Protocol):
 
     def reset(self) -> None: ...
 
+    # optional: ``after_frame()``; then ``process`` takes ``defer_after_frame=True`` and the daemon runs
+    # ``after_frame()`` once the frame's datagrams were sent (glovedrv.pipeline.EstimationPipeline)
+
     def close(self) -> None: ...
 
 
@@ -333,8 +336,10 @@ class Daemon:
         self._busy_seq = item.frame.seq
         self._busy_since_ns = t0
         c0 = time.thread_time_ns()
+        after = getattr(self.pipeline, "after_frame", None)
         try:
-            est = self.pipeline.process(item.frame)
+            est = self.pipeline.process(item.frame, defer_after_frame=True) if after else \
+                self.pipeline.process(item.frame)
         except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
             self.pipeline_errors += 1
             self._consecutive_errors += 1
@@ -355,12 +360,20 @@ class Daemon:
         out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
         for w in self.workers:
             w.submit(out)
+        timings = est.timings_ms
+        if after:  # the next frame's preparation, once this frame's datagrams are out
+            ta = time.monotonic_ns()
+            try:
+                after()
+            except Exception as e:  # noqa: BLE001 - same isolation as process()
+                log.error("pipeline after_frame raised on frame %d: %s: %s", item.frame.seq, type(e).__name__, e)
+            timings = {**timings, "after_frame": (time.monotonic_ns() - ta) / 1e6}
         self.processed += 1
         self.fps.tick(t1)
         self.pipeline_ms.add((t1 - t0) / 1e6)
         self.pipeline_cpu_ms.add((c1 - c0) / 1e6)
         self.ready_ms.add((t1 - item.capture_ns) / 1e6)
-        for k, v in est.timings_ms.items():
+        for k, v in timings.items():
             win = self.stage_ms.get(k)
             if win is None:
                 win = self.stage_ms[k] = Window()

@@ -35,7 +35,13 @@ from typing import Any, Literal
 import numpy as np
 
 from glovedrv.errors import TableError
-from glovedrv.estimation.strategy import Combiner, EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.estimation.strategy import (
+    Combiner,
+    EstimationContext,
+    FingerAnswer,
+    OcclusionStrategy,
+    call_strategies,
+)
 from glovedrv.estimation.tables import TableSet, load_tables
 from glovedrv.joints import FINGERS, MP_ABD, MP_FLEX
 from glovedrv.kinematics import HandGeometry
@@ -130,6 +136,7 @@ class Estimator:
             strategies = {s.name: s for s in strategies}
         self.strategies: dict[str, OcclusionStrategy] = dict(strategies)
         self.combiner: Combiner = combiner or PlanCombiner()
+        self._after: dict[str, OcclusionStrategy] | None = None  # who gets after_frame (first call decides)
         self.history: deque[Estimate] = deque(maxlen=history_frames)
         lo, hi = limit_arrays(hand)
         self._lo, self._hi = lo, hi
@@ -161,6 +168,17 @@ class Estimator:
         forget()
         for s in self.strategies.values():
             s.reset()
+
+    def after_frame(self) -> None:
+        """Call every strategy's optional ``after_frame(history)`` with the history including the last estimate
+        (off the latency path in the daemon; answers must not depend on whether it ran)."""
+        if not self.history:
+            return
+        if self._after is None:  # the strategies the combiner can call (all, for a combiner that does not say)
+            used = getattr(self.combiner, "used_strategies", None)
+            names = used(self.strategies) if callable(used) else tuple(self.strategies)
+            self._after = {n: self.strategies[n] for n in names if n in self.strategies}
+        call_strategies(self._after, "after_frame", tuple(self.history))
 
     def context(self, features: Features, wrist: WristPose | None = None) -> EstimationContext:
         if wrist is None and features.marker is not None:

@@ -12,12 +12,15 @@ built-in ones are ``ik``, ``table``, ``aspect_table`` and ``hold``
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from glovedrv.estimation.tables import TableSet
@@ -85,6 +88,13 @@ class OcclusionStrategy(Protocol):
     ``estimate`` returns answers only for the fingers it could estimate (a
     subset of ``fingers``); the combiner gives the others to the next strategy.
     ``reset`` forgets any per-sequence state (called on a new sequence / lost hand).
+
+    Optional methods, called when a strategy has them (:func:`call_strategies`): ``warm_up()`` (make
+    ready now, batch use), ``prebuild()`` (the daemon, before streaming) and ``after_frame(history)``
+    -- ``history`` the estimator's past estimates with this frame's last, called once the frame's
+    output is out (the daemon: after its datagrams were sent), for work the next frame can use
+    (history ingest, caches keyed by this frame). A strategy must answer the same whether or not
+    ``after_frame`` ran.
     """
 
     name: str
@@ -92,6 +102,18 @@ class OcclusionStrategy(Protocol):
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]: ...
 
     def reset(self) -> None: ...
+
+
+def call_strategies(strategies: Mapping[str, Any], method: str, *args: Any) -> None:
+    """Call ``method(*args)`` on every strategy that has it (through an :class:`IsolatedStrategy` wrapper);
+    one that raises is logged with its name and the others still run (its own fallback answers later)."""
+    for name, strat in strategies.items():
+        fn = getattr(getattr(strat, "inner", strat), method, None)
+        if callable(fn):
+            try:
+                fn(*args)
+            except Exception as e:  # noqa: BLE001 - isolate a plugin's bug from the stream
+                log.error("occlusion strategy %r: %s() failed: %s: %s", name, method, type(e).__name__, e)
 
 
 @runtime_checkable

@@ -149,6 +149,12 @@ class TemporalCombiner:
         hidden fingers, so installing one takes effect; each answers only the fingers it can."""
         return tuple(n for n in strategies if n not in BUILTIN_STRATEGIES and n not in self.policy.names())
 
+    def used_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
+        """The registered strategies :meth:`combine` can call: the policy's and any third-party ones (the
+        estimator gives only these ``after_frame``; a registered built-in the policy never calls gets none)."""
+        names = self.policy.names()
+        return tuple(n for n in strategies if n in names or n not in BUILTIN_STRATEGIES)
+
     def combine(self, ctx: EstimationContext,
                 strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
         groups = self.groups(ctx)

@@ -56,6 +56,7 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, Occlus
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import finger_flexion_pct, total_flexion_pt
+from glovedrv.temporal.knn_cache import CoherentKnn
 from glovedrv.temporal.posture_library import (
     FAMILY_NAMES,
     FAMILY_SHARES,
@@ -195,6 +196,7 @@ class PostureStrategy:
         self._ridge_eye: dict[int, Arr] = {}
         self._tf: Arr | None = None  # (N,) four-finger total flexion (pt) of each model posture
         self._sat_for: tuple[object, float | None] | None = None  # (tables, saturation(tables)), by identity
+        self._knn = CoherentKnn(self.k)
         if model is not None:
             self._use(model)
 
@@ -272,8 +274,16 @@ class PostureStrategy:
             self._use(self.model, prebuild=True)
 
     def reset(self) -> None:
+        self._knn.reset()
         if self.fallback is not None:
             self.fallback.reset()
+
+    def after_frame(self, history: object = None) -> None:
+        """Between frames (the daemon: after the datagrams went out): cut the k-NN block around this frame's
+        query, so a next query near it skips the tree walk (:class:`~glovedrv.temporal.knn_cache.CoherentKnn`;
+        the same answers either way)."""
+        if self.model is not None:
+            self._knn.prepare()
 
     def saturation(self, tables: object) -> float | None:
         """The saturation point (four-finger total flexion, pt) as ``tables`` define it, or None.
@@ -356,11 +366,10 @@ class PostureStrategy:
         if model is None:  # loaded / built when first needed, off the frame thread
             self._load_in_background()
             return self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
+        # exact k-NN; near the last frame's query it is answered from a block cut between frames (after_frame)
         tree = self._tree(answered)
-        k = min(self.k, model.angles_deg.shape[0])
-        dist, idx = tree.query(q, k=k)
-        if k == 1:
-            dist, idx = np.atleast_1d(dist), np.atleast_1d(idx)
+        dist, idx = self._knn.query(tree, answered, q)
+        k = len(idx)
         mid = (k - 1) // 2  # k-d tree distances come sorted: their median is the middle one (or two)
         h = max(float(dist[mid]) if k % 2 else 0.5 * (float(dist[mid]) + float(dist[mid + 1])), 1e-6)
         w = np.exp(-0.5 * (dist / h) ** 2)

@@ -1,0 +1,96 @@
+"""CoherentKnn: exact k nearest neighbours from a block cut between frames, and the posture prior's use of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from test_temporal_posture import ctx_for
+
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.temporal.knn_cache import CoherentKnn
+from glovedrv.temporal.posture import PostureStrategy, build_posture_model
+
+PROF = load_hand_profile("default_right")
+CAM = load_camera_profile("webcam_640x480")
+
+
+def walk(rng, start, n, step):
+    """A query that drifts like a frame-to-frame posture query, with a few jumps."""
+    q = np.array(start, dtype=float)
+    out = []
+    for i in range(n):
+        q = q + rng.normal(0.0, step, q.shape) if i % 25 else rng.normal(0.0, 1.5, q.shape)  # every 25th: a jump
+        out.append(q.copy())
+    return out
+
+
+@pytest.fixture(scope="module")
+def tree():
+    rng = np.random.default_rng(5)
+    return cKDTree(rng.normal(size=(20000, 8)), leafsize=64)
+
+
+def test_answers_equal_the_tree_and_mostly_come_from_the_block(tree):
+    knn = CoherentKnn(32)
+    rng = np.random.default_rng(1)
+    for q in walk(rng, np.zeros(8), 200, 0.05):
+        dist, idx = knn.query(tree, "a", q)
+        want_d, want_i = tree.query(q, k=32)
+        assert np.array_equal(idx, want_i)
+        assert np.allclose(dist, want_d, rtol=0, atol=1e-12)
+        knn.prepare()
+    assert knn.hits > 100 and knn.misses >= 8  # the block answered most frames; every jump walked the tree
+
+
+def test_without_prepare_every_query_walks_the_tree(tree):
+    knn = CoherentKnn(16)
+    for q in walk(np.random.default_rng(2), np.zeros(8), 30, 0.05):
+        assert np.array_equal(knn.query(tree, (), q)[1], tree.query(q, k=16)[1])
+    assert knn.hits == 0 and knn.misses == 30
+
+
+def test_a_block_is_not_used_for_another_key_or_tree(tree):
+    knn = CoherentKnn(16)
+    q = np.full(8, 0.1)
+    knn.query(tree, "a", q)
+    knn.prepare()
+    other = cKDTree(tree.data[::-1].copy(), leafsize=64)  # same points, other indices
+    assert np.array_equal(knn.query(other, "a", q)[1], other.query(q, k=16)[1])
+    knn.prepare()
+    assert np.array_equal(knn.query(tree, "b", q)[1], tree.query(q, k=16)[1])
+    assert knn.hits == 0
+    knn.prepare()
+    knn.query(tree, "b", q + 1e-3)
+    assert knn.hits == 1
+    knn.reset()
+    knn.query(tree, "b", q)
+    assert knn.hits == 1  # reset dropped the block
+
+
+def test_a_query_beyond_the_margin_walks_the_tree(tree):
+    knn = CoherentKnn(16, cap=0.2)
+    q = np.zeros(8)
+    knn.query(tree, "a", q)
+    knn.prepare()
+    far = q + 0.5  # |far - q| = 1.41 > the margin
+    assert np.array_equal(knn.query(tree, "a", far)[1], tree.query(far, k=16)[1])
+    assert knn.misses == 2 and knn.hits == 0
+
+
+def test_posture_answers_are_the_same_with_and_without_after_frame():
+    model = build_posture_model(PROF, CAM, n=600, seed=11)
+    plain = PostureStrategy(PROF, model, k=16)
+    cached = PostureStrategy(PROF, model, k=16)
+    rng = np.random.default_rng(4)
+    base = 10
+    vis = [True, True, False, True, False]
+    for i in range(60):
+        j = base if i % 20 else int(rng.integers(len(model.angles_deg)))  # mostly one posture, sometimes another
+        ctx = ctx_for(model, j, vis, {})
+        a, b = plain.estimate(ctx, [2, 4]), cached.estimate(ctx, [2, 4])
+        cached.after_frame(())
+        assert a.keys() == b.keys() == {2, 4}
+        for r in a:
+            assert np.allclose(a[r].angles_deg, b[r].angles_deg, rtol=0, atol=1e-9)
+    assert cached._knn.hits > 30 and plain._knn.hits == 0
