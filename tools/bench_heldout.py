@@ -181,6 +181,7 @@ def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float
         t0 = time.perf_counter()
         e = est.estimate(feat)
         ms.append((time.perf_counter() - t0) * 1e3)
+        est.after_frame()  # after the datagram in the daemon: not timed
         err.append(np.abs(e.angles_deg - truth).mean(axis=1))
         hidden.append(~np.asarray(feat.tip_visible, dtype=bool))
     return np.array(err), np.array(hidden), ms

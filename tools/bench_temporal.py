@@ -147,6 +147,7 @@ def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float
     """(estimates (N, 5, 4), hidden (N, 5) bool, per-frame ms, per-frame sources).
 
     Accuracy is measured on the estimator's output (unfiltered); the output stage runs too, for the timing.
+    The time is what the daemon pays before the datagram: ``Estimator.after_frame`` runs after it, untimed.
     """
     est.reset()
     stage = OutputStage(est.hand)
@@ -156,6 +157,7 @@ def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float
         e = est.estimate(feat)
         stage.process(e if feat.marker is not None else None, seq=feat.seq, timestamp_ns=feat.timestamp_ns)
         ms.append((time.perf_counter() - t0) * 1e3)
+        est.after_frame()  # the next frame's preparation: after the datagram in the daemon, so not timed
         angles.append(e.angles_deg)
         hidden.append(~np.asarray(feat.tip_visible, dtype=bool))
         sources.append({f: e.fingers[f].source for f in FINGERS})

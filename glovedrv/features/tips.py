@@ -215,7 +215,7 @@ class TipDetector:
             arc = pts
         tol = max(1.0, 0.1 * er)
         on_arc = np.abs(np.hypot(arc[:, 0] - ex, arc[:, 1] - ey) - er) <= tol
-        if float(on_arc.mean()) < self.settings.min_arc:
+        if np.count_nonzero(on_arc) < self.settings.min_arc * len(on_arc):
             return None  # corners, straight sides: a coloured object, not a (partly hidden) disc
         r_edge = er + 0.5  # pixel centres -> pixel edges
         if area < self.settings.min_fraction * math.pi * max(r_edge, r_lo) ** 2:
@@ -232,17 +232,31 @@ class TipDetector:
 
 
 def fit_circle(pts: npt.NDArray[np.float64]) -> tuple[float, float, float] | None:
-    """Least-squares (Kasa) circle through ``(n, 2)`` points: (cx, cy, r), or None if degenerate."""
+    """Least-squares (Kasa) circle through ``(n, 2)`` points: (cx, cy, r), or None if degenerate.
+
+    Minimises ``sum (x^2 + y^2 + d x + e y + f)^2`` over the centred points through its 3x3 normal
+    equations, solved in plain floats (several times cheaper than ``lstsq`` on a disc's outline; the
+    same circle to ~1e-9 px on arcs; collinear points, whose normal matrix is singular, give None).
+    """
     m = pts.mean(axis=0)
     q = pts - m
-    a = np.c_[q, np.ones(len(q))]
-    b = -(q ** 2).sum(axis=1)
-    try:
-        (d, e, f), *_ = np.linalg.lstsq(a, b, rcond=None)
-    except np.linalg.LinAlgError:
-        return None
+    a = np.empty((len(q), 3))
+    a[:, :2] = q
+    a[:, 2] = 1.0
+    b = -(q * q).sum(axis=1)
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = (a.T @ a).tolist()
+    t0, t1, t2 = (a.T @ b).tolist()
+    # Cramer's rule on the symmetric 3x3 system
+    c00, c01, c02 = s11 * s22 - s12 * s12, s02 * s12 - s01 * s22, s01 * s12 - s02 * s11
+    det = s00 * c00 + s01 * c01 + s02 * c02
+    if not abs(det) > 1e-12 * (abs(s00) + abs(s11) + abs(s22)) ** 3:
+        return None  # collinear (or fewer than three distinct points)
+    c11, c12, c22 = s00 * s22 - s02 * s02, s01 * s02 - s00 * s12, s00 * s11 - s01 * s01
+    d = (c00 * t0 + c01 * t1 + c02 * t2) / det
+    e = (c01 * t0 + c11 * t1 + c12 * t2) / det
+    f = (c02 * t0 + c12 * t1 + c22 * t2) / det
     cx, cy = -d / 2.0, -e / 2.0
     r2 = cx * cx + cy * cy - f
-    if not np.isfinite(r2) or r2 <= 0:
+    if not math.isfinite(r2) or r2 <= 0:
         return None
     return float(cx + m[0]), float(cy + m[1]), float(math.sqrt(r2))
