@@ -157,3 +157,36 @@ def test_a_failing_size_adaptation_leaves_the_features_as_measured():
     for i in range(2):
         comb.combine(ctx_of(replace(hid, seq=i, timestamp_ns=i * 33_000_000), {}), {"ik": IK(), "table": echo})
     assert echo.areas == [hid.silhouette.area_mm2] * 2
+
+
+def test_an_all_answered_frames_size_sample_waits_for_after_frame_with_the_same_result():
+    """The sample (a render) of a frame whose five fingers were all answered is taken between frames;
+    the next frame sees the same learnt scale whether after_frame ran or the next combine caught up."""
+    a = PROF.anthropometry
+    big = scaled(PROF, a.hand_length_mm * 1.08, a.hand_breadth_mm * 1.04, name="big")
+    seen = frame_of(big, OPEN, WRIST)
+    hid = frame_of(big, OPEN, WRIST, visible=(True, False, False, False, False))
+    areas, counts = [], []
+    for call_after in (True, False):
+        echo, comb = Echo(), TemporalCombiner(BEST_POLICY)
+        n = []  # samples learnt from frames 0..i, read once frame i is over (after_frame / the next combine)
+        for i in range(7):
+            comb.combine(ctx_of(replace(seen, seq=i, timestamp_ns=i * 33_000_000), {}), {"ik": IK(), "table": echo})
+            assert comb._pending_observe is not None  # every finger answered: the render waits
+            if call_after:
+                comb.after_frame()
+                assert comb._pending_observe is None
+                n.append(comb.scale.samples)
+            elif i:
+                n.append(comb.scale.samples)  # frame i-1's sample, taken at the start of frame i
+        comb.combine(ctx_of(replace(hid, seq=90, timestamp_ns=3_000_000_000), {}), {"ik": IK(), "table": echo})
+        if not call_after:
+            n.append(comb.scale.samples)
+        areas.append(echo.areas[-1])
+        counts.append(n)
+    assert counts[0] == counts[1] and counts[0][-1] >= 3
+    assert areas[0] == areas[1] and areas[0] < 0.95 * hid.silhouette.area_mm2
+    comb.combine(ctx_of(replace(seen, seq=91, timestamp_ns=3_033_000_000), {}), {"ik": IK(), "table": echo})
+    before = comb.scale.samples
+    comb.reset()
+    assert comb._pending_observe is None and comb.scale.samples == 0 < before  # a reset drops a pending sample

@@ -179,6 +179,9 @@ class Estimator:
             names = used(self.strategies) if callable(used) else tuple(self.strategies)
             self._after = {n: self.strategies[n] for n in names if n in self.strategies}
         call_strategies(self._after, "after_frame", tuple(self.history))
+        after = getattr(self.combiner, "after_frame", None)
+        if callable(after):
+            after()
 
     def context(self, features: Features, wrist: WristPose | None = None) -> EstimationContext:
         if wrist is None and features.marker is not None:

@@ -89,16 +89,33 @@ class TemporalCombiner:
         self.policy = policy
         self.scale: SilhouetteScale | None = None  # built on first use (needs the frame's profiles)
         self._scale_failed = False
+        # a frame whose five fingers were all answered before the silhouette strategies: its size sample
+        # (a render) waits for after_frame -- nothing in that frame reads the corrected features
+        self._pending_observe: tuple[EstimationContext, dict[int, FingerAnswer]] | None = None
         self.reset()
 
     def reset(self) -> None:
+        self._pending_observe = None  # it belonged to the sequence being forgotten
         if self.scale is not None:
             self.scale.reset()
         self.forget_motion()
 
+    def after_frame(self) -> None:
+        """Between frames: the size sample a frame left pending (the estimator calls this after its
+        strategies' ``after_frame``; the next :meth:`combine` does it otherwise -- same state either way)."""
+        pending, self._pending_observe = self._pending_observe, None
+        if pending is not None and self.scale is not None and not self._scale_failed:
+            try:
+                self.scale.observe(*pending)
+            except Exception as e:  # noqa: BLE001 - as in _size_corrected
+                self._scale_failed = True
+                log.error("size adaptation failed (%s: %s); features are used as measured from now on",
+                          type(e).__name__, e)
+
     def forget_motion(self) -> None:
         """A cut (glovedrv.temporal.cuts): forget when and how each tip was last seen, keep the hand's
         learnt silhouette scale (same hand, same camera)."""
+        self.after_frame()  # the last frame's sample still counts
         self._t_seen: list[float | None] = [None] * 5
         self._sil_seen: list[tuple[float, float] | None] = [None] * 5
         self._t_last: float | None = None
@@ -157,6 +174,8 @@ class TemporalCombiner:
 
     def combine(self, ctx: EstimationContext,
                 strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
+        if self._pending_observe is not None:
+            self.after_frame()  # not called since the last frame (batch use): the same order of samples
         groups = self.groups(ctx)
         answers: dict[int, FingerAnswer] = {}
         extra = self.extra_strategies(strategies)
@@ -193,6 +212,9 @@ class TemporalCombiner:
         try:
             if self.scale is None:
                 self.scale = SilhouetteScale(ctx.hand, ctx.camera)
+            if len(answers) == 5:  # every finger answered: no strategy reads the corrected features this frame
+                self._pending_observe = (ctx, dict(answers))
+                return ctx
             self.scale.observe(ctx, answers)
             feats = self.scale.correct(ctx.features)
             return ctx if feats is ctx.features else fast_replace(ctx, features=feats)

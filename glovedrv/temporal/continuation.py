@@ -49,7 +49,7 @@ class FingerHistory:
 
     def __init__(self, maxlen: int = 8, equal_tol_deg: float = 0.05) -> None:
         self._t: deque[float] = deque(maxlen=maxlen)
-        self._a: deque[FingerAngles] = deque(maxlen=maxlen)
+        self._a: deque[list[float]] = deque(maxlen=maxlen)  # four floats per frame
         self.equal_tol_deg = float(equal_tol_deg)
         self._last: list[float] | None = None  # the newest frame's angles as floats (the equality test)
         self._arrays: tuple[Vec, FingerAngles] | None = None  # arrays() until the next change
@@ -62,8 +62,10 @@ class FingerHistory:
 
         Plain-float arithmetic on the four angles (the strategies push up to a history's worth of frames
         at once when a tip hides: numpy's per-call overhead made that a ~2 ms spike)."""
-        a = np.asarray(angles_deg, dtype=float).reshape(4)
-        v = a.tolist()
+        return self.push_values(t_s, np.asarray(angles_deg, dtype=float).reshape(4).tolist())
+
+    def push_values(self, t_s: float, v: list[float]) -> bool:
+        """:meth:`push` of four Python floats (``ndarray.tolist()`` of a finger's row), without numpy."""
         if not (math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2]) and math.isfinite(v[3])
                 and math.isfinite(t_s)):
             return False
@@ -75,7 +77,7 @@ class FingerHistory:
                    abs(v[3] - last[3])) <= self.equal_tol_deg:
                 return False
         self._t.append(float(t_s))
-        self._a.append(a.copy())
+        self._a.append(v)
         self._last = v
         self._arrays = None
         return True
@@ -92,7 +94,7 @@ class FingerHistory:
 
     @property
     def last(self) -> FingerAngles | None:
-        return self._a[-1].copy() if self._a else None
+        return np.array(self._a[-1]) if self._a else None
 
     def arrays(self) -> tuple[Vec, FingerAngles]:
         """``(t (n,) seconds, angles (n, 4) degrees)``, oldest first.
@@ -104,7 +106,7 @@ class FingerHistory:
             if not self._t:
                 t, a = np.zeros(0), np.zeros((0, 4))
             else:
-                t, a = np.fromiter(self._t, float, len(self._t)), np.stack(self._a)
+                t, a = np.fromiter(self._t, float, len(self._t)), np.array(self._a, dtype=float)
             t.flags.writeable = False
             a.flags.writeable = False
             got = self._arrays = (t, a)
@@ -147,6 +149,11 @@ class ContinuationFit:
 
     def evaluate(self, t_s: npt.ArrayLike) -> FingerAngles:
         """Unclamped angles at time(s) ``t_s``: (4,) for a scalar, (k, 4) for an array."""
+        if isinstance(t_s, (float, int)) and self.coef.shape[0] == 4:  # one time: plain floats, same arithmetic
+            tau = (min(float(t_s), self.t_last_s + self.max_extrapolation_s) - self.t0_s) / self.scale_s
+            c0, c1, c2, c3 = self.coef.tolist()
+            v = [((tau * c0[k] + c1[k]) * tau + c2[k]) * tau + c3[k] for k in range(3)]
+            return np.array([v[0], v[1], v[2], self.derived_ratio * v[2]])
         t = np.asarray(t_s, dtype=float)
         tc = np.minimum(t, self.t_last_s + self.max_extrapolation_s)
         tau = (tc - self.t0_s) / self.scale_s
@@ -278,14 +285,18 @@ def _fit_fingers(histories: list[tuple[Vec, FingerAngles]], cfg: ContinuationSet
     myy = np.einsum("fni,fnj->fij", vy, vy)
     good = ~fixed & ~uncorr
     cond = np.full(f, np.inf)
-    if np.any(good):
-        cond[good] = np.maximum(np.linalg.cond(mxx[good]), np.linalg.cond(myy[good]))
+    ng = int(good.sum())
+    if ng:  # one call for both matrices of every finger (the same per-matrix arithmetic)
+        c2 = np.linalg.cond(np.concatenate([mxx[good], myy[good]]))
+        cond[good] = np.maximum(c2[:ng], c2[ng:])
     illc = good & ~(cond <= cfg.max_condition)
     good &= ~illc
     xr, yr = x.copy(), y.copy()
-    if np.any(good):
-        fy = np.linalg.solve(mxx[good], np.einsum("fni,fn->fi", vx[good], y[good])[..., None])[..., 0]
-        gx = np.linalg.solve(myy[good], np.einsum("fni,fn->fi", vy[good], x[good])[..., None])[..., 0]
+    ng = int(good.sum())
+    if ng:
+        rhs2 = np.concatenate([np.einsum("fni,fn->fi", vx[good], y[good]), np.einsum("fni,fn->fi", vy[good], x[good])])
+        sol = np.linalg.solve(np.concatenate([mxx[good], myy[good]]), rhs2[..., None])[..., 0]
+        fy, gx = sol[:ng], sol[ng:]
         yr[good] = np.einsum("fni,fi->fn", vx[good], fy)  # eq. 2.6 recomputed (weights 0 on padding)
         xr[good] = np.einsum("fni,fi->fn", vy[good], gx)  # eq. 2.7
     t0 = t[:, :1]

@@ -11,8 +11,11 @@ The thesis counts only the phalanges of *other* fingers. Two optional occluders 
 (``ShadowSettings.own_finger``, ``.palm``): the finger's own proximal phalanx and the palm slab, which
 are what hide fingertips curled behind the hand in the dorsal view.
 
-:func:`shadow_step` applies Table 2.5 to a continuation fit (§5) and returns the pose to use and the
-pattern that chose it.
+:meth:`ShadowModel.step_many` applies Table 2.5 to continuation fits (§5) and returns the pose to use and
+the pattern that chose it. Its per-frame path is fused (issue 6 latency): one forward-kinematics call for
+the current and the previous view, one capsule + palm test for every tip of both views, one more for
+every pattern 3 / 4 candidate of every finger. tests/test_temporal_shadow_fast.py keeps the straightforward
+per-view code it replaced as a reference (same answers).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -28,7 +32,7 @@ from glovedrv.geometry import project
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.profile.models import CameraProfile, HandProfile, ShadowSettings
 from glovedrv.temporal.continuation import PAIR_X, PAIR_Y, SIDE, ContinuationFit
-from glovedrv.temporal.util import Limits, finger_points
+from glovedrv.temporal.util import HandFk, Limits, finger_points
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +129,30 @@ def in_shadow(points_cam: Arr, caps: Capsules) -> Arr:
     return np.any((dist < caps.radius_mm[None]) & (s < 1.0 - 1e-9), axis=1)
 
 
+def _clip01(x: Arr) -> Arr:
+    return np.minimum(np.maximum(x, 0.0), 1.0)  # np.clip(x, 0, 1) without its wrapper
+
+
+def _segment_hits(p: Arr, a: Arr, b: Arr, radius: Arr) -> Arr:
+    """(k,) bool: the camera segment ``0 -> p[i]`` passes within ``radius[i, j]`` of axis ``a[i, j] -> b[i, j]``
+    before ``p[i]`` for some j. ``p`` (k, 3), ``a``, ``b`` (k, m, 3), ``radius`` (k, m); the arithmetic of
+    :func:`segment_distances` with fewer numpy calls (the caller suppresses floating-point warnings)."""
+    d2 = b - a
+    aa = np.einsum("ki,ki->k", p, p)[:, None]
+    e = np.einsum("kmi,kmi->km", d2, d2)
+    f = -np.einsum("kmi,kmi->km", d2, a)
+    c = -np.einsum("ki,kmi->km", p, a)
+    bb = np.einsum("ki,kmi->km", p, d2)
+    denom = aa * e - bb * bb
+    s = np.where(denom > 1e-12, _clip01((bb * f - c * e) / denom), 0.0)
+    t = (bb * s + f) / e
+    s = np.where(t < 0, _clip01(-c / aa), np.where(t > 1, _clip01((bb - c) / aa), s))
+    t = _clip01(t)
+    diff = s[..., None] * p[:, None, :] - (a + t[..., None] * d2)
+    dist = np.sqrt(np.einsum("kmi,kmi->km", diff, diff))
+    return ((dist < radius) & (s < 1.0 - 1e-9)).any(axis=1)
+
+
 def behind_palm(points_cam: Arr, view: View, prof: HandProfile) -> Arr:
     """(k,) bool: the camera segment to each point crosses a face of the palm slab before the point."""
     return PalmSlab(prof).behind(points_cam, view)
@@ -168,6 +196,31 @@ class PalmSlab:
         inside = self._in_polygon(hx.reshape(-1, 1), hy.reshape(-1, 1)).reshape(k, 2)
         return np.any(ok & inside, axis=1)
 
+    def behind_hand(self, p_h: Arr, o_h: Arr) -> Arr:
+        """(k,) bool: :meth:`behind` for points ``p_h`` (k, 3) and camera centres ``o_h`` (k, 3) or (1, 3), both
+        already in the hand frame (a camera centre per point: several views in one call). The caller
+        suppresses floating-point warnings."""
+        oz = o_h[:, 2:3]
+        s = (self._z[None] - oz) / (p_h[:, 2:3] - oz)  # (k, 2): where the segment meets each face
+        hx = o_h[:, 0:1] + s * (p_h[:, 0:1] - o_h[:, 0:1])
+        hy = o_h[:, 1:2] + s * (p_h[:, 1:2] - o_h[:, 1:2])
+        ok = np.isfinite(s) & (s > 0) & (s < 1.0 - 1e-9)
+        x, y = np.where(ok, hx, 0.0).reshape(-1, 1), np.where(ok, hy, 0.0).reshape(-1, 1)
+        crosses = (self._y1 > y) != (self._y2 > y)
+        xint = self._x1 + (y - self._y1) * self._dx / self._dy
+        inside = ((crosses & (x < xint)).sum(axis=1) % 2 == 1).reshape(-1, 2)
+        return (ok & inside).any(axis=1)
+
+
+class _Part(NamedTuple):
+    """Tips to test (k, 3) camera frame, their occluder axes ``a``, ``b`` (k, m, 3) and radii (k, m) mm."""
+
+    tips: Arr
+    a: Arr
+    b: Arr
+    radius: Arr
+    view: View
+
 
 class ShadowModel:
     """Table 2.5 for one profile and camera; stateless (the caller supplies both frames' views)."""
@@ -189,91 +242,176 @@ class ShadowModel:
         self._others = [np.array([q * 3 + d for q in range(5) if q != r for d in range(3)]) for r in range(5)]
         self._radii = self.geom.radii.reshape(15) + self.cfg.margin_mm
         self._palm = PalmSlab(prof)
+        self._fk = HandFk(self.geom)
+        # per row: the occluders its tip is tested against (the other fingers, + its own proximal phalanx)
+        own = self.cfg.own_finger
+        self._occ = np.array([[*self._others[r], *([r * 3] if own else [])] for r in range(5)])  # (5, 12 | 13)
+        self._occ_radii = self._radii[self._occ]
 
     # ------------------------------------------------------------ inside / outside
+
+    def joints_of(self, *views: View) -> list[Arr]:
+        """:meth:`View.joints` of several views, with one forward-kinematics call for those not cached yet."""
+        key = id(self.geom)
+        todo = list({id(v): v for v in views if key not in v._cache}.values())
+        if len(todo) == 1:  # the same points as forward(), with fewer numpy calls
+            v = todo[0]
+            v._cache[key] = self._fk.hand(np.asarray(v.pose_deg, dtype=float)) @ v.rotation.T + v.position_mm
+        elif todo:
+            hand = forward(np.stack([v.pose_deg for v in todo]), self.geom)  # (n, 5, 4, 3) hand frame
+            for v, h in zip(todo, hand, strict=True):
+                v._cache[key] = h @ v.rotation.T + v.position_mm
+        return [v._cache[key] for v in views]
+
+    def _hits(self, parts: Sequence[_Part]) -> Arr:
+        """(k,) bool over the tips of every part, in order: capsule test against each tip's axes, and the
+        palm slab if configured (in each part's view's hand frame) -- one vectorised pass."""
+        tips = np.concatenate([p.tips for p in parts]) if len(parts) > 1 else parts[0].tips
+        a = np.concatenate([p.a for p in parts]) if len(parts) > 1 else parts[0].a
+        b = np.concatenate([p.b for p in parts]) if len(parts) > 1 else parts[0].b
+        rad = np.concatenate([p.radius for p in parts]) if len(parts) > 1 else parts[0].radius
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            hit = _segment_hits(tips, a, b, rad)
+            if self.cfg.palm:  # tips and camera centres in each view's hand frame, as PalmSlab.behind
+                v = parts[0].view
+                if all(p.view is v for p in parts):
+                    ph, oh = (tips - v.position_mm) @ v.rotation, (-v.rotation.T @ v.position_mm)[None]
+                else:
+                    ph = np.concatenate([(p.tips - p.view.position_mm) @ p.view.rotation for p in parts])
+                    oh = np.concatenate([np.repeat((-p.view.rotation.T @ p.view.position_mm)[None], len(p.tips), 0)
+                                         for p in parts])
+                hit |= self._palm.behind_hand(ph, oh)
+        return hit
+
+    def _tip_part(self, r: Arr, view: View, j: Arr) -> _Part:
+        """The tips of rows ``r`` of ``view`` (camera-frame joints ``j`` (5, 4, 3)) against their occluders."""
+        occ = self._occ[r]  # (k, m)
+        return _Part(j[r, 3], j[:, :3].reshape(15, 3)[occ], j[:, 1:].reshape(15, 3)[occ], self._occ_radii[r], view)
+
+    def _pose_part(self, row: int, poses: Arr, view: View, j: Arr) -> _Part:
+        """The tips of finger ``row`` at ``poses`` (n, 4) against the other fingers of ``view`` (joints ``j``)
+        and, if configured, the candidate's own proximal phalanx."""
+        own = view.finger(self.geom, row, poses)  # (n, 4, 3)
+        n = own.shape[0]
+        occ = self._occ[row]
+        a = np.repeat(j[:, :3].reshape(15, 3)[occ][None], n, axis=0)
+        b = np.repeat(j[:, 1:].reshape(15, 3)[occ][None], n, axis=0)
+        if self.cfg.own_finger:  # the candidate's own proximal phalanx, not the view's
+            a[:, -1], b[:, -1] = own[:, 0], own[:, 1]
+        return _Part(own[:, 3], a, b, np.repeat(self._occ_radii[row][None], n, axis=0), view)
+
+    def tips_inside_views(self, rows: Sequence[int], views: Sequence[View]) -> list[Arr]:
+        """:meth:`tips_inside` of the same ``rows`` in several views, in one vectorised pass."""
+        r = np.asarray(rows, dtype=int)
+        k = len(r)
+        if not k:
+            return [np.zeros(0, dtype=bool) for _ in views]
+        hit = self._hits([self._tip_part(r, v, j) for v, j in zip(views, self.joints_of(*views), strict=True)])
+        return [hit[i * k:(i + 1) * k] for i in range(len(views))]
 
     def tips_inside(self, rows: Sequence[int], view: View) -> Arr:
         """(len(rows),) bool: the tips of fingers ``rows`` of ``view.pose_deg`` are in the shadow space of
         the other fingers (own proximal phalanx / palm if configured)."""
-        j = view.joints(self.geom)
-        r = np.asarray(rows)
-        k = len(r)
-        a_all, b_all = j[:, :3].reshape(15, 3), j[:, 1:].reshape(15, 3)
-        occ = np.stack([self._others[q] for q in r])  # (k, 12)
-        if self.cfg.own_finger:
-            occ = np.concatenate([occ, (r * 3)[:, None]], axis=1)
-        tips = j[r, 3]
-        dist, s = segment_distances(tips, a_all[occ], b_all[occ])
-        inside = np.any((dist < self._radii[occ]) & (s < 1.0 - 1e-9), axis=1)
-        if self.cfg.palm:
-            inside |= self._palm.behind(tips, view)
-        return inside if k else np.zeros(0, dtype=bool)
+        return self.tips_inside_views(rows, [view])[0]
+
+    def inside_many(self, groups: Sequence[tuple[int, Arr]], view: View) -> list[Arr]:
+        """:meth:`inside` of several ``(row, finger_poses (k, 4))`` groups, in one vectorised pass."""
+        if not groups:
+            return []
+        j = self.joints_of(view)[0]
+        hit = self._hits([self._pose_part(row, poses, view, j) for row, poses in groups])
+        return np.split(hit, np.cumsum([len(p) for _, p in groups])[:-1])
 
     def inside(self, row: int, finger_poses: Arr, view: View) -> Arr:
         """(k,) bool: the tip of finger ``row`` at each of ``finger_poses`` (k, 4) is in the shadow space of
         ``view`` (the other fingers as in ``view.pose_deg``)."""
-        own = view.finger(self.geom, row, finger_poses)
-        return self._inside_own(row, own, view)
-
-    def _inside_own(self, row: int, own: Arr, view: View) -> Arr:
-        """Like :meth:`inside` with the finger's camera-frame joints ``own`` (k, 4, 3) already computed."""
-        j = view.joints(self.geom)
-        occ = self._others[row]
-        tips = own[:, 3]
-        dist, s = segment_distances(tips, j[:, :3].reshape(15, 3)[occ], j[:, 1:].reshape(15, 3)[occ])
-        inside = np.any((dist < self._radii[occ]) & (s < 1.0 - 1e-9), axis=1)
-        if self.cfg.own_finger:
-            d, s = segment_distances(tips, own[:, None, 0], own[:, None, 1])
-            inside |= (d[:, 0] < self._radii[row * 3]) & (s[:, 0] < 1.0 - 1e-9)
-        if self.cfg.palm:
-            inside |= self._palm.behind(tips, view)
-        return inside
+        return self.inside_many([(row, np.atleast_2d(np.asarray(finger_poses, dtype=float)))], view)[0]
 
     # ------------------------------------------------------------ Table 2.5
 
     def step_many(self, fits: dict[int, ContinuationFit], t_now_s: float, t_prev_s: float, now: View, prev: View,
-                  motion_start_deg: dict[int, Arr]) -> dict[int, ShadowResult]:
+                  motion_start_deg: dict[int, Arr], prev_inside: Arr | None = None) -> dict[int, ShadowResult]:
         """Table 2.5 for several hidden fingers at once.
 
         ``now.pose_deg`` holds every finger's pose this frame with the hidden ones at their continuation
         estimate (the fits evaluated at ``t_now_s``); ``prev.pose_deg`` the previous frame's output;
         ``motion_start_deg[row]`` (4,) the finger's pose at the start of its history window.
+        ``prev_inside``: optionally ``tips_inside(range(5), prev)`` computed beforehand (5,) bool (the
+        strategies' ``after_frame``); the answers are the same with or without it.
         """
         rows = list(fits)
         if not rows:
             return {}
         lim = self.limits
-        in_now = self.tips_inside(rows, now)
-        in_prev = self.tips_inside(rows, prev)
+        prev_all = lim.clamp(prev.pose_deg)  # = clamp_finger of each row
+        if type(self).tips_inside is ShadowModel.tips_inside and type(self).inside is ShadowModel.inside:
+            in_now, in_prev, oks, cands = self._tests_fused(rows, fits, t_now_s, t_prev_s, now, prev, prev_inside)
+        else:  # a subclass redefines the tests: call them one by one
+            in_now = self.tips_inside(rows, now).tolist()
+            in_prev = [bool(prev_inside[r]) for r in rows] if prev_inside is not None else \
+                self.tips_inside(rows, prev).tolist()
+            cands, oks = {}, {}
+            for k, r in enumerate(rows):
+                if not in_now[k]:
+                    t = fits[r].times_s[::-1] if in_prev[k] else t_prev_s - (t_now_s - t_prev_s)
+                    cands[r] = np.atleast_2d(lim.clamp_finger(r, fits[r].evaluate(t)))
+                    oks[r] = self.inside(r, cands[r], now).tolist()
         out: dict[int, ShadowResult] = {}
         for k, r in enumerate(rows):
-            fit = fits[r]
-            prev_pose = lim.clamp_finger(r, prev.pose_deg[r])
-            est = now.pose_deg[r]
+            prev_pose = prev_all[r].copy()
             if in_now[k] and in_prev[k]:  # pattern 1: moving inside, or stopped
-                cols = [PAIR_X, SIDE, PAIR_Y]
-                step = est[cols] - prev_pose[cols]
-                motion = prev_pose[cols] - np.asarray(motion_start_deg[r], dtype=float)[cols]
-                out[r] = ShadowResult(prev_pose, 1, "keep") if float(step @ motion) < 0.0 else \
-                    ShadowResult(est.copy(), 1, "estimate")
+                e, p = now.pose_deg[r].tolist(), prev_pose.tolist()
+                m = np.asarray(motion_start_deg[r], dtype=float).tolist()
+                dot = sum((e[c] - p[c]) * (p[c] - m[c]) for c in (PAIR_X, SIDE, PAIR_Y))
+                out[r] = ShadowResult(prev_pose, 1, "keep") if dot < 0.0 else \
+                    ShadowResult(now.pose_deg[r].copy(), 1, "estimate")
             elif in_now[k]:  # pattern 2: follows the polynomial
-                out[r] = ShadowResult(est.copy(), 2, "estimate")
+                out[r] = ShadowResult(now.pose_deg[r].copy(), 2, "estimate")
             elif in_prev[k]:  # pattern 3: slowed or stopped -> latest history time whose tip is inside
-                cands = lim.clamp_finger(r, fit.evaluate(fit.times_s[::-1]))
-                ok = self.inside(r, cands, now)
-                out[r] = ShadowResult(cands[int(np.argmax(ok))], 3, "history") if np.any(ok) else \
+                ok = oks[r]
+                out[r] = ShadowResult(cands[r][ok.index(True)], 3, "history") if True in ok else \
                     ShadowResult(prev_pose, 3, "keep")
-            else:  # pattern 4: reversing, or the motion changed
-                back = lim.clamp_finger(r, fit.evaluate(t_prev_s - (t_now_s - t_prev_s)))
-                if bool(self.inside(r, back, now)[0]):
-                    out[r] = ShadowResult(back, 4, "reverse")
-                    continue
-                if not self.cfg.ray_projection:  # beyond the thesis: hidden for a reason no shadow explains
-                    out[r] = ShadowResult(prev_pose, 4, "keep")  # (marker turned away, a missed detection)
-                    continue
+            elif oks[r][0]:  # pattern 4: reversing, or the motion changed
+                out[r] = ShadowResult(cands[r][0], 4, "reverse")
+            elif not self.cfg.ray_projection:  # beyond the thesis: hidden for a reason no shadow explains
+                out[r] = ShadowResult(prev_pose, 4, "keep")  # (marker turned away, a missed detection)
+            else:
                 ray = self.ray_projection(r, prev_pose, now, prev)
                 out[r] = ShadowResult(ray, 4, "ray") if ray is not None else ShadowResult(prev_pose, 4, "left_image")
         return out
+
+    def _tests_fused(self, rows: list[int], fits: dict[int, ContinuationFit], t_now_s: float, t_prev_s: float,
+                     now: View, prev: View, prev_inside: Arr | None
+                     ) -> tuple[list[bool], list[bool], dict[int, Arr], dict[int, Arr]]:
+        """Every inside / outside test :meth:`step_many` may need, in one vectorised pass: the tips now and
+        before, and per finger its pattern 3 candidates (the history times, newest first) and its pattern 4
+        one (tn-1 - Δtn), whichever pattern it turns out to be in. Returns ``(in_now, in_prev, oks, cands)``
+        with ``cands[row]`` the clamped candidate poses its pattern uses ((n, 4) for pattern 3, (1, 4) for 4)
+        and ``oks[row]`` which of them are inside."""
+        lim = self.limits
+        r = np.asarray(rows, dtype=int)
+        k = len(rows)
+        with_prev = prev_inside is None
+        jn, *jp = self.joints_of(now, prev) if with_prev else self.joints_of(now)
+        parts = [self._tip_part(r, now, jn)]
+        t_back = t_prev_s - (t_now_s - t_prev_s)
+        cands = {}
+        for q in rows:  # pattern 3 candidates, then pattern 4's: one evaluation, one clamp
+            fit = fits[q]
+            cands[q] = lim.clamp_finger(q, fit.evaluate(np.append(fit.times_s[::-1], t_back)))
+            parts.append(self._pose_part(q, cands[q], now, jn))
+        if with_prev:  # last: the parts of one view stay together
+            parts.append(self._tip_part(r, prev, jp[0]))
+        hit = self._hits(parts).tolist()
+        in_now = hit[:k]
+        in_prev = hit[-k:] if with_prev else [bool(prev_inside[q]) for q in rows]
+        oks, i = {}, k
+        for j, q in enumerate(rows):  # keep what the finger's pattern uses: 3 -> the history times, 4 -> back
+            n = len(cands[q])
+            sl = slice(0, n - 1) if in_prev[j] else slice(n - 1, n)
+            oks[q], cands[q] = hit[i:i + n][sl], cands[q][sl]
+            i += n
+        return in_now, in_prev, oks, cands
 
     def step(self, row: int, fit: ContinuationFit, t_now_s: float, t_prev_s: float, now: View, prev: View,
              motion_start_deg: Arr) -> ShadowResult:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -48,6 +49,9 @@ class ContinuationStrategy:
     name = "continuation"
     source = "continuation"  # what answers say in ``source`` (a registered variant keeps it)
     base_confidence = 0.8
+    # after_frame fits every finger ahead of the next frame (off the latency path, ~0.2 ms a frame): on for
+    # the shadow strategies, which the combiner asks first; continuation alone is their fallback
+    prefit = False
 
     def __init__(self, prof: HandProfile, settings: ContinuationSettings | None = None, *,
                  name: str | None = None) -> None:
@@ -64,6 +68,24 @@ class ContinuationStrategy:
         self.histories = [FingerHistory(self.cfg.history_frames, self.cfg.equal_tol_deg) for _ in FINGERS]
         self.t_visible_s: list[float | None] = [None] * 5
         self._last_t: float | None = None
+        # per finger: (history t array, angles array, its fit) -- reused while the history is unchanged
+        self._fit_memo: list[tuple[Any, Any, ContinuationFit | None] | None] = [None] * 5
+
+    def after_frame(self, history: Sequence[Any]) -> None:
+        """Optional per-frame hook, called after the frame's output was sent (off the latency path) with the
+        estimator's history right after this frame's estimate was appended (newest last).
+
+        Ingests that estimate and, with ``prefit`` (the shadow strategies), fits every finger's history as
+        it now stands (one batched fit, ~0.2 ms), so the next :meth:`estimate` -- a tip that hides next
+        frame included -- finds its fits ready. Answers are the same whether or not it is called (batch use
+        never calls it): whatever it prepares is used only while still valid (a fit only for the very
+        history arrays it was made from)."""
+        self.ingest(history)
+        if not history or not self.prefit:
+            return
+        est = history[-1]
+        if est.hand_present and est.wrist is not None:
+            self.fits(range(5), est.timestamp_ns / 1e9)
 
     # ------------------------------------------------------------ history
 
@@ -83,13 +105,13 @@ class ContinuationStrategy:
             self._last_t = t
             if not est.hand_present or est.wrist is None:
                 continue
-            a = np.asarray(est.angles_deg, dtype=float)
+            a = np.asarray(est.angles_deg, dtype=float).tolist()  # plain floats: up to ~30 estimates at once
             for r, f in enumerate(FINGERS):
                 st = est.fingers.get(f)
                 seen = st is not None and st.visible
                 if self.observed_only and not seen:
                     continue
-                self.histories[r].push(t, a[r])
+                self.histories[r].push_values(t, a[r])
                 if seen:
                     self.t_visible_s[r] = t
 
@@ -100,8 +122,19 @@ class ContinuationStrategy:
     def fits(self, rows: Sequence[int], t_s: float) -> dict[int, ContinuationFit]:
         """§5 fits of the fingers ``rows`` whose history is fresh (batched)."""
         fresh = [r for r in rows if self.age_s(r, t_s) <= self.cfg.max_age_s]
-        got = fit_fingers([self.histories[r].arrays() for r in fresh], self.cfg, [self.ratios[r] for r in fresh])
-        return {r: f for r, f in zip(fresh, got, strict=True) if f is not None}
+        memo = self._fit_memo
+        todo, arrays = [], []
+        for r in fresh:  # a finger's fit is reused while its history arrays are the same objects
+            h = self.histories[r].arrays()
+            m = memo[r]
+            if m is None or m[0] is not h[0] or m[1] is not h[1]:
+                todo.append(r)
+                arrays.append(h)
+        if todo:
+            got = fit_fingers(arrays, self.cfg, [self.ratios[r] for r in todo])
+            for r, h, f in zip(todo, arrays, got, strict=True):
+                memo[r] = (h[0], h[1], f)
+        return {r: f for r in fresh if (f := memo[r][2]) is not None}  # type: ignore[index]
 
     def confidence(self, row: int, t_s: float) -> float:
         return float(self.base_confidence * 0.5 ** (self.age_s(row, t_s) / (0.5 * self.cfg.max_age_s)))
@@ -129,12 +162,45 @@ class ShadowStrategy(ContinuationStrategy):
     name = "shadow"
     source = "shadow"
     base_confidence = 0.85
+    prefit = True
 
     def __init__(self, prof: HandProfile, camera: CameraProfile, geom: HandGeometry | None = None,
                  ik: IkSolver | None = None, settings: ContinuationSettings | None = None,
                  shadow_settings: ShadowSettings | None = None, *, name: str | None = None) -> None:
         super().__init__(prof, settings, name=name)
         self.model = ShadowModel(prof, camera, geom, ik, shadow_settings)
+
+    def reset(self) -> None:
+        super().reset()
+        self._before: _Before | None = None
+
+    def after_frame(self, history: Sequence[Any]) -> None:
+        """:meth:`ContinuationStrategy.after_frame`, and the next frame's ``before`` view: this frame's
+        estimate as the previous frame -- its joints and which of its five tips are in shadow. Kept with the
+        estimate's ``timestamp_ns`` / ``seq`` (and checked against its angles and wrist), so a stale one is
+        never used."""
+        super().after_frame(history)
+        self._before = None
+        est = history[-1] if history else None
+        if est is None or est.wrist is None or not est.hand_present:
+            return
+        view = self._before_view(est)
+        self._before = _Before(est.timestamp_ns, est.seq, est, view, self.model.tips_inside(range(5), view))
+
+    def _before_view(self, prev: Any) -> View:
+        return _view_from(self.limits.clamp(np.asarray(prev.angles_deg, dtype=float)), prev.wrist.rotation_matrix(),
+                          prev.wrist.position_mm)
+
+    def _cached_before(self, prev: Any) -> _Before | None:
+        c = self._before
+        if c is None or c.timestamp_ns != prev.timestamp_ns or c.seq != prev.seq:
+            return None
+        if c.estimate is prev:
+            return c
+        same = (np.array_equal(np.asarray(c.estimate.angles_deg), np.asarray(prev.angles_deg))
+                and np.array_equal(np.asarray(c.estimate.wrist.position_mm), np.asarray(prev.wrist.position_mm))
+                and np.array_equal(np.asarray(c.estimate.wrist.rotation_deg), np.asarray(prev.wrist.rotation_deg)))
+        return c if same else None
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         self.ingest(ctx.history)
@@ -149,23 +215,35 @@ class ShadowStrategy(ContinuationStrategy):
         fits = self.fits(fingers, t)
         if not fits:
             return {}
-        prev_pose = self.limits.clamp(np.asarray(prev.angles_deg, dtype=float))
-        now_pose = prev_pose.copy()
+        cached = self._cached_before(prev)
+        before = cached.view if cached is not None else self._before_view(prev)
+        now_pose = before.pose_deg.copy()  # the previous output, clamped
         for r, ans in ctx.answers.items():
             now_pose[r] = ans.angles_deg
         for r, f in fits.items():  # the other hidden fingers: where their own motion carries them
             now_pose[r] = self.limits.clamp_finger(r, f.evaluate(t))
         now = _view_from(now_pose, marker.rotation, marker.position_mm)
-        before = _view_from(prev_pose, prev.wrist.rotation_matrix(), prev.wrist.position_mm)
         starts = {r: self.histories[r].arrays()[1][0] for r in fits}
         out: dict[int, FingerAnswer] = {}
-        for r, res in self.model.step_many(fits, t, t_prev, now, before, starts).items():
+        steps = self.model.step_many(fits, t, t_prev, now, before, starts,
+                                     prev_inside=cached.inside if cached is not None else None)
+        for r, res in steps.items():
             f = fits[r]
             conf = self.confidence(r, t) * (0.5 if res.action == "left_image" else 1.0)
             out[r] = FingerAnswer(res.angles_deg, self.source, conf,
                                   {"pattern": res.pattern, "action": res.action, "method": f.method})
         return out
 
+
+@dataclass(frozen=True)
+class _Before:
+    """A previous frame's view prepared by :meth:`ShadowStrategy.after_frame` (with the estimate it is of)."""
+
+    timestamp_ns: int
+    seq: int
+    estimate: Any
+    view: View
+    inside: np.ndarray  # (5,) bool: tips_inside(range(5), view)
 
 
 def plus_settings(prof: HandProfile) -> tuple[ContinuationSettings, ShadowSettings]:

@@ -1,9 +1,11 @@
-"""Small helpers shared by the temporal strategies: fast clamping, one-finger forward kinematics, and a
-cheap :func:`fast_replace` for the per-frame value objects."""
+"""Small helpers shared by the temporal strategies: fast clamping, one-finger forward kinematics, a
+one-hand forward kinematics with few numpy calls (:class:`HandFk`), and a cheap :func:`fast_replace` for
+the per-frame value objects."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, TypeVar
 
 import numpy as np
@@ -57,6 +59,7 @@ class Limits:
         self.narrow_start = prof.abduction_narrowing.start_deg
         self.narrow_slope = prof.abduction_narrowing.slope
         self._lo_abd, self._hi_abd, self._mid_abd = (v[:, MP_ABD].tolist() for v in (self.lo, self.hi, self.mid))
+        self._lo_l, self._hi_l, self._mid_l = self.lo.tolist(), self.hi.tolist(), self.mid.tolist()
 
     def _narrow(self, a: Arr, lo_abd: Arr, hi_abd: Arr, mid_abd: Arr) -> None:
         """eq. 2.1 in place on (..., 4) long-finger rows (same rule as synergy.abduction_bounds)."""
@@ -68,11 +71,24 @@ class Limits:
     def clamp_finger(self, row: int, angles_deg: Arr) -> Arr:
         """Clamp (..., 4) angles of finger ``row`` to its ranges and eq. 2.1; NaN / inf become the range centre."""
         a = np.asarray(angles_deg, dtype=float)
+        if a.shape == (4,):
+            return self._clamp_one(row, a.tolist())
         a = np.where(np.isfinite(a), a, self.mid[row])
         a = np.minimum(np.maximum(a, self.lo[row]), self.hi[row])
         if row > 0:
             self._narrow(a, self.lo[row, MP_ABD], self.hi[row, MP_ABD], self.mid[row, MP_ABD])
         return a
+
+    def _clamp_one(self, row: int, v: list[float]) -> Arr:
+        """:meth:`clamp_finger` of one (4,) pose on plain floats (the same arithmetic)."""
+        lo, hi, mid = self._lo_l[row], self._hi_l[row], self._mid_l[row]
+        out = [min(max(x if math.isfinite(x) else mid[c], lo[c]), hi[c]) for c, x in enumerate(v)]
+        if row > 0:
+            shrink = self.narrow_slope * max(out[MP_FLEX] - self.narrow_start, 0.0)
+            alo = min(lo[MP_ABD] + shrink, mid[MP_ABD])
+            ahi = max(hi[MP_ABD] - shrink, mid[MP_ABD])
+            out[MP_ABD] = min(max(out[MP_ABD], alo), ahi)
+        return np.array(out)
 
     def clamp(self, angles_deg: AnglesDeg) -> AnglesDeg:
         """Clamp a (..., 5, 4) array; NaN or inf become the range centre (never emitted)."""
@@ -140,3 +156,42 @@ def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:
     if geom.mirror:
         pts[..., 0] *= -1.0
     return pts
+
+
+class HandFk:
+    """:func:`glovedrv.kinematics.forward` of one (5, 4) hand with fewer numpy calls (the shadow test runs it
+    per frame): the same arithmetic in the same order, so the same points (tests compare them)."""
+
+    def __init__(self, geom: HandGeometry) -> None:
+        self.geom = geom
+        m = np.zeros((5, 4, 3))  # plane angles = t @ m per row
+        m[1:, MP_FLEX, :] = 1.0
+        m[1:, 2, 1:] = 1.0  # + pip
+        m[1:, 3, 2] = 1.0  # + dip
+        m[0, 2, 1:] = 1.0  # thumb: 0, mp, mp + ip
+        m[0, 3, 2] = 1.0
+        self._m = m
+        self._lf = geom.lengths
+        rb = geom.base_rot
+        self._r0, self._r1, self._r2 = rb[:, :, 0], rb[:, :, 1], rb[:, :, 2]  # (5, 3) base axes in the hand frame
+        self._base = geom.base_pos
+
+    def hand(self, angles_deg: Arr) -> Arr:
+        """(5, 4) degrees -> (5, 4, 3) hand frame mm, as ``forward(angles_deg, geom)``."""
+        t = np.radians(angles_deg)
+        ang = np.einsum("rj,rjk->rk", t, self._m)
+        lf = self._lf
+        u = np.cumsum(lf * np.cos(ang), axis=1)
+        v = np.cumsum(lf * np.sin(ang), axis=1)
+        s2, c2 = np.sin(t[:, :2]).tolist(), np.cos(t[:, :2]).tolist()
+        sp, cp, sr, cr = s2[0][0], c2[0][0], s2[0][1], c2[0][1]
+        cu = np.array([[cr * sp, cp, sr * sp]] + [[s2[r][1], c2[r][1], 0.0] for r in range(1, 5)])
+        cv = np.array([[-sr, cr]] + [[0.0, 1.0]] * 4)
+        du = cu[:, 0:1] * self._r0 + cu[:, 1:2] * self._r1 + cu[:, 2:3] * self._r2  # (5, 3)
+        dv = cv[:, 0:1] * self._r0 + cv[:, 1:2] * self._r2
+        pts = np.empty((5, 4, 3))
+        pts[:, 0] = self._base
+        pts[:, 1:] = (u[..., None] * du[:, None, :] + v[..., None] * dv[:, None, :]) + self._base[:, None, :]
+        if self.geom.mirror:
+            pts[..., 0] *= -1.0
+        return pts
