@@ -228,15 +228,25 @@ def test_after_frame_does_not_change_the_answers(plus):
     calls = []
     orig = prepared.model.step_many
 
+    asked = []
+    orig_est = prepared.estimate
+
+    def est_spy(ctx, fingers):
+        asked.append(ctx.features.seq)
+        return orig_est(ctx, fingers)
+
     def spy(*a, **k):
-        calls.append(k.get("prev_inside") is not None)
+        calls.append((prepared._asked_seq, k.get("prev_inside") is not None))
         return orig(*a, **k)
 
     prepared.model.step_many = spy
+    prepared.estimate = est_spy
     a, b = _run([(plain, False), (prepared, True)])
     n = _answers_equal(a, b)
     assert n > 40  # the motion exercises the strategy
-    assert calls and all(calls)  # every call found this frame's prepared previous view
+    # the previous view is prepared after (and only after) a frame the strategy was asked about
+    assert calls and all(got == (seq - 1 in asked) for seq, got in calls)
+    assert sum(got for _, got in calls) > len(calls) // 2
     patterns = {x.extra["pattern"] for d in a for x in d.values()}
     assert len(patterns) >= 2, patterns
 
@@ -276,6 +286,9 @@ def test_a_stale_prepared_view_is_never_used():
     # directly: same seq / time but other angles -> not used; an equal copy -> used
     est = Estimate(5, int(5 / FPS * 1e9), "right", _truth(5), WristPose((0.0, 10.0, 330.0), WRIST_ROT),
                    {f: FingerState(True, "ik", 1.0) for f in FINGERS})
+    prepared.after_frame((est,))
+    assert prepared._cached_before(est) is None  # not asked about frame 5: nothing prepared (CPU)
+    prepared._asked_seq = est.seq
     prepared.after_frame((est,))
     assert prepared._cached_before(est) is not None
     assert prepared._cached_before(replace(est)) is not None  # equal copy (another history object)

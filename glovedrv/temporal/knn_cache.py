@@ -46,11 +46,11 @@ class CoherentKnn:
     ``grow`` x the largest of the last ``steps`` frame-to-frame moves of the query is the margin
     (at least ``floor``, at most ``cap``, in the tree's units): larger margins answer more frames from
     the block but make it bigger. Measured on the demo motion's posture queries (k 64): margin 1.5 x the
-    largest of the last 3 steps, capped at 1, answered about nine frames in ten from blocks of a few
-    hundred points (median).
+    largest of the last 3 steps, capped at 0.75, answered 184 of 230 queries from blocks of a few hundred
+    points (median; a cap of 1 answered 196 but made the between-frames ball query ~40 % dearer at p90).
     """
 
-    def __init__(self, k: int, *, grow: float = 1.5, floor: float = 0.05, cap: float = 1.0, steps: int = 3) -> None:
+    def __init__(self, k: int, *, grow: float = 1.5, floor: float = 0.05, cap: float = 0.75, steps: int = 3) -> None:
         self.k = int(k)
         self.grow, self.floor, self.cap = float(grow), float(floor), float(cap)
         self._steps: deque[float] = deque(maxlen=max(int(steps), 1))

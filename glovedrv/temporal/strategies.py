@@ -70,6 +70,7 @@ class ContinuationStrategy:
         self._last_t: float | None = None
         # per finger: (history t array, angles array, its fit) -- reused while the history is unchanged
         self._fit_memo: list[tuple[Any, Any, ContinuationFit | None] | None] = [None] * 5
+        self._asked_seq: int | None = None  # the frame a shadow strategy was last asked about (after_frame)
 
     def after_frame(self, history: Sequence[Any]) -> None:
         """Optional per-frame hook, called after the frame's output was sent (off the latency path) with the
@@ -81,11 +82,18 @@ class ContinuationStrategy:
         never calls it): whatever it prepares is used only while still valid (a fit only for the very
         history arrays it was made from)."""
         self.ingest(history)
-        if not history or not self.prefit:
+        if not history or not self._prepare_for(history[-1]):
             return
         est = history[-1]
         if est.hand_present and est.wrist is not None:
             self.fits(range(5), est.timestamp_ns / 1e9)
+
+    def _prepare_for(self, est: Any) -> bool:
+        """Whether :meth:`after_frame` prepares more than the ingest: ``prefit`` strategies only, and only after a
+        frame they were asked about (a hidden finger whose tip was seen recently: likely asked again next frame).
+        Preparing after every frame cost the daemon ~0.5 ms of CPU per frame for the ~1 frame in 10 that uses it;
+        a frame where a tip first hides does its own fits, as in batch use."""
+        return self.prefit and self._asked_seq == est.seq
 
     # ------------------------------------------------------------ history
 
@@ -182,7 +190,7 @@ class ShadowStrategy(ContinuationStrategy):
         super().after_frame(history)
         self._before = None
         est = history[-1] if history else None
-        if est is None or est.wrist is None or not est.hand_present:
+        if est is None or est.wrist is None or not est.hand_present or not self._prepare_for(est):
             return
         view = self._before_view(est)
         self._before = _Before(est.timestamp_ns, est.seq, est, view, self.model.tips_inside(range(5), view))
@@ -203,6 +211,7 @@ class ShadowStrategy(ContinuationStrategy):
         return c if same else None
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
+        self._asked_seq = ctx.features.seq
         self.ingest(ctx.history)
         marker = ctx.features.marker
         prev = ctx.history[-1] if ctx.history else None
