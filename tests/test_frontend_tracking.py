@@ -144,3 +144,30 @@ def test_one_lm_refinement_per_tracked_frame(hand, camera, demo_frames, monkeypa
         prev = det.detect(d(im), prev)
         assert prev is not None
     assert len(calls) <= len(demo_frames[1:]) + 2  # one per frame (a second only when the first could be worse)
+
+
+def test_the_roi_leads_a_fast_hand_so_it_is_not_redone_whole(hand, camera, cam):
+    """A hand sweeping at 0.6 m/s: the ROI, led by the box's last step, keeps it (no whole-frame redo
+    once there is a step) with the default margin, where a ROI that only grew the last box loses it on
+    nearly every frame; the same features either way."""
+    poses = [_pose(-90.0 + 20.0 * i) for i in range(9)]  # 20 mm a frame at 30 fps, 350 mm away
+    ims = [cam.render(p, i).image for i, p in enumerate(poses)]
+    led = FrontEnd(hand, camera)
+    tracked = _run(led, ims)
+    whole = _run(FrontEnd(hand, camera, {"track": False}), ims)
+    for (a, _), (b, _) in zip(tracked, whole, strict=True):
+        _same(a, b)
+    assert led.roi_fallbacks <= 1  # frame 1: no step to lead by yet
+    assert all(r is not None for _, r in tracked[2:])
+    x0 = [r[0] for _, r in tracked[2:]]
+    assert all(b > a for a, b in zip(x0, x0[1:], strict=False))  # the ROI moves with the hand
+    unled = FrontEnd(hand, camera)
+    unled._prev_box = None
+
+    def forget(shape, fe=unled, orig=unled._track_roi):
+        fe._prev_box = None
+        return orig(shape)
+
+    unled._track_roi = forget
+    _run(unled, ims)
+    assert unled.roi_fallbacks >= 5  # without the lead this margin is too small for this speed

@@ -57,7 +57,7 @@ class FrontEndSettings:
     tip_hold_frames: int = 5  # remember a lost tip's last position this long for blob tracking
     background_image: str | None = None  # BGR image of the empty scene (segmentation.mode background/both)
     track: bool = True  # after a frame with the marker, process only the hand's region (ROI) of the next frame
-    track_margin: float = 0.25  # ROI = last hand box grown by this x its larger side on each side ...
+    track_margin: float = 0.15  # ROI = last hand box, led by its last step, grown by this x its larger side ...
     track_min_px: int = 16  # ... and at least this many processing pixels
 
     @classmethod
@@ -115,6 +115,7 @@ class FrontEnd:
         self._lost_for = np.zeros(5, dtype=int)
         # tracking: the hand's box (processing resolution) in the last frame, None = search the whole frame
         self._hand_box: Roi | None = None
+        self._prev_box: Roi | None = None  # the box before that (the ROI leads a moving hand by its last step)
         self._can_track = isinstance(self.denoiser, Denoiser) and isinstance(self.segmenter, Segmenter)
         self.last_roi: Roi | None = None  # the ROI the last frame was processed in (None = whole frame)
         self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
@@ -132,6 +133,7 @@ class FrontEnd:
         self._prev_tips[:] = np.nan
         self._lost_for[:] = 0
         self._hand_box = None
+        self._prev_box = None
 
     def learn_background(self, image: npt.NDArray[np.uint8]) -> None:
         """Use ``image`` (the scene without the hand, full resolution BGR) for background subtraction."""
@@ -169,7 +171,9 @@ class FrontEnd:
         self.last_roi = prep.roi
         self._prev_marker = marker
         track = self.settings.track and self._can_track
-        self._hand_box = self._box(prep, marker, bbox, mask.shape) if track else None
+        box = self._box(prep, marker, bbox, mask.shape) if track else None
+        self._prev_box = self._hand_box if box is not None else None
+        self._hand_box = box
         self._update_tracks(tips.tips_px, tips.visible)
         h, w = image.shape[:2]
         return Features(
@@ -214,6 +218,10 @@ class FrontEnd:
         st = self.settings
         x0, y0, x1, y1 = box
         m = max(st.track_min_px, int(math.ceil(st.track_margin * max(x1 - x0, y1 - y0))))
+        prev = self._prev_box
+        if prev is not None:  # each side moved on as much again (constant velocity), never pulled in
+            x0, y0 = min(x0, 2 * x0 - prev[0]), min(y0, 2 * y0 - prev[1])
+            x1, y1 = max(x1, 2 * x1 - prev[2]), max(y1, 2 * y1 - prev[3])
         k = self.denoiser.settings.scale if isinstance(self.denoiser, Denoiser) else st.denoise.scale
         sw, sh = shape[1] // k, shape[0] // k
         return max(0, x0 - m), max(0, y0 - m), min(sw, x1 + m), min(sh, y1 + m)
