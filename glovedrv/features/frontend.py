@@ -57,7 +57,7 @@ class FrontEndSettings:
     tip_hold_frames: int = 5  # remember a lost tip's last position this long for blob tracking
     background_image: str | None = None  # BGR image of the empty scene (segmentation.mode background/both)
     track: bool = True  # after a frame with the marker, process only the hand's region (ROI) of the next frame
-    track_margin: float = 0.15  # ROI = last hand box, led by its last step, grown by this x its larger side ...
+    track_margin: float = 0.10  # ROI = last hand box, led by its last step, grown by this x its larger side ...
     track_min_px: int = 16  # ... and at least this many processing pixels
 
     @classmethod
