@@ -48,6 +48,17 @@ def _run(fe: FrontEnd, images) -> list:
     return out
 
 
+def _tracked_matches_whole(fe: FrontEnd, hand, camera, images, settings=None) -> list:
+    """Run ``fe`` (tracking) and an untracked front end with the same ``settings`` over ``images``;
+    assert every frame's features agree; return ``fe``'s (features, roi) per frame."""
+    tracked = _run(fe, images)
+    whole = _run(FrontEnd(hand, camera, {**(settings or {}), "track": False}), images)
+    assert all(r is None for _, r in whole)
+    for (a, _), (b, _) in zip(tracked, whole, strict=True):
+        _same(a, b)
+    return tracked
+
+
 def _same(a, b) -> None:
     """Tracked and untracked features of one frame agree."""
     assert (a.marker is None) == (b.marker is None)
@@ -88,16 +99,12 @@ def test_grey_is_converted_only_where_the_marker_is_searched(hand, camera, demo_
 @pytest.mark.parametrize("settings", [{}, {"denoise.scale": 1}, {"denoise.scale": 4},
                                       {"denoise.median_ksize": 3}, {"segmentation.keep": "largest"}])
 def test_tracking_gives_the_untracked_features_on_a_motion(hand, camera, demo_frames, settings):
-    tracked = _run(FrontEnd(hand, camera, settings), demo_frames)
-    whole = _run(FrontEnd(hand, camera, {**settings, "track": False}), demo_frames)
+    tracked = _tracked_matches_whole(FrontEnd(hand, camera, settings), hand, camera, demo_frames, settings)
     assert tracked[0][1] is None  # the first frame searches everything
     rois = [r for _, r in tracked[1:]]
     assert all(r is not None for r in rois), "tracking never engaged"
     h, w = tracked[0][0].mask.shape
     assert all((r[2] - r[0]) * (r[3] - r[1]) < 0.5 * w * h for r in rois)  # and it is a real saving
-    assert all(r is None for _, r in whole)
-    for (a, _), (b, _) in zip(tracked, whole, strict=True):
-        _same(a, b)
 
 
 def test_a_lost_marker_and_reset_search_the_whole_frame(hand, camera, cam):
@@ -118,10 +125,7 @@ def test_a_jump_and_a_hand_leaving_the_image_match_untracked(hand, camera, cam):
              _pose(160.0), _pose(160.0, yaw=8.0)]
     ims = [cam.render(p, i).image for i, p in enumerate(poses)]
     tr = FrontEnd(hand, camera)
-    tracked = _run(tr, ims)
-    whole = _run(FrontEnd(hand, camera, {"track": False}), ims)
-    for (a, _), (b, _) in zip(tracked, whole, strict=True):
-        _same(a, b)
+    tracked = _tracked_matches_whole(tr, hand, camera, ims)
     assert tracked[2][1] is None or tr.roi_fallbacks >= 1  # the jump was redone on the whole frame
     edge = [f for f, _ in tracked[4:] if f.mask is not None and f.mask[:, -1].any()]
     assert edge, "the hand never reached the image edge: the test poses are wrong"
@@ -153,16 +157,12 @@ def test_the_roi_leads_a_fast_hand_so_it_is_not_redone_whole(hand, camera, cam):
     poses = [_pose(-90.0 + 20.0 * i) for i in range(9)]  # 20 mm a frame at 30 fps, 350 mm away
     ims = [cam.render(p, i).image for i, p in enumerate(poses)]
     led = FrontEnd(hand, camera)
-    tracked = _run(led, ims)
-    whole = _run(FrontEnd(hand, camera, {"track": False}), ims)
-    for (a, _), (b, _) in zip(tracked, whole, strict=True):
-        _same(a, b)
+    tracked = _tracked_matches_whole(led, hand, camera, ims)
     assert led.roi_fallbacks <= 1  # frame 1: no step to lead by yet
     assert all(r is not None for _, r in tracked[2:])
     x0 = [r[0] for _, r in tracked[2:]]
     assert all(b > a for a, b in zip(x0, x0[1:], strict=False))  # the ROI moves with the hand
     unled = FrontEnd(hand, camera)
-    unled._prev_box = None
 
     def forget(shape, fe=unled, orig=unled._track_roi):
         fe._prev_box = None

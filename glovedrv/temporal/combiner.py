@@ -107,10 +107,14 @@ class TemporalCombiner:
         if pending is not None and self.scale is not None and not self._scale_failed:
             try:
                 self.scale.observe(*pending)
-            except Exception as e:  # noqa: BLE001 - as in _size_corrected
-                self._scale_failed = True
-                log.error("size adaptation failed (%s: %s); features are used as measured from now on",
-                          type(e).__name__, e)
+            except Exception as e:  # noqa: BLE001 - an optional refinement must never cost the frame
+                self._scale_failure(e)
+
+    def _scale_failure(self, e: Exception) -> None:
+        """Size adaptation raised: off for good, said once."""
+        self._scale_failed = True
+        log.error("size adaptation failed (%s: %s); features are used as measured from now on",
+                  type(e).__name__, e)
 
     def forget_motion(self) -> None:
         """A cut (glovedrv.temporal.cuts): forget when and how each tip was last seen, keep the hand's
@@ -169,8 +173,8 @@ class TemporalCombiner:
     def used_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
         """The registered strategies :meth:`combine` can call: the policy's and any third-party ones (the
         estimator gives only these ``after_frame``; a registered built-in the policy never calls gets none)."""
-        names = self.policy.names()
-        return tuple(n for n in strategies if n in names or n not in BUILTIN_STRATEGIES)
+        names, extra = self.policy.names(), self.extra_strategies(strategies)
+        return tuple(n for n in strategies if n in names or n in extra)
 
     def combine(self, ctx: EstimationContext,
                 strategies: Mapping[str, OcclusionStrategy]) -> dict[int, FingerAnswer]:
@@ -219,9 +223,7 @@ class TemporalCombiner:
             feats = self.scale.correct(ctx.features)
             return ctx if feats is ctx.features else fast_replace(ctx, features=feats)
         except Exception as e:  # noqa: BLE001 - an optional refinement must never cost the frame
-            self._scale_failed = True
-            log.error("size adaptation failed (%s: %s); features are used as measured from now on",
-                      type(e).__name__, e)
+            self._scale_failure(e)
             return ctx
 
     def _run(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy], names: Sequence[str],
