@@ -40,8 +40,8 @@ def test_plot_writes_pngs(built_dir, tmp_path, capsys):
     for f in files:
         img = cv2.imread(f)
         assert img is not None and img.shape[0] > 50 and img.shape[1] > 50
-    if default_reference_path().is_file():
-        assert any("compare_thumb_total" in f for f in files)
+    assert default_reference_path().is_file()  # the shipped thesis tables: always compared
+    assert any("compare_thumb_total" in f for f in files)
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -202,8 +202,8 @@ def test_profile_checks(tmp_path, hand, left_hand, caplog):
         load_tables(d, longer, strict=True)
 
 
-@pytest.mark.skipif(not default_reference_path().is_file(), reason="thesis_reference.yaml not beside the repository")
 def test_thesis_reference_loads_into_the_format(tmp_path):
+    assert default_reference_path().is_file()  # ships in the package
     ref = load_reference()
     tf, at = ref.total_flexion, ref.thumb_total
     assert ref.meta.normalisation == "thesis"

@@ -6,16 +6,15 @@ fails when a profile or the table format changes without regenerating them.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from glovedrv.estimation.estimator import find_tables
 from glovedrv.estimation.tables import load_tables
 from glovedrv.profile import load_hand_profile
+from glovedrv.resources import data_path
 
-DATA = Path(__file__).resolve().parents[1] / "glovedrv" / "data" / "tables"
+DATA = data_path("tables")
 
 
 @pytest.mark.parametrize("name", ["default_right", "default_left"])

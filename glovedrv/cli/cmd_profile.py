@@ -22,7 +22,7 @@ if TYPE_CHECKING:
 
 DESCRIPTION = """\
 Hand and camera profiles: your own in the store ($GLOVEDRV_HOME, else $XDG_CONFIG_HOME/glovedrv),
-the built-ins in profiles/. Names are looked up in the store first. Actions taking a name also take
+the built-ins shipped in the package. Names are looked up in the store first. Actions taking a name also take
 --kind hand|camera; without it a hand profile of that name is preferred, then a camera profile;
 a file's own `kind:` key decides for paths. Reference: docs/profiles.md."""
 

@@ -40,7 +40,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--camera", default="webcam_640x480", help="camera profile name or path (default: webcam_640x480)")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--pose", metavar="POSE.yaml", help="a pose file (CONVENTIONS.md)")
-    src.add_argument("--motion", metavar="MOTION", help="a motion name (profiles/motions) or MOTION.yaml")
+    src.add_argument("--motion", metavar="MOTION", help="a built-in or stored motion name, or MOTION.yaml")
     p.add_argument("--out", required=True, metavar="PATH",
                    help="--pose: the frame's image file (.png, .jpg); --motion: the output directory")
     p.add_argument("--truth", metavar="TRUTH.json", help="--pose: write the ground truth JSON here")

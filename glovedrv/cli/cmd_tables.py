@@ -43,7 +43,7 @@ def register(subparsers: Any) -> None:
     pl.add_argument("--profile", help="plot this profile's table set (as the estimator would find it)")
     pl.add_argument("--out", required=True, metavar="DIR", help="directory for the PNG files")
     pl.add_argument("--reference", metavar="FILE",
-                    help="the thesis tables (default: ../shared/tables/thesis_reference.yaml beside the repository)")
+                    help="the thesis tables to compare with (default: the copy shipped with glovedrv)")
     pl.set_defaults(func=_plot)
 
     sh = sub.add_parser("show", help="validate a table set and print its metadata")

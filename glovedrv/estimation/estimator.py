@@ -47,6 +47,7 @@ from glovedrv.joints import FINGERS, MP_ABD, MP_FLEX
 from glovedrv.kinematics import HandGeometry
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.resources import data_path
 from glovedrv.synergy import limit_arrays
 from glovedrv.types import Estimate, Features, FingerState, MarkerPose
 
@@ -293,7 +294,7 @@ def find_tables(hand: HandProfile, explicit: str | Path | None = None, *,
         cands.append(ProfileStore().table_dir(hand.name))
     except Exception:  # noqa: BLE001 - a name the store refuses just has no stored tables
         pass
-    cands.append(Path(__file__).resolve().parents[1] / "data" / "tables" / hand.name)
+    cands.append(data_path("tables", hand.name))
     for c in cands:
         if (c / "tables.yaml").is_file():
             try:

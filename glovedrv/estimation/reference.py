@@ -1,7 +1,8 @@
-"""The thesis's printed tables (``thesis_reference.yaml``) loaded into the table-set format.
+"""The thesis's printed tables loaded into the table-set format.
 
-The file lives beside METHOD.md (``../shared/tables/thesis_reference.yaml`` relative
-to the repository; not shipped in it). Each printed table is 12 x 12 cells: rows by
+They ship in the package (``glovedrv/data/reference/thesis_tables.yaml``, found with
+:mod:`importlib.resources`); ``$GLOVEDRV_THESIS_TABLES`` or ``--reference`` names another
+file of the same layout. Each printed table is 12 x 12 cells: rows by
 hand area (x 1e7 px mm^2, first row the LARGEST), columns by hull perimeter (x 1e3
 px mm, first column the smallest); ``area_edges`` / ``perimeter_edges`` are the 11
 boundaries between cells, the outer cells open-ended. Here rows are flipped to
@@ -21,6 +22,7 @@ import numpy as np
 
 from glovedrv.errors import ProfileError, TableError
 from glovedrv.estimation.tables import KINDS, TableSet, TableStack, build_meta, make_stack
+from glovedrv.resources import data_path
 
 AREA_SCALE = 1e7
 PERIMETER_SCALE = 1e3
@@ -28,11 +30,11 @@ ENV_VAR = "GLOVEDRV_THESIS_TABLES"
 
 
 def default_reference_path() -> Path:
-    """``$GLOVEDRV_THESIS_TABLES``, else ``<repo>/../shared/tables/thesis_reference.yaml``."""
+    """``$GLOVEDRV_THESIS_TABLES``, else the copy shipped in the package."""
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[3] / "shared" / "tables" / "thesis_reference.yaml"
+    return data_path("reference", "thesis_tables.yaml")
 
 
 def _centres(edges: Any, path: str, key: str, n: int) -> np.ndarray:

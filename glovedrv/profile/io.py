@@ -1,7 +1,7 @@
 """Loading, validating and atomically writing profiles and other YAML inputs.
 
 Every failure becomes one :class:`~glovedrv.errors.ProfileError` whose message
-names the file and the key: ``profiles/x.yaml: fingers.index.lengths_mm.proximal:
+names the file and the key: ``x.yaml: fingers.index.lengths_mm.proximal:
 must be > 0 (got -3.0)``. YAML is read with ``yaml.safe_load`` only.
 """
 
@@ -18,6 +18,7 @@ from pydantic import BaseModel, ValidationError
 
 from glovedrv.errors import ProfileError, short_repr
 from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.resources import data_path
 
 log = logging.getLogger(__name__)
 
@@ -25,13 +26,10 @@ M = TypeVar("M", bound=BaseModel)
 
 MAX_PROFILE_BYTES = 4 * 1024 * 1024  # refuse absurd files before parsing them
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
 def builtin_profiles_dir() -> Path:
-    """Directory of the built-in profiles (``profiles/`` at the project root)."""
+    """Directory of the built-in profiles (``glovedrv/data/profiles`` in the package), or ``$GLOVEDRV_PROFILES_DIR``."""
     env = os.environ.get("GLOVEDRV_PROFILES_DIR")
-    return Path(env) if env else REPO_ROOT / "profiles"
+    return Path(env) if env else data_path("profiles")
 
 
 def user_store_dir() -> Path:

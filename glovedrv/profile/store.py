@@ -8,7 +8,7 @@ Layout (root = :func:`glovedrv.profile.io.user_store_dir`: ``$GLOVEDRV_HOME``, e
     <root>/tables/<name>/        table sets (written by ``glovedrv tables build``)
     <root>/current.yaml          the current selection: {hand: NAME, camera: NAME}
 
-Built-in profiles live flat in ``profiles/`` (:func:`glovedrv.profile.io.builtin_profiles_dir`);
+Built-in profiles live flat in ``glovedrv/data/profiles`` (:func:`glovedrv.profile.io.builtin_profiles_dir`);
 their kind is read from each file's ``kind`` key. A user profile with a built-in's
 name shadows it (``resolve`` looks in the store first), so creating one needs ``force``.
 Every write is atomic (:func:`glovedrv.profile.io.atomic_write_text`); names pass

@@ -55,7 +55,7 @@ def builtin_motions_dir() -> Path:
 
 
 def list_motions() -> list[str]:
-    """Names of the built-in motions (``profiles/motions/*.yaml``) and the user's (``$GLOVEDRV_HOME/motions``)."""
+    """Names of the built-in motions (``glovedrv/data/profiles/motions/*.yaml``) and the user's (``$GLOVEDRV_HOME/motions``)."""
     from glovedrv.profile.io import user_store_dir
 
     names = {p.stem for d in (builtin_motions_dir(), user_store_dir() / "motions") if d.is_dir()
@@ -307,7 +307,7 @@ def motion_from_dict(data: Any, path: str = "<motion>", hand: HandProfile | None
 
 
 def load_motion(name_or_path: str | os.PathLike[str], hand: HandProfile | None = None) -> Motion:
-    """Load a motion by name (``profiles/motions/NAME.yaml``, user store first) or path.
+    """Load a motion by name (built-in ``glovedrv/data/profiles/motions/NAME.yaml``, user store first) or path.
 
     ``hand`` supplies the synergies for ``grasp:`` keyframes (default: the built-in
     default profile of the motion's hand side).
