@@ -23,9 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench_estimation as bench  # noqa: E402
-
+from glovedrv.bench import estimation as bench  # noqa: E402
 from glovedrv.pose import Pose  # noqa: E402
 from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
 from glovedrv.render import RenderOptions, SyntheticCamera  # noqa: E402

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Synthetic-camera benchmark (issue 2): prints medians over repeated runs, one core.
+"""Synthetic-camera benchmark: prints medians over repeated runs, one core.
 
 - full 640x480 frames per second (floor 250), clean and with sensor effects;
 - silhouette-only renders per second at 320x240 (floor 3,000) and 160x120,

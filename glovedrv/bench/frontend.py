@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Front-end benchmark: per-stage speed on 640x480 frames, and accuracy against renderer truth.
 
-    python tools/bench_frontend.py                 # speed: one thread and default threads
-    python tools/bench_frontend.py --accuracy      # accuracy over every built-in motion
-    python tools/bench_frontend.py --accuracy --step 1 --background texture
+    python -m glovedrv.bench.frontend                 # speed: one thread and default threads
+    python -m glovedrv.bench.frontend --accuracy      # accuracy over every built-in motion
+    python -m glovedrv.bench.frontend --accuracy --step 1 --background texture
 
 Speed: frames are rendered once (synthetic camera, noise 2, blur 0.8, textured background,
 all built-in motions), then the front end runs over them in order (tracking as in use) --
@@ -16,21 +16,17 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from glovedrv.features.evaluate import HIDDEN, VISIBLE, evaluate, motion_frames
+from glovedrv.features.frontend import FrontEnd
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.types import Frame
 
-from glovedrv.features.evaluate import HIDDEN, VISIBLE, evaluate, motion_frames  # noqa: E402
-from glovedrv.features.frontend import FrontEnd  # noqa: E402
-from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
-from glovedrv.types import Frame  # noqa: E402
-
-THESIS_MS = 28.4  # noise removal 23.6 + fingertip location 4.8 (METHOD.md §10)
+THESIS_MS = 28.4  # the thesis per frame: noise removal 23.6 + fingertip location 4.8 (docs/method.md)
 STAGES = ("denoise", "marker", "tips", "silhouette", "total")
 
 

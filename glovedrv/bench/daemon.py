@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark the daemon on the synthetic camera (640x480, 30 fps): latency, CPU, max fps.
 
-    python tools/bench_daemon.py [--repeats 3] [--seconds 5] [--pipeline auto|estimator|truth]
+    python -m glovedrv.bench.daemon [--repeats 3] [--seconds 5] [--pipeline auto|estimator|truth]
 
 Per repeat:
   * realtime run at the camera fps, one UDP sink to a loopback listener: end-to-end
@@ -12,7 +12,7 @@ Per repeat:
     capture thread's reading of frames from it is, as a camera driver's would be; with
     --no-render-process the renderer's share (read() on the capture thread) is taken out;
   * unthrottled run (no pacing): estimates per second the daemon sustains.
-Prints each repeat and the medians over repeats. Targets (issue 6): latency p50 < 5 ms,
+Prints each repeat and the medians over repeats. Targets: latency p50 < 5 ms,
 p99 < 10 ms, CPU < 25 % of one core.
 """
 
@@ -26,18 +26,15 @@ import statistics
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from glovedrv.daemon import Daemon, DaemonConfig  # noqa: E402
-from glovedrv.hookspecs import ComponentContext  # noqa: E402
-from glovedrv.plugins import collect, get_plugin_manager  # noqa: E402
-from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
-from glovedrv.sinks.protocol import decode  # noqa: E402
-from glovedrv.sinks.udp import UdpSink  # noqa: E402
+from glovedrv.daemon import Daemon, DaemonConfig
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.plugins import collect, get_plugin_manager
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.sinks.protocol import decode
+from glovedrv.sinks.udp import UdpSink
 
 
 class CpuMeteredSource:

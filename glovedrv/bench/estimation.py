@@ -1,6 +1,6 @@
-"""Accuracy and speed of pose estimation through the whole synthetic path (issue 4).
+"""Accuracy and speed of pose estimation through the whole synthetic path.
 
-    python tools/bench_estimation.py [--profile default_right] [--tables DIR] [--poses 40] [--seed 7]
+    python -m glovedrv.bench.estimation [--profile default_right] [--tables DIR] [--poses 40] [--seed 7]
 
 Held-out poses (their own seeds; not the table-generation poses, and not exactly
 on the synergies) are rendered with a *different* hand -- every segment length and

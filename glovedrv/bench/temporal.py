@@ -15,8 +15,8 @@ Printed: mean absolute error (deg, the four joints of a finger) over hidden-fing
 detected by the front end) and over all frames, per motion, per finger and overall; per-frame
 estimation time (median); the One Euro filter's jitter on a still hand and lag on a fast motion.
 
-    python tools/bench_temporal.py                 # everything (about a minute)
-    python tools/bench_temporal.py --motions grasp_ball,open_to_fist --paths thesis,best
+    python -m glovedrv.bench.temporal                 # everything (about a minute)
+    python -m glovedrv.bench.temporal --motions grasp_ball,open_to_fist --paths thesis,best
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | N
     (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations;
     ``cache_dir``: where the posture model is cached, None for the product's cache). Paths: ``tables``,
     ``thesis``, ``best``, and the ablations ``best-nosize`` (no online size adaptation) and
-    ``best-nohold`` (no held group: stale by age only -> tables). tools/bench_heldout.py uses it too."""
+    ``best-nohold`` (no held group: stale by age only -> tables). glovedrv.bench.heldout uses it too."""
     from glovedrv.builtin import temporal as plugin
     from glovedrv.hookspecs import ComponentContext
 

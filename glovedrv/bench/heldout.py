@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Held-out accuracy benchmark of hidden-joint estimation (docs/estimation.md, "Held-out benchmark").
 
-The development benches (tools/bench_estimation.py, tools/bench_temporal.py) use the motions of
+The development benches (glovedrv.bench.estimation, glovedrv.bench.temporal) use the motions of
 ``profiles/motions`` and one hand 4 % off the profile: the estimator was tuned on them. This bench
 is the check against that: everything it renders is defined here and was not used to tune anything.
 
@@ -18,13 +18,13 @@ The features are computed once per (motion, seed) by the front end, cached in ``
 the *same* frames go through the ``thesis`` path (tables + §5 continuation + §6 shadow, policy
 thesis) and the ``best`` path (policy best; ablations ``best-nosize``: best without the size adaptation,
 ``best-nohold``: without the held group),
-built as tools/bench_temporal.py builds them, with the table set the estimator really uses
+built as glovedrv.bench.temporal builds them, with the table set the estimator really uses
 (``find_tables``: the shipped set). Printed: per motion, hidden-joint MAE (the four joints of
 fingers whose tip the front end did not detect) and all-joint MAE, the median over seeds; then
 the pooled figures over all motions and seeds, and the per-frame estimation time.
 
-    python tools/bench_heldout.py                       # 3 seeds, all motions (a few minutes first time)
-    python tools/bench_heldout.py --seeds 11,12 --motions fist_hold,pinch --paths best
+    python -m glovedrv.bench.heldout                       # 3 seeds, all motions (a few minutes first time)
+    python -m glovedrv.bench.heldout --seeds 11,12 --motions fist_hold,pinch --paths best
 """
 
 from __future__ import annotations
@@ -166,9 +166,8 @@ def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool
 # ---------------------------------------------------------------- paths
 
 def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
-    """tools/bench_temporal.py's paths (thesis, best, best-nosize, best-nohold), with the product's posture cache."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_temporal import build_path as temporal_path
+    """glovedrv.bench.temporal's paths (thesis, best, best-nosize, best-nohold), with the product's posture cache."""
+    from glovedrv.bench.temporal import build_path as temporal_path
 
     return temporal_path(name, prof, cam, tables, posture_model, cache_dir=None)
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """How much the per-frame pipeline costs when frames come back to back vs after an idle gap.
 
-    python tools/bench_gap.py [--frames 300] [--gap-ms 30] [--repeats 3]
+    python -m glovedrv.bench.gap [--frames 300] [--gap-ms 30] [--repeats 3]
 
 Pre-renders ``--frames`` frames of the synthetic ``demo`` motion (640x480), builds the pipeline
 ``glovedrv run`` uses (posture trees prebuilt, GC frozen as the daemon does), and times
@@ -20,16 +20,13 @@ import gc
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from glovedrv.hookspecs import ComponentContext  # noqa: E402
-from glovedrv.pipeline import build_pipeline  # noqa: E402
-from glovedrv.plugins import collect, get_plugin_manager  # noqa: E402
-from glovedrv.profile.io import load_camera_profile, load_hand_profile  # noqa: E402
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.pipeline import build_pipeline
+from glovedrv.plugins import collect, get_plugin_manager
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
 
 
 def wait(mode: str, gap_s: float) -> None:

@@ -1,6 +1,6 @@
-"""IK solvers side by side: CCD (METHOD.md §4) vs the closed form + Newton, error and time (medians).
+"""IK solvers side by side: CCD (docs/method.md) vs the closed form + Newton, error and time (medians).
 
-    python tools/bench_ik.py [--n 2000] [--repeat 5] [--seed 0]
+    python -m glovedrv.bench.ik [--n 2000] [--repeat 5] [--seed 0]
 
 Goals: fingertips of random poses on the grasp synergies (per-finger PIP 0..100, abduction
 +-15, MP scattered 8 deg off the synergy -- still reachable, DIP = 2/3 PIP), in each finger's
