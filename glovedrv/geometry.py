@@ -1,4 +1,4 @@
-"""Frames of reference and the wrist-rotation convention (CONVENTIONS.md).
+"""Frames of reference and the wrist-rotation convention (docs/conventions.md).
 
 - Camera frame: OpenCV's (x right, y down, z forward), mm.
 - Hand frame: origin at the back-of-hand marker centre, +y toward the middle

@@ -1,4 +1,4 @@
-"""Joint names and the flat order of the 20 angles (CONVENTIONS.md).
+"""Joint names and the flat order of the 20 angles (docs/conventions.md).
 
 Internally a hand's angles are a ``(5, 4) float64`` array in degrees, rows in
 :data:`FINGERS` order, columns in each finger's joint order; a batch is

@@ -1,4 +1,4 @@
-"""Forward kinematics of the hand model (METHOD.md §1-3), vectorised over poses.
+"""Forward kinematics of the hand model (docs/method.md §1-3), vectorised over poses.
 
 Modified Denavit-Hartenberg (Craig): ``T_{i-1,i} = RotX(alpha_{i-1}) TransX(a_{i-1})
 RotZ(theta_i) TransZ(d_i)``; all d are 0 in the thesis's tables.

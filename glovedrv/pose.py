@@ -1,4 +1,4 @@
-"""Poses (angles + wrist) as value types, and the pose file format (CONVENTIONS.md)."""
+"""Poses (angles + wrist) as value types, and the pose file format (docs/conventions.md)."""
 
 from __future__ import annotations
 

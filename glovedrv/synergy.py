@@ -1,4 +1,4 @@
-"""Joint limits (Table 2.2, eq. 2.1) and synergies (METHOD.md §2), vectorised.
+"""Joint limits (Table 2.2, eq. 2.1) and synergies (docs/method.md §2), vectorised.
 
 All functions take and return degrees; ``angles`` is (5, 4) or (N, 5, 4) in
 CONVENTIONS order.

@@ -51,7 +51,7 @@ class MarkerPose:
 
 @dataclass(frozen=True)
 class SilhouetteFeatures:
-    """METHOD.md §7 and §9 quantities of the hand silhouette.
+    """docs/method.md §7 and §9 quantities of the hand silhouette.
 
     ``area_norm`` = pixels x distance_mm^2 (thesis form); ``area_mm2`` = that / (fx fy)
     (camera independent). Likewise the hull perimeter (pixels x distance; / f -> mm).
@@ -112,7 +112,7 @@ class Estimate:
         return self.timestamp_ns / 1e9
 
     def to_json_dict(self, ndigits: int = 3) -> dict[str, Any]:
-        """The estimate JSON of CONVENTIONS.md (one object per frame)."""
+        """The estimate JSON of docs/conventions.md (one object per frame)."""
         return {
             "t": round(self.t, 6),
             "seq": int(self.seq),

@@ -1,4 +1,4 @@
-"""The per-frame plain-Python paths agree with the vectorised / numpy code they replace (issue 4 speed)."""
+"""The per-frame plain-Python paths agree with the vectorised / numpy code they replace."""
 
 from __future__ import annotations
 

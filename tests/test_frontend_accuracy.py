@@ -1,4 +1,4 @@
-"""Front-end accuracy against the synthetic camera's ground truth (issue 3's criteria).
+"""Front-end accuracy against the synthetic camera's ground truth.
 
 A subset (every 9th frame of every built-in motion, both backgrounds, noise 2, blur 0.8) keeps
 this under ~5 s; ``tools/bench_frontend.py --accuracy`` runs every 2nd frame.

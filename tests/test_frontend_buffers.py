@@ -1,4 +1,4 @@
-"""Reused buffers of the tracked front end (issue 6 latency): a tracked frame writes into buffers the
+"""Reused buffers of the tracked front end: a tracked frame writes into buffers the
 next one clears only where it was written, with results equal to freshly allocated ones."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""silhouette_features: METHOD.md §7/§9 quantities on masks with known answers."""
+"""silhouette_features: docs/method.md §7/§9 quantities on masks with known answers."""
 
 from __future__ import annotations
 

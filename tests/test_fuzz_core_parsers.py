@@ -1,4 +1,4 @@
-"""Property tests on every core parser that takes outside input (issue 8).
+"""Property tests on every core parser that takes outside input.
 
 Whatever a pose file, a profile or a YAML text contains, the loader either
 returns a valid value or raises ProfileError with a message; it never raises

@@ -1,4 +1,4 @@
-"""Property-based fuzzing of every parser that takes outside input (issue 8).
+"""Property-based fuzzing of every parser that takes outside input.
 
 Each property: whatever the input, the parser returns a valid value or raises its one
 documented error (TableError, ProfileError, PacketError / ValueError); a running daemon

@@ -1,4 +1,4 @@
-"""Bad profile input (issue 2 and 7): each case is one ProfileError naming the file and the key,
+"""Bad profile input: each case is one ProfileError naming the file and the key,
 and the CLI prints it on one line with exit status 2."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The per-user profile store and `glovedrv profile ...` (issue 7). GLOVEDRV_HOME is a fresh tmp dir per
+"""The per-user profile store and `glovedrv profile ...`. GLOVEDRV_HOME is a fresh tmp dir per
 test (tests/conftest.py)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Fault suite, camera: the daemon on a CameraSource whose device fails in every way (issue 8).
+"""Fault suite, camera: the daemon on a CameraSource whose device fails in every way.
 
 A fake ``cv2.VideoCapture`` factory is injected into :class:`glovedrv.capture.camera.CameraSource`
 (as tests/test_capture_camera.py does), but here the source runs threaded inside a real

@@ -1,5 +1,5 @@
 """Fault suite, files: hostile profiles and table sets, reloads that must keep the old profile,
-and kill -9 during a table-set save (issue 8).
+and kill -9 during a table-set save.
 
 What must hold: every hostile file is refused with the domain error (ProfileError /
 TableError) naming the file, quickly, without a traceback; a reload (SIGHUP or the

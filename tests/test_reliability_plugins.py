@@ -1,4 +1,4 @@
-"""Fault suite, plugins: raising on load, on start, on every frame, or hanging (issue 8).
+"""Fault suite, plugins: raising on load, on start, on every frame, or hanging.
 
 A real ``glovedrv run`` subprocess loads a plugin directory holding one broken plugin
 per fault next to a healthy UDP sink. What must hold: exit status 0, each broken

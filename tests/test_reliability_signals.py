@@ -1,4 +1,4 @@
-"""Fault suite, signals: SIGTERM / SIGINT during every stage of `glovedrv run` (issue 8).
+"""Fault suite, signals: SIGTERM / SIGINT during every stage of `glovedrv run`.
 
 What must hold: a clean exit status (0 once the daemon exists; before that Python's own
 default, -SIGTERM / 130, with nothing opened yet), no traceback, no control socket file

@@ -1,4 +1,4 @@
-"""Fault suite, sinks: peers that vanish, refuse, block or disappear as devices (issue 8).
+"""Fault suite, sinks: peers that vanish, refuse, block or disappear as devices.
 
 Every case runs the real daemon (source and pipeline doubles) with the real sink and a
 ``ListSink`` beside it. What must hold each time: the other sink and capture do not

@@ -1,4 +1,4 @@
-"""The short soak in CI: tools/soak.py with every sink kind on, 400 frames (issue 8).
+"""The short soak in CI: tools/soak.py with every sink kind on, 400 frames.
 
 The long run (100,000 frames) is a benchmark script, not a test: docs/reliability.md has
 its figures. What must hold here: no crash, zero NaN, every consumer got records and none

@@ -1,5 +1,5 @@
 """Security on this machine: the control socket is the user's only, YAML is safe-loaded, no shell,
-plugins only from where the user said, profile names stay in the store (issue 8)."""
+plugins only from where the user said, profile names stay in the store."""
 
 from __future__ import annotations
 

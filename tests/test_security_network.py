@@ -1,4 +1,4 @@
-"""Security: loopback by default, a warning otherwise, and no socket reachable from the network (issue 8)."""
+"""Security: loopback by default, a warning otherwise, and no socket reachable from the network."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 7 "Switching": the daemon, on the synthetic source streaming to a UDP sink, switches hand and camera
+"""Switching: the daemon, on the synthetic source streaming to a UDP sink, switches hand and camera
 profile live through the control channel -- no gap in the stream, the new profile in effect at once."""
 
 from __future__ import annotations

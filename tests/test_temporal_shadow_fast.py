@@ -1,4 +1,4 @@
-"""Fused shadow-space path (issue 6 latency): the same Table 2.5 answers as the per-view reference code it
+"""Fused shadow-space path: the same Table 2.5 answers as the per-view reference code it
 replaced, and the same strategy answers with or without ``after_frame`` (and never from a stale cache)."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Fast paths of the shadow / continuation strategies' history (issue 6 latency): plain-float pushes
+"""Fast paths of the shadow / continuation strategies' history: plain-float pushes
 and reused fits for unchanged histories, with the results of the plain numpy code."""
 
 from __future__ import annotations

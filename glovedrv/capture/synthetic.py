@@ -1,6 +1,6 @@
 """Capture source: the synthetic camera playing a keyframed motion (``synthetic[:MOTION]``).
 
-Frames carry their ground truth (``Frame.truth``, CONVENTIONS.md keys). Frame
+Frames carry their ground truth (``Frame.truth``, docs/conventions.md keys). Frame
 ``seq`` (from 0) shows the motion at ``t = seq / fps`` (wrapped when looping),
 and ``timestamp_ns = offset_ns + round(seq / fps * 1e9)`` -- a synthetic clock, so
 runs are reproducible; ``realtime=True`` additionally paces ``read`` to the fps.

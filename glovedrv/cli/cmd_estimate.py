@@ -1,7 +1,7 @@
 """``glovedrv estimate``: estimate from stored frames with the same pipeline as ``run``.
 
 One JSON object per frame on stdout (``--json``), in order: the estimate of
-CONVENTIONS.md plus ``frame`` (the file name). ``--overlay DIR`` writes the
+docs/conventions.md plus ``frame`` (the file name). ``--overlay DIR`` writes the
 front end's debug overlay per frame.
 """
 

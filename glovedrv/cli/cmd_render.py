@@ -39,7 +39,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--profile", default="default_right", help="hand profile name or path (default: default_right)")
     p.add_argument("--camera", default="webcam_640x480", help="camera profile name or path (default: webcam_640x480)")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--pose", metavar="POSE.yaml", help="a pose file (CONVENTIONS.md)")
+    src.add_argument("--pose", metavar="POSE.yaml", help="a pose file (docs/conventions.md)")
     src.add_argument("--motion", metavar="MOTION", help="a built-in or stored motion name, or MOTION.yaml")
     p.add_argument("--out", required=True, metavar="PATH",
                    help="--pose: the frame's image file (.png, .jpg); --motion: the output directory")

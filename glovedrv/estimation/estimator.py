@@ -7,7 +7,7 @@ estimate = est.estimate(features)                               # all 20 angles,
 
 The combiner decides who estimates what. :class:`PlanCombiner` walks a plan of
 steps; each step gives one strategy the fingers it selects that no earlier step
-answered. The default plan (METHOD.md §4, §9, §7-8)::
+answered. The default plan (docs/method.md §4, §9, §7-8)::
 
     ik            visible fingers
     aspect_table  the thumb, if hidden

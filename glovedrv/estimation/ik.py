@@ -1,4 +1,4 @@
-"""Inverse kinematics of the visible long fingers (METHOD.md §4), vectorised over fingers.
+"""Inverse kinematics of the visible long fingers (docs/method.md §4), vectorised over fingers.
 
 Two steps, as the thesis describes them:
 
@@ -433,7 +433,7 @@ def solve_analytic1(model: FingerModel, f: int, gx: float, gy: float, gz: float,
 
 def solve_ccd(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, init_deg: Arr | None = None,
               max_iter: int = 30, tol_mm: float = 0.1, max_step_deg: float = 30.0) -> tuple[Arr, Arr, Arr]:
-    """CCD IK exactly as METHOD.md §4, vectorised over fingers.
+    """CCD IK exactly as docs/method.md §4, vectorised over fingers.
 
     Per iteration, for each joint from the tip's parent to the root -- PIP (DIP
     follows by eq. 2.2), MP flexion, MP abduction -- the joint turns by the angle

@@ -7,7 +7,7 @@ A table set is a directory (docs/tables.md)::
     tables.npz    the arrays, per kind K: K__keys (n,), K__area (n, na),
                   K__perimeter (n, np), K__values (n, na, np), K__counts (n, na, np)
 
-Kinds (METHOD.md §7-9):
+Kinds (docs/method.md §7-9):
 
 - ``total_flexion``: one (A, P) -> four-finger total flexion TF (0..400 pt) table
   per thumb total angle T (the key, degrees);

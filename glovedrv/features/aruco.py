@@ -1,7 +1,7 @@
 """The back-of-hand ArUco marker: detection (ROI near the last position first, then the full
 frame) and the hand frame's pose from it (``solvePnP`` with ``SOLVEPNP_IPPE_SQUARE``).
 
-The marker's own axes are the hand axes (CONVENTIONS.md): its top edge (corners 0 -> 1 in
+The marker's own axes are the hand axes (docs/conventions.md): its top edge (corners 0 -> 1 in
 OpenCV's order) runs along hand +x on the finger side (+y), its face normal is hand +z.
 The profile's ``markers.aruco.center_mm`` places the marker centre in the hand frame, so the
 hand origin is ``t_marker - R @ center_mm``.

@@ -1,6 +1,6 @@
 """Noise removal and the shared image pyramid every later stage reads.
 
-The thesis removed noise on a 320x240 downscale of the 640x480 frame (METHOD.md §10).
+The thesis removed noise on a 320x240 downscale of the 640x480 frame (docs/method.md §10).
 Here the downscale itself is the main filter: ``INTER_AREA`` averages ``scale x scale``
 pixels, dividing independent sensor noise by ``scale``; an optional median filter on the
 small image removes impulse noise. Colour classification (skin, tip markers) runs on the

@@ -1,4 +1,4 @@
-"""Front-end accuracy against the synthetic camera's ground truth (issue 3's criteria).
+"""Front-end accuracy against the synthetic camera's ground truth.
 
 Used by the tests (a small subset) and ``tools/bench_frontend.py --accuracy`` (the full set):
 

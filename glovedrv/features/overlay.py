@@ -3,7 +3,7 @@
 ``draw_overlay(image, features, camera) -> image`` (a new BGR image, the input is untouched):
 the marker outline and hand axes (x red, y green, z blue), each visible tip (a ring in its
 marker colour and the finger's initial), the silhouette's convex hull (yellow), the marker's
-x- and y-axis lines through its centre and the h1/h2, w1/w2 distances of METHOD.md §9
+x- and y-axis lines through its centre and the h1/h2, w1/w2 distances of docs/method.md §9
 (magenta / cyan), and the figures in a corner. ``glovedrv estimate --overlay DIR`` writes these.
 """
 

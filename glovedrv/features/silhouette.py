@@ -1,5 +1,5 @@
 """Hand silhouette: segmentation (skin colour model and/or background subtraction) and the
-METHOD.md §7/§9 features (area, convex-hull perimeter, aspect ratio).
+docs/method.md §7/§9 features (area, convex-hull perimeter, aspect ratio).
 
 :func:`silhouette_features` is a pure function of a mask and an exact marker pose; the
 table generator calls it on rendered masks, the front end on segmented ones, so both sides
@@ -114,7 +114,7 @@ def hull_geometry(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.Ar
 def silhouette_features(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
                         marker_center_mm: npt.ArrayLike, fx: float, fy: float, cx: float, cy: float,
                         *, pixel_scale: float = 1.0) -> SilhouetteFeatures:
-    """METHOD.md §7 and §9 features of a hand silhouette.
+    """docs/method.md §7 and §9 features of a hand silhouette.
 
     :param mask: (h, w) uint8, non-zero = hand.
     :param rotation: (3, 3) hand -> camera rotation.

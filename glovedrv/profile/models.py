@@ -101,7 +101,7 @@ class FingerLimits(_Strict):
 
 
 class Limits(_Strict):
-    """Joint ranges (METHOD.md Table 2.2), degrees."""
+    """Joint ranges (Table 2.2, docs/method.md §1), degrees."""
 
     thumb: ThumbLimits = ThumbLimits()
     index: FingerLimits = FingerLimits()
@@ -122,7 +122,7 @@ Cubic4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
 class Synergies(_Strict):
-    """Joint synergies (METHOD.md §2), with where each constant came from.
+    """Joint synergies (docs/method.md §2), with where each constant came from.
 
     - ``dip_per_pip``: eq. 2.2, DIP = k * PIP (thesis: 2/3).
     - ``ip_per_mp``: eq. 2.3, thumb IP = k * MP (thesis: 4/3).
@@ -183,7 +183,7 @@ class Anthropometry(_Strict):
 
 
 class ContinuationSettings(_Strict):
-    """METHOD.md §5 (docs/temporal.md): history length and the ill-posedness test of the correlation cubics."""
+    """docs/method.md §5 (docs/temporal.md): history length and the ill-posedness test of the correlation cubics."""
 
     history_frames: Annotated[int, Field(ge=4, le=64)] = 8  # n: frames kept per finger
     min_frames: Annotated[int, Field(ge=2, le=64)] = 4  # fewer -> continuation gives no answer
@@ -197,7 +197,7 @@ class ContinuationSettings(_Strict):
 
 
 class ShadowSettings(_Strict):
-    """METHOD.md §6 (docs/temporal.md): occluders and the pattern-4 IK acceptance."""
+    """docs/method.md §6 (docs/temporal.md): occluders and the pattern-4 IK acceptance."""
 
     ik_accept_mm: Annotated[float, Field(gt=0)] = 12.0  # IK tip within this of the ray point -> accepted
     margin_mm: Annotated[float, Field(ge=0)] = 0.0  # added to every capsule radius

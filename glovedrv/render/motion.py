@@ -55,7 +55,7 @@ def builtin_motions_dir() -> Path:
 
 
 def list_motions() -> list[str]:
-    """Names of the built-in motions (``glovedrv/data/profiles/motions/*.yaml``) and the user's (``$GLOVEDRV_HOME/motions``)."""
+    """The built-in motions (``glovedrv/data/profiles/motions``) and the user's (``$GLOVEDRV_HOME/motions``)."""
     from glovedrv.profile.io import user_store_dir
 
     names = {p.stem for d in (builtin_motions_dir(), user_store_dir() / "motions") if d.is_dir()

@@ -56,7 +56,7 @@ class RenderResult:
     """One rendered frame with its ground truth.
 
     ``image``: (h, w, 3) uint8 BGR. ``mask``: (h, w) uint8 0/255 hand silhouette
-    (palm + fingers, markers included). ``truth``: the CONVENTIONS.md ground-truth
+    (palm + fingers, markers included). ``truth``: the docs/conventions.md ground-truth
     keys (JSON-ready). The array fields repeat parts of ``truth`` for code:
     ``joints_cam_mm`` (5, 4, 3) camera frame mm (per finger base joint, next two
     joints, tip); ``tips_px`` (5, 2) pixels; ``tip_visible_fraction`` (5,);

@@ -1,4 +1,4 @@
-"""Hand step of setup: the hand model measured from the camera (METHOD.md §11, the thesis's future work).
+"""Hand step of setup: the hand model measured from the camera (docs/method.md §11, the thesis's future work).
 
 What the user does: the open, flat hand, back to the camera (ArUco marker on the back of the hand,
 tip markers on), the four fingers kept straight and swept slowly sideways -- left, centre, right --

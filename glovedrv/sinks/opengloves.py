@@ -22,7 +22,7 @@ Mapping (all ranges from the hand profile's ``limits_deg``; values clipped):
   ``pip``, ``dip`` -> OpenGloves joints 1, 2, 3 (proximal, middle, distal bone);
   joint 0 (metacarpal bone) and the letter curl get the whole-finger curl
   (mp_flex + pip + dip - mins) / (sum of ranges) -- the thesis's total flexion
-  TF_i / 100 (METHOD.md §7);
+  TF_i / 100 (docs/method.md §7);
 - thumb: joints 0, 1, 2 = ``cm_palmar``, ``mp``, ``ip`` normalised; the letter
   curl (and the unused joint 3) = (cm_palmar + mp + ip - mins) / (sum of ranges),
   the thumb total angle T of §8 over its range;

@@ -15,7 +15,7 @@ bone it names, so (docs/opengloves.md has the table):
 - PALM: the centre of the middle finger's metacarpal bone, as the extension
   defines it (midpoint of MIDDLE_METACARPAL and MIDDLE_PROXIMAL).
 
-Positions are in the glovedrv hand frame (CONVENTIONS.md: +y toward the
+Positions are in the glovedrv hand frame (docs/conventions.md: +y toward the
 fingers, +x across the hand, +z out of the back of the hand), millimetres.
 ``WristPose.rotation_matrix()`` and ``position_mm`` take them to the camera
 frame; an OpenXR runtime wants metres in its own space.

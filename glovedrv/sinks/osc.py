@@ -38,7 +38,7 @@ DEFAULT_RATE_HZ = 30.0
 MAPS = ("glovedrv", "vrchat", "both")
 VRCHAT_PREFIX = "/avatar/parameters"
 
-# Default joint ranges (METHOD.md Table 2.2) when no profile is given: (5, 4) lo / hi degrees.
+# Default joint ranges (Table 2.2, docs/method.md §1) when no profile is given: (5, 4) lo / hi degrees.
 _DEFAULT_LO = np.array([[0, 0, 0, 0]] + [[0, -25, 0, 0]] * 4, dtype=float)
 _DEFAULT_HI = np.array([[90, 60, 60, 80]] + [[90, 25, 100, 80]] * 4, dtype=float)
 
@@ -48,7 +48,7 @@ def curl_splay(angles: AnglesDeg, lo: AnglesDeg = _DEFAULT_LO, hi: AnglesDeg = _
     """Per finger curl 0..1 and splay -1..1 from (5, 4) degrees and the (5, 4) joint ranges.
 
     Curl = (sum of the flexion joints - their minimum) / (their range): fingers mp_flex + pip + dip,
-    thumb cm_palmar + mp + ip (the thumb total angle T of METHOD.md §8). Splay: fingers mp_abd
+    thumb cm_palmar + mp + ip (the thumb total angle T of docs/method.md §8). Splay: fingers mp_abd
     scaled by the larger of |lo|, |hi| (positive toward the thumb); thumb cm_radial mapped from its
     range onto -1..1. Both are clipped. Returns two (5,) float arrays in FINGERS order.
     """

@@ -1,4 +1,4 @@
-"""Hidden fingers over time (METHOD.md §5, §6), the temporal combiner, and the output stage (docs/temporal.md).
+"""Hidden fingers over time (docs/method.md §5, §6), the temporal combiner, and the output stage (docs/temporal.md).
 
 - :mod:`~glovedrv.temporal.continuation`: §5 cubic fits of each finger's joint history;
 - :mod:`~glovedrv.temporal.shadow`: §6 shadow regions of the phalanges and Table 2.5;

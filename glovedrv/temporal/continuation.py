@@ -1,4 +1,4 @@
-"""Hidden fingertips by continuation (METHOD.md §5): cubic fits over each finger's joint history.
+"""Hidden fingertips by continuation (docs/method.md §5): cubic fits over each finger's joint history.
 
 Every finger's row of the (5, 4) angle array has the same layout for this purpose:
 

@@ -13,7 +13,7 @@ faster than a purposeful hand motion does (rates per second, so they hold at any
 ====================  =========  ==============================================================
 change                default    why this value
 ====================  =========  ==============================================================
-marker position       600 mm/s   fast reaching peaks around 1 m/s but seldom lasts; 20 mm a frame
+marker position       600 mm/s   fast reaching peaks near 1 m/s but seldom lasts; 20 mm a frame
                                  at 30 fps. Over the 57 rendered benchmark sequences (5,694 frame
                                  pairs) the largest was 8.7 mm a frame, p99 3.3 mm.
 marker rotation       360 deg/s  12 deg a frame at 30 fps; sequences: p99 4.2 deg, max 27 (a

@@ -1,7 +1,7 @@
 """Beyond the thesis: a prior over whole-hand postures, conditioned on the silhouette and the visible fingers.
 
 The thesis gives every hidden finger the same share of the table's total flexion and then the
-grasp synergy's joints (METHOD.md §7, §10-11), so neighbouring fingers that differ, and poses the
+grasp synergy's joints (docs/method.md §7, §10-11), so neighbouring fingers that differ, and poses the
 synergies do not describe, come out wrong; and a table cell holds the mean of very different poses.
 This strategy replaces the equal split with a conditional expectation under a learned prior.
 

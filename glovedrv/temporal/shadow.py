@@ -1,4 +1,4 @@
-"""Shadow space (METHOD.md §6): the regions other phalanges hide from the camera, and Table 2.5.
+"""Shadow space (docs/method.md §6): the regions other phalanges hide from the camera, and Table 2.5.
 
 A phalanx ``kd`` (finger k, link d) is a capsule: the segment between its two joint points (from
 :func:`glovedrv.kinematics.forward`, moved to the camera frame) with radius ``geom.radii[k, d]``
@@ -12,7 +12,7 @@ The thesis counts only the phalanges of *other* fingers. Two optional occluders 
 are what hide fingertips curled behind the hand in the dorsal view.
 
 :meth:`ShadowModel.step_many` applies Table 2.5 to continuation fits (§5) and returns the pose to use and
-the pattern that chose it. Its per-frame path is fused (issue 6 latency): one forward-kinematics call for
+the pattern that chose it. Its per-frame path is fused: one forward-kinematics call for
 the current and the previous view, one capsule + palm test for every tip of both views, one more for
 every pattern 3 / 4 candidate of every finger. tests/test_temporal_shadow_fast.py keeps the straightforward
 per-view code it replaced as a reference (same answers).

@@ -1,4 +1,4 @@
-"""Occlusion strategies over time: ``continuation`` (METHOD.md §5) and ``shadow`` (§6).
+"""Occlusion strategies over time: ``continuation`` (docs/method.md §5) and ``shadow`` (§6).
 
 Both follow :class:`glovedrv.estimation.strategy.OcclusionStrategy`. They keep per-finger joint
 histories built from the estimator's past outputs (``ctx.history``, newest last): each new past

@@ -1,7 +1,7 @@
 name: hidden_motion
 description: >-
   Index and middle curl until their tips hide behind the palm, keep moving while hidden (PIP and MP
-  swing between 70 and 100 deg), then come back out. Tests continuation (METHOD.md 5) and shadow space (6).
+  swing between 70 and 100 deg), then come back out. Tests continuation (docs/method.md §5) and shadow space (§6).
 fps: 30
 keyframes:
   - t: 0.0
