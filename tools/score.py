@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Score `glovedrv estimate --json` output against ground truth (`glovedrv render ... --truth`).
 
-    glovedrv render --profile default_right --motion profiles/motions/open_to_fist.yaml --out /tmp/seq
+    glovedrv render --profile default_right --motion open_to_fist --out /tmp/seq
     glovedrv estimate --profile default_right /tmp/seq --json > /tmp/est.jsonl
     python tools/score.py /tmp/est.jsonl /tmp/seq/truth.jsonl [--json] [--by KEY]
 
