@@ -8,7 +8,7 @@
 The pose sets of tools/bench_estimation.py (fist, scissors, ball, random grasp; ``--per-set`` each),
 shuffled into one folder, rendered with a hand whose every segment length and radius is jittered by
 4 % (sd) from the profile, sensor noise sigma 3 and blur 0.6 px, at the bench's random wrists. Frames
-are DIR/000000.png ...; DIR/truth.jsonl has one truth object per frame (CONVENTIONS.md) plus ``set``.
+are DIR/000000.png ...; DIR/truth.jsonl has one truth object per frame (docs/conventions.md) plus ``set``.
 `glovedrv estimate` detects that consecutive stills cannot follow each other (docs/temporal.md,
 "Cuts") and estimates each on its own.
 """

@@ -1,4 +1,4 @@
-"""Accelerated soak: N frames through a real `glovedrv run` with every sink kind on (issue 8).
+"""Accelerated soak: N frames through a real `glovedrv run` with every sink kind on.
 
 The daemon runs as a subprocess on the synthetic source, unthrottled (``--no-realtime``),
 with sinks ``udp`` (binary) + ``udp?format=json`` + ``osc`` (each to a loopback socket this
