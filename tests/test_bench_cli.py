@@ -29,3 +29,32 @@ def test_a_benchmark_runs_as_a_module():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "FK, 500 poses" in r.stdout
+
+
+def test_the_frame_cache_round_trips_features_without_pickle(tmp_path, hand, camera):
+    import pickle
+
+    import numpy as np
+
+    from glovedrv.bench import _cache
+    from glovedrv.features.frontend import FrontEnd
+    from glovedrv.pose import Pose, WristPose
+    from glovedrv.render import RenderOptions, SyntheticCamera
+    from glovedrv.types import Frame
+
+    r = SyntheticCamera(hand, camera, RenderOptions(seed=1)).render(Pose(np.full((5, 4), 20.0), WristPose()), seq=0)
+    feat = FrontEnd(hand, camera).extract(Frame(r.image, 0, 0))
+    assert feat.marker is not None and feat.silhouette is not None
+    data = [(feat, r.angles_deg.copy(), {"note": "x", "n": (1, 2.5, None)})]
+    _cache.save(tmp_path / "e.npz", data)
+    (got_feat, got_angles, extra), = _cache.load(tmp_path / "e.npz")
+    assert type(got_feat) is type(feat) and got_feat.silhouette == feat.silhouette
+    np.testing.assert_array_equal(got_feat.marker.rotation, feat.marker.rotation)
+    np.testing.assert_array_equal(got_feat.tips_px, feat.tips_px)  # NaN where hidden, kept
+    np.testing.assert_array_equal(got_angles, r.angles_deg)
+    assert extra == {"note": "x", "n": (1, 2.5, None)} and got_feat.image_size == feat.image_size
+    # a file that is not a cache entry (here: a pickle) is refused, never unpickled
+    (tmp_path / "p.npz").write_bytes(pickle.dumps(data))
+    assert _cache.load(tmp_path / "p.npz") is None
+    assert _cache.load(tmp_path / "missing.npz") is None
+    assert "_cache" not in bench.available()

@@ -30,7 +30,6 @@ the pooled figures over all motions and seeds, and the per-frame estimation time
 from __future__ import annotations
 
 import argparse
-import pickle
 import statistics
 import sys
 import time
@@ -39,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from glovedrv.bench._cache import cache_dir, load, save
 from glovedrv.estimation.estimator import Estimator, find_tables
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.joints import FINGERS
@@ -50,7 +50,7 @@ from glovedrv.render.motion import motion_from_dict
 from glovedrv.render.options import RenderOptions
 from glovedrv.types import Frame
 
-CACHE = Path("/tmp/glovedrv-bench-heldout")
+CACHE = cache_dir("heldout")
 PATHS = ("thesis", "best")
 SEEDS = (11, 12, 13)
 
@@ -143,10 +143,10 @@ def heldout_options(seed: int) -> RenderOptions:
 
 def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool, cache: Path):
     """[(features, truth angles (5, 4))] of motion ``name`` rendered with the held-out hand of ``seed``."""
-    key = cache / f"{name}_s{seed}.pkl"
-    if key.is_file() and not rerender:
-        with key.open("rb") as fh:
-            return pickle.load(fh)
+    key = cache / f"{name}_s{seed}.npz"
+    cached = None if rerender else load(key)
+    if cached is not None:
+        return cached
     spec = {"name": name, "fps": 30, "wrist": {"position_mm": [0, 0, 360], "rotation_deg": [0, 0, 0]},
             **MOTIONS[name]}
     motion = motion_from_dict(spec, path=f"<heldout:{name}>", hand=prof)
@@ -157,9 +157,7 @@ def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool
         r = sc.render(motion.pose_at(t), seq=i)
         frame = Frame(r.image, i, int(round(t * 1e9)), source=f"heldout:{name}")
         out.append((fe.extract(frame), r.angles_deg.copy()))
-    key.parent.mkdir(parents=True, exist_ok=True)
-    with key.open("wb") as fh:
-        pickle.dump(out, fh)
+    save(key, out)
     return out
 
 

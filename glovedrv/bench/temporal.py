@@ -22,7 +22,6 @@ estimation time (median); the One Euro filter's jitter on a still hand and lag o
 from __future__ import annotations
 
 import argparse
-import pickle
 import statistics
 import sys
 import time
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from glovedrv.bench._cache import cache_dir, load, save
 from glovedrv.estimation.estimator import Estimator, builtin_strategies
 from glovedrv.estimation.tables import load_tables, save_tables
 from glovedrv.features.frontend import FrontEnd
@@ -49,7 +49,7 @@ from glovedrv.types import Frame
 
 MOTIONS = ("open_to_fist", "scissors", "grasp_ball", "thumb_curl", "hidden_motion", "wrist_tilt")
 PATHS = ("tables", "thesis", "best")
-CACHE = Path("/tmp/glovedrv-bench-temporal")
+CACHE = cache_dir("temporal")
 
 
 # ---------------------------------------------------------------- frames
@@ -74,15 +74,13 @@ def render_features(motion, truth: HandProfile, prof: HandProfile, cam, noise: f
 
 
 def frames_for(name: str, truth, prof, cam, args):
-    key = CACHE / f"{name}_n{args.noise}_o{args.off}_s{args.seed}.pkl"
-    if key.is_file() and not args.rerender:
-        with key.open("rb") as fh:
-            return pickle.load(fh)
+    key = CACHE / f"{name}_n{args.noise}_o{args.off}_s{args.seed}.npz"
+    cached = None if args.rerender else load(key)
+    if cached is not None:
+        return cached
     motion = load_motion(name, prof) if not isinstance(name, dict) else motion_from_dict(name, hand=prof)
     data = render_features(motion, truth, prof, cam, args.noise, args.seed)
-    key.parent.mkdir(parents=True, exist_ok=True)
-    with key.open("wb") as fh:
-        pickle.dump(data, fh)
+    save(key, data)
     return data
 
 
@@ -229,15 +227,11 @@ def still_and_fast(prof, truth, cam, args):
                                                      {"t": 2.0, "grasp": {"pip": 0, "thumb_cm": 10}}]}
     out = []
     for spec in (still, fast):
-        key = CACHE / f"{spec['name']}_n{args.noise}_o{args.off}_s{args.seed}.pkl"
-        if key.is_file() and not args.rerender:
-            with key.open("rb") as fh:
-                out.append(pickle.load(fh))
-            continue
-        data = render_features(motion_from_dict(spec, hand=prof), truth, prof, cam, args.noise, args.seed)
-        key.parent.mkdir(parents=True, exist_ok=True)
-        with key.open("wb") as fh:
-            pickle.dump(data, fh)
+        key = CACHE / f"{spec['name']}_n{args.noise}_o{args.off}_s{args.seed}.npz"
+        data = None if args.rerender else load(key)
+        if data is None:
+            data = render_features(motion_from_dict(spec, hand=prof), truth, prof, cam, args.noise, args.seed)
+            save(key, data)
         out.append(data)
     return out
 
