@@ -29,7 +29,8 @@ from hypothesis import strategies as st
 from test_daemon_doubles import PipelineDouble, SourceDouble, angles_for
 from test_estimation_tables import make_set
 
-from glovedrv.cli.cmd_listen import StreamStats, parse_datagram, short_line
+from glovedrv.cli.cmd_listen import short_line
+from glovedrv.client import StreamStats, decode_datagram
 from glovedrv.daemon import Daemon, DaemonConfig, request, socket_path
 from glovedrv.errors import ProfileError, TableError
 from glovedrv.estimation.tables import arrays_path, load_tables, save_tables
@@ -77,12 +78,12 @@ GOOD_PACKET = encode(_estimate(), counter=7, sender_latency_us=120)
 def _listen_consumes(data: bytes) -> None:
     """What `glovedrv listen` does with one datagram: parse, account, print; ValueError = counted as bad."""
     try:
-        counter, d = parse_datagram(data, "auto")
+        d = decode_datagram(data, "auto")
     except ValueError:
         return
-    StreamStats().add(counter, int(d["seq"]), int(d["timestamp_ns"]), time.monotonic_ns())
+    StreamStats().add(d, time.monotonic_ns())
     short_line(d, 1.0)
-    json.dumps(d)
+    json.dumps(d.to_json_dict())
 
 
 @FAST

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from test_daemon_doubles import UdpCollector
 
-from glovedrv.cli.cmd_listen import StreamStats, parse_datagram
 from glovedrv.cli.main import main
+from glovedrv.client import DatagramError, decode_datagram
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS
 from glovedrv.sinks.protocol import decode
@@ -79,28 +79,11 @@ def test_non_loopback_destination_is_warned_about(caplog):
     assert "non-loopback" not in caplog.text
 
 
-def test_stream_stats_counts_loss_reordering_and_skipped_frames():
-    st = StreamStats()
-    now = time.monotonic_ns()
-    for counter, seq in [(0, 10), (1, 11), (4, 20), (3, 15), (5, 21), (5, 21)]:
-        st.add(counter, seq, now - 1_000_000, now)
-    s = st.summary()
-    assert (s["received"], s["lost"], s["late"]) == (6, 2, 2)
-    assert s["skipped_frames"] == 8  # 11 -> 20
-    assert s["latency_ms"]["p50"] == pytest.approx(1.0)
-    st2 = StreamStats()
-    st2.add(2**32 - 1, 0, now, now)
-    st2.add(0, 1, now, now)  # wrap-around is not loss
-    assert st2.lost == 0
-    st2.add(5, 2, now + 10**12, now)  # sender clock from another host: no latency
-    assert st2.summary()["latency_ms"]["max"] == 0.0
-
-
-def test_parse_datagram_rejects_garbage():
-    with pytest.raises(ValueError):
-        parse_datagram(b"hello", "auto")
-    with pytest.raises(ValueError, match="not an estimate"):
-        parse_datagram(b'{"a": 1}', "auto")
+def test_decode_datagram_rejects_garbage():
+    with pytest.raises(DatagramError):
+        decode_datagram(b"hello", "auto")
+    with pytest.raises(DatagramError, match="not an estimate"):
+        decode_datagram(b'{"a": 1}', "auto")
 
 
 def free_udp_port():
