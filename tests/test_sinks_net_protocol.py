@@ -79,3 +79,23 @@ def test_bad_estimates_are_refused():
         encode(make(hand="both"))
     with pytest.raises(ValueError, match="shape"):
         encode(make(angles=np.zeros((4, 4))))
+
+
+def test_every_built_in_strategy_has_its_own_source_code_in_udp_and_hid():
+    import re
+    from pathlib import Path
+
+    from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.sinks.hid.report import decode_report, pack_report
+    from glovedrv.sinks.protocol import KNOWN_SOURCE_CODES, OTHER_CODE
+
+    names = set(collect(get_plugin_manager(load_entrypoints=False)).strategies)
+    assert {"posture", "continuation_plus", "shadow_plus", "ik", "table"} <= names
+    assert names <= set(KNOWN_SOURCE_CODES)
+    assert len(set(KNOWN_SOURCE_CODES.values())) == len(KNOWN_SOURCE_CODES) and OTHER_CODE == 255
+    docs = (Path(__file__).parent.parent / "docs" / "protocol.md").read_text()
+    for name, code in KNOWN_SOURCE_CODES.items():
+        assert re.search(rf"\| {code} \| `{name}` \|", docs), f"docs/protocol.md: no row for source {name}"
+        e = Estimate(1, 2, "right", np.zeros((5, 4)), None, {f: FingerState(False, name, 0.5) for f in FINGERS})
+        assert decode(encode(e)).fingers["index"].source == name
+        assert decode_report(pack_report(e)).source[1] == name

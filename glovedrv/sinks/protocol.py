@@ -17,7 +17,9 @@ Little-endian, fixed size :data:`PACKET_SIZE` (176 bytes)::
    124     12   float32[3]  wrist rotation_deg (roll, pitch, yaw); 0 when not wrist_valid
    136     40   5 x {uint8 visible, uint8 source code, uint16 reserved 0, float32 confidence 0..1}
 
-Source codes are :data:`SOURCE_CODES`; a name not in the table is sent as 255 ("other").
+Source codes are :data:`SOURCE_CODES`, the one table of them: the HID report
+(:mod:`glovedrv.sinks.hid.descriptor`) derives its 4-bit codes from it. A name not
+in the table is sent as :data:`OTHER_CODE` (255).
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ FLAG_HAND_PRESENT = 0x01
 FLAG_WRIST_VALID = 0x02
 HANDS = ("right", "left")
 
-SOURCE_CODES: dict[str, int] = {
+# Estimate.fingers[f].source -> code on the wire: every built-in strategy, plus "none" (no hand), "synergy",
+# "truth" (the truth pipeline). Codes stay below 15 so that the HID report's 4-bit field carries them all.
+KNOWN_SOURCE_CODES: dict[str, int] = {
     "none": 0,
     "ik": 1,
     "table": 2,
@@ -47,8 +51,12 @@ SOURCE_CODES: dict[str, int] = {
     "hold": 6,
     "synergy": 7,
     "truth": 8,
-    "other": 255,
+    "posture": 9,
+    "continuation_plus": 10,
+    "shadow_plus": 11,
 }
+OTHER_CODE = 255  # any source name not in the table (a third-party strategy)
+SOURCE_CODES: dict[str, int] = {**KNOWN_SOURCE_CODES, "other": OTHER_CODE}
 SOURCE_NAMES: dict[int, str] = {v: k for k, v in SOURCE_CODES.items()}
 
 _HEADER = struct.Struct("<4sBBBBIIQQ")  # 32 bytes
@@ -101,7 +109,7 @@ def encode(est: Estimate, counter: int = 0, sender_latency_us: int | None = None
             fingers += [0, 0, 0, 0.0]
         else:
             conf = min(1.0, max(0.0, float(st.confidence)))
-            fingers += [1 if st.visible else 0, SOURCE_CODES.get(st.source, 255), 0, conf]
+            fingers += [1 if st.visible else 0, SOURCE_CODES.get(st.source, OTHER_CODE), 0, conf]
     try:
         hand = HANDS.index(est.hand)
     except ValueError:

@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from glovedrv.joints import FINGERS
+from glovedrv.sinks.protocol import KNOWN_SOURCE_CODES
 
 # ---------------------------------------------------------------- usage pages and usages (HUT)
 
@@ -63,12 +64,9 @@ VENDOR_USAGES: dict[str, int] = {
     "wrist_yaw": 0x25,
 }
 
-# Estimate.fingers[f].source -> 4-bit code in the report: the UDP protocol's numbers
-# (docs/protocol.md), with "other" (any name not listed) = 15.
-SOURCE_CODES: dict[str, int] = {
-    "none": 0, "ik": 1, "table": 2, "aspect_table": 3, "continuation": 4, "shadow": 5, "hold": 6,
-    "synergy": 7, "truth": 8, "other": 15,
-}
+# Estimate.fingers[f].source -> 4-bit code in the report: the UDP protocol's table (docs/protocol.md),
+# with "other" (any name not listed) = 15.
+SOURCE_CODES: dict[str, int] = {**KNOWN_SOURCE_CODES, "other": 15}
 
 REPORT_ID = 1
 REPORT_SIZE = 64  # bytes, including the report ID
