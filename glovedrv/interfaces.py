@@ -53,12 +53,16 @@ class FeatureExtractor(Protocol):
 
 @runtime_checkable
 class Sink(Protocol):
-    """Consumes estimates. ``send`` may raise SinkError; the host isolates and retries."""
+    """Consumes estimates. ``send`` may raise SinkError; the host isolates and retries.
+
+    ``send`` returns False when the sink deliberately wrote nothing for this estimate (a rate cap);
+    None or True count as sent.
+    """
 
     name: str
 
     def open(self) -> None: ...
 
-    def send(self, estimate: Estimate) -> None: ...
+    def send(self, estimate: Estimate) -> bool | None: ...
 
     def close(self) -> None: ...

@@ -92,7 +92,7 @@ def test_one_bundle_per_frame_with_the_capture_time_as_timetag():
         assert col.wait_for(2)
     assert len(col.packets) == 2
     b = OscBundle(col.packets[0][1])
-    assert b.num_contents == 10  # curl + splay per finger
+    assert b.num_contents == 11  # curl + splay per finger, hand present
     assert b.timestamp == pytest.approx(t_wall - 0.002, abs=0.05)
 
 
@@ -135,3 +135,83 @@ def test_curl_and_splay_ranges():
 def test_implausible_timestamps_are_sent_immediately():
     assert capture_wallclock_s(0, now_mono_ns=10**15, now_wall_s=1.7e9) == 0  # IMMEDIATELY
     assert capture_wallclock_s(10**9, now_mono_ns=2 * 10**9, now_wall_s=100.0) == pytest.approx(99.0)
+
+
+def _jittered_frames(fps: float, n: int, sigma_ms: float, seed: int = 3) -> list[int]:
+    rng = np.random.default_rng(seed)
+    jitter = np.clip(rng.normal(0.0, sigma_ms, n), -2.5 * sigma_ms, 2.5 * sigma_ms)
+    return [10**12 + int((k / fps + j / 1000.0) * 1e9) for k, j in enumerate(jitter)]  # a monotonic clock
+
+
+def test_rate_30_passes_every_frame_of_a_jittery_30fps_camera():
+    from glovedrv.sinks import RateLimiter
+
+    for seed in range(5):  # capture times jittering by up to +-7.5 ms (a quarter period)
+        lim = RateLimiter(30.0)
+        frames = _jittered_frames(30.0, 900, sigma_ms=3.0, seed=seed)
+        assert sum(lim.allow(t) for t in frames) == len(frames)
+    # and it still caps: a 60 fps camera gets 30 bundles a second, a 200 fps one too
+    for fps in (60.0, 200.0):
+        lim = RateLimiter(30.0)
+        frames = _jittered_frames(fps, int(fps * 10), sigma_ms=1.0)
+        assert abs(sum(lim.allow(t) for t in frames) - 300) <= 2
+    # after a pause the schedule restarts: no burst of catch-up bundles
+    lim = RateLimiter(30.0)
+    assert lim.allow(0) and lim.allow(5 * 10**9)
+    assert not lim.allow(5 * 10**9 + 5_000_000)
+
+
+def test_rate_skipped_estimates_are_not_reported_as_sent():
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=1&map=vrchat") as sink:
+        results = [sink.send(est(seq=k)) for k in range(5)]  # five capture times within 1 s
+    assert results == [True, False, False, False, False]
+    assert (sink.sent, sink.skipped) == (1, 4)
+
+
+def test_a_vrchat_target_gets_only_avatar_parameters_by_default():
+    assert OscSink("osc://127.0.0.1:9000").map == "vrchat"
+    assert OscSink("osc://127.0.0.1").map == "vrchat"  # 9000 is the default port
+    assert OscSink("osc://127.0.0.1:9500?profile=vrchat").map == "vrchat"
+    assert OscSink("osc://127.0.0.1:9500").map == "both"
+    assert OscSink("osc://127.0.0.1:9000?map=both").map == "both"
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?profile=vrchat&rate=0") as sink:
+        sink.send(est())
+        assert col.wait_for(1)
+    addrs = [m.address for m in OscBundle(col.packets[0][1])]
+    assert addrs and all(a.startswith("/avatar/parameters/") for a in addrs), addrs
+    with pytest.raises(SinkError, match="profile"):
+        OscSink("osc://h:1?profile=unity")
+
+
+@pytest.mark.parametrize(("names", "hand", "expect"), [
+    ("vrchat", "right", ["RightThumbCurl", "RightLittleSplay", "RightHandPresent"]),
+    ("vrchat", "left", ["LeftIndexCurl", "LeftLittleCurl", "LeftHandPresent"]),
+    ("opengloves", "right", ["rightThumbCurl", "rightPinkySplay", "rightHandPresent"]),
+    ("opengloves", "left", ["leftIndexSplay", "leftPinkyCurl", "leftHandPresent"]),
+])
+def test_avatar_parameter_name_styles(names, hand, expect):
+    with OscReceiver() as rx, OscSink(f"osc://127.0.0.1:{rx.port}?map=vrchat&rate=0&names={names}") as sink:
+        sink.send(est(hand=hand))
+        assert rx.wait_for(f"/avatar/parameters/{expect[-1]}")
+    got = rx.values()
+    for n in expect:
+        assert f"/avatar/parameters/{n}" in got, sorted(got)
+    assert len(got) == 11
+    with pytest.raises(SinkError, match="names"):
+        OscSink("osc://h:1?names=unity")
+
+
+def test_hand_lost_and_back_pass_the_rate_cap_at_once():
+    from dataclasses import replace
+
+    with OscReceiver() as rx, OscSink(f"osc://127.0.0.1:{rx.port}?map=both&rate=1") as sink:
+        assert sink.send(est(seq=1, hand="right"))
+        assert sink.send(replace(est(seq=2, hand="right"), hand_present=False))  # lost: sent although rate-capped
+        assert not sink.send(replace(est(seq=3, hand="right"), hand_present=False))
+        assert sink.send(est(seq=4, hand="right"))  # back
+        end = time.monotonic() + 3.0
+        while sum(a == "/avatar/parameters/RightHandPresent" for a, _ in rx.got) < 3 and time.monotonic() < end:
+            time.sleep(0.01)
+    seen = [args[0] for a, args in rx.got if a == "/avatar/parameters/RightHandPresent"]
+    assert seen == [True, False, True]
+    assert [args[0] for a, args in rx.got if a == "/glovedrv/hand_present"] == [True, False, True]

@@ -133,5 +133,9 @@ def run(args: argparse.Namespace) -> int:
         log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",
                  hand.name, cam.name)
         reason = daemon.run()
-    logging.getLogger("glovedrv.daemon").info("%s", daemon.stats_line())
-    return 1 if reason == "source failed" else 0
+    dlog = logging.getLogger("glovedrv.daemon")
+    dlog.info("%s", daemon.stats_line())
+    never = [w for w in daemon.workers if w.never_opened()]
+    for w in never:
+        dlog.error("sink %s never opened (%d attempts; last: %s)", w.name, w.failures, w.last_error)
+    return 1 if reason == "source failed" or never else 0

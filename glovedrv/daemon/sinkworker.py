@@ -60,8 +60,10 @@ class SinkWorker:
         self.policy = policy
         self.slot: LatestSlot[Estimate] = LatestSlot()
         self.state = "starting"  # starting | ok | backoff | disabled | closed | abandoned
-        self.sent = 0
+        self.sent = 0  # estimates the sink wrote (not those it held back: its send returned False)
+        self.held_back = 0  # estimates the sink chose not to write (its rate cap)
         self.skipped = 0  # estimates not sent because the sink was in backoff
+        self.opened_ever = False
         self.failures = 0
         self.consecutive = 0
         self.last_error = ""
@@ -87,8 +89,7 @@ class SinkWorker:
                 and self._io.acquire(blocking=False):
             try:
                 if self.state == "ok" and self._opened:
-                    self._deliver(estimate)
-                    if self.state == "ok":
+                    if self._deliver(estimate):
                         self.inline_sent += 1
                     return
             finally:
@@ -155,31 +156,44 @@ class SinkWorker:
                         except Exception as e:  # noqa: BLE001
                             self._fail("open", e)
                             continue
-                        self._opened = True
+                        self._opened = self.opened_ever = True
                     self._deliver(est)
         finally:
             with self._io:
                 self._close_quietly()
 
-    def _deliver(self, est: Estimate) -> None:
-        """Send one estimate to the open sink (caller holds ``_io``); failures go to :meth:`_fail`."""
+    def _deliver(self, est: Estimate) -> bool:
+        """Send one estimate to the open sink (caller holds ``_io``); True when the sink wrote it.
+
+        Failures go to :meth:`_fail`; a ``send`` that returns False held the estimate back (its rate cap).
+        """
         t0 = time.monotonic_ns()
         try:
-            self.sink.send(est)
+            wrote = self.sink.send(est) is not False
         except Exception as e:  # noqa: BLE001
             self._fail("send", e)
-            return
+            return False
         t1 = time.monotonic_ns()
-        self.sent += 1
+        if wrote:
+            self.sent += 1
+        else:
+            self.held_back += 1
         if self.state == "disabled":
             log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
         self.consecutive = 0
         self.state = "ok"
         self.send_ms.add((t1 - t0) / 1e6)
-        self.latency_ms.add((t1 - est.timestamp_ns) / 1e6)
+        if wrote:
+            self.latency_ms.add((t1 - est.timestamp_ns) / 1e6)
+        return wrote
+
+    def never_opened(self) -> bool:
+        """True when every attempt to open the sink failed (it never carried an estimate)."""
+        return not self.opened_ever and self.failures > 0
 
     def status(self) -> dict:
-        return {"name": self.name, "state": self.state, "sent": self.sent, "inline": self.inline_sent,
+        return {"name": self.name, "state": self.state, "sent": self.sent, "held_back": self.held_back,
+                "inline": self.inline_sent,
                 "dropped": self.dropped,
                 "skipped": self.skipped, "failures": self.failures, "last_error": self.last_error,
                 "send_ms": self.send_ms.summary(), "latency_ms": self.latency_ms.summary()}

@@ -117,6 +117,37 @@ def query_float(target: NetTarget, key: str, default: float, *, lo: float, hi: f
     return float_option(target.address, key, target.query.get(key), default, lo=lo, hi=hi)
 
 
+class RateLimiter:
+    """At most ``rate_hz`` events per second on average, without dropping frames of a source at that rate.
+
+    Fed with the frames' capture timestamps (so the pipeline's varying processing time is not
+    jitter). An event is allowed when it comes no earlier than half a period before it is due;
+    the next one is then due one period after the *due time* (not after the event), so a source
+    at the rate passes whole while its timestamps jitter by less than a quarter period either
+    way. An event more than a period late restarts the schedule from itself (no catch-up burst),
+    as does a clock that went back (a new source). ``rate_hz = 0`` allows everything.
+    """
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        self._due_ns: int | None = None
+
+    def allow(self, t_ns: int) -> bool:
+        if not self.period_ns:
+            return True
+        due, p = self._due_ns, self.period_ns
+        if due is not None and t_ns < due - 2 * p:
+            due = None  # the clock went back
+        if due is not None and t_ns < due - p // 2:
+            return False
+        self._due_ns = (due if due is not None and t_ns - due < p else t_ns) + p
+        return True
+
+    def stretch(self, min_period_ns: int) -> None:
+        """Make the period at least ``min_period_ns`` (a serial line that cannot carry more)."""
+        self.period_ns = max(self.period_ns, int(min_period_ns))
+
+
 class DatagramSink:
     """What the UDP and OSC sinks share: one UDP socket to ``self.target``, opened by ``open()``.
 

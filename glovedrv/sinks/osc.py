@@ -1,17 +1,26 @@
-"""OSC sink (python-osc): one bundle per frame, glovedrv addresses and VRChat avatar parameters.
+"""OSC sink (python-osc): one bundle per frame, glovedrv addresses and/or VRChat avatar parameters.
 
-``osc://HOST:PORT?rate=30&map=both&prefix=/glovedrv`` (docs/protocol.md):
+``osc://HOST:PORT?rate=30&map=vrchat&names=vrchat&prefix=/glovedrv&profile=vrchat`` (docs/protocol.md):
 
 - ``map=glovedrv``: ``/glovedrv/<finger>/<joint>`` float degrees (20 messages),
   ``/glovedrv/<finger>/visible`` bool, ``/glovedrv/<finger>/confidence`` float,
   ``/glovedrv/<finger>/source`` string, ``/glovedrv/hand`` string,
-  ``/glovedrv/hand_present`` bool, ``/glovedrv/seq`` int,
+  ``/glovedrv/hand_present`` bool (false = hand lost), ``/glovedrv/seq`` int,
   ``/glovedrv/wrist/position_mm`` and ``/glovedrv/wrist/rotation_deg`` three floats (only when the marker was seen).
-- ``map=vrchat``: ``/avatar/parameters/<Hand><Finger>Curl`` float 0..1 and
-  ``/avatar/parameters/<Hand><Finger>Splay`` float -1..1 (OpenGloves-style names,
-  e.g. ``LeftIndexCurl``); ``map=both`` (default) sends both in one bundle.
-- ``rate``: at most this many bundles per second (default 30; 0 = every frame);
-  estimates in between are skipped (counted in ``skipped``).
+- ``map=vrchat``: avatar parameters ``/avatar/parameters/<name>``: per finger a curl
+  float 0..1 and a splay float -1..1, and a bool "hand present". ``names`` picks the
+  parameter names (:data:`NAME_STYLES`): ``vrchat`` (default) ``RightIndexCurl``,
+  ``RightLittleSplay``, ``RightHandPresent`` (Unity humanoid finger names,
+  capitalised hand); ``opengloves`` ``rightIndexCurl``, ``rightPinkySplay``,
+  ``rightHandPresent`` (the names the OpenGloves driver's OSC output uses for splay;
+  it sends no curl, glovedrv adds curl in the same style).
+- ``map=both``: both in one bundle. The default is ``vrchat`` for a VRChat target
+  (port 9000, VRChat's OSC input, or ``profile=vrchat``), which ignores other
+  addresses; ``both`` otherwise.
+- ``rate``: at most this many bundles per second (default 30; 0 = every frame), on a
+  fixed schedule of capture times that passes every frame of a camera at that rate
+  (:class:`glovedrv.sinks.RateLimiter`); a change of "hand present" is sent at once.
+  Estimates held back are counted in ``skipped`` and are not "sent".
 
 The bundle's timetag is the frame's capture time as wall-clock (NTP) time.
 """
@@ -28,15 +37,29 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS, JOINTS, AnglesDeg
-from glovedrv.sinks import DatagramSink, NetTarget, parse_net_url, query_float
+from glovedrv.sinks import DatagramSink, NetTarget, RateLimiter, parse_net_url, query_float
 from glovedrv.types import Estimate
 
 log = logging.getLogger(__name__)
 
 DEFAULT_PORT = 9000  # VRChat's OSC input port
 DEFAULT_RATE_HZ = 30.0
+VRCHAT_PORT = 9000
 MAPS = ("glovedrv", "vrchat", "both")
+PROFILES = ("vrchat", "generic")
 VRCHAT_PREFIX = "/avatar/parameters"
+# avatar parameter name styles: (hand names, finger names in FINGERS order)
+NAME_STYLES: dict[str, tuple[dict[str, str], tuple[str, ...]]] = {
+    "vrchat": ({"right": "Right", "left": "Left"}, ("Thumb", "Index", "Middle", "Ring", "Little")),
+    "opengloves": ({"right": "right", "left": "left"}, ("Thumb", "Index", "Middle", "Ring", "Pinky")),
+}
+
+
+def avatar_parameter_names(hand: str, style: str = "vrchat") -> tuple[list[str], list[str], str]:
+    """(curl names, splay names, hand-present name) of one hand, FINGERS order, without the prefix."""
+    hands, fingers = NAME_STYLES[style]
+    h = hands["left" if hand == "left" else "right"]
+    return [f"{h}{f}Curl" for f in fingers], [f"{h}{f}Splay" for f in fingers], f"{h}HandPresent"
 
 # Default joint ranges (Table 2.2, docs/method.md §1) when no profile is given: (5, 4) lo / hi degrees.
 _DEFAULT_LO = np.array([[0, 0, 0, 0]] + [[0, -25, 0, 0]] * 4, dtype=float)
@@ -63,6 +86,12 @@ def curl_splay(angles: AnglesDeg, lo: AnglesDeg = _DEFAULT_LO, hi: AnglesDeg = _
     splay[1:] = a[1:, 1] / span
     splay[0] = 2.0 * (a[0, 1] - lo[0, 1]) / max(hi[0, 1] - lo[0, 1], 1e-9) - 1.0
     return curl, np.clip(splay, -1.0, 1.0)
+
+
+def _avatar_addresses(hand: str, style: str) -> tuple[list[str], list[str], str]:
+    curl, splay, present = avatar_parameter_names(hand, style)
+    p = VRCHAT_PREFIX
+    return [f"{p}/{n}" for n in curl], [f"{p}/{n}" for n in splay], f"{p}/{present}"
 
 
 def _limits_from_ctx(ctx: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -97,10 +126,17 @@ class OscSink(DatagramSink):
     def __init__(self, url: str, ctx: Any = None) -> None:
         super().__init__()
         self.target: NetTarget = parse_net_url(url, scheme="osc", default_port=DEFAULT_PORT,
-                                               allowed=("rate", "map", "prefix"))
-        self.map = self.target.query.get("map", "both")
+                                               allowed=("rate", "map", "prefix", "names", "profile"))
+        q = self.target.query
+        profile = q.get("profile", "vrchat" if self.target.port == VRCHAT_PORT else "generic")
+        if profile not in PROFILES:
+            raise SinkError(f"{url}: profile={profile!r} is not one of {', '.join(PROFILES)}")
+        self.map = q.get("map", "vrchat" if profile == "vrchat" else "both")
         if self.map not in MAPS:
             raise SinkError(f"{url}: map={self.map!r} is not one of {', '.join(MAPS)}")
+        self.names = q.get("names", "vrchat")
+        if self.names not in NAME_STYLES:
+            raise SinkError(f"{url}: names={self.names!r} is not one of {', '.join(NAME_STYLES)}")
         self.rate_hz = query_float(self.target, "rate", DEFAULT_RATE_HZ, lo=0.0, hi=1000.0)
         prefix = self.target.query.get("prefix", "/glovedrv").rstrip("/")
         if not prefix.startswith("/") or " " in prefix or "#" in prefix:
@@ -108,10 +144,11 @@ class OscSink(DatagramSink):
         self.prefix = prefix
         self.name = url
         self._lo, self._hi = _limits_from_ctx(ctx)
-        self._period_ns = int(1e9 / self.rate_hz) if self.rate_hz > 0 else 0
-        self._due_ns = 0
+        self._limiter = RateLimiter(self.rate_hz)
+        self._present: bool | None = None  # hand_present of the last bundle sent
         self._joint_addr = [[f"{prefix}/{f}/{j}" for j in JOINTS[f]] for f in FINGERS]
-        self.skipped = 0
+        self._avatar = {h: _avatar_addresses(h, self.names) for h in ("right", "left")}
+        self.skipped = 0  # estimates held back by the rate cap
 
     def build_bundle(self, est: Estimate) -> bytes:
         """The OSC bundle datagram for one estimate (no rate cap)."""
@@ -135,24 +172,23 @@ class OscSink(DatagramSink):
                 bb.add_content(_msg(f"{p}/wrist/rotation_deg", *(float(v) for v in est.wrist.rotation_deg)))
         if self.map in ("vrchat", "both"):
             curl, splay = curl_splay(a, self._lo, self._hi)
-            side = "Left" if est.hand == "left" else "Right"
-            for i, f in enumerate(FINGERS):
-                name = f"{VRCHAT_PREFIX}/{side}{f.capitalize()}"
-                bb.add_content(_msg(f"{name}Curl", float(curl[i])))
-                bb.add_content(_msg(f"{name}Splay", float(splay[i])))
+            curl_addr, splay_addr, present_addr = self._avatar["left" if est.hand == "left" else "right"]
+            for i in range(5):
+                bb.add_content(_msg(curl_addr[i], float(curl[i])))
+                bb.add_content(_msg(splay_addr[i], float(splay[i])))
+            bb.add_content(_msg(present_addr, bool(est.hand_present)))
         return bb.build().dgram
 
-    def send(self, estimate: Estimate) -> None:
+    def send(self, estimate: Estimate) -> bool:
+        """Send the estimate's bundle; False when the rate cap held it back (nothing sent)."""
         self._check_open()
-        if self._period_ns:
-            now = time.monotonic_ns()
-            if now < self._due_ns - self._period_ns // 4:  # a quarter period of slack for frame jitter
-                self.skipped += 1
-                return
-            nxt = self._due_ns + self._period_ns  # keep a fixed grid while on time, restart it when late
-            self._due_ns = nxt if nxt >= now else now + self._period_ns
-        data = self.build_bundle(estimate)
-        self._send_datagram(data, "bundle")
+        changed = estimate.hand_present != self._present
+        if not self._limiter.allow(int(estimate.timestamp_ns)) and not changed:
+            self.skipped += 1
+            return False
+        self._present = estimate.hand_present
+        self._send_datagram(self.build_bundle(estimate), "bundle")
+        return True
 
 
 def make_osc_sink(url: str, ctx: Any = None) -> OscSink:
