@@ -90,7 +90,7 @@ def test_line_grammar_is_what_the_driver_tokenises():
     keys = [re.match(r"\(?[A-Z]+\)?", t).group(0) for t in tokens]
     assert keys[:5] == list("ABCDE")
     assert keys[5:10] == ["(AB)", "(BB)", "(CB)", "(DB)", "(EB)"]
-    assert keys[10:30] == [f"({c}A{j})" for c in "ABCDE" for j in "ABCD"]
+    assert keys[10:29] == [f"({c}A{j})" for c in "ABCDE" for j in "ABCD" if (c, j) != ("A", "D")]  # v0.5.2
     assert "P" in keys
 
 
@@ -122,7 +122,7 @@ def test_options_drop_parts_and_an_all_zero_line_is_avoided():
     lo, hi = limit_arrays()
     fr = map_angles(lo.copy(), lo, hi, gestures=False)
     line = encode_alpha(fr, joints=False, splay=False, gestures=False)
-    assert line == "A1B0C0D0E0\n"  # the driver drops an all-zero packet as empty
+    assert line == "A1B0C0D0E0\n"  # the develop driver drops an all-zero packet as empty
     assert "(" not in encode_alpha(fr, joints=False, splay=False) and "P" in encode_alpha(fr, joints=False,
                                                                                           splay=False)
     half = encode_alpha(map_angles(hi * 0.5 + lo * 0.5, lo, hi), max_value=1023)

@@ -1,4 +1,4 @@
-"""Built-in plugin: the network sinks ``udp://`` and ``osc://`` (docs/protocol.md)."""
+"""Built-in plugin: the network sinks ``udp://``, ``osc://`` (docs/protocol.md) and ``vmc://`` (docs/vmc.md)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,14 @@ def _osc(url, ctx):  # noqa: ANN001
     return OscSink(url, ctx)
 
 
+def _vmc(url, ctx):  # noqa: ANN001
+    from glovedrv.sinks.vmc import VmcSink
+
+    return VmcSink(url, ctx)
+
+
 @hookimpl
 def glovedrv_register_sinks(register: Register) -> None:
     register("udp", _udp)
     register("osc", _osc)
+    register("vmc", _vmc)

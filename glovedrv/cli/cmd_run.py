@@ -24,7 +24,8 @@ def register(sub: Any) -> None:
     p.add_argument("--source", default="synthetic",
                    help="synthetic[:MOTION], camera:INDEX_OR_PATH, video:PATH, images:DIR (default synthetic)")
     p.add_argument("--sink", action="append", metavar="URL",
-                   help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, hid:..., opengloves:PATH, console: "
+                   help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, vmc://HOST:PORT, hid:..., opengloves:PATH, "
+                        f"console: "
                         f"(repeatable; default {DEFAULT_SINK}; 'none' for no sink)")
     p.add_argument("--frames", type=int, metavar="N", help="stop after N estimates")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this many seconds")

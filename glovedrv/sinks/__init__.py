@@ -1,4 +1,4 @@
-"""Output sinks: UDP (binary / JSON lines), OSC, virtual HID, OpenGloves.
+"""Output sinks: UDP (binary / JSON lines), OSC, VMC, virtual HID, OpenGloves.
 
 Each sink is a class with ``open()``, ``send(estimate)`` and ``close()``
 (:class:`glovedrv.interfaces.Sink`), built from a ``--sink`` URL by the factory
@@ -133,9 +133,10 @@ class RateLimiter:
         self._due_ns: int | None = None
 
     def allow(self, t_ns: int) -> bool:
-        if not self.period_ns:
-            return True
         due, p = self._due_ns, self.period_ns
+        if not p:
+            self._due_ns = t_ns
+            return True
         if due is not None and t_ns < due - 2 * p:
             due = None  # the clock went back
         if due is not None and t_ns < due - p // 2:
@@ -144,8 +145,11 @@ class RateLimiter:
         return True
 
     def stretch(self, min_period_ns: int) -> None:
-        """Make the period at least ``min_period_ns`` (a serial line that cannot carry more)."""
-        self.period_ns = max(self.period_ns, int(min_period_ns))
+        """Make the period at least ``min_period_ns`` (a serial line that cannot carry more), from the last event."""
+        new = max(self.period_ns, int(min_period_ns))
+        if self._due_ns is not None:
+            self._due_ns += new - self.period_ns
+        self.period_ns = new
 
 
 class DatagramSink:

@@ -10,7 +10,12 @@ lucidgloves firmware (no code taken from them):
   ``A``..``D``), ``P`` analog trigger, and value-less buttons / gestures
   (``I`` trigger button, ``L`` grab, ``M`` pinch). Values are integers
   0..``max`` (the driver's "max analog value", default 4095); the driver reads
-  curl = v / max (0..1) and splay = 2 (v / max - 0.5) (-1..1).
+  curl = v / max (0..1) and splay = 2 (v / max - 0.5) (-1..1). Which keys a line
+  carries depends on ``?driver=`` (:data:`DRIVER_KEYS`): the released driver
+  ``v0.5.2`` (default) knows no ``(AAD)`` (the thumb has three joints) and logs an
+  error for every unknown key; ``develop`` reads ``(AAD)`` too. The develop driver
+  drops a line that decodes to all zeros ("Peripheral packet was empty"), so such a
+  line carries one step on the thumb's unused last joint instead.
 - **named pipe v2** (Windows, ``\\\\.\\pipe\\vrapplication\\input\\glove\\v2\\<left|right>``):
   a 120-byte struct per frame: ``float flexion[5][4]; float splay[5]; float joy_x,
   joy_y; bool joy_button, trigger_button, a_button, b_button, grab, pinch, menu,
@@ -33,10 +38,21 @@ Mapping (all ranges from the hand profile's ``limits_deg``; values clipped):
   (as the lucidgloves firmware derives it), trigger button at trigger >= 0.5,
   grab when the mean curl of middle, ring, little >= 0.5, pinch when thumb and
   index curls are both >= 0.5.
+
+Hand lost: neither wire format has a "tracking lost" field; the driver keeps
+applying the last input it got. So while the estimate says the hand is lost, the
+sink sends ``?lost=release`` (default) an open, relaxed hand with no buttons or
+gestures -- a held grab is let go -- or ``?lost=hold`` the last pose. The hand's
+return sends its pose again.
+
+Back channel: the driver writes force feedback / haptics lines to the port; a
+pty the sink created is drained on every write (lines counted in
+``feedback_lines``, the last one kept) so the driver's writes never fill it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -54,7 +70,7 @@ import numpy.typing as npt
 from glovedrv.errors import SinkError
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import Limits
-from glovedrv.sinks import float_option
+from glovedrv.sinks import RateLimiter, float_option
 from glovedrv.sinks.hid.file_backend import NonBlockingWriter
 from glovedrv.types import Estimate
 
@@ -65,7 +81,14 @@ LETTERS = "ABCDE"  # thumb, index, middle, ring, pinky
 PIPE_V2 = struct.Struct("<20f5f2f8?f")
 PIPE_V2_NAME = "\\\\.\\pipe\\vrapplication\\input\\glove\\v2\\{hand}"
 FORMATS = ("alpha", "pipe_v2")
-OPTIONS = ("format", "rate", "max", "baud", "joints", "splay", "gestures", "splay_sign")
+OPTIONS = ("format", "rate", "max", "baud", "joints", "splay", "gestures", "splay_sign", "driver", "lost")
+DRIVERS = ("v0.5.2", "develop")  # the released driver, and its development branch
+LOST_MODES = ("release", "hold")
+# per-joint keys each driver version reads (the whole-finger, splay, trigger and button keys are common)
+DRIVER_KEYS: dict[str, tuple[str, ...]] = {
+    "v0.5.2": tuple(f"({c}A{j})" for c in LETTERS for j in ("ABC" if c == "A" else "ABCD")),
+    "develop": tuple(f"({c}A{j})" for c in LETTERS for j in "ABCD"),
+}
 DEFAULT_RATE_HZ = 60.0
 STALE_LINES = 2  # a created pty keeps at most this many unread lines
 Arr = npt.NDArray[np.float64]
@@ -134,25 +157,41 @@ def map_angles(angles: AnglesDeg, lo: Arr, hi: Arr, *, splay_sign: float = 1.0,
                            bool(curl[0] >= 0.5 and curl[1] >= 0.5))
 
 
+def release_frame() -> OpenGlovesFrame:
+    """What a lost hand sends with ``lost=release``: open fingers, neutral splay, no trigger, buttons or gestures."""
+    return OpenGlovesFrame(np.zeros(5), np.zeros((5, 4)), np.zeros(5))
+
+
 def encode_alpha(fr: OpenGlovesFrame, *, max_value: int = MAX_ANALOG, joints: bool = True, splay: bool = True,
-                 gestures: bool = True) -> str:
-    """One alpha-encoding line (ends with ``\\n``)."""
+                 gestures: bool = True, driver: str = "v0.5.2") -> str:
+    """One alpha-encoding line (ends with ``\\n``) with only the keys ``driver`` reads (:data:`DRIVER_KEYS`)."""
     def q(v: Arr | float) -> Any:
         return np.rint(_unit(v) * max_value).astype(int)
 
+    keys = DRIVER_KEYS[driver]
     curl = q(fr.curl)
-    if not splay and not curl.any():
-        curl[0] = 1  # the driver ignores an all-zero packet ("Peripheral packet was empty")
+    sp = q(fr.splay / 2.0 + 0.5) if splay else None
+    jv = q(fr.joints) if joints else None
+    trig = q(fr.trigger) if gestures else 0
+    buttons = [key for key, on in (("I", fr.trigger_button), ("L", fr.grab), ("M", fr.pinch)) if on] \
+        if gestures else []
+    neutral_splay = sp is None or bool(np.all(2 * sp == max_value))  # decodes to exactly 0
+    if not curl.any() and (jv is None or not jv.any()) and neutral_splay and not trig and not buttons:
+        # a line that decodes to all zeros is dropped as empty: one step on the thumb's unused last joint,
+        # sent as (AAD) where the driver reads it, else through the thumb curl it falls back to
+        if jv is not None and "(AAD)" in keys:
+            jv[0, 3] = 1
+        else:
+            curl[0] = 1
     out = [f"{LETTERS[i]}{curl[i]}" for i in range(5)]
-    if splay:
-        s = q(fr.splay / 2.0 + 0.5)
-        out += [f"({LETTERS[i]}B){s[i]}" for i in range(5)]
-    if joints:
-        jv = q(fr.joints)
-        out += [f"({LETTERS[i]}A{LETTERS[k]}){jv[i, k]}" for i in range(5) for k in range(4)]
+    if sp is not None:
+        out += [f"({LETTERS[i]}B){sp[i]}" for i in range(5)]
+    if jv is not None:
+        out += [f"({LETTERS[i]}A{LETTERS[k]}){jv[i, k]}" for i in range(5) for k in range(4)
+                if f"({LETTERS[i]}A{LETTERS[k]})" in keys]
     if gestures:
-        out.append(f"P{q(fr.trigger)}")
-        out += [key for key, on in (("I", fr.trigger_button), ("L", fr.grab), ("M", fr.pinch)) if on]
+        out.append(f"P{trig}")
+        out += buttons
     return "".join(out) + "\n"
 
 
@@ -215,6 +254,8 @@ class PtyWriter:
 
     When more than :data:`STALE_LINES` unread lines queue up (nobody reads), the
     queue is flushed, so a consumer that opens the pty later sees fresh lines.
+    What the consumer writes back (the driver's force feedback / haptics lines)
+    is read on every write and discarded, keeping the last complete line.
     """
 
     def __init__(self, link: str, *, label: str) -> None:
@@ -222,6 +263,9 @@ class PtyWriter:
         self.master: int | None = None
         self.slave: int | None = None
         self.dropped = 0
+        self.feedback_lines = 0  # complete lines the consumer wrote back
+        self.last_feedback = ""
+        self._partial = b""
 
     def open(self) -> None:
         if os.path.lexists(self.link) and not os.path.islink(self.link):
@@ -239,11 +283,28 @@ class PtyWriter:
             raise SinkError(f"{self.label}: cannot create the symlink {self.link} ({e.strerror})") from None
         log.info("%s: OpenGloves lines on %s (-> %s)", self.label, self.link, name)
 
+    def drain(self) -> None:
+        """Read (and drop) whatever the consumer wrote back, so its writes never block or fail."""
+        assert self.master is not None
+        while True:
+            try:
+                chunk = os.read(self.master, 65536)
+            except (BlockingIOError, OSError):  # nothing there (EAGAIN), or no consumer has the slave open (EIO)
+                return
+            if not chunk:
+                return
+            *lines, self._partial = (self._partial + chunk).split(b"\n")
+            if lines:
+                self.feedback_lines += len(lines)
+                self.last_feedback = lines[-1].decode("ascii", "replace").strip()
+            self._partial = self._partial[-256:]
+
     def write(self, data: bytes) -> bool:
         assert self.master is not None and self.slave is not None
         import fcntl
         import termios
 
+        self.drain()
         pending = struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0]
         if pending > STALE_LINES * len(data):
             termios.tcflush(self.slave, termios.TCIFLUSH)  # nobody reads: keep only fresh lines
@@ -358,11 +419,18 @@ class OpenGlovesSink:
         self.joints, self.splay, self.gestures = (q.get(k, "1") not in ("0", "false", "no", "off")
                                                   for k in ("joints", "splay", "gestures"))
         self.splay_sign = _option(url, q, "splay_sign", 1.0, -1.0, 1.0)
+        self.driver = q.get("driver", DRIVERS[0])
+        if self.driver not in DRIVERS:
+            raise SinkError(f"--sink {url!r}: driver={self.driver!r} is not one of {', '.join(DRIVERS)}")
+        self.lost = q.get("lost", LOST_MODES[0])
+        if self.lost not in LOST_MODES:
+            raise SinkError(f"--sink {url!r}: lost={self.lost!r} is not one of {', '.join(LOST_MODES)}")
         self.lo, self.hi = limit_arrays(limits)
         self._writer: Any = None
         self._serial = False  # a real tty: the baud rate caps the line rate too
-        self._min_interval_s = 1.0 / self.rate_hz if self.rate_hz > 0 else 0.0
-        self._last_s = -1e18
+        self._limiter = RateLimiter(self.rate_hz)
+        self._present: bool | None = None
+        self._tty_fd: int | None = None  # a serial port / pty opened by path: its input is the driver's back channel
         self.sent = 0
         self.skipped = 0  # estimates not written because of the rate cap
 
@@ -386,9 +454,13 @@ class OpenGlovesSink:
             # a pty (/dev/pts/N) has no wire speed: cap by baud only for real ports or an explicit ?baud=
             pty = os.path.realpath(self.path).startswith("/dev/pts/")
             self._serial = sys.platform != "win32" and os.isatty(w.fd) and (not pty or self._baud_given)
+            self._tty_fd = w.fd if sys.platform != "win32" and os.isatty(w.fd) else None
         self._writer = w
 
     def frame(self, estimate: Estimate) -> OpenGlovesFrame:
+        """The OpenGloves frame for an estimate (:func:`release_frame` for a lost hand with ``lost=release``)."""
+        if not estimate.hand_present and self.lost == "release":
+            return release_frame()
         return map_angles(estimate.angles_deg, self.lo, self.hi, splay_sign=self.splay_sign, gestures=self.gestures)
 
     def encode(self, estimate: Estimate) -> bytes:
@@ -396,22 +468,35 @@ class OpenGlovesSink:
         if self.format == "pipe_v2":
             return pack_pipe_v2(fr)
         return encode_alpha(fr, max_value=self.max_value, joints=self.joints, splay=self.splay,
-                            gestures=self.gestures).encode("ascii")
+                            gestures=self.gestures, driver=self.driver).encode("ascii")
 
-    def send(self, estimate: Estimate) -> None:
+    @property
+    def feedback_lines(self) -> int:
+        """Lines the driver wrote back (force feedback / haptics) on a pty this sink created."""
+        return int(getattr(self._writer, "feedback_lines", 0))
+
+    def send(self, estimate: Estimate) -> bool:
+        """Write the estimate's line / struct; False when nothing was written (rate cap, or the writer dropped
+        it: counted in ``dropped``). A change of hand present / lost is written whatever the rate."""
         if self._writer is None:
             raise SinkError(f"{self.name}: send() before open()")
-        now = time.monotonic()
-        if now - self._last_s < self._min_interval_s:
+        changed = estimate.hand_present != self._present
+        if not self._limiter.allow(int(estimate.timestamp_ns)) and not changed:
             self.skipped += 1
-            return
+            return False
+        self._present = estimate.hand_present
         data = self.encode(estimate)
-        self._last_s = now
         if self._serial:  # 10 bits per byte on the wire; keep 20 % headroom
-            self._min_interval_s = max(1.0 / self.rate_hz if self.rate_hz > 0 else 0.0,
-                                       len(data) * 10 / (0.8 * self.baud))
+            self._limiter.stretch(int(len(data) * 10 / (0.8 * self.baud) * 1e9))
+        if self._tty_fd is not None:
+            import termios
+
+            with contextlib.suppress(OSError):  # discard the driver's force feedback, so its writes never block
+                termios.tcflush(self._tty_fd, termios.TCIFLUSH)
         if self._writer.write(data):
             self.sent += 1
+            return True
+        return False
 
     def close(self) -> None:
         w, self._writer = self._writer, None
