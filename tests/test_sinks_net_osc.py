@@ -215,3 +215,15 @@ def test_hand_lost_and_back_pass_the_rate_cap_at_once():
     seen = [args[0] for a, args in rx.got if a == "/avatar/parameters/RightHandPresent"]
     assert seen == [True, False, True]
     assert [args[0] for a, args in rx.got if a == "/glovedrv/hand_present"] == [True, False, True]
+
+
+def test_two_hands_in_one_stream_each_get_the_rate():
+    from dataclasses import replace
+
+    with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?map=vrchat&rate=30") as sink:
+        t0 = 10**12
+        n = 0
+        for k in range(60):  # 2 s of a 30 fps camera seeing both hands: left and right 1 ms apart
+            for hand, dt in (("right", 0), ("left", 1_000_000)):
+                n += sink.send(replace(est(seq=k, hand=hand), timestamp_ns=t0 + k * 33_333_333 + dt))
+    assert n == 120 and sink.skipped == 0

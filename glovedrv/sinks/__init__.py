@@ -12,6 +12,7 @@ import ipaddress
 import logging
 import socket
 from dataclasses import dataclass
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from glovedrv.errors import SinkError
@@ -150,6 +151,28 @@ class RateLimiter:
         if self._due_ns is not None:
             self._due_ns += new - self.period_ns
         self.period_ns = new
+
+
+class HandGate:
+    """What the rate-capped sinks let through: per hand a :class:`RateLimiter`, and a change of "hand present"
+    (lost / back) at once, whatever the rate. Hands are kept apart so two hands in one stream each get the rate."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self.limiters: dict[str, RateLimiter] = {}
+        self._present: dict[str, bool] = {}
+
+    def admit(self, estimate: Any) -> bool:
+        """True when ``estimate`` is to be sent (then remembered as the hand's last state)."""
+        hand = estimate.hand
+        lim = self.limiters.get(hand)
+        if lim is None:
+            lim = self.limiters[hand] = RateLimiter(self.rate_hz)
+        changed = self._present.get(hand) != estimate.hand_present
+        if not lim.allow(int(estimate.timestamp_ns)) and not changed:
+            return False
+        self._present[hand] = estimate.hand_present
+        return True
 
 
 class DatagramSink:

@@ -70,7 +70,7 @@ import numpy.typing as npt
 from glovedrv.errors import SinkError
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import Limits
-from glovedrv.sinks import RateLimiter, float_option
+from glovedrv.sinks import HandGate, float_option
 from glovedrv.sinks.hid.file_backend import NonBlockingWriter
 from glovedrv.types import Estimate
 
@@ -428,8 +428,7 @@ class OpenGlovesSink:
         self.lo, self.hi = limit_arrays(limits)
         self._writer: Any = None
         self._serial = False  # a real tty: the baud rate caps the line rate too
-        self._limiter = RateLimiter(self.rate_hz)
-        self._present: bool | None = None
+        self._gate = HandGate(self.rate_hz)
         self._tty_fd: int | None = None  # a serial port / pty opened by path: its input is the driver's back channel
         self.sent = 0
         self.skipped = 0  # estimates not written because of the rate cap
@@ -480,14 +479,12 @@ class OpenGlovesSink:
         it: counted in ``dropped``). A change of hand present / lost is written whatever the rate."""
         if self._writer is None:
             raise SinkError(f"{self.name}: send() before open()")
-        changed = estimate.hand_present != self._present
-        if not self._limiter.allow(int(estimate.timestamp_ns)) and not changed:
+        if not self._gate.admit(estimate):
             self.skipped += 1
             return False
-        self._present = estimate.hand_present
         data = self.encode(estimate)
         if self._serial:  # 10 bits per byte on the wire; keep 20 % headroom
-            self._limiter.stretch(int(len(data) * 10 / (0.8 * self.baud) * 1e9))
+            self._gate.limiters[estimate.hand].stretch(int(len(data) * 10 / (0.8 * self.baud) * 1e9))
         if self._tty_fd is not None:
             import termios
 

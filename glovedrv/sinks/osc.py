@@ -19,7 +19,7 @@
   addresses; ``both`` otherwise.
 - ``rate``: at most this many bundles per second (default 30; 0 = every frame), on a
   fixed schedule of capture times that passes every frame of a camera at that rate
-  (:class:`glovedrv.sinks.RateLimiter`); a change of "hand present" is sent at once.
+  (:class:`glovedrv.sinks.RateLimiter`, one per hand); a change of "hand present" is sent at once.
   Estimates held back are counted in ``skipped`` and are not "sent".
 
 The bundle's timetag is the frame's capture time as wall-clock (NTP) time.
@@ -37,7 +37,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS, JOINTS, AnglesDeg
-from glovedrv.sinks import DatagramSink, NetTarget, RateLimiter, parse_net_url, query_float
+from glovedrv.sinks import DatagramSink, HandGate, NetTarget, parse_net_url, query_float
 from glovedrv.types import Estimate
 
 log = logging.getLogger(__name__)
@@ -144,8 +144,7 @@ class OscSink(DatagramSink):
         self.prefix = prefix
         self.name = url
         self._lo, self._hi = _limits_from_ctx(ctx)
-        self._limiter = RateLimiter(self.rate_hz)
-        self._present: bool | None = None  # hand_present of the last bundle sent
+        self._gate = HandGate(self.rate_hz)
         self._joint_addr = [[f"{prefix}/{f}/{j}" for j in JOINTS[f]] for f in FINGERS]
         self._avatar = {h: _avatar_addresses(h, self.names) for h in ("right", "left")}
         self.skipped = 0  # estimates held back by the rate cap
@@ -182,11 +181,9 @@ class OscSink(DatagramSink):
     def send(self, estimate: Estimate) -> bool:
         """Send the estimate's bundle; False when the rate cap held it back (nothing sent)."""
         self._check_open()
-        changed = estimate.hand_present != self._present
-        if not self._limiter.allow(int(estimate.timestamp_ns)) and not changed:
+        if not self._gate.admit(estimate):
             self.skipped += 1
             return False
-        self._present = estimate.hand_present
         self._send_datagram(self.build_bundle(estimate), "bundle")
         return True
 

@@ -49,7 +49,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import HandProfile
-from glovedrv.sinks import DatagramSink, NetTarget, RateLimiter, parse_net_url, query_float
+from glovedrv.sinks import DatagramSink, HandGate, NetTarget, parse_net_url, query_float
 from glovedrv.types import Estimate
 
 log = logging.getLogger(__name__)
@@ -158,10 +158,9 @@ class VmcSink(DatagramSink):
         self.target: NetTarget = parse_net_url(url, scheme="vmc", default_port=DEFAULT_PORT, allowed=("rate",))
         self.name = url
         self.rate_hz = query_float(self.target, "rate", DEFAULT_RATE_HZ, lo=0.0, hi=1000.0)
-        self._limiter = RateLimiter(self.rate_hz)
+        self._gate = HandGate(self.rate_hz)
         prof = _profile(ctx)
         self._positions = {side: bone_positions(prof, side) for side in ("right", "left")}
-        self._present: bool | None = None
         self._t0_ns: int | None = None
         self.skipped = 0  # estimates held back by the rate cap
 
@@ -190,11 +189,9 @@ class VmcSink(DatagramSink):
         """Send the estimate's bundle; False when the rate cap held it back. A change of hand present is sent
         whatever the rate."""
         self._check_open()
-        changed = estimate.hand_present != self._present
-        if not self._limiter.allow(int(estimate.timestamp_ns)) and not changed:
+        if not self._gate.admit(estimate):
             self.skipped += 1
             return False
-        self._present = estimate.hand_present
         self._send_datagram(self.build_bundle(estimate), "bundle")
         return True
 
