@@ -27,7 +27,7 @@ def test_sent_counts_only_the_bundles_the_rate_cap_let_through(tmp_path, caplog,
                    "--stats-interval", "0", "--no-control", "--no-realtime",
                    "--sink", f"osc://127.0.0.1:{col.port}?rate=2"])
         assert rc == 0
-        line = next(r.getMessage() for r in caplog.records if "held back by its rate cap" in r.getMessage())
+        line = next(r.getMessage() for r in caplog.records if "not written: rate cap" in r.getMessage())
         sent = int(line.split(" sent")[0].rsplit(" ", 1)[1])
         assert col.wait_for(sent)
     assert sent == len(col.packets) and sent < 30, line

@@ -518,6 +518,6 @@ class Daemon:
         for w in self.workers:
             lat = w.latency_ms.summary()
             lat_s = f" latency p50 {lat['p50']:.2f}/p99 {lat['p99']:.2f} ms" if lat else ""
-            held = f" ({w.held_back} held back by its rate cap)" if w.held_back else ""
+            held = f" ({w.held_back} not written: rate cap or device busy)" if w.held_back else ""
             parts.append(f"{w.name} {w.state} {w.sent} sent{held}{lat_s}")
         return "; ".join(parts)

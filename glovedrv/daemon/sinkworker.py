@@ -61,7 +61,7 @@ class SinkWorker:
         self.slot: LatestSlot[Estimate] = LatestSlot()
         self.state = "starting"  # starting | ok | backoff | disabled | closed | abandoned
         self.sent = 0  # estimates the sink wrote (not those it held back: its send returned False)
-        self.held_back = 0  # estimates the sink chose not to write (its rate cap)
+        self.held_back = 0  # estimates the sink did not write (its send returned False: rate cap, device busy)
         self.skipped = 0  # estimates not sent because the sink was in backoff
         self.opened_ever = False
         self.failures = 0
