@@ -103,11 +103,15 @@ def _limits_from_ctx(ctx: Any) -> tuple[np.ndarray, np.ndarray]:
     return limit_arrays(hand)
 
 
-def _msg(address: str, *args: Any) -> Any:
+def osc_message(address: str, *args: Any) -> Any:
+    """One OSC message; python-osc infers each argument's type tag (float f, int i, str s, bool T/F)."""
     b = OscMessageBuilder(address)
     for v in args:
         b.add_arg(v)
     return b.build()
+
+
+_msg = osc_message
 
 
 def capture_wallclock_s(timestamp_ns: int, now_mono_ns: int | None = None, now_wall_s: float | None = None) -> float:
@@ -120,7 +124,30 @@ def capture_wallclock_s(timestamp_ns: int, now_mono_ns: int | None = None, now_w
     return wall - age_s
 
 
-class OscSink(DatagramSink):
+class BundleSink(DatagramSink):
+    """What the OSC and VMC sinks share: one OSC bundle datagram per estimate their :class:`HandGate` admits.
+
+    Subclasses set ``self._gate`` and implement :meth:`build_bundle`.
+    """
+
+    _gate: HandGate
+    skipped: int  # estimates held back by the rate cap
+
+    def build_bundle(self, est: Estimate) -> bytes:
+        raise NotImplementedError
+
+    def send(self, estimate: Estimate) -> bool:
+        """Send the estimate's bundle; False when the rate cap held it back (nothing sent). A change of hand
+        present / lost is sent whatever the rate."""
+        self._check_open()
+        if not self._gate.admit(estimate):
+            self.skipped += 1
+            return False
+        self._send_datagram(self.build_bundle(estimate), "bundle")
+        return True
+
+
+class OscSink(BundleSink):
     """Sends one OSC bundle per (rate-capped) estimate."""
 
     def __init__(self, url: str, ctx: Any = None) -> None:
@@ -177,15 +204,6 @@ class OscSink(DatagramSink):
                 bb.add_content(_msg(splay_addr[i], float(splay[i])))
             bb.add_content(_msg(present_addr, bool(est.hand_present)))
         return bb.build().dgram
-
-    def send(self, estimate: Estimate) -> bool:
-        """Send the estimate's bundle; False when the rate cap held it back (nothing sent)."""
-        self._check_open()
-        if not self._gate.admit(estimate):
-            self.skipped += 1
-            return False
-        self._send_datagram(self.build_bundle(estimate), "bundle")
-        return True
 
 
 def make_osc_sink(url: str, ctx: Any = None) -> OscSink:

@@ -45,11 +45,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
-from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import HandProfile
-from glovedrv.sinks import DatagramSink, HandGate, NetTarget, parse_net_url, query_float
+from glovedrv.sinks import HandGate, NetTarget, parse_net_url, query_float
+from glovedrv.sinks.osc import BundleSink
+from glovedrv.sinks.osc import osc_message as _msg
 from glovedrv.types import Estimate
 
 log = logging.getLogger(__name__)
@@ -134,13 +135,6 @@ def bone_positions(prof: HandProfile, side: str) -> npt.NDArray[np.float64]:
     return out
 
 
-def _msg(address: str, *args: Any) -> Any:
-    b = OscMessageBuilder(address)
-    for v in args:
-        b.add_arg(v)
-    return b.build()
-
-
 def _profile(ctx: Any) -> HandProfile:
     prof = getattr(ctx, "hand", None)
     if prof is not None:
@@ -150,7 +144,7 @@ def _profile(ctx: Any) -> HandProfile:
     return load_hand_profile("default_right")
 
 
-class VmcSink(DatagramSink):
+class VmcSink(BundleSink):
     """Sends each (rate-capped) estimate as one VMC bundle of the estimate's hand's finger bones."""
 
     def __init__(self, url: str, ctx: Any = None) -> None:
@@ -184,17 +178,3 @@ class VmcSink(DatagramSink):
                 bb.add_content(_msg("/VMC/Ext/Bone/Pos", name, *(float(v) for v in pos[k]),
                                     *(float(v) for v in rot[k])))
         return bb.build().dgram
-
-    def send(self, estimate: Estimate) -> bool:
-        """Send the estimate's bundle; False when the rate cap held it back. A change of hand present is sent
-        whatever the rate."""
-        self._check_open()
-        if not self._gate.admit(estimate):
-            self.skipped += 1
-            return False
-        self._send_datagram(self.build_bundle(estimate), "bundle")
-        return True
-
-
-def make_vmc_sink(url: str, ctx: Any = None) -> VmcSink:
-    return VmcSink(url, ctx)
