@@ -20,7 +20,7 @@ STEP = 9
 @pytest.fixture(scope="module", params=["plain", "texture"])
 def summary(request, hand, camera):
     opts = RenderOptions(seed=0, noise_sigma=2.0, blur_px=0.8, background=request.param)
-    return evaluate(hand, camera, list_motions(), step=STEP, options=opts).summary()
+    return evaluate(hand, camera, list_motions(in_view=True), step=STEP, options=opts).summary()
 
 
 def test_enough_frames(summary):

@@ -37,8 +37,8 @@ def speed(args: argparse.Namespace) -> None:
     hand, cam = load_hand_profile(args.profile), load_camera_profile(args.camera)
     opts = RenderOptions(seed=0, noise_sigma=2.0, blur_px=0.8, background=args.background)
     t0 = time.perf_counter()
-    frames = [(name, seq, r.image) for name, seq, r in motion_frames(hand, cam, list_motions(), step=args.step,
-                                                                        options=opts)][: args.frames]
+    frames = [(name, seq, r.image) for name, seq, r in motion_frames(hand, cam, list_motions(in_view=True),
+                                                                    step=args.step, options=opts)][: args.frames]
     print(f"{len(frames)} frames {cam.width}x{cam.height} rendered in {time.perf_counter() - t0:.1f} s "
           f"(background {args.background}, noise 2, blur 0.8); load average {os.getloadavg()[0]:.2f} "
           f"on {os.cpu_count()} CPUs")
@@ -85,7 +85,7 @@ def accuracy(args: argparse.Namespace) -> None:
     from glovedrv.render.motion import list_motions
 
     hand, cam = load_hand_profile(args.profile), load_camera_profile(args.camera)
-    motions = args.motion or list_motions()
+    motions = args.motion or list_motions(in_view=True)
     for bg in (["plain", "texture"] if args.background == "both" else [args.background]):
         t0 = time.perf_counter()
         e = evaluate(hand, cam, motions, step=args.step,

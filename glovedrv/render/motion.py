@@ -54,13 +54,19 @@ def builtin_motions_dir() -> Path:
     return builtin_profiles_dir() / "motions"
 
 
-def list_motions() -> list[str]:
-    """The built-in motions (``glovedrv/data/profiles/motions``) and the user's (``$GLOVEDRV_HOME/motions``)."""
+LEAVES_VIEW = ("hand_away",)  # built-in motions in which the hand leaves the camera's view on purpose
+
+
+def list_motions(*, in_view: bool = False) -> list[str]:
+    """The built-in motions (``glovedrv/data/profiles/motions``) and the user's (``$GLOVEDRV_HOME/motions``).
+
+    ``in_view``: leave out :data:`LEAVES_VIEW` (for front-end benchmarks, where a hand out of view is a miss).
+    """
     from glovedrv.profile.io import user_store_dir
 
     names = {p.stem for d in (builtin_motions_dir(), user_store_dir() / "motions") if d.is_dir()
              for p in d.glob("*.yaml")}
-    return sorted(names)
+    return sorted(names - set(LEAVES_VIEW) if in_view else names)
 
 
 def resolve_motion(name_or_path: str | os.PathLike[str]) -> Path:
