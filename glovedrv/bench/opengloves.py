@@ -1,5 +1,6 @@
-#!/usr/bin/env python3
 """OpenGloves alpha lines: their length over the built-in motions, and the line rate a serial port carries.
+
+    python -m glovedrv.bench.opengloves [--baud 115200] [--seconds 5] [--repeats 3]
 
 Line lengths (characters including the newline) are measured on every frame of
 every built-in motion at its fps, mapped with the default right-hand profile, for
