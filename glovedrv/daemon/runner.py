@@ -60,6 +60,8 @@ class Components:
 
 
 Reloader = Callable[[str | None, str | None], Components]  # (profile or None, camera or None) -> Components
+# called on the pipeline thread after each frame's datagrams were sent: (daemon, captured frame, estimate sent)
+FrameObserver = Callable[["Daemon", CapturedFrame, Estimate], None]
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,16 @@ class Daemon:
         self.wait_ms = Window()  # capture arrival -> pipeline start (hand-off age)
         self.ready_ms = Window()  # capture timestamp -> estimate ready (before the sinks)
         self.stage_ms: dict[str, Window] = {}
+        self.observers: list[FrameObserver] = []  # see add_observer
+        self.observer_errors = 0
+
+    def add_observer(self, observer: FrameObserver) -> None:
+        """Call ``observer(daemon, captured, estimate)`` after every estimate, once its datagrams are out.
+
+        It runs on the pipeline thread before the next frame: it must return quickly (hand the work
+        to a thread of its own, as the live preview does). One that raises is logged and skipped.
+        """
+        self.observers.append(observer)
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -378,6 +390,14 @@ class Daemon:
             if win is None:
                 win = self.stage_ms[k] = Window()
             win.add(v)
+        for obs in self.observers:
+            try:
+                obs(self, item, out)
+            except Exception as e:  # noqa: BLE001 - an observer's bug must not stop the stream
+                self.observer_errors += 1
+                if self.observer_errors == 1 or self.observer_errors % 100 == 0:
+                    log.error("frame observer %r raised on frame %d (%d so far): %s: %s", obs, item.frame.seq,
+                              self.observer_errors, type(e).__name__, e)
 
     # ---------------------------------------------------------------- control
 
