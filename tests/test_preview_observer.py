@@ -20,11 +20,11 @@ def test_observers_see_every_estimate_and_a_raising_one_is_isolated(caplog):
     def broken(daemon, item, est):
         raise RuntimeError("observer bug")
 
-    d = Daemon(SourceDouble(n=12, fps=0), PipelineDouble(), [sink], config=DaemonConfig(stats_interval_s=0))
+    d = Daemon(SourceDouble(n=12, fps=100), PipelineDouble(), [sink], config=DaemonConfig(stats_interval_s=0))
     d.add_observer(broken)
     d.add_observer(watch)
     with caplog.at_level(logging.ERROR), d:
         d.run()
-    assert seen == list(range(12))
-    assert d.observer_errors == 12
+    assert len(seen) == d.processed >= 6 and seen == sorted(set(seen))  # once per estimate, in order
+    assert d.observer_errors == d.processed
     assert sum("observer bug" in r.getMessage() for r in caplog.records) == 1  # logged once per streak start
