@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 from typing import Any
 
@@ -11,6 +12,7 @@ from glovedrv.errors import UsageError
 log = logging.getLogger("glovedrv.daemon")  # the daemon's logger: INFO is shown by default
 
 DEFAULT_SINK = "udp://127.0.0.1:9301"
+DEFAULT_PREVIEW_PORT = 8765  # glovedrv.preview.server.DEFAULT_PORT (not imported: `run` without --preview skips it)
 
 
 def register(sub: Any) -> None:
@@ -19,14 +21,24 @@ def register(sub: Any) -> None:
         description="Capture frames on their own thread, estimate the 20 joint angles, send every estimate "
                     "to each sink. Stops on SIGINT/SIGTERM, --frames or --duration; SIGHUP reloads the profile.",
     )
+    add_arguments(p)
+    p.add_argument("--preview", nargs="?", const=DEFAULT_PREVIEW_PORT, type=preview_port, metavar="PORT",
+                   help=f"also serve the live view at http://127.0.0.1:PORT/ (default port {DEFAULT_PREVIEW_PORT}; "
+                        "docs/preview.md)")
+    p.set_defaults(func=run)
+
+
+def add_arguments(p: Any, *, sinks: bool = True) -> None:
+    """The options of ``run`` (``glovedrv preview`` takes them all but ``--sink``)."""
     p.add_argument("--profile", help="hand profile name or file (default: the current one, else default_right)")
     p.add_argument("--camera", help="camera profile name or file (default: the current one, else webcam_640x480)")
     p.add_argument("--source", default="synthetic",
                    help="synthetic[:MOTION], camera:INDEX_OR_PATH, video:PATH, images:DIR (default synthetic)")
-    p.add_argument("--sink", action="append", metavar="URL",
-                   help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, vmc://HOST:PORT, hid:..., opengloves:PATH, "
-                        f"console: "
-                        f"(repeatable; default {DEFAULT_SINK}; 'none' for no sink)")
+    if sinks:
+        p.add_argument("--sink", action="append", metavar="URL",
+                       help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, vmc://HOST:PORT, hid:..., "
+                            f"opengloves:PATH, console: "
+                            f"(repeatable; default {DEFAULT_SINK}; 'none' for no sink)")
     p.add_argument("--frames", type=int, metavar="N", help="stop after N estimates")
     p.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this many seconds")
     p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR (or GLOVEDRV_PLUGINS_DIR)")
@@ -47,7 +59,23 @@ def register(sub: Any) -> None:
                         "k-d trees; 0 = stream at once, the strategies use fallbacks meanwhile)")
     p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
     p.add_argument("--no-control", action="store_true", help="do not open the control socket")
-    p.set_defaults(func=run)
+
+
+def preview_port(text: str) -> int:
+    from glovedrv.preview.server import parse_port
+
+    return parse_port(text)
+
+
+def start_preview(daemon: Any, port: int | None) -> contextlib.ExitStack:
+    """The live view's server and worker for ``daemon`` on ``port`` (started now), or nothing when None."""
+    if port is None:
+        return contextlib.ExitStack()
+    from glovedrv.preview import open_preview
+
+    stack, url = open_preview(daemon, port)
+    log.info("live view: open %s in a browser", url)
+    return stack
 
 
 def _positive(name: str, v: float | None) -> None:
@@ -130,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
                           control_path=None if args.no_control else socket_path(args.instance),
                           warm_up_s=args.warm_up)
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
-    with daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled too
+    preview = start_preview(daemon, getattr(args, "preview", None))  # an ExitStack, empty without --preview
+    with preview, daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled
         log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",
                  hand.name, cam.name)
         reason = daemon.run()

@@ -20,6 +20,7 @@ from glovedrv.errors import GlovedrvError
 
 COMMANDS: tuple[str, ...] = (
     "run",
+    "preview",
     "render",
     "estimate",
     "tables",
