@@ -13,6 +13,7 @@ import os
 import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_daemon_doubles import UdpCollector
 
@@ -148,3 +149,53 @@ def test_live_view_updates_and_shows_the_streamed_numbers(page, hand, camera):
     assert 5 < shown["fps"] < 60 and 0 < shown["lat50"] <= shown["lat99"]
     (name, state, sent_n, _lat), = shown["sinks"]
     assert name == d.workers[0].name and state == "ok" and 0 < int(sent_n) <= len(col.packets)
+
+
+def test_setup_framing_check_and_colour_picking_by_click(page, hand, camera):
+    import cv2
+
+    from glovedrv.preview import PreviewServer
+    from glovedrv.preview.setup_view import run_camera_steps
+    from glovedrv.setup.wizard import synthetic_setup_frames
+
+    frame = next(iter(synthetic_setup_frames(hand, camera, 1, seed=3)))
+    tx, ty = frame.truth["tips_px"]["thumb"]
+    said: list[str] = []
+    result: dict = {}
+
+    def still():  # the same frame again and again: the click lands where the page shows the thumb marker
+        while True:
+            yield frame
+
+    with PreviewServer(0) as srv:
+        t = threading.Thread(target=lambda: result.setdefault(
+            "hand", run_camera_steps(still(), hand, camera, srv.hub, say=said.append, pace_fps=20)))
+        t.start()
+        try:
+            page.goto(srv.url)
+            page.wait_for_function("window.glovedrv.mode === 'setup' && "
+                                   "document.querySelectorAll('#checks li').length === 4", timeout=20_000)
+            checks = page.eval_on_selector_all("#checks li", "ls => ls.map(l => [l.className, l.textContent])")
+            assert all(c == "ok" for c, _ in checks), checks  # the synthetic hand is well framed
+            page.wait_for_function("document.getElementById('camera').naturalWidth > 0", timeout=20_000)
+            page.click("#pick-buttons button[data-finger=thumb]")
+            box = page.locator("#camera").bounding_box()
+            nw, nh = page.evaluate("[document.getElementById('camera').naturalWidth, "
+                                   "document.getElementById('camera').naturalHeight]")
+            page.mouse.click(box["x"] + tx * box["width"] / nw, box["y"] + ty * box["height"] / nh)
+            page.wait_for_function("document.querySelector('#pick-buttons button[data-finger=thumb]')"
+                                   ".classList.contains('picked')", timeout=20_000)
+            page.screenshot(path=str(SHOT_DIR / "glovedrv_preview_setup.png"), full_page=True)
+            page.click("#done")
+            t.join(10)
+        finally:
+            srv.hub.close()
+            t.join(10)
+    assert not t.is_alive()
+    out = result["hand"]
+    picked = out.markers.tips.thumb.color_bgr
+    hue = int(cv2.cvtColor(np.uint8([[picked]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
+    nominal = int(cv2.cvtColor(np.uint8([[hand.markers.tips.thumb.color_bgr]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
+    assert min(abs(hue - nominal), 180 - abs(hue - nominal)) <= 8, (picked, hue, nominal)  # the marker, not skin
+    assert out.markers.tips.index == hand.markers.tips.index  # only the clicked finger changed
+    assert any(s.startswith("  thumb: marker colour") for s in said)

@@ -37,6 +37,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--skip-colors", action="store_true",
                    help="keep the colour ranges derived from the nominal marker colours")
     g.add_argument("--frames", type=int, default=36, metavar="N", help="frames of the open hand to capture (36)")
+    g.add_argument("--preview", nargs="?", const=8765, type=_port, metavar="PORT",
+                   help="first show the camera at http://127.0.0.1:PORT/ (default 8765): framing check, and "
+                        "picking each marker's colour by clicking it (docs/preview.md)")
     g = p.add_argument_group("3. hand")
     g.add_argument("--hand", choices=("right", "left"), default="right", help="which hand (default right)")
     g.add_argument("--from", dest="start_from", metavar="PROFILE",
@@ -58,6 +61,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-use", action="store_true", help="do not make the new profile current")
     p.add_argument("--yes", "-y", action="store_true", help="never ask; take the defaults for what flags leave open")
     p.set_defaults(func=run)
+
+
+def _port(text: str) -> int:
+    from glovedrv.cli.cmd_run import preview_port
+
+    return preview_port(text)
 
 
 def register(subparsers: Any) -> None:
@@ -133,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         measure_hand=args.measure_hand, learn_colors=not args.skip_colors, frames=args.frames,
         tables=not args.no_tables, table_poses=args.table_poses, workers=args.workers,
         synthetic_hand=args.synthetic_hand, seed=args.seed, force=args.force, make_current=not args.no_use,
+        preview=args.preview,
     )
     res = run_setup(opts, say=print)
     print(f"done: `glovedrv run --profile {res.profile.name}` (camera {res.camera.name})")

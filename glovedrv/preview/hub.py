@@ -174,6 +174,11 @@ class PreviewHub:
             self._cond.wait_for(lambda: self._clicks or self._closed, timeout_s)
             return self._clicks.popleft() if self._clicks else None
 
+    def click_waiting(self, timeout_s: float | None) -> bool:
+        """Wait up to ``timeout_s`` for a click (without taking it); True when one is waiting."""
+        with self._cond:
+            return bool(self._cond.wait_for(lambda: self._clicks or self._closed, timeout_s)) and bool(self._clicks)
+
     # ------------------------------------------------------------ lifecycle
 
     @property

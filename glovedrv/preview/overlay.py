@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.overlay import TIP_BGR, draw_overlay
+from glovedrv.geometry import project, to_camera
 from glovedrv.joints import FINGERS
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.types import BGRBuffer, Estimate, Features
@@ -35,10 +36,10 @@ def tip_views(features: Features | None, joints_mm: JointsHandMm, camera: Camera
     if features is None or features.marker is None:
         return [VIEW_UNKNOWN] * 5, px
     m = features.marker
-    cam = joints_mm[:, 3] @ m.rotation.T + m.position_mm  # (5, 3) tips in the camera frame
+    cam = to_camera(joints_mm[:, 3], m.rotation, m.position_mm)  # (5, 3) tips in the camera frame
     k = camera_matrix(camera, w)
     with np.errstate(divide="ignore", invalid="ignore"):
-        proj = np.stack([k[0, 0] * cam[:, 0] / cam[:, 2] + k[0, 2], k[1, 1] * cam[:, 1] / cam[:, 2] + k[1, 2]], 1)
+        proj = project(cam, k[0, 0], k[1, 1], k[0, 2], k[1, 2])
     views = []
     for i in range(5):
         if features.tip_visible[i]:

@@ -62,6 +62,7 @@ class SetupOptions:
     seed: int = 0
     force: bool = False
     make_current: bool = True
+    preview: int | None = None  # port: framing check and colour picking on the live-view page (glovedrv.preview)
 
 
 @dataclass
@@ -398,6 +399,10 @@ def run_setup(opts: SetupOptions, *, store: ProfileStore | None = None, say: Say
     notes: list[str] = []
     camera, camera_sel = step_camera(opts, store, say)
     hand = _starting_profile(opts, store)
+    if opts.preview is not None:
+        from glovedrv.preview.setup_view import camera_steps
+
+        hand = camera_steps(opts, hand, camera, say)
     frames = markers = None
     if opts.learn_colors or opts.measure_hand:
         frames = capture_hand_frames(opts, hand, camera, store, say)

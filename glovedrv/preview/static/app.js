@@ -76,31 +76,47 @@
     text("prompt", s.prompt || "");
     text("seq", String(s.seq));
     text("profile", s.profile || "-");
-    const checks = $("checks");
-    checks.innerHTML = "";
-    (s.checks || []).forEach((c) => {
-      const li = document.createElement("li");
-      li.className = c.ok ? "ok" : "bad";
-      li.textContent = c.text;
-      checks.appendChild(li);
-    });
+    const checks = $("checks"), key = JSON.stringify(s.checks || []);
+    if (checks.dataset.key !== key) {  // rebuilt only when it changes
+      checks.dataset.key = key;
+      checks.innerHTML = "";
+      (s.checks || []).forEach((c) => {
+        const li = document.createElement("li");
+        li.className = c.ok ? "ok" : "bad";
+        li.textContent = c.text;
+        checks.appendChild(li);
+      });
+    }
     const pick = s.pick;
     $("pick").hidden = !pick;
     if (pick) {
       if (!page.selectedFinger || !pick.fingers.includes(page.selectedFinger)) page.selectedFinger = pick.current;
+      page.pick = pick;
       const box = $("pick-buttons");
-      box.innerHTML = "";
-      pick.fingers.forEach((f) => {
-        const b = document.createElement("button");
-        b.type = "button"; b.textContent = f; b.dataset.finger = f;
-        const col = pick.picked && pick.picked[f];
-        if (col) { b.classList.add("picked"); b.style.background = `rgb(${col[2]},${col[1]},${col[0]})`; b.style.color = "#000"; }
-        if (f === page.selectedFinger) b.classList.add("sel");
-        b.onclick = () => { page.selectedFinger = f; setupState(s); };
-        box.appendChild(b);
-      });
+      if (box.dataset.key !== pick.fingers.join()) {
+        box.dataset.key = pick.fingers.join();
+        box.innerHTML = "";
+        pick.fingers.forEach((f) => {
+          const b = document.createElement("button");
+          b.type = "button"; b.textContent = f; b.dataset.finger = f;
+          b.onclick = () => { page.selectedFinger = f; paintButtons(); };
+          box.appendChild(b);
+        });
+      }
+      paintButtons();
     }
     page.lastSeq = s.seq;
+  }
+
+  function paintButtons() {
+    const pick = page.pick;
+    $("pick-buttons").querySelectorAll("button").forEach((b) => {
+      const f = b.dataset.finger, col = pick.picked && pick.picked[f];
+      b.classList.toggle("picked", !!col);
+      b.classList.toggle("sel", f === page.selectedFinger);
+      b.style.background = col ? `rgb(${col[2]},${col[1]},${col[0]})` : "";
+      b.style.color = col ? "#000" : "";
+    });
   }
 
   function onState(s) {
@@ -108,7 +124,8 @@
     if (s.mode !== page.mode) {
       page.mode = s.mode;
       $("setup").hidden = s.mode !== "setup";
-      document.querySelectorAll(".hand, .plots, .sinks").forEach((e) => { e.hidden = s.mode === "setup"; });
+      document.querySelectorAll(".hand, .plots, .sinks, .daemon-only").forEach((e) => { e.hidden = s.mode === "setup"; });
+      if (s.mode === "setup") { $("hand-badge").textContent = "setup"; $("hand-badge").className = "badge on"; }
     }
     if (s.image) text("image-info", `${s.image.width}x${s.image.height}, frame ${s.image.seq}`);
     if (s.mode === "setup") setupState(s); else if (s.estimate) daemonState(s);
