@@ -21,6 +21,7 @@ from typing import Any
 
 from glovedrv.daemon.capture import CapturedFrame
 from glovedrv.daemon.slot import LatestSlot
+from glovedrv.daemon.stats import Window
 from glovedrv.joints import FINGERS
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.preview.hub import PreviewHub
@@ -81,6 +82,7 @@ class DaemonPreview:
         self._stats: dict[str, Any] = {}
         self._stats_at_ns = 0
         self._geom: tuple[int, HandGeometry] | None = None
+        self.work_cpu_ms = Window()  # the worker's CPU time per frame it showed (overlay, JPEG, FK, JSON)
         self._thread = threading.Thread(target=self._run, name="glovedrv-preview", daemon=True)
 
     # ------------------------------------------------------------ the observer (pipeline thread)
@@ -111,8 +113,10 @@ class DaemonPreview:
                 if self.slot.closed:
                     return
                 continue
+            c0 = time.thread_time_ns()
             try:
                 self.publish(it)
+                self.work_cpu_ms.add((time.thread_time_ns() - c0) / 1e6)
             except Exception:  # noqa: BLE001 - the preview must never take the daemon down
                 log.exception("preview: frame %d could not be shown", it.estimate.seq)
 
