@@ -130,3 +130,18 @@ def test_nothing_is_built_without_a_page_and_images_only_for_an_image_stream(han
         d.stop()
         t.join(5)
     assert hub.closed and not t.is_alive()
+
+
+def test_cli_port_errors_are_one_line_exit_2(capsys):
+    from glovedrv.cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--preview", "70000"])
+    assert e.value.code == 2 and "0..65535" in capsys.readouterr().err
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        rc = main(["preview", str(s.getsockname()[1]), "--pipeline", "truth", "--frames", "1", "--no-control",
+                   "--render-in-process"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("glovedrv preview: live view: cannot listen on 127.0.0.1:")

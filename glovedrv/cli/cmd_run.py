@@ -62,9 +62,13 @@ def add_arguments(p: Any, *, sinks: bool = True) -> None:
 
 
 def preview_port(text: str) -> int:
-    from glovedrv.preview.server import parse_port
+    """argparse ``type=``: a port for the live view (a bad one is argparse's one-line usage error, exit 2)."""
+    from glovedrv.preview.server import PreviewError, parse_port
 
-    return parse_port(text)
+    try:
+        return parse_port(text)
+    except PreviewError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def start_preview(daemon: Any, port: int | None) -> contextlib.ExitStack:

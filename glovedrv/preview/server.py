@@ -58,7 +58,7 @@ def parse_port(text: str) -> int:
     except ValueError:
         port = -1
     if not 0 <= port <= 65535:
-        raise PreviewError(f"preview port {text!r}: give a number 0..65535 (default {DEFAULT_PORT})")
+        raise PreviewError(f"live view port {text!r}: give a number 0..65535 (default {DEFAULT_PORT})")
     return port
 
 
@@ -239,7 +239,7 @@ class PreviewServer:
         try:
             self._httpd = _Server((self.host, self.port), self.hub, static_files())
         except OSError as e:
-            raise PreviewError(f"preview: cannot listen on {self.host}:{self.port} ({e.strerror or e}); "
+            raise PreviewError(f"live view: cannot listen on {self.host}:{self.port} ({e.strerror or e}); "
                                f"is another preview running? choose another port (--preview PORT)") from None
         self.port = self._httpd.server_address[1]
         self._thread = threading.Thread(target=self._httpd.serve_forever, kwargs={"poll_interval": 0.2},
