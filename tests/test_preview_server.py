@@ -39,6 +39,7 @@ def test_page_and_assets_are_served_from_the_package_and_other_hosts_are_refused
         assert _get(srv.port, "/nothing")[0] == 404
         assert _get(srv.port, "/", host="evil.example:80")[0] == 403  # DNS rebinding: refused
         assert srv.url == f"http://127.0.0.1:{srv.port}/"
+    assert PreviewServer().host == "127.0.0.1" and PreviewServer().port == 8765  # loopback and the documented port
 
 
 def test_a_busy_port_is_one_clear_error():
