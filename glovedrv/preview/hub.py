@@ -4,7 +4,7 @@ Producers (the daemon's preview worker, the setup wizard) call :meth:`PreviewHub
 and :meth:`PreviewHub.publish_state`; both return at once and do nothing when no page asks for
 that stream (``image_watchers`` / ``state_watchers`` are 0), so an unwatched preview costs
 nothing. The HTTP handlers (:mod:`glovedrv.preview.server`) wait for the next item with
-:meth:`PreviewHub.wait_image` / :meth:`PreviewHub.wait_state`; a slow page only ever gets the
+:meth:`PreviewHub.wait_newer`; a slow page only ever gets the
 newest one. Clicks on the page's image arrive through :meth:`PreviewHub.post_click` and are taken
 with :meth:`PreviewHub.wait_click`.
 """
@@ -63,10 +63,7 @@ class PreviewHub:
     def __init__(self, *, jpeg_quality: int = JPEG_QUALITY) -> None:
         self._cond = threading.Condition()
         self.jpeg_quality = int(jpeg_quality)
-        self._jpeg: bytes = b""
-        self._jpeg_id = 0
-        self._state: bytes = b"{}"
-        self._state_id = 0
+        self._latest: dict[str, tuple[int, bytes]] = {"image": (0, b""), "state": (0, b"{}")}  # (number, data)
         self._image_watchers = 0
         self._state_watchers = 0
         self._polled_ns = 0
@@ -120,8 +117,7 @@ class PreviewHub:
             log.warning("preview: JPEG encoding of a %s image failed", image.shape)
             return False
         with self._cond:
-            self._jpeg = buf.tobytes()
-            self._jpeg_id += 1
+            self._latest["image"] = (self._latest["image"][0] + 1, buf.tobytes())
             self.images_encoded += 1
             self._cond.notify_all()
         return True
@@ -132,34 +128,25 @@ class PreviewHub:
             return False
         data = finite_json(state)
         with self._cond:
-            self._state = data
-            self._state_id += 1
+            self._latest["state"] = (self._latest["state"][0] + 1, data)
             self.states_built += 1
             self._cond.notify_all()
         return True
 
     # ------------------------------------------------------------ consumers (HTTP handlers)
 
-    def wait_image(self, after_id: int, timeout_s: float) -> tuple[int, bytes] | None:
-        """The newest JPEG once it is newer than ``after_id``; None on timeout or close."""
+    def wait_newer(self, kind: str, after_id: int, timeout_s: float) -> tuple[int, bytes] | None:
+        """The newest ``kind`` ("image": a JPEG, "state": JSON) once its number is above ``after_id``;
+        None on timeout or close."""
         with self._cond:
-            self._cond.wait_for(lambda: self._jpeg_id > after_id or self._closed, timeout_s)
-            if self._closed or self._jpeg_id <= after_id:
-                return None
-            return self._jpeg_id, self._jpeg
-
-    def wait_state(self, after_id: int, timeout_s: float) -> tuple[int, bytes] | None:
-        """The newest state JSON once it is newer than ``after_id``; None on timeout or close."""
-        with self._cond:
-            self._cond.wait_for(lambda: self._state_id > after_id or self._closed, timeout_s)
-            if self._closed or self._state_id <= after_id:
-                return None
-            return self._state_id, self._state
+            self._cond.wait_for(lambda: self._latest[kind][0] > after_id or self._closed, timeout_s)
+            got = self._latest[kind]
+            return None if self._closed or got[0] <= after_id else got
 
     def latest_state(self) -> bytes:
         """The last state sent (a poll also marks the state as watched for ``POLL_WATCH_S``)."""
         self._polled_ns = time.monotonic_ns()
-        return self._state
+        return self._latest["state"][1]
 
     # ------------------------------------------------------------ clicks
 

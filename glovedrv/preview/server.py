@@ -178,7 +178,7 @@ class _Handler(BaseHTTPRequestHandler):
         with hub.watching("image"):
             try:
                 while not hub.closed:
-                    got = hub.wait_image(last, KEEPALIVE_S)
+                    got = hub.wait_newer("image", last, KEEPALIVE_S)
                     if got is None:
                         continue
                     last, jpeg = got
@@ -196,7 +196,7 @@ class _Handler(BaseHTTPRequestHandler):
                 self.wfile.write(b"retry: 1000\n\n")
                 self.wfile.flush()
                 while not hub.closed:
-                    got = hub.wait_state(last, KEEPALIVE_S)
+                    got = hub.wait_newer("state", last, KEEPALIVE_S)
                     if got is None:
                         self.wfile.write(b": idle\n\n")  # also notices a page that went away
                     else:
