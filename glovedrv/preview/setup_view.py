@@ -194,3 +194,29 @@ def _live_frames(source: Any) -> Iterable[Any]:
             yield fr
         elif source.state in (SourceState.ENDED, SourceState.FAILED, SourceState.CLOSED):
             return
+
+
+def board_publisher(hub: PreviewHub, views_wanted: int) -> Callable[[Any, Any, int], None]:
+    """``on_frame`` for :func:`glovedrv.setup.calibration.calibrate_from_source`: the board's detected
+    corners drawn on each frame, with how many distinct views are kept so far."""
+
+    def show(frame: Any, view: Any, kept: int) -> None:
+        if hub.image_watchers:
+            img = frame.image.copy()
+            if view is not None:
+                cv2.aruco.drawDetectedCornersCharuco(img, view.corners_px.reshape(-1, 1, 2),
+                                                     view.ids.reshape(-1, 1), (0, 255, 0))
+            cv2.putText(img, f"views {kept}/{views_wanted}", (8, img.shape[0] - 12), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.8, (0, 200, 0) if view is not None else (0, 0, 255), 2, cv2.LINE_AA)
+            hub.publish_image(img)
+        found = view is not None
+        hub.publish_state({"mode": "setup", "seq": frame.seq, "image": {"seq": frame.seq,
+                                                                        "width": frame.image.shape[1],
+                                                                        "height": frame.image.shape[0]},
+                           "prompt": "Camera calibration: show the printed ChArUco board, tilting and moving it "
+                                     "between views, until enough views are kept.",
+                           "checks": [{"ok": found, "text": f"board found: {len(view.ids)} corners" if found else
+                                       "board not found in this frame"},
+                                      {"ok": kept >= views_wanted, "text": f"{kept} of {views_wanted} views kept"}]})
+
+    return show

@@ -22,9 +22,10 @@ import re
 import struct
 import tempfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -240,6 +241,9 @@ def calibrate(views: Iterable[BoardView], spec: BoardSpec, *, min_views: int = M
                        len(obj_pts), tuple(per_view))
 
 
+LIVE_VIEWS = 15  # distinct board views a live calibration collects
+
+
 class ViewCollector:
     """Keeps board views that differ from every kept one (mean motion of shared corners >= ``min_change_px``).
 
@@ -280,11 +284,13 @@ def select_views(views: Iterable[BoardView | None], *, max_views: int = 25,
     return c.views
 
 
-def calibrate_from_source(source: CaptureSource, spec: BoardSpec, *, views: int = 15, max_frames: int = 900,
+def calibrate_from_source(source: CaptureSource, spec: BoardSpec, *, views: int = LIVE_VIEWS, max_frames: int = 900,
                           min_change_px: float = 20.0, min_views: int = MIN_VIEWS,
-                          timeout_s: float = 1.0) -> Calibration:
+                          timeout_s: float = 1.0, on_frame: Callable[[Any, BoardView | None, int], None] | None = None
+                          ) -> Calibration:
     """Read frames from an opened capture source until ``views`` distinct board views (or ``max_frames``
-    frames, or the source ends), then calibrate. The caller owns the source (open/close)."""
+    frames, or the source ends), then calibrate. The caller owns the source (open/close).
+    ``on_frame(frame, detected view or None, views kept so far)`` sees every frame (the live view)."""
     collector = ViewCollector(max_views=views, min_change_px=min_change_px)
     seen = 0
     while seen < max_frames and not collector.full:
@@ -294,8 +300,11 @@ def calibrate_from_source(source: CaptureSource, spec: BoardSpec, *, views: int 
                 break
             continue
         seen += 1
-        if collector.offer(detect_board(frame.image, spec, name=frame.name or f"frame {frame.seq}")):
+        view = detect_board(frame.image, spec, name=frame.name or f"frame {frame.seq}")
+        if collector.offer(view):
             log.info("board view %d of %d (frame %d)", len(collector.views), views, frame.seq)
+        if on_frame is not None:
+            on_frame(frame, view, len(collector.views))
     log.info("%d distinct board views from %d frames", len(collector.views), seen)
     return calibrate(collector.views, spec, min_views=min_views)
 

@@ -195,6 +195,7 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
     base_name = opts.camera or store.current().camera
     if opts.calibrate:
         from glovedrv.setup.calibration import (
+            LIVE_VIEWS,
             BoardSpec,
             calibrate,
             calibrate_from_source,
@@ -218,7 +219,15 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
                     "Press Enter to start.")
             source.open()
             try:
-                cal = calibrate_from_source(source, spec)
+                if opts.preview is not None:  # the board's detections live on the page (docs/preview.md)
+                    from glovedrv.preview import PreviewServer
+                    from glovedrv.preview.setup_view import board_publisher
+
+                    with PreviewServer(opts.preview) as srv:
+                        say(f"camera: the board's detections live at {srv.url}")
+                        cal = calibrate_from_source(source, spec, on_frame=board_publisher(srv.hub, LIVE_VIEWS))
+                else:
+                    cal = calibrate_from_source(source, spec)
             finally:
                 source.close()
         cam_name = check_name(f"{opts.name}-camera")
