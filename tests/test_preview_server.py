@@ -146,3 +146,26 @@ def test_cli_port_errors_are_one_line_exit_2(capsys):
                    "--render-in-process"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("glovedrv preview: live view: cannot listen on 127.0.0.1:")
+
+
+def test_a_frame_that_comes_while_the_preview_is_busy_is_skipped(hand, camera, monkeypatch):
+    from glovedrv.daemon.capture import CapturedFrame
+    from glovedrv.preview import DaemonPreview, PreviewHub
+
+    started, release = threading.Event(), threading.Event()
+    monkeypatch.setattr(DaemonPreview, "publish", lambda self, it: (started.set(), release.wait(5)))
+    hub = PreviewHub()
+    d = Daemon(SourceDouble(n=1), PipelineDouble(), [], ctx=ComponentContext(hand, camera, {}))
+    with hub.watching("state"), DaemonPreview(hub) as live:
+        est = PipelineDouble().process(_frame(0))
+        live(d, CapturedFrame(_frame(0), 0, 0, 0.0), est)
+        assert started.wait(5)
+        live(d, CapturedFrame(_frame(1), 0, 0, 0.0), est)  # the worker is busy: skipped, not queued
+        assert live.skipped == 1 and live.handed == 1 and len(live.slot) == 0
+        release.set()
+
+
+def _frame(seq):
+    from glovedrv.types import Frame
+
+    return Frame(np.zeros((48, 64, 3), np.uint8), seq, seq * 1000, "test", truth={"angles": np.zeros((5, 4))})

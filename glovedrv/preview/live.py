@@ -6,8 +6,10 @@ page open it copies what the next frame would overwrite (the front end's mask) a
 frame, its features and its estimate into a latest-wins slot; the ``glovedrv-preview`` thread
 takes the newest one and does the work: forward kinematics of the estimate (the 3D view), the
 overlay and its JPEG encoding (at most ``image_fps`` per second), the statistics and the JSON. A
-frame that arrives while the worker is busy replaces the waiting one, so the preview never queues
-work or latency behind the stream.
+frame that comes while the worker is still on an earlier one is skipped (``skipped``): the preview
+never queues work or latency behind the stream, and the worker only ever starts right after a
+datagram, in the gap before the next frame, instead of competing with the pipeline for the
+interpreter.
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ class DaemonPreview:
         self.image_interval_ns = int(1e9 / image_fps) if image_fps > 0 else 0
         self.slot: LatestSlot[_Item] = LatestSlot()
         self.handed = 0  # frames given to the worker
+        self.skipped = 0  # frames not shown because the worker was still busy with an earlier one
+        self._busy = False
         self.published = 0
         self.image_seq = -1
         self._next_image_ns = 0
@@ -89,6 +93,9 @@ class DaemonPreview:
 
     def __call__(self, daemon: Any, item: CapturedFrame, est: Estimate) -> None:
         if not self.hub.watched:
+            return
+        if self._busy:  # still on an earlier frame: skip this one rather than start it while the next is processed
+            self.skipped += 1
             return
         feats = getattr(daemon.pipeline, "last_features", None)
         if feats is not None and feats.mask is not None:  # the front end may reuse it for the next frame
@@ -114,11 +121,14 @@ class DaemonPreview:
                     return
                 continue
             c0 = time.thread_time_ns()
+            self._busy = True
             try:
                 self.publish(it)
                 self.work_cpu_ms.add((time.thread_time_ns() - c0) / 1e6)
             except Exception:  # noqa: BLE001 - the preview must never take the daemon down
                 log.exception("preview: frame %d could not be shown", it.estimate.seq)
+            finally:
+                self._busy = False
 
     def _geometry(self, hand: HandProfile) -> HandGeometry:
         if self._geom is None or self._geom[0] != id(hand):
