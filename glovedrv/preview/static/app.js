@@ -146,7 +146,12 @@
 
   const conn = $("conn");
   const es = new EventSource("/events");
-  es.onopen = () => { conn.textContent = "live"; conn.className = "badge on"; };
-  es.onerror = () => { conn.textContent = "disconnected"; conn.className = "badge off"; };
+  let lost = false;
+  es.onopen = () => {
+    conn.textContent = "live"; conn.className = "badge on";
+    if (lost) $("camera").src = "/stream.mjpg?" + Date.now();  // the server is back (e.g. setup's next step)
+    lost = false;
+  };
+  es.onerror = () => { conn.textContent = "disconnected"; conn.className = "badge off"; lost = true; };
   es.onmessage = (e) => onState(JSON.parse(e.data));
 })();
