@@ -2,6 +2,7 @@
 """Benchmark the daemon on the synthetic camera (640x480, 30 fps): latency, CPU, max fps.
 
     python -m glovedrv.bench.daemon [--repeats 3] [--seconds 5] [--pipeline auto|estimator|truth]
+    python -m glovedrv.bench.daemon --preview off,idle,client    # the live view's cost (docs/preview.md)
 
 Per repeat:
   * realtime run at the camera fps, one UDP sink to a loopback listener: end-to-end
@@ -12,6 +13,9 @@ Per repeat:
     capture thread's reading of frames from it is, as a camera driver's would be; with
     --no-render-process the renderer's share (read() on the capture thread) is taken out;
   * unthrottled run (no pacing): estimates per second the daemon sustains.
+With ``--preview MODES`` only realtime runs, one per mode in turn within each repeat: ``off`` (no
+live view), ``idle`` (its server running, no page open), ``client`` (a page's two streams, the
+MJPEG image and the events, read by a separate process as a browser would).
 Prints each repeat and the medians over repeats. Targets: latency p50 < 5 ms,
 p99 < 10 ms, CPU < 25 % of one core.
 """
@@ -19,10 +23,12 @@ p99 < 10 ms, CPU < 25 % of one core.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import resource
 import socket
 import statistics
+import subprocess
 import sys
 import threading
 import time
@@ -105,6 +111,22 @@ class Listener:
         self.sock.close()
 
 
+# a stand-in for the browser, in its own process: reads the MJPEG and event streams as fast as they come
+PAGE_CLIENT = r"""
+import http.client, sys, threading
+port = int(sys.argv[1])
+def read(path):
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    c.request("GET", path, headers={"Host": "127.0.0.1:%d" % port})
+    r = c.getresponse()
+    while r.fp.read(65536):
+        pass
+ts = [threading.Thread(target=read, args=(p,), daemon=True) for p in ("/stream.mjpg", "/events")]
+[t.start() for t in ts]
+sys.stdin.read()
+"""
+
+
 def cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -117,7 +139,7 @@ def make_pipeline(kind, ctx, registry):
 
 
 def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, warmup_s: float = 1.0,
-            slow_sink_ms: float = 0.0) -> dict:
+            slow_sink_ms: float = 0.0, preview: str = "off") -> dict:
     ctx = ComponentContext(hand, cam, ctx_settings)
     render_process = bool(ctx_settings.get("render_process"))
     source = CpuMeteredSource(registry.source("synthetic:demo", ctx))
@@ -126,7 +148,29 @@ def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, 
     sinks = [sink] + ([SlowSink(slow_sink_ms / 1e3)] if slow_sink_ms else [])
     d = Daemon(source, make_pipeline(kind, ctx, registry), sinks,
                config=DaemonConfig(duration_s=seconds + warmup_s, stats_interval_s=0))
-    with d:
+    live = contextlib.ExitStack()
+    page = None
+    if preview != "off":
+        from glovedrv.preview import open_preview
+
+        live, url = open_preview(d, 0)
+        if preview == "client":
+            page = subprocess.Popen([sys.executable, "-c", PAGE_CLIENT, url.rsplit(":", 1)[1].strip("/")],
+                                    stdin=subprocess.PIPE)
+            if not d.observers[0].hub.wait_watched(10):
+                raise RuntimeError("the page client did not connect")
+    hub = d.observers[0].hub if d.observers else None
+    observer_us: list[float] = []
+    if d.observers:  # time the live view's observer, the part on the pipeline thread (after the datagram)
+        inner = d.observers[0]
+
+        def timed(daemon, item, est):
+            t0 = time.perf_counter_ns()
+            inner(daemon, item, est)
+            observer_us.append((time.perf_counter_ns() - t0) / 1e3)
+
+        d.observers[0] = timed
+    with live, d:
         # warm-up, then measure from a clean slate
         t_w = time.monotonic() + warmup_s
         th = threading.Thread(target=d.run)
@@ -136,8 +180,13 @@ def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, 
         listener.lat_ms.clear()
         n0, c0, w0, r0 = d.processed, cpu_s(), time.monotonic(), source.cpu_ns
         lat_win0 = d.workers[0].latency_ms.count
+        img0, st0 = (hub.images_encoded, hub.states_built) if hub else (0, 0)
         th.join()
         n1, c1, w1, r1 = d.processed, cpu_s(), time.monotonic(), source.cpu_ns
+        img1, st1 = (hub.images_encoded, hub.states_built) if hub else (0, 0)
+    if page is not None:
+        page.stdin.close()
+        page.wait(5)
     listener.close()
     wall = w1 - w0
     lat = np.asarray(listener.lat_ms)
@@ -155,6 +204,11 @@ def one_run(kind: str, ctx_settings: dict, seconds: float, registry, hand, cam, 
         "pipeline_cpu_p50": float(np.percentile(d.pipeline_cpu_ms.values(), 50)),
         "received": int(lat.size),
         "dropped": d.status()["source"]["dropped"],
+        "jpeg_fps": (img1 - img0) / wall,
+        "preview_cpu_p50": float(np.median(inner.work_cpu_ms.values())) if page is not None else 0.0,
+        "observer_us_p50": float(np.median(observer_us)) if observer_us else 0.0,
+        "observer_us_p99": float(np.percentile(observer_us, 99)) if observer_us else 0.0,
+        "state_fps": (st1 - st0) / wall,
     }
 
 
@@ -169,6 +223,8 @@ def main() -> int:
     ap.add_argument("--camera", default="webcam_640x480")
     ap.add_argument("--slow-sink-ms", type=float, default=0.0,
                     help="add a second sink taking this long per send (isolation check: UDP latency must not change)")
+    ap.add_argument("--preview", metavar="MODES",
+                    help="comma-separated live-view modes to compare (off, idle, client); realtime runs only")
     args = ap.parse_args()
     kind = args.pipeline
     if kind == "auto":
@@ -182,6 +238,8 @@ def main() -> int:
     print(f"{where}")
     print(f"pipeline: {kind}{slow}; camera {cam.name} {cam.resolution[0]}x{cam.resolution[1]} at {cam.fps:g} fps; "
           f"{args.repeats} x {args.seconds:g} s per mode")
+    if args.preview:
+        return bench_preview(args, kind, registry, hand, cam)
     rt, fast = [], []
     for i in range(args.repeats):
         r = one_run(kind, {"loop": True, "realtime": True, "render_process": args.render_process}, args.seconds,
@@ -206,6 +264,34 @@ def main() -> int:
           f"{med['render_pct']:.1f} % of it {'reading frames' if args.render_process else 'rendering, not counted'}); "
           f"{med['fps']:.1f} fps; pipeline p50 {med['pipeline_p50']:.2f} ms ({med['pipeline_cpu_p50']:.2f} ms CPU)")
     print(f"median unthrottled: {fmax:.1f} estimates/s")
+    return 0
+
+
+def bench_preview(args, kind, registry, hand, cam) -> int:
+    modes = [m.strip() for m in args.preview.split(",") if m.strip()]
+    bad = [m for m in modes if m not in ("off", "idle", "client")]
+    if bad:
+        print(f"--preview: unknown mode(s) {', '.join(bad)} (off, idle, client)", file=sys.stderr)
+        return 2
+    runs: dict[str, list[dict]] = {m: [] for m in modes}
+    settings = {"loop": True, "realtime": True, "render_process": args.render_process}
+    for i in range(args.repeats):
+        for m in modes:
+            r = one_run(kind, settings, args.seconds, registry, hand, cam, preview=m)
+            runs[m].append(r)
+            print(f"  {m:<6} #{i + 1}: {r['fps']:.1f} fps, latency p50 {r['lat_p50']:.2f} ms "
+                  f"p99 {r['lat_p99']:.2f} ms, "
+                  f"pipeline p50 {r['pipeline_p50']:.2f} ms, CPU {r['cpu_pct']:.1f} % of one core, "
+                  f"{r['jpeg_fps']:.1f} JPEG/s, {r['state_fps']:.1f} states/s, preview thread "
+                  f"{r['preview_cpu_p50']:.2f} ms CPU per frame, observer p50 {r['observer_us_p50']:.1f} us "
+                  f"p99 {r['observer_us_p99']:.1f} us", flush=True)
+    for m, rs in runs.items():
+        med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+        print(f"median {m:<6}: latency p50 {med['lat_p50']:.2f} ms, p99 {med['lat_p99']:.2f} ms; pipeline p50 "
+              f"{med['pipeline_p50']:.2f} ms; CPU {med['cpu_pct']:.1f} %; {med['jpeg_fps']:.1f} JPEG/s, "
+              f"{med['state_fps']:.1f} states/s; preview thread {med['preview_cpu_p50']:.2f} ms CPU per frame; "
+              f"observer on the pipeline thread p50 {med['observer_us_p50']:.1f} us, "
+              f"p99 {med['observer_us_p99']:.1f} us")
     return 0
 
 
