@@ -40,6 +40,9 @@ def test_page_and_assets_are_served_from_the_package_and_other_hosts_are_refused
         assert _get(srv.port, "/", host="evil.example:80")[0] == 403  # DNS rebinding: refused
         assert srv.url == f"http://127.0.0.1:{srv.port}/"
     assert PreviewServer().host == "127.0.0.1" and PreviewServer().port == 8765  # loopback and the documented port
+    from glovedrv.cli.cmd_run import DEFAULT_PREVIEW_PORT
+
+    assert DEFAULT_PREVIEW_PORT == 8765  # the CLI's copy (it does not import the server)
 
 
 def test_a_busy_port_is_one_clear_error():

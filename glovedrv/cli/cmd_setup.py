@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from glovedrv.cli.cmd_run import DEFAULT_PREVIEW_PORT, preview_port
 from glovedrv.errors import UsageError
 
 DESCRIPTION = """\
@@ -37,8 +38,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--skip-colors", action="store_true",
                    help="keep the colour ranges derived from the nominal marker colours")
     g.add_argument("--frames", type=int, default=36, metavar="N", help="frames of the open hand to capture (36)")
-    g.add_argument("--preview", nargs="?", const=8765, type=_port, metavar="PORT",
-                   help="first show the camera at http://127.0.0.1:PORT/ (default 8765): framing check, and "
+    g.add_argument("--preview", nargs="?", const=DEFAULT_PREVIEW_PORT, type=preview_port, metavar="PORT",
+                   help=f"first show the camera at http://127.0.0.1:PORT/ (default {DEFAULT_PREVIEW_PORT}): "
+                        "framing check, calibration board detections, and "
                         "picking each marker's colour by clicking it (docs/preview.md)")
     g = p.add_argument_group("3. hand")
     g.add_argument("--hand", choices=("right", "left"), default="right", help="which hand (default right)")
@@ -61,12 +63,6 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-use", action="store_true", help="do not make the new profile current")
     p.add_argument("--yes", "-y", action="store_true", help="never ask; take the defaults for what flags leave open")
     p.set_defaults(func=run)
-
-
-def _port(text: str) -> int:
-    from glovedrv.cli.cmd_run import preview_port
-
-    return preview_port(text)
 
 
 def register(subparsers: Any) -> None:
