@@ -240,7 +240,8 @@ def test_sighup_and_control_reload_with_a_broken_profile_keep_the_old_one(tmp_pa
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp_path / "home")}
     with UdpCollector() as col:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "glovedrv", "run", "--profile", str(prof), "--pipeline", "truth",
+            [sys.executable, "-m", "glovedrv", "run", "--source", "synthetic", "--profile", str(prof),
+             "--pipeline", "truth",
              "--stats-interval", "0", "--sink", f"udp://127.0.0.1:{col.port}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:

@@ -26,7 +26,8 @@ HAVE_PIPELINE = importlib.util.find_spec("glovedrv.pipeline") is not None
 def _start(tmp_path: Path, tag: str, port: int, pipeline: str = "truth", extra=()) -> tuple[subprocess.Popen, Path]:
     rt = tmp_path / f"rt_{tag}"
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp_path / "home")}
-    argv = [sys.executable, "-m", "glovedrv", "run", "--pipeline", pipeline, "--stats-interval", "0",
+    argv = [sys.executable, "-m", "glovedrv", "run", "--source", "synthetic", "--pipeline", pipeline,
+            "--stats-interval", "0",
             "--sink", f"udp://127.0.0.1:{port}", "--sink", f"opengloves:pty:{tmp_path / f'og_{tag}'}", *extra]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env), rt
 

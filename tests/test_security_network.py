@@ -89,8 +89,9 @@ def _sockets_of(pid: int) -> dict[str, list[tuple[str, str]]]:
 def test_the_running_daemon_listens_on_nothing_and_sends_from_loopback(tmp_path):
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(tmp_path / "rt"), "GLOVEDRV_HOME": str(tmp_path / "home")}
     with UdpCollector() as col:
-        proc = subprocess.Popen([sys.executable, "-m", "glovedrv", "run", "--pipeline", "truth", "--stats-interval",
-                                 "0", "--sink", f"udp://127.0.0.1:{col.port}", "--sink", f"osc://localhost:{col.port}"],
+        proc = subprocess.Popen([sys.executable, "-m", "glovedrv", "run", "--source", "synthetic",
+                                 "--pipeline", "truth", "--stats-interval", "0", "--sink", f"udp://127.0.0.1:{col.port}",
+                                 "--sink", f"osc://localhost:{col.port}"],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             assert col.wait_for(20, timeout_s=20), "daemon did not stream"

@@ -46,7 +46,8 @@ def burst(duration_s: float, pipeline: str) -> dict:
                                "--duration", str(duration_s + 30)], env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True)
     time.sleep(1.0)  # the listener is bound before the first datagram
-    daemon = subprocess.Popen([sys.executable, "-m", "glovedrv", "run", "--no-realtime", "--pipeline", pipeline,
+    daemon = subprocess.Popen([sys.executable, "-m", "glovedrv", "run", "--source", "synthetic", "--no-realtime",
+                               "--pipeline", pipeline,
                                "--duration", str(duration_s), "--stats-interval", "0", "--instance", "burst",
                                "--sink", f"udp://127.0.0.1:{port}"], env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE, text=True)

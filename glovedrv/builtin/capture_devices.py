@@ -26,9 +26,10 @@ def _settings(ctx: ComponentContext) -> Mapping[str, Any]:
 def camera_factory(spec: str, ctx: ComponentContext) -> Any:
     import dataclasses
 
-    from glovedrv.capture.camera import CameraSource, ReconnectPolicy, parse_device
+    from glovedrv.capture.camera import CameraSource, ReconnectPolicy
+    from glovedrv.capture.devices import parse_camera_spec
 
-    device = parse_device(spec if spec else ctx.camera.device)
+    device = parse_camera_spec(spec if spec else ctx.camera.device)
     raw = _settings(ctx).get("capture") or {}
     if not isinstance(raw, Mapping):
         raise UsageError("setting 'capture' must be a mapping of reconnect options (see docs/frontend.md)")

@@ -24,6 +24,8 @@ from typing import Any
 
 import cv2
 
+from glovedrv.capture.devices import opencv_quiet
+from glovedrv.capture.devices import parse_camera_spec as parse_device
 from glovedrv.capture.images import frame_problem
 from glovedrv.errors import CaptureError
 from glovedrv.interfaces import SourceState
@@ -43,16 +45,6 @@ class ReconnectPolicy:
     backoff_factor: float = 2.0
     backoff_max_s: float = 1.0  # <= 1 s: streaming resumes within a second of the camera returning
     max_reopen_attempts: int | None = None  # None = keep trying
-
-
-def parse_device(spec: str | int | None) -> int | str:
-    """``"0"`` -> 0, ``"/dev/video2"`` -> the path; anything else is taken as a backend URL/path."""
-    if spec is None or spec == "":
-        return 0
-    if isinstance(spec, int):
-        return spec
-    s = str(spec).strip()
-    return int(s) if s.isdigit() else s
 
 
 def default_factory(device: int | str) -> Any:
@@ -183,7 +175,8 @@ class CameraSource:
 
     def _open_device(self) -> Any:
         try:
-            cap = self._factory(self.device)
+            with opencv_quiet():  # a failed open is reported by our own message, not OpenCV's warnings
+                cap = self._factory(self.device)
         except Exception as e:  # noqa: BLE001 - a backend may raise anything; it is one failed attempt
             self.last_error = f"{type(e).__name__}: {e}"
             return None

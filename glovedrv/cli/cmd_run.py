@@ -6,11 +6,12 @@ import argparse
 import logging
 from typing import Any
 
-from glovedrv.errors import UsageError
+from glovedrv.errors import GlovedrvError, UsageError
 
 log = logging.getLogger("glovedrv.daemon")  # the daemon's logger: INFO is shown by default
 
 DEFAULT_SINK = "udp://127.0.0.1:9301"
+DEFAULT_SOURCE = "camera"
 
 
 def register(sub: Any) -> None:
@@ -21,8 +22,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--profile", help="hand profile name or file (default: the current one, else default_right)")
     p.add_argument("--camera", help="camera profile name or file (default: the current one, else webcam_640x480)")
-    p.add_argument("--source", default="synthetic",
-                   help="synthetic[:MOTION], camera:INDEX_OR_PATH, video:PATH, images:DIR (default synthetic)")
+    p.add_argument("--source", default=DEFAULT_SOURCE,
+                   help="camera[:INDEX_OR_PATH], video:PATH, images:DIR, synthetic[:MOTION] (default camera: the "
+                        "camera profile's device, else index 0; the synthetic demo only when asked)")
     p.add_argument("--sink", action="append", metavar="URL",
                    help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, vmc://HOST:PORT, hid:..., opengloves:PATH, "
                         f"console: "
@@ -66,6 +68,48 @@ def default_profile_names() -> tuple[str, str]:
         return "default_right", "webcam_640x480"
 
 
+def profile_camera_name(profile: str) -> str:
+    """``<profile>-camera``: the camera profile ``glovedrv setup`` saves beside hand profile ``profile``."""
+    return f"{profile}-camera"
+
+
+def resolve_profiles(profile: str | None, camera: str | None) -> tuple[str, str]:
+    """(hand, camera) names: the given ones; else the current hand, and the camera setup saved for that
+    hand (``<hand>-camera`` in the store) when there is one, else the current camera."""
+    from glovedrv.profile.store import ProfileStore, looks_like_path
+
+    cur_hand, cur_camera = default_profile_names()
+    hand = profile or cur_hand
+    if camera:
+        return hand, camera
+    if not looks_like_path(hand):
+        store = ProfileStore()
+        own = profile_camera_name(hand)
+        try:
+            if store.user_path(own, "camera").is_file():
+                return hand, own
+        except GlovedrvError:  # a hand name too long for the suffix: no camera of its own
+            pass
+    return hand, cur_camera
+
+
+def announce_source(spec: str) -> None:
+    """The run's first line when its frames are not a real camera's."""
+    scheme, _, rest = spec.partition(":")
+    if scheme == "synthetic":
+        log.warning("source: the SYNTHETIC camera (a rendered hand playing %r), not your webcam; "
+                    "`--source camera` (or camera:INDEX) streams a real camera", rest or "demo")
+
+
+def probe_source(source: Any) -> None:
+    """Fail now, in one line, when the source is a camera that is not there (before any model loads)."""
+    from glovedrv.capture.camera import CameraSource
+    from glovedrv.capture.devices import probe_camera
+
+    if isinstance(source, CameraSource):
+        probe_camera(source.device)
+
+
 def load_profiles(profile: str, camera: str) -> tuple[Any, Any]:
     from glovedrv.profile.io import load_camera_profile, load_hand_profile
 
@@ -89,6 +133,7 @@ def make_pipeline(kind: str, ctx: Any, registry: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
+    from glovedrv.daemon.control import ensure_not_running
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.plugins import collect, get_plugin_manager
 
@@ -105,16 +150,21 @@ def run(args: argparse.Namespace) -> int:
     urls = args.sink or [DEFAULT_SINK]
     urls = [u for u in urls if u != "none"]
 
+    announce_source(args.source)
+    control_path = None if args.no_control else socket_path(args.instance)
+    if control_path is not None:
+        ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
     pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
     registry = collect(pm)
-    dp, dc = default_profile_names()
-    current = {"profile": args.profile or dp, "camera": args.camera or dc}
+    hand_name, camera_name = resolve_profiles(args.profile, args.camera)
+    current = {"profile": hand_name, "camera": camera_name}
     settings = {"loop": not args.no_loop, "realtime": not args.no_realtime,
                 "render_process": not args.render_in_process}
     hand, cam = load_profiles(current["profile"], current["camera"])
     ctx = ComponentContext(hand, cam, settings)
     source = registry.source(args.source, ctx)
     sinks = [registry.sink(u, ctx) for u in urls]
+    probe_source(source)
     pipeline = make_pipeline(args.pipeline, ctx, registry)
 
     def reloader(profile: str | None, camera: str | None) -> Components:
@@ -127,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         return Components(new_ctx, new_pipeline, new_source)
 
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
-                          control_path=None if args.no_control else socket_path(args.instance),
+                          control_path=control_path,
                           warm_up_s=args.warm_up)
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
     with daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled too

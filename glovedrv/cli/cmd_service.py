@@ -22,9 +22,10 @@ def register(sub: Any) -> None:
     p = sub.add_parser("service", help="install/uninstall/check a systemd --user unit that runs the daemon at login",
                        description="Writes ~/.config/systemd/user/glovedrv.service (honours XDG_CONFIG_HOME).")
     p.add_argument("action", choices=("install", "uninstall", "status"))
-    p.add_argument("--profile", help="hand profile for the service (default: the current one at start)")
-    p.add_argument("--camera", help="camera profile for the service")
-    p.add_argument("--source", help="capture source (e.g. camera:0); default: run's default")
+    p.add_argument("--profile", help="hand profile for the service (default: the current one, written into the unit)")
+    p.add_argument("--camera", help="camera profile for the service (default: the one setup saved for the profile, "
+                                    "else the current one; written into the unit)")
+    p.add_argument("--source", help="capture source (default: run's default, the camera profile's camera)")
     p.add_argument("--sink", action="append", metavar="URL", help="sink URL (repeatable)")
     p.add_argument("--instance", default="glovedrv", help="unit/control-socket name (default glovedrv)")
     p.add_argument("--log-file", metavar="PATH", help="append the daemon's log to PATH instead of the journal")
@@ -56,11 +57,16 @@ def systemd_quote(arg: str) -> str:
 
 
 def exec_args(args: argparse.Namespace) -> list[str]:
+    from glovedrv.cli.cmd_run import resolve_profiles
+
     cmd = [sys.executable, "-m", "glovedrv", "run", "--stats-interval", "60"]
-    for opt in ("profile", "camera", "source"):
-        v = getattr(args, opt)
-        if v:
-            cmd += [f"--{opt}", v]
+    from glovedrv.profile.store import looks_like_path
+
+    names = resolve_profiles(args.profile, args.camera)
+    hand, camera = (str(Path(n).expanduser().resolve()) if looks_like_path(n) else n for n in names)
+    cmd += ["--profile", hand, "--camera", camera]  # the service runs in another directory
+    if args.source:
+        cmd += ["--source", args.source]
     for s in args.sink or ():
         cmd += ["--sink", s]
     if args.instance != "glovedrv":

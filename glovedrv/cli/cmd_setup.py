@@ -135,5 +135,6 @@ def run(args: argparse.Namespace) -> int:
         synthetic_hand=args.synthetic_hand, seed=args.seed, force=args.force, make_current=not args.no_use,
     )
     res = run_setup(opts, say=print)
-    print(f"done: `glovedrv run --profile {res.profile.name}` (camera {res.camera.name})")
+    demo = " --source synthetic" if args.source.startswith("synthetic") else ""  # run's default is a camera
+    print(f"done: `glovedrv run --profile {res.profile.name}{demo}` (camera {res.camera.name})")
     return 0

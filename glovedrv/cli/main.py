@@ -30,6 +30,8 @@ COMMANDS: tuple[str, ...] = (
     "profile",
     "setup",
     "service",
+    "cameras",
+    "print",
 )
 
 log = logging.getLogger("glovedrv")

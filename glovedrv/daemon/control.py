@@ -13,6 +13,7 @@ per line, one JSON answer per line::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -72,6 +73,19 @@ def _peer_uid(conn: socket.socket) -> int | None:
     return struct.unpack("3i", creds)[1]
 
 
+def ensure_not_running(path: Path) -> None:
+    """UsageError when a daemon answers on ``path``; a stale socket (its daemon died) is removed."""
+    if path.exists() or path.is_symlink():
+        try:
+            request({"cmd": "status"}, path=path, timeout_s=1.0)
+        except ControlUnavailable:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()  # stale socket from a daemon that died
+        else:
+            raise UsageError(f"{path}: another glovedrv daemon is running (stop it with "
+                             "`glovedrv status --stop`, or start this one with --instance NAME)")
+
+
 class ControlServer:
     """Serves control requests on its own thread; ``handler(request) -> answer`` does the work."""
 
@@ -84,14 +98,7 @@ class ControlServer:
 
     def start(self) -> None:
         _secure_dir(self.path.parent)
-        if self.path.exists() or self.path.is_symlink():
-            try:
-                request({"cmd": "status"}, path=self.path, timeout_s=1.0)
-            except ControlUnavailable:
-                self.path.unlink()  # stale socket from a daemon that died
-            else:
-                raise UsageError(f"{self.path}: another glovedrv daemon is running (stop it with "
-                                 "`glovedrv status --stop`, or start this one with --instance NAME)")
+        ensure_not_running(self.path)
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o177)
         try:

@@ -229,7 +229,12 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
         return prof, cam_name
     cam = load_camera_profile(base_name)
     sel = base_name
-    if looks_like_path(base_name):  # a file: copy it into the store so it can be selected by name
+    device = _device_of(opts.source) if opts.source.startswith("camera") else None
+    if device is not None and device != cam.device:  # remember the camera the setup was done with
+        sel = check_name(f"{opts.name}-camera")
+        cam = cam.model_copy(update={"name": sel, "device": device})
+        store.save(cam, force=opts.force)
+    elif looks_like_path(base_name):  # a file: copy it into the store so it can be selected by name
         sel = store.import_file(base_name, kind="camera", force=opts.force).stem
     say(f"camera: using {cam.name!r} ({'calibrated' if cam.calibrated else 'uncalibrated default'}, "
         f"{cam.width}x{cam.height})")
