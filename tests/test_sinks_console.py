@@ -1,5 +1,10 @@
 from __future__ import annotations
 
+import io
+import logging
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -27,10 +32,13 @@ def test_curl_fraction_spans_zero_to_one():
 def test_lines_show_every_finger_with_source_and_visibility():
     lines = render_lines(_est(seq=42, present=False))
     assert "seq      42" in lines[0] and "(no hand)" in lines[0]
-    assert len(lines) == 6
-    assert "thumb" in lines[1] and "seen" in lines[1] and "ik" in lines[1]
-    assert "index" in lines[2] and "hidden" in lines[2] and "table" in lines[2]
-    assert "#" * 10 + "." * 10 in lines[3]
+    assert len(lines) == 8
+    assert lines[1].split()[:7] == ["finger", "curl", "%", "mp_flex", "mp_abd", "pip", "dip"]
+    assert "thumb" in lines[2] and "seen" in lines[2] and "ik" in lines[2]
+    assert lines[2].split()[3:7] == ["45.0", "0.0", "30.0", "40.0"]  # the thumb's four angles, degrees
+    assert "index" in lines[3] and "hidden" in lines[3] and "table" in lines[3]
+    assert "#" * 10 + "." * 10 in lines[4]
+    assert "cm_palmar, cm_radial, mp, ip" in lines[-1]
 
 
 def test_file_output_and_rate_cap(tmp_path):
@@ -52,3 +60,65 @@ def test_bad_rate_and_unwritable_path(tmp_path):
     s = ConsoleSink(f"console:{tmp_path}/no/such/dir/x.txt")
     with pytest.raises(SinkError, match="cannot open"):
         s.open()
+
+
+def test_time_is_since_the_first_estimate_not_since_boot(tmp_path):
+    out = tmp_path / "view.txt"
+    with ConsoleSink(f"console:{out}?rate=1000000") as s:
+        for i, t_ns in enumerate((5_000_000_000_000, 5_000_500_000_000)):  # ~83 min after boot
+            e = _est(seq=i)
+            s.send(Estimate(**{**e.__dict__, "timestamp_ns": t_ns}))
+    heads = [ln for ln in out.read_text().splitlines() if ln.startswith("glovedrv")]
+    assert [h.split(" t ")[1].split(" s")[0].strip() for h in heads] == ["0.000", "0.500"]
+
+
+def test_console_without_colon_is_stdout_not_a_file(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with ConsoleSink("console") as s:
+        s.send(_est(seq=7))
+    assert "seq       7" in capsys.readouterr().out
+    assert not (tmp_path / "console").exists()
+
+
+class _Tty(io.StringIO):
+    """One terminal for stdout and stderr alike: what both write, in order."""
+
+    def isatty(self):
+        return True
+
+
+def test_tty_redraws_in_place_and_log_lines_go_above_the_block(monkeypatch):
+    term = _Tty()
+    monkeypatch.setattr(sys, "stdout", term)
+    handler = logging.StreamHandler(term)
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        with ConsoleSink("console:?rate=1000000") as s:
+            s.send(_est(seq=1))
+            first = term.getvalue()
+            s.send(_est(seq=2))
+            second = term.getvalue()[len(first):]
+            logging.getLogger("glovedrv.test").warning("a log line")
+            third = term.getvalue()[len(first) + len(second):]
+        assert handler.stream is term  # restored on close
+    finally:
+        root.removeHandler(handler)
+    n = len(render_lines(_est()))
+    assert not first.startswith("\x1b") and first.count("\n") == n  # first block: no cursor movement
+    assert second.startswith(f"\x1b[{n}F") and "seq       2" in second  # cursor up over the block, redraw
+    # the log line: block erased, line printed, block drawn again below it (still seq 2)
+    assert third.startswith(f"\x1b[{n}F\x1b[J") and "a log line\n" in third
+    assert third.index("a log line") < third.index("seq       2")
+
+
+def test_piped_output_has_no_control_codes(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "glovedrv", "run", "--source", "synthetic:open_to_fist",
+                          "--pipeline", "truth", "--frames", "4", "--no-realtime", "--render-in-process",
+                          "--sink", "console:?rate=1000", "--no-control", "--warm-up", "0", "--stats-interval", "0"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "\x1b" not in res.stdout
+    lines = res.stdout.splitlines()
+    assert sum(ln.startswith("glovedrv  right hand  t ") for ln in lines) >= 1
+    assert lines[1].startswith("finger  curl")

@@ -26,11 +26,12 @@ import ctypes
 import logging
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from multiprocessing import shared_memory
 from typing import Any
 
@@ -63,6 +64,7 @@ def _render_worker(conn: Any, hand_data: dict[str, Any], camera_data: dict[str, 
     With a shared-memory block named in the request (and big enough), the image goes there and
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
     with contextlib.suppress(OSError):  # the stand-in camera yields the CPU to the daemon it feeds
         os.nice(RENDER_NICE)
     hand = HandProfile.model_validate(hand_data)
@@ -124,6 +126,24 @@ def _tight_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1000, 0, 0, 0)
 
 
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored inside the block (main thread only; elsewhere a no-op).
+
+    A child process started meanwhile keeps that disposition across exec, so a Ctrl-C in the
+    terminal (sent to the whole process group) does not print a KeyboardInterrupt traceback from
+    the child, even while it is still importing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 class _RenderProcess:
     """A render worker process (spawned, daemonic) and the pipe to it.
 
@@ -140,7 +160,8 @@ class _RenderProcess:
         self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
                                args=(child, hand.model_dump(mode="json"), camera.model_dump(mode="json"), options,
                                      motion))
-        self.proc.start()
+        with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
+            self.proc.start()
         child.close()
         self.pending: int | None = None
         self.use_shm = use_shm

@@ -82,13 +82,22 @@ def run(args: argparse.Namespace) -> int:
     stats = rx.stats
     start = time.monotonic()
     next_report = start + args.report_interval if args.report_interval > 0 else None
-    print(f"listening on {args.host}:{rx.port} ({args.format}); Ctrl-C to stop", file=sys.stderr)
+    from glovedrv.cli.listen_view import ListenView
+
+    view = ListenView(sys.stdout) if not (args.json or args.quiet) else None
+    if view is not None and not view.tty:  # piped: plain lines
+        view.close()
+        view = None
     try:
+        print(f"listening on {args.host}:{rx.port} ({args.format}); Ctrl-C to stop", file=sys.stderr)
         while True:
             if args.duration is not None and time.monotonic() - start >= args.duration:
                 break
             if next_report is not None and time.monotonic() >= next_report:
-                print(stats.summary_line(), file=sys.stderr)
+                if view is not None:  # above the table, which would otherwise be scrolled apart
+                    view.block.write_above(stats.summary_line() + "\n", sys.stderr)
+                else:
+                    print(stats.summary_line(), file=sys.stderr)
                 next_report += args.report_interval
             d = rx.recv(0.2)
             if d is None:
@@ -98,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
                 js = d.to_json_dict()
                 if rec is not None:
                     rec.write(json.dumps({**js, "recv_ns": rx.last_recv_ns}, separators=(",", ":")) + "\n")
-            if not args.quiet:
+            if view is not None:
+                view.update(d, lat, stats.summary_line)
+            elif not args.quiet:
                 print(json.dumps(js, separators=(",", ":")) if args.json else short_line(d, lat), flush=True)
             if args.count is not None and stats.received >= args.count:
                 break
@@ -106,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         pass
     finally:
         rx.close()
+        if view is not None:
+            view.close()
         if rec is not None:
             rec.close()
     print(stats.summary_line(), file=sys.stderr)

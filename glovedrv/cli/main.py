@@ -73,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"glovedrv {args.command}: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        print(f"glovedrv {getattr(args, 'command', None) or ''}: interrupted".replace(" :", ":"), file=sys.stderr)
         return 130
     except BrokenPipeError:
         return 0
