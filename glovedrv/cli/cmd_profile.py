@@ -96,12 +96,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     kind_opt(v)
     v.set_defaults(func=_validate)
 
-    def board_opts(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--board", default="7x5", metavar="COLSxROWS", help="chessboard squares (default 7x5)")
-        sp.add_argument("--square-mm", type=float, default=30.0, help="square side as printed, mm (default 30)")
-        sp.add_argument("--marker-mm", type=float, default=22.0, help="ArUco marker side, mm (default 22)")
-        sp.add_argument("--dictionary", default="DICT_5X5_50", help="ArUco dictionary (default DICT_5X5_50)")
-
+    board_opts = add_board_options
     b = sub.add_parser("board", help="write the ChArUco calibration board as a PNG to print")
     b.add_argument("out", metavar="FILE.png")
     board_opts(b)
@@ -233,7 +228,17 @@ def _validate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _board_spec(args: argparse.Namespace) -> BoardSpec:  # imported lazily: cv2 is slow to import
+def add_board_options(sp: argparse.ArgumentParser) -> None:
+    """The ChArUco board's options (``profile board``, ``profile calibrate``, ``print board``)."""
+    sp.add_argument("--board", default="7x5", metavar="COLSxROWS", help="chessboard squares (default 7x5)")
+    sp.add_argument("--square-mm", type=float, default=30.0, help="square side as printed, mm (default 30)")
+    sp.add_argument("--marker-mm", type=float, default=22.0, help="ArUco marker side, mm (default 22)")
+    sp.add_argument("--dictionary", default="DICT_5X5_50",
+                    help="ArUco dictionary (default DICT_5X5_50: not the hand marker's, so neither is taken "
+                         "for the other)")
+
+
+def board_spec(args: argparse.Namespace) -> BoardSpec:  # imported lazily: cv2 is slow to import
     from glovedrv.setup.calibration import BoardSpec
 
     try:
@@ -246,7 +251,7 @@ def _board_spec(args: argparse.Namespace) -> BoardSpec:  # imported lazily: cv2 
 def _board(args: argparse.Namespace) -> int:
     from glovedrv.setup.calibration import write_board_png
 
-    spec = _board_spec(args)
+    spec = board_spec(args)
     path = write_board_png(args.out, spec, dpi=args.dpi)
     w, h = spec.size_mm
     print(f"wrote {path}: {spec.squares_x}x{spec.squares_y} board, {w:g} x {h:g} mm; print at 100% scale and "
@@ -257,7 +262,7 @@ def _board(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from glovedrv.setup.calibration import calibrate, detect_board, load_images
 
-    spec = _board_spec(args)
+    spec = board_spec(args)
     name = check_name(args.name)
     views = []
     for path, img in load_images(args.images):

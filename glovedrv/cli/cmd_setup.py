@@ -31,7 +31,7 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--camera", metavar="C",
                    help="accept this camera profile (name or file; default: the current one, else webcam_640x480)")
     g.add_argument("--calibrate", action="store_true",
-                   help="calibrate the camera from ChArUco board views (print it with `glovedrv profile board`); "
+                   help="calibrate the camera from ChArUco board views (print it with `glovedrv print board`); "
                         "saves camera profile NAME-camera")
     g = p.add_argument_group("2. marker colours")
     g.add_argument("--skip-colors", action="store_true",

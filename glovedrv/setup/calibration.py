@@ -119,11 +119,11 @@ def write_board_png(path: str | os.PathLike[str], spec: BoardSpec = BoardSpec(),
     ok, buf = cv2.imencode(".png", page, [cv2.IMWRITE_PNG_COMPRESSION, 6])
     if not ok:
         raise UsageError(f"{p}: cannot encode PNG")
-    _atomic_write_bytes(p, _with_png_dpi(buf.tobytes(), dpi))
+    atomic_write_bytes(p, png_with_dpi(buf.tobytes(), dpi))
     return p
 
 
-def _with_png_dpi(png: bytes, dpi: float) -> bytes:
+def png_with_dpi(png: bytes, dpi: float) -> bytes:
     """Insert a pHYs chunk (pixels per metre) after IHDR, so printers and viewers know the true size."""
     ppm = int(round(dpi / 0.0254))
     body = b"pHYs" + struct.pack(">IIB", ppm, ppm, 1)
@@ -132,7 +132,7 @@ def _with_png_dpi(png: bytes, dpi: float) -> bytes:
     return png[:ihdr_end] + chunk + png[ihdr_end:]
 
 
-def _atomic_write_bytes(p: Path, data: bytes) -> None:
+def atomic_write_bytes(p: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
         with os.fdopen(fd, "wb") as fh:

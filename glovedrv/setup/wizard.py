@@ -213,7 +213,7 @@ def step_camera(opts: SetupOptions, store: ProfileStore, say: Say) -> tuple[Came
             source = collect(get_plugin_manager()).source(opts.source, _context(_starting_profile(opts, store),
                                                                                  true_cam))
             if _tty() and opts.source.startswith("camera"):
-                ask("Show the printed board (`glovedrv profile board board.png`), tilting it between views. "
+                ask("Show the printed board (`glovedrv print board --out board.pdf`), tilting it between views. "
                     "Press Enter to start.")
             source.open()
             try:
