@@ -49,6 +49,9 @@ def register(sub: Any) -> None:
                         "k-d trees; 0 = stream at once, the strategies use fallbacks meanwhile)")
     p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
     p.add_argument("--no-control", action="store_true", help="do not open the control socket")
+    p.add_argument("--log-file", metavar="PATH", default=None,
+                   help="also append the log to PATH ('none': stderr only; default: the journal when run by the "
+                        "service, else $XDG_STATE_HOME/glovedrv/glovedrv.log, rotated)")
     p.set_defaults(func=run)
 
 
@@ -132,6 +135,13 @@ def make_pipeline(kind: str, ctx: Any, registry: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    from glovedrv.logs import daemon_log
+
+    with daemon_log(args.log_file, args.instance) as where:
+        return _run(args, where)
+
+
+def _run(args: argparse.Namespace, log_location: str) -> int:
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
     from glovedrv.daemon.control import ensure_not_running
     from glovedrv.hookspecs import ComponentContext
@@ -178,11 +188,11 @@ def run(args: argparse.Namespace) -> int:
 
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
                           control_path=control_path,
-                          warm_up_s=args.warm_up)
+                          warm_up_s=args.warm_up, log_location=log_location)
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
     with daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled too
-        log.info("running: source %s, sinks %s, profile %s, camera %s", args.source, ", ".join(urls) or "none",
-                 hand.name, cam.name)
+        log.info("running: source %s, sinks %s, profile %s, camera %s; log: %s", args.source,
+                 ", ".join(urls) or "none", hand.name, cam.name, log_location)
         reason = daemon.run()
     dlog = logging.getLogger("glovedrv.daemon")
     dlog.info("%s", daemon.stats_line())

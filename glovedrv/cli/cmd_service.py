@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from glovedrv.errors import UsageError
+from glovedrv.logs import unit_for
 
 
 def register(sub: Any) -> None:
@@ -28,7 +29,8 @@ def register(sub: Any) -> None:
     p.add_argument("--source", help="capture source (default: run's default, the camera profile's camera)")
     p.add_argument("--sink", action="append", metavar="URL", help="sink URL (repeatable)")
     p.add_argument("--instance", default="glovedrv", help="unit/control-socket name (default glovedrv)")
-    p.add_argument("--log-file", metavar="PATH", help="append the daemon's log to PATH instead of the journal")
+    p.add_argument("--log-file", metavar="PATH", help="append the daemon's output to PATH instead of the journal "
+                                                      "(default: the journal, `journalctl --user -u glovedrv.service`)")
     p.add_argument("--force", action="store_true", help="replace an existing unit file")
     p.add_argument("--print", dest="print_only", action="store_true", help="print the unit, write nothing")
     p.add_argument("--now", action="store_true",
@@ -42,8 +44,7 @@ def unit_dir(environ: dict[str, str] | None = None) -> Path:
     return Path(base) / "systemd" / "user"
 
 
-def unit_name(instance: str) -> str:
-    return "glovedrv.service" if instance == "glovedrv" else f"glovedrv-{instance}.service"
+unit_name = unit_for  # glovedrv.service, or glovedrv-INSTANCE.service
 
 
 def systemd_quote(arg: str) -> str:

@@ -41,6 +41,8 @@ def format_status(st: dict[str, Any]) -> str:
     ]
     for k, v in pipe.get("stages_ms", {}).items():
         lines.append(f"  stage {k:<16} {_ms(v)}")
+    if st.get("log"):
+        lines.append(f"log      {st['log']}")
     for s in st["sinks"]:
         err = f"; last error: {s['last_error']}" if s["last_error"] else ""
         lines.append(f"sink     {s['name']} [{s['state']}]: {s['sent']} sent, {s['dropped']} dropped, "
@@ -63,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         ans = request(req, path=path)
     except ControlUnavailable as e:
-        print(f"glovedrv status: {e}", file=sys.stderr)
+        from glovedrv.logs import describe_default
+
+        print(f"glovedrv status: {e}; the daemon's log: {describe_default(args.instance)}", file=sys.stderr)
         return 1
     if not ans.get("ok"):
         print(f"glovedrv status: {req['cmd']} failed: {ans.get('error', 'unknown error')}", file=sys.stderr)

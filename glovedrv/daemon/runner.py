@@ -74,6 +74,7 @@ class DaemonConfig:
     pipeline_stop_timeout_s: float = 3.0  # at stop, how long to wait for the frame being processed
     warm_up_s: float = 30.0  # before streaming, wait this long at most for the pipeline to be ready (0 = don't)
     freeze_gc: bool = True  # after start-up, move every object to the GC's permanent generation (gc.freeze)
+    log_location: str = ""  # where the daemon's log goes, in words (status "log")
 
 
 def warm_pipeline(pipeline: Any) -> None:
@@ -503,6 +504,7 @@ class Daemon:
                          "stages_ms": {k: w.summary() for k, w in dict(self.stage_ms).items()}},
             "ready_latency_ms": self.ready_ms.summary(),
             "sinks": [w.status() for w in self.workers],
+            "log": self.config.log_location,
         }
 
     def stats_line(self) -> str:
