@@ -10,13 +10,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_helpers import quick_run_argv
 from test_daemon_doubles import UdpCollector
 
 from glovedrv import logs
 from glovedrv.cli.main import main
 
-QUICK_RUN = ["run", "--source", "synthetic:open_to_fist", "--pipeline", "truth", "--frames", "3", "--no-realtime",
-             "--render-in-process", "--sink", "none", "--no-control", "--warm-up", "0", "--stats-interval", "0"]
+QUICK_RUN = quick_run_argv()
 
 
 def test_default_location_follows_the_xdg_state_dir(tmp_path):

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_helpers import quick_run_argv, run_cli
 
 from glovedrv.capture import devices
 from glovedrv.cli import cmd_run
@@ -80,10 +81,7 @@ def test_a_running_daemon_is_reported_before_the_pipeline(monkeypatch, capsys):
 
 
 def test_a_synthetic_run_says_so_first(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "glovedrv", "run", "--source", "synthetic:open_to_fist",
-                          "--pipeline", "truth", "--frames", "3", "--no-realtime", "--render-in-process",
-                          "--sink", "none", "--no-control", "--warm-up", "0", "--stats-interval", "0"],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli(quick_run_argv())
     assert res.returncode == 0, res.stderr
     first = res.stderr.splitlines()[0]
     assert "SYNTHETIC camera" in first and "open_to_fist" in first

@@ -2,11 +2,11 @@ from __future__ import annotations
 
 import io
 import logging
-import subprocess
 import sys
 
 import numpy as np
 import pytest
+from cli_helpers import quick_run_argv, run_cli
 
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS
@@ -113,10 +113,7 @@ def test_tty_redraws_in_place_and_log_lines_go_above_the_block(monkeypatch):
 
 
 def test_piped_output_has_no_control_codes(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "glovedrv", "run", "--source", "synthetic:open_to_fist",
-                          "--pipeline", "truth", "--frames", "4", "--no-realtime", "--render-in-process",
-                          "--sink", "console:?rate=1000", "--no-control", "--warm-up", "0", "--stats-interval", "0"],
-                         capture_output=True, text=True, timeout=120)
+    res = run_cli(quick_run_argv(sink="console:?rate=1000", frames=4))
     assert res.returncode == 0, res.stderr
     assert "\x1b" not in res.stdout
     lines = res.stdout.splitlines()
