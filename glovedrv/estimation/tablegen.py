@@ -45,6 +45,7 @@ import logging
 import math
 import multiprocessing as mp
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -210,6 +211,13 @@ def _init_worker(prof_data: dict[str, Any], cam_data: dict[str, Any], settings: 
     _WORKER.update(prof=prof, cam=sc, settings=settings, lens=sc.lens_for(settings.size))
 
 
+def _init_pool_worker(prof_data: dict[str, Any], cam_data: dict[str, Any], settings: GenerationSettings) -> None:
+    """A pool worker ignores SIGINT: a Ctrl-C in the terminal reaches the whole process group, and the
+    parent alone stops (the pool is terminated as it unwinds), so no worker prints a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(prof_data, cam_data, settings)
+
+
 def _render_chunk(chunk: int) -> tuple[int, Arr]:
     from glovedrv.features.silhouette import silhouette_features
 
@@ -272,7 +280,7 @@ def render_samples(prof: HandProfile, cam: CameraProfile, s: GenerationSettings,
             report(len(arr))
     else:
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-        with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:
+        with ctx.Pool(workers, initializer=_init_pool_worker, initargs=args) as pool:
             for k, arr in pool.imap_unordered(_render_chunk, range(n_chunks)):
                 parts[k] = arr
                 report(len(arr))
