@@ -30,6 +30,14 @@ def _d(seq: int) -> dict:
     return Estimate(seq=seq, timestamp_ns=0, hand="left", angles_deg=a, wrist=None, fingers=fs).to_json_dict()
 
 
+class _E:
+    def __init__(self, d: dict) -> None:
+        self._d = d
+
+    def to_json_dict(self) -> dict:
+        return self._d
+
+
 def test_table_names_the_columns_and_shows_each_joint():
     lines = table_lines(_d(5), 1.5, "received 1")
     assert "seq       5" in lines[0] and "left hand" in lines[0] and "1.50 ms" in lines[0]
@@ -47,7 +55,7 @@ def test_view_redraws_in_place_at_a_bounded_rate():
     view.update(_d(2), None, lambda: "s2")  # same instant: not drawn
     assert "seq       2" not in term.getvalue()
     clock.now_s += 1.0
-    view.update(_d(3), None, lambda: "s3")
+    view.update(_E(_d(3)), None, lambda: "s3")  # a decoded datagram object works too
     view.close()
     tail = term.getvalue().split("s1", 1)[1]
     assert f"\x1b[{n}F" in tail and "seq       3" in tail  # cursor back up over the block, then the new one

@@ -40,12 +40,14 @@ class ListenView:
         self._logs = self.block.hold_logs()
         self._logs.__enter__()
 
-    def update(self, d: dict[str, Any], latency_ms: float | None, summary: Callable[[], str]) -> None:
+    def update(self, d: Any, latency_ms: float | None, summary: Callable[[], str]) -> None:
+        """Show ``d`` (the estimate JSON dict, or anything with ``to_json_dict()``) unless drawn too recently."""
         now = self._clock()
         if self._last is not None and now - self._last < 1.0 / REDRAW_HZ:
             return
         self._last = now
-        self.block.show(table_lines(d, latency_ms, summary()))
+        js = d.to_json_dict() if hasattr(d, "to_json_dict") else d
+        self.block.show(table_lines(js, latency_ms, summary()))
 
     def close(self) -> None:
         self._logs.__exit__(None, None, None)
