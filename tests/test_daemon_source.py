@@ -162,3 +162,17 @@ def test_service_install_writes_the_profile_camera(alice, tmp_path, monkeypatch,
     exec_line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("ExecStart="))
     argv = shlex.split(exec_line.removeprefix("ExecStart="))
     assert argv[argv.index("--camera") + 1] == "alice-camera" and argv[argv.index("--profile") + 1] == alice
+
+
+def test_setup_from_a_camera_remembers_its_device():
+    from glovedrv.profile.store import ProfileStore
+    from glovedrv.setup.wizard import SetupOptions, step_camera
+
+    store = ProfileStore()
+    said: list[str] = []
+    cam, sel = step_camera(SetupOptions(name="bob", source="camera:1"), store, said.append)
+    assert (sel, cam.name, cam.device) == ("bob-camera", "bob-camera", 1)
+    assert store.load("bob-camera", "camera").device == 1
+    assert cmd_run.resolve_profiles("bob", None) == ("bob", "bob-camera")  # run --profile bob opens camera 1
+    cam2, sel2 = step_camera(SetupOptions(name="carol", source="synthetic"), store, said.append)
+    assert sel2 == "webcam_640x480" and cam2.device is None  # the synthetic camera is not remembered
