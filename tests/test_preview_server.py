@@ -145,8 +145,8 @@ def test_cli_port_errors_are_one_line_exit_2(capsys):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
-        rc = main(["preview", str(s.getsockname()[1]), "--pipeline", "truth", "--frames", "1", "--no-control",
-                   "--render-in-process"])
+        rc = main(["preview", str(s.getsockname()[1]), "--source", "synthetic", "--pipeline", "truth",
+                   "--frames", "1", "--no-control", "--render-in-process"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("glovedrv preview: live view: cannot listen on 127.0.0.1:")
 
