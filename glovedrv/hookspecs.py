@@ -3,7 +3,7 @@
 Components are collected at start-up through *register-callback* hooks: the
 host passes ``register(name, factory)``; the plugin calls it once per component
 it provides. Per-frame work then calls the built objects directly, never
-through pluggy. Built-in components are plugins too (``glovedrv/builtin/``),
+through pluggy. Built-in components are plugins too (each module holds its ``@hookimpl``),
 registered through exactly these hooks.
 """
 

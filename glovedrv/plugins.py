@@ -50,15 +50,21 @@ ENTRY_POINT_GROUP = "glovedrv"
 ENV_PLUGINS_DIR = "GLOVEDRV_PLUGINS_DIR"
 ENV_BLOCK = "GLOVEDRV_BLOCK_PLUGINS"
 
-DEFAULT_PLUGINS: tuple[str, ...] = (
-    "glovedrv.builtin.capture_synthetic",
-    "glovedrv.builtin.capture_devices",
-    "glovedrv.builtin.features",
-    "glovedrv.builtin.sinks_net",
-    "glovedrv.builtin.sinks_console",
-    "glovedrv.builtin.sinks_hid",
-    "glovedrv.builtin.strategies",
-    "glovedrv.builtin.temporal",
+DEFAULT_PLUGINS: tuple[str, ...] = (  # built-in plugins: each module holds its own @hookimpl
+    "glovedrv.capture.synthetic",
+    "glovedrv.capture.camera",
+    "glovedrv.capture.video",
+    "glovedrv.capture.images",
+    "glovedrv.features.frontend",
+    "glovedrv.sinks.udp",
+    "glovedrv.sinks.osc",
+    "glovedrv.sinks.vmc",
+    "glovedrv.sinks.console",
+    "glovedrv.sinks.hid.sink",
+    "glovedrv.sinks.opengloves",
+    "glovedrv.estimation.strategies",
+    "glovedrv.temporal.strategies",
+    "glovedrv.temporal.posture",
 )
 
 DIR_MODULE_PREFIX = "glovedrv_plugins_dir."  # sys.modules name of a loose plugin file
@@ -115,7 +121,7 @@ class GlovedrvPluginManager(pluggy.PluginManager):
     def register_plugin(self, plugin: object, origin: PluginOrigin) -> bool:
         """Register and validate one plugin; isolate (or, when strict, raise) any failure."""
         name = origin.name
-        if self.is_blocked(name):
+        if self.blocks(name):
             log.info("plugin %s is blocked; not loaded", name)
             return False
         if self.has_plugin(name):
@@ -127,7 +133,7 @@ class GlovedrvPluginManager(pluggy.PluginManager):
         except Exception as e:  # noqa: BLE001 - a broken third-party plugin must not stop the host
             if self.get_plugin(name) is not None:
                 self.unregister(name=name)
-            self._fail(name, "register", e)
+            self.record_failure(name, "register", e)
             return False
         for hook in self.get_hookcallers(plugin) or ():
             if hook.has_spec():
@@ -135,13 +141,20 @@ class GlovedrvPluginManager(pluggy.PluginManager):
             impls = [i for i in hook.get_hookimpls() if i.plugin is plugin and not i.optionalhook]
             if impls:
                 self.unregister(name=name)
-                self._fail(name, "validate", PluginError(f"unknown hook {hook.name!r} (a typo? see docs/plugins.md)"))
+                self.record_failure(name, "validate",
+                                    PluginError(f"unknown hook {hook.name!r} (a typo? see docs/plugins.md)"))
                 return False
         self.origins[name] = origin
         log.debug("plugin %s loaded from %s", name, origin.describe())
         return True
 
-    def _fail(self, name: str, stage: str, error: BaseException) -> None:
+    def blocks(self, name: str) -> bool:
+        """Whether ``name`` is on pluggy's block list, in full or by its last dotted part
+        (``glovedrv.sinks.udp`` is blocked by ``udp`` too)."""
+        return self.is_blocked(name) or self.is_blocked(name.rsplit(".", 1)[-1])
+
+    def record_failure(self, name: str, stage: str, error: BaseException) -> None:
+        """Log a plugin that did not load (or raise :class:`PluginError` when strict) and remember it."""
         msg = f"{type(error).__name__}: {error}".splitlines()[0]
         self.failures.append(PluginFailure(name, stage, msg))
         if self.strict:
@@ -152,11 +165,6 @@ class GlovedrvPluginManager(pluggy.PluginManager):
 def blocked_from_env(environ: Mapping[str, str] | None = None) -> tuple[str, ...]:
     raw = (environ if environ is not None else os.environ).get(ENV_BLOCK, "")
     return tuple(p.strip() for p in raw.split(",") if p.strip())
-
-
-def _is_blocked(name: str, blocked: Iterable[str]) -> bool:
-    short = name.rsplit(".", 1)[-1]
-    return any(b in (name, short) for b in blocked)
 
 
 def get_plugin_manager(
@@ -173,7 +181,7 @@ def get_plugin_manager(
     :param plugins_dir: directory of loose ``*.py`` plugins (default ``$GLOVEDRV_PLUGINS_DIR``);
         files whose name starts with ``_`` or ``.`` are ignored.
     :param blocked: plugin names not to load, in addition to ``$GLOVEDRV_BLOCK_PLUGINS``.
-        A built-in may be named in full (``glovedrv.builtin.sinks_net``) or by its last part (``sinks_net``).
+        A built-in may be named in full (``glovedrv.sinks.udp``) or by its last part (``udp``).
     :param load_entrypoints: load the ``glovedrv`` entry-point group.
     :param load_builtins: register :data:`DEFAULT_PLUGINS` (tests turn this off).
     :param strict: raise :class:`PluginError` on the first load failure instead of skipping the plugin.
@@ -183,20 +191,21 @@ def get_plugin_manager(
     pm = GlovedrvPluginManager()
     pm.strict = strict
     pm.add_hookspecs(hookspecs)
-    block = (*tuple(blocked), *blocked_from_env(env))
+    for name in (*tuple(blocked), *blocked_from_env(env)):
+        pm.set_blocked(name)  # the one block list: pluggy's
     if load_builtins:
         for modname in DEFAULT_PLUGINS:
-            if _is_blocked(modname, block):
+            if pm.blocks(modname):
                 log.info("built-in plugin %s is blocked; not loaded", modname)
                 continue
             mod = _import_builtin(pm, modname)
             if mod is not None:
                 pm.register_plugin(mod, PluginOrigin(modname, "builtin", modname))
     if load_entrypoints:
-        _load_entrypoints(pm, block)
+        _load_entrypoints(pm)
     pdir = plugins_dir if plugins_dir is not None else env.get(ENV_PLUGINS_DIR) or None
     if pdir:
-        _load_dir(pm, Path(pdir), block)
+        _load_dir(pm, Path(pdir))
     pm.check_pending()  # every plugin was validated on registration; this cannot fail, it documents the rule
     return pm
 
@@ -208,15 +217,15 @@ def _import_builtin(pm: GlovedrvPluginManager, modname: str) -> ModuleType | Non
         if e.name == modname:
             log.debug("built-in plugin %s is not part of this checkout; skipped", modname)
             return None
-        pm._fail(modname, "import", e)
+        pm.record_failure(modname, "import", e)
     except Exception as e:  # noqa: BLE001
-        pm._fail(modname, "import", e)
+        pm.record_failure(modname, "import", e)
     return None
 
 
-def _load_entrypoints(pm: GlovedrvPluginManager, block: tuple[str, ...]) -> None:
+def _load_entrypoints(pm: GlovedrvPluginManager) -> None:
     for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-        if _is_blocked(ep.name, block):
+        if pm.blocks(ep.name):
             log.info("entry-point plugin %s is blocked; not loaded", ep.name)
             continue
         dist = getattr(ep, "dist", None)
@@ -225,19 +234,19 @@ def _load_entrypoints(pm: GlovedrvPluginManager, block: tuple[str, ...]) -> None
         try:
             plugin = ep.load()
         except Exception as e:  # noqa: BLE001
-            pm._fail(ep.name, "import", e)
+            pm.record_failure(ep.name, "import", e)
             continue
         pm.register_plugin(plugin, PluginOrigin(ep.name, "entrypoint", f"{dist_name}=={version}", version))
 
 
-def _load_dir(pm: GlovedrvPluginManager, pdir: Path, block: tuple[str, ...]) -> None:
+def _load_dir(pm: GlovedrvPluginManager, pdir: Path) -> None:
     if not pdir.is_dir():
         raise PluginError(f"{pdir}: plugin directory not found (check --plugins-dir / {ENV_PLUGINS_DIR})")
     for path in sorted(pdir.glob("*.py")):
         name = path.stem
         if name.startswith(("_", ".")):
             continue
-        if _is_blocked(name, block):
+        if pm.blocks(name):
             log.info("plugin file %s is blocked; not loaded", path)
             continue
         modname = DIR_MODULE_PREFIX + name
@@ -250,7 +259,7 @@ def _load_dir(pm: GlovedrvPluginManager, pdir: Path, block: tuple[str, ...]) -> 
             spec.loader.exec_module(mod)
         except Exception as e:  # noqa: BLE001
             sys.modules.pop(modname, None)
-            pm._fail(name, "import", e)
+            pm.record_failure(name, "import", e)
             continue
         pm.register_plugin(mod, PluginOrigin(name, "file", str(path)))
 
@@ -308,17 +317,17 @@ class Registry:
         return factory(url, ctx)
 
 
-def _ordered_impls(pm: pluggy.PluginManager, hook_name: str) -> list[pluggy.HookImpl]:
-    """Implementations in registration order, trylast first and tryfirst last ("last wins" order)."""
+def _callers(pm: pluggy.PluginManager, hook_name: str) -> list[tuple[str, Callable[..., Any]]]:
+    """``(plugin name, caller of its implementation alone)`` for every implementation of ``hook_name``, in
+    pluggy's order reversed ("last wins": trylast first, tryfirst last; each in registration order);
+    the callers are pluggy's :meth:`~pluggy.PluginManager.subset_hook_caller`, so one plugin's failure
+    is isolated from the others'."""
     caller = getattr(pm.hook, hook_name, None)
     if caller is None:
         return []
-    # get_hookimpls() is already ordered: trylast, plain, tryfirst; each in registration order.
-    return [i for i in caller.get_hookimpls() if not (i.hookwrapper or i.wrapper)]
-
-
-def _call_impl(impl: pluggy.HookImpl, kwargs: Mapping[str, Any]) -> Any:
-    return impl.function(*(kwargs[a] for a in impl.argnames))
+    everyone = pm.get_plugins()
+    return [(impl.plugin_name, pm.subset_hook_caller(hook_name, [p for p in everyone if p is not impl.plugin]))
+            for impl in caller.get_hookimpls() if not (impl.hookwrapper or impl.wrapper)]
 
 
 def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
@@ -333,10 +342,10 @@ def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
     regs: list[Registration] = []
     failures: list[PluginFailure] = []
     for kind in Kind:
-        for impl in _ordered_impls(pm, kind.value):
+        for plugin_name, call in _callers(pm, kind.value):
             batch: list[Registration] = []
 
-            def register(name: str, factory: Any, _kind: Kind = kind, _plugin: str = impl.plugin_name,
+            def register(name: str, factory: Any, _kind: Kind = kind, _plugin: str = plugin_name,
                          _batch: list[Registration] = batch) -> None:
                 if not isinstance(name, str) or not name or ":" in name:
                     raise PluginError(f"{_kind.label} name must be a non-empty string without ':' (got {name!r})")
@@ -346,12 +355,12 @@ def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
                 _batch.append(Registration(_kind, name, factory, _plugin))
 
             try:
-                _call_impl(impl, {"register": register})
+                call(register=register)
             except Exception as e:  # noqa: BLE001 - isolate the plugin
-                failure = PluginFailure(impl.plugin_name, kind.value, f"{type(e).__name__}: {e}".splitlines()[0])
+                failure = PluginFailure(plugin_name, kind.value, f"{type(e).__name__}: {e}".splitlines()[0])
                 failures.append(failure)
                 log.error("plugin %s: %s raised, its registrations are ignored: %s",
-                          impl.plugin_name, kind.value, failure.error)
+                          plugin_name, kind.value, failure.error)
                 continue
             for r in batch:
                 prev = provided.get((kind.label, r.name))
@@ -382,31 +391,32 @@ def call_lifecycle(pm: pluggy.PluginManager | None, hook_name: str, **kwargs: An
     if pm is None:
         return []
     failures: list[PluginFailure] = []
-    for impl in reversed(_ordered_impls(pm, hook_name)):  # pluggy's own order: tryfirst first
-        error = _call_with_timeout(impl, kwargs, LIFECYCLE_TIMEOUT_S)
+    for plugin_name, call in reversed(_callers(pm, hook_name)):  # pluggy's own order: tryfirst first
+        error = _call_with_timeout(plugin_name, call, kwargs, LIFECYCLE_TIMEOUT_S)
         if error:
-            f = PluginFailure(impl.plugin_name, hook_name, error)
+            f = PluginFailure(plugin_name, hook_name, error)
             failures.append(f)
-            log.error("plugin %s: %s raised (ignored): %s", impl.plugin_name, hook_name, f.error)
+            log.error("plugin %s: %s raised (ignored): %s", plugin_name, hook_name, f.error)
     return failures
 
 
 LIFECYCLE_TIMEOUT_S = 5.0  # a lifecycle hook still running after this is abandoned (it must not hang the daemon)
 
 
-def _call_with_timeout(impl: pluggy.HookImpl, kwargs: Mapping[str, Any], timeout_s: float) -> str:
-    """Run one hook implementation on a daemon thread; '' on success, else the error (or the hang)."""
+def _call_with_timeout(plugin_name: str, call: Callable[..., Any], kwargs: Mapping[str, Any],
+                       timeout_s: float) -> str:
+    """Run one plugin's hook implementation on a daemon thread; '' on success, else the error (or the hang)."""
     out: list[str] = []
 
     def target() -> None:
         try:
-            _call_impl(impl, kwargs)
+            call(**kwargs)
         except Exception as e:  # noqa: BLE001
             out.append(f"{type(e).__name__}: {e}".splitlines()[0])
         else:
             out.append("")
 
-    t = threading.Thread(target=target, name=f"glovedrv-hook[{impl.plugin_name}]", daemon=True)
+    t = threading.Thread(target=target, name=f"glovedrv-hook[{plugin_name}]", daemon=True)
     t.start()
     t.join(timeout_s)
     if t.is_alive():

@@ -151,10 +151,13 @@ def test_natural_key():
 
 
 def test_builtin_plugin_registers_sources_and_front_end(hand, camera, tmp_path):
-    from glovedrv.builtin import capture_devices, features
+    from glovedrv.capture import camera as camera_mod
+    from glovedrv.capture import images, video
+    from glovedrv.features import frontend
 
     got: dict[str, object] = {}
-    capture_devices.glovedrv_register_sources(lambda name, f: got.__setitem__(name, f))
+    for mod in (camera_mod, video, images):
+        mod.glovedrv_register_sources(lambda name, f: got.__setitem__(name, f))
     assert set(got) == {"camera", "video", "images"}
     ctx = ComponentContext(hand, camera, {"loop": True, "capture": {"backoff_max_s": 1.0}})
     cv2.imwrite(str(tmp_path / "a.png"), img(5))
@@ -168,7 +171,7 @@ def test_builtin_plugin_registers_sources_and_front_end(hand, camera, tmp_path):
     with pytest.raises(UsageError, match="video:PATH"):
         got["video"]("", ctx)
     ext: dict[str, object] = {}
-    features.glovedrv_register_feature_extractors(lambda name, f: ext.__setitem__(name, f))
+    frontend.glovedrv_register_feature_extractors(lambda name, f: ext.__setitem__(name, f))
     fe = ext["default"](ComponentContext(hand, camera, {"frontend": {"denoise.scale": 1}}))
     assert fe.name == "default" and fe.settings.denoise.scale == 1
 
@@ -177,8 +180,8 @@ def test_plugin_manager_collects_them(hand, camera):
     from glovedrv.plugins import collect, get_plugin_manager
 
     reg = collect(get_plugin_manager(strict=True))
-    for scheme in ("camera", "video", "images"):
-        assert reg.provided_by[("source", scheme)] == "glovedrv.builtin.capture_devices"
-    assert reg.provided_by[("extractor", "default")] == "glovedrv.builtin.features"
+    for scheme in ("camera", "video", "images", "synthetic"):
+        assert reg.provided_by[("source", scheme)] == f"glovedrv.capture.{scheme}"
+    assert reg.provided_by[("extractor", "default")] == "glovedrv.features.frontend"
     fe = reg.extractors["default"](ComponentContext(hand, camera, {}))
     assert fe.name == "default"

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from estimates_replay import REFERENCE_FILE, estimate_stream, load_streams, posture_model
 
 TOL_DEG = 0.0  # exact: one implementation of every rule on the estimation path

@@ -137,7 +137,7 @@ def test_builtin_strategies_match_the_plan_and_settings(hand):
 
 
 def test_plugin_registration(hand, camera):
-    from glovedrv.builtin import strategies as plug
+    from glovedrv.estimation import strategies as plug
     from glovedrv.hookspecs import ComponentContext
 
     got = {}

@@ -58,10 +58,10 @@ def test_builtins_register_through_the_same_hooks():
     pm = get_plugin_manager(load_entrypoints=False, environ=EMPTY_ENV)
     reg = collect(pm)
     names = {n for n, _ in pm.list_name_plugin()}
-    assert "glovedrv.builtin.sinks_net" in names
-    assert reg.provided_by[("sink", "udp")] == "glovedrv.builtin.sinks_net"
+    assert "glovedrv.sinks.udp" in names
+    assert reg.provided_by[("sink", "udp")] == "glovedrv.sinks.udp"
     assert set(names) <= set(DEFAULT_PLUGINS)
-    assert pm.origins["glovedrv.builtin.sinks_net"].kind == "builtin"
+    assert pm.origins["glovedrv.sinks.udp"].kind == "builtin"
 
 
 def test_collect_builds_typed_maps_for_all_four_kinds():
@@ -207,9 +207,9 @@ def test_plugins_dir_from_env_and_missing_dir_error(tmp_path):
 
 
 def test_blocking_by_argument_and_env(tmp_path):
-    pm = get_plugin_manager(load_entrypoints=False, blocked=("sinks_net",), environ=EMPTY_ENV)
+    pm = get_plugin_manager(load_entrypoints=False, blocked=("udp",), environ=EMPTY_ENV)
     assert "udp" not in collect(pm).sinks
-    pm = get_plugin_manager(load_entrypoints=False, environ={"GLOVEDRV_BLOCK_PLUGINS": "x, glovedrv.builtin.sinks_net"})
+    pm = get_plugin_manager(load_entrypoints=False, environ={"GLOVEDRV_BLOCK_PLUGINS": "x, glovedrv.sinks.udp"})
     assert "udp" not in collect(pm).sinks
     write(tmp_path / "blockme.py", "raise SystemExit('blocked plugins are not imported')\n")
     pm = get_plugin_manager(plugins_dir=tmp_path, load_builtins=False, load_entrypoints=False,
@@ -220,7 +220,7 @@ def test_blocking_by_argument_and_env(tmp_path):
 def test_builtin_that_raises_on_import_is_logged_and_skipped(monkeypatch, caplog):
     import glovedrv.plugins as gp
 
-    monkeypatch.setattr(gp, "DEFAULT_PLUGINS", ("glovedrv.builtin.sinks_net", "tests_nonexistent_builtin",
+    monkeypatch.setattr(gp, "DEFAULT_PLUGINS", ("glovedrv.sinks.udp", "tests_nonexistent_builtin",
                                                  "glovedrv_test_raising_builtin"))
 
     class Finder:
@@ -316,7 +316,7 @@ def test_plugins_command_lists_origins_and_failures(tmp_path, capsys):
     write(tmp_path / "oops.py", "raise RuntimeError('oops on import')\n")
     assert main(["plugins", "--plugins-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "glovedrv.builtin.sinks_net  (built-in)" in out and "sink udp, sink osc" in out
+    assert "glovedrv.sinks.udp  (built-in)" in out and "registers: sink udp" in out
     assert f"listed  (file {tmp_path / 'listed.py'})" in out and "registers: sink listed" in out
     assert "FAILED oops: import: RuntimeError: oops on import" in out
     assert main(["plugins", "--plugins-dir", str(tmp_path), "--strict"]) == 2

@@ -12,10 +12,11 @@ import pluggy
 import pytest
 
 from glovedrv import hookspecs
-from glovedrv.builtin import sinks_hid
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGERS
+from glovedrv.sinks import opengloves
 from glovedrv.sinks.hid import file_backend
+from glovedrv.sinks.hid import sink as hid_sink
 from glovedrv.sinks.hid.descriptor import GLOVE_DESCRIPTOR, REPORT_SIZE
 from glovedrv.sinks.hid.hidapi_backend import HidapiDevice
 from glovedrv.sinks.hid.report import decode_report
@@ -181,7 +182,8 @@ def test_hidapi_open_and_write_failures(fake_hid):
 def test_builtin_plugin_registers_hid_and_opengloves():
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    pm.register(sinks_hid)
+    pm.register(hid_sink)
+    pm.register(opengloves)
     got = {}
     pm.hook.glovedrv_register_sinks(register=lambda name, factory: got.setdefault(name, factory))
     assert set(got) == {"hid", "opengloves"}

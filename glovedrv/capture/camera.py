@@ -28,6 +28,7 @@ from glovedrv.capture.devices import opencv_quiet
 from glovedrv.capture.devices import parse_camera_spec as parse_device
 from glovedrv.capture.images import frame_problem
 from glovedrv.errors import CaptureError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.interfaces import SourceState
 from glovedrv.profile.models import CameraProfile
 from glovedrv.types import Frame
@@ -275,3 +276,28 @@ class CameraSource:
                         self.dropped += 1
                     self._latest = frame
                     self._cond.notify_all()
+
+
+def camera_factory(spec: str, ctx: Any) -> CameraSource:
+    """SourceFactory for ``--source camera[:INDEX|:PATH]`` (default: the camera profile's ``device``, else 0);
+    the ``capture`` setting holds :class:`ReconnectPolicy` fields."""
+    import dataclasses
+    from collections.abc import Mapping
+
+    from glovedrv.errors import UsageError
+
+    device = parse_device(spec if spec else ctx.camera.device)
+    raw = ctx.settings.get("capture") or {}
+    if not isinstance(raw, Mapping):
+        raise UsageError("setting 'capture' must be a mapping of reconnect options (see docs/frontend.md)")
+    known = {f.name for f in dataclasses.fields(ReconnectPolicy)}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise UsageError(f"setting capture.{unknown[0]} is unknown (known: {', '.join(sorted(known))})")
+    return CameraSource(device, ctx.camera, policy=ReconnectPolicy(**raw))
+
+
+@hookimpl
+def glovedrv_register_sources(register: Register) -> None:
+    """Built-in plugin: ``--source camera``, a live camera reopened with backoff when it disappears."""
+    register("camera", camera_factory)

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from glovedrv.errors import CaptureError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.interfaces import SourceState
 from glovedrv.profile.models import CameraProfile
 from glovedrv.types import Frame
@@ -163,3 +164,18 @@ class ImageFolderSource:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def images_factory(spec: str, ctx: Any) -> ImageFolderSource:
+    """SourceFactory for ``--source images:DIR`` (or ``images:FILE``): stills in natural sort order."""
+    from glovedrv.errors import UsageError
+
+    if not spec:
+        raise UsageError("--source images needs a folder: images:DIR")
+    return ImageFolderSource(spec, ctx.camera, loop=bool(ctx.settings.get("loop", False)))
+
+
+@hookimpl
+def glovedrv_register_sources(register: Register) -> None:
+    """Built-in plugin: ``--source images:DIR``."""
+    register("images", images_factory)

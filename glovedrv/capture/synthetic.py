@@ -39,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.errors import UsageError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.interfaces import SourceState
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.render.camera import SyntheticCamera
@@ -411,3 +412,9 @@ def make_source(spec: str, ctx: Any) -> SyntheticSource:
                            loop=bool(settings.get("loop", False)), realtime=bool(settings.get("realtime", False)),
                            offset_ns=int(settings.get("offset_ns", 0)),
                            process=bool(settings.get("render_process", False)))
+
+
+@hookimpl
+def glovedrv_register_sources(register: Register) -> None:
+    """Built-in plugin: ``--source synthetic[:MOTION]`` (the synthetic camera playing a motion)."""
+    register("synthetic", make_source)

@@ -18,6 +18,7 @@ import cv2
 
 from glovedrv.capture.images import frame_problem
 from glovedrv.errors import CaptureError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.interfaces import SourceState
 from glovedrv.profile.models import CameraProfile
 from glovedrv.types import Frame
@@ -124,3 +125,18 @@ class VideoFileSource:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def video_factory(spec: str, ctx: Any) -> VideoFileSource:
+    """SourceFactory for ``--source video:PATH`` (setting ``loop``: start again at the end)."""
+    from glovedrv.errors import UsageError
+
+    if not spec:
+        raise UsageError("--source video needs a file: video:PATH")
+    return VideoFileSource(spec, ctx.camera, loop=bool(ctx.settings.get("loop", False)))
+
+
+@hookimpl
+def glovedrv_register_sources(register: Register) -> None:
+    """Built-in plugin: ``--source video:PATH``."""
+    register("video", video_factory)

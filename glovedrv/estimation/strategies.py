@@ -12,8 +12,8 @@
 - ``hold``: the previous estimate's angles, confidence decaying per frame; a
   relaxed pose before any estimate.
 
-Each is built by a factory ``factory(ComponentContext)`` (registered in
-``glovedrv/builtin/strategies.py``); ``ctx.settings["estimation"]`` may carry the
+Each is built by a factory ``factory(ComponentContext)`` (registered by the hookimpl
+at the end of this module); ``ctx.settings["estimation"]`` may carry the
 options named in docs/estimation.md.
 """
 
@@ -31,6 +31,7 @@ from glovedrv.estimation import ik as ikm
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, wrist_of
 from glovedrv.estimation.tables import TableStack
 from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import HandProfile
@@ -250,3 +251,10 @@ def _conf_of(est: Any, i: int) -> float:
 
     st = est.fingers.get(FINGERS[i]) if isinstance(est.fingers, Mapping) else None
     return float(st.confidence) if st is not None else 0.0
+
+
+@hookimpl
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Built-in plugin: ``ik``, ``aspect_table``, ``table`` and ``hold``, each ``cls(ctx.hand, ctx.settings)``."""
+    for cls in (IKStrategy, AspectTableStrategy, TableStrategy, HoldStrategy):
+        register(cls.name, lambda ctx, _cls=cls: _cls(ctx.hand, ctx.settings))

@@ -31,6 +31,7 @@ from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matri
 from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi, RoiCanvas
 from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhouette_features
 from glovedrv.features.tips import TipDetector, TipSettings
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.types import Features, Frame, MarkerPose, MaskBuffer
 
@@ -316,3 +317,14 @@ class FrontEnd:
                                   k[0, 0] / s, k[1, 1] / s, (k[0, 2] - (s - 1) / 2) / s - x0,
                                   (k[1, 2] - (s - 1) / 2) / s - y0, pixel_scale=s)
         return mask, sil
+
+
+def frontend_factory(ctx: Any) -> FrontEnd:
+    """ExtractorFactory of the default front end; its options come from the ``frontend`` setting."""
+    return FrontEnd(ctx.hand, ctx.camera, ctx.settings.get("frontend"))
+
+
+@hookimpl
+def glovedrv_register_feature_extractors(register: Register) -> None:
+    """Built-in plugin: the default front end, registered as ``default``."""
+    register("default", frontend_factory)

@@ -2,7 +2,7 @@
 
 Each sink is a class with ``open()``, ``send(estimate)`` and ``close()``
 (:class:`glovedrv.interfaces.Sink`), built from a ``--sink`` URL by the factory
-its plugin registers (``glovedrv/builtin/sinks_*.py``). This module holds the
+its module registers (a ``glovedrv_register_sinks`` hookimpl at its end). This module holds the
 URL helpers the network sinks share; it imports no sink.
 """
 

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.errors import SinkError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import FINGER_JOINTS, FINGERS, THUMB_JOINTS
 from glovedrv.terminal import LiveBlock
 from glovedrv.types import Estimate, FingerState
@@ -140,3 +141,14 @@ class ConsoleSink:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def make_console_sink(url: str, ctx: object = None) -> ConsoleSink:
+    """SinkFactory for ``--sink console:`` (the profile does not matter to the terminal view)."""
+    return ConsoleSink(url)
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: the terminal view, ``--sink console:``."""
+    register("console", make_console_sink)

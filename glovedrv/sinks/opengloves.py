@@ -67,6 +67,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.errors import SinkError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import Limits
 from glovedrv.sinks import HandGate, float_option
@@ -362,3 +363,9 @@ def make_og_sink(url: str, ctx: Any = None) -> OpenGlovesSink:
     """SinkFactory for ``opengloves:``; the joint ranges (and ``pipe:auto``'s hand) come from ``ctx.hand``."""
     hand = getattr(ctx, "hand", None)
     return OpenGlovesSink(url, limits=getattr(hand, "limits_deg", None), profile_hand=getattr(hand, "hand", "right"))
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: ``--sink opengloves:PATH``, ``opengloves:pty:LINK``, ``opengloves:pipe:HAND``."""
+    register("opengloves", make_og_sink)

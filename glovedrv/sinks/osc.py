@@ -36,6 +36,7 @@ from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from glovedrv.errors import SinkError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import FINGERS, JOINTS, AnglesDeg
 from glovedrv.sinks import DatagramSink, HandGate, NetTarget, parse_net_url, query_float
 from glovedrv.types import Estimate
@@ -208,3 +209,9 @@ class OscSink(BundleSink):
 
 def make_osc_sink(url: str, ctx: Any = None) -> OscSink:
     return OscSink(url, ctx)
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: ``--sink osc://HOST:PORT``."""
+    register("osc", make_osc_sink)

@@ -13,6 +13,7 @@ import logging
 import time
 
 from glovedrv.errors import SinkError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.sinks import DatagramSink, NetTarget, parse_net_url
 from glovedrv.sinks.protocol import encode
 from glovedrv.types import Estimate
@@ -58,3 +59,9 @@ class UdpSink(DatagramSink):
 
 def make_udp_sink(url: str, ctx: object = None) -> UdpSink:
     return UdpSink(url)
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: ``--sink udp://HOST:PORT`` (docs/protocol.md)."""
+    register("udp", make_udp_sink)

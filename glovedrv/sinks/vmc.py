@@ -46,6 +46,7 @@ import numpy as np
 import numpy.typing as npt
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import HandProfile
 from glovedrv.sinks import HandGate, NetTarget, parse_net_url, query_float
@@ -178,3 +179,9 @@ class VmcSink(BundleSink):
                 bb.add_content(_msg("/VMC/Ext/Bone/Pos", name, *(float(v) for v in pos[k]),
                                     *(float(v) for v in rot[k])))
         return bb.build().dgram
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: ``--sink vmc://HOST:PORT`` (docs/vmc.md)."""
+    register("vmc", lambda url, ctx: VmcSink(url, ctx))

@@ -73,7 +73,7 @@ class CombinerPolicy:
 # were not seen since the start or the last cut (present only when there are any)
 NEVER_SEEN = "temporal.never_seen"
 
-# every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
+# every strategy glovedrv itself registers (estimation/strategies.py, temporal/strategies.py, temporal/posture.py)
 BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
                                 "continuation_plus", "shadow_plus", "posture"})
 

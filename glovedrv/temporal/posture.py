@@ -48,11 +48,13 @@ import logging
 import math
 import threading
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import finger_flexion_pct, total_flexion_pt
@@ -454,3 +456,18 @@ class PostureStrategy:
         """The prior's answer -- the neighbours' weighted median of four-finger flexion -- is past ``pt``."""
         assert self._tf is not None
         return bool(_weighted_median(self._tf[idx][:, None], w)[0] >= pt)
+
+
+def make_posture_strategy(ctx: Any) -> PostureStrategy:
+    """StrategyFactory of ``posture``: the model comes from the ``posture_model`` setting, else from the cache
+    (built in the background on first use; the table strategy answers meanwhile and where the prior is sparse)."""
+    from glovedrv.estimation.strategies import TableStrategy
+
+    return PostureStrategy(ctx.hand, ctx.settings.get("posture_model"), camera=ctx.camera,
+                           fallback=TableStrategy(ctx.hand, ctx.settings))
+
+
+@hookimpl
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Built-in plugin: the posture prior, ``posture``."""
+    register("posture", make_posture_strategy)

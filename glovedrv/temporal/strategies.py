@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import FINGERS, AnglesDeg
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import CameraProfile, ContinuationSettings, HandProfile, ShadowSettings
@@ -263,3 +264,28 @@ def plus_settings(prof: HandProfile) -> tuple[ContinuationSettings, ShadowSettin
     t = prof.temporal
     return (t.continuation.model_copy(update={"history": "observed"}),
             t.shadow.model_copy(update={"own_finger": True, "palm": True, "ray_projection": False}))
+
+
+def _continuation_plus(ctx: Any) -> ContinuationStrategy:
+    return ContinuationStrategy(ctx.hand, plus_settings(ctx.hand)[0], name="continuation_plus")
+
+
+def _shadow_plus(ctx: Any) -> ShadowStrategy:
+    co, sh = plus_settings(ctx.hand)
+    return ShadowStrategy(ctx.hand, ctx.camera, settings=co, shadow_settings=sh, name="shadow_plus")
+
+
+FACTORIES: dict[str, Any] = {
+    "continuation": lambda ctx: ContinuationStrategy(ctx.hand),
+    "shadow": lambda ctx: ShadowStrategy(ctx.hand, ctx.camera),
+    "continuation_plus": _continuation_plus,
+    "shadow_plus": _shadow_plus,
+}
+
+
+@hookimpl
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Built-in plugin: ``continuation`` and ``shadow`` with the profile's ``temporal`` settings, and their
+    ``_plus`` variants with :func:`plus_settings` (their answers still say ``continuation`` / ``shadow``)."""
+    for name, factory in FACTORIES.items():
+        register(name, factory)

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 from urllib.parse import parse_qs
 
 from glovedrv.errors import SinkError
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.sinks.hid.descriptor import GLOVE_DESCRIPTOR, DeviceIdentity
 from glovedrv.sinks.hid.report import pack_report
 from glovedrv.types import Estimate
@@ -151,3 +152,9 @@ class HidSink:
 def make_hid_sink(url: str, ctx: Any = None) -> HidSink:
     """SinkFactory for the ``hid`` scheme (``ctx`` is unused: the report does not depend on the profile)."""
     return HidSink(url)
+
+
+@hookimpl
+def glovedrv_register_sinks(register: Register) -> None:
+    """Built-in plugin: ``--sink hid:uhid``, ``hid:hidapi:VID:PID[:SERIAL]``, ``hid:file:PATH`` (docs/hid.md)."""
+    register("hid", make_hid_sink)
