@@ -36,6 +36,8 @@ import numpy.typing as npt
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import HandProfile
 
+Arr = npt.NDArray[np.float64]
+
 JointsMm = npt.NDArray[np.float64]  # (N, 5, 4, 3), hand frame, mm: per finger base, 2nd, 3rd joint, tip
 
 _FINGER_ALPHA = np.radians([180.0, -90.0, 0.0, 0.0, 0.0])
@@ -260,3 +262,79 @@ def closed_form_thumb_tip(cm_palmar: npt.ArrayLike, cm_radial: npt.ArrayLike, mp
     z = (l1 * (s4 * s3 * np.cos(a7) + c4 * np.sin(a7)) + l2 * (s4 * s3 * np.cos(t2) + c4 * np.sin(t2))
          + l3 * s4 * s3)
     return np.stack([x, y, z], axis=-1)
+
+
+# ---------------------------------------------------------------- per-frame fast paths (tests compare them)
+
+def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:
+    """One finger's joints for many poses: (k, 4) degrees -> (k, 4, 3) hand frame mm (base, 2nd, 3rd, tip).
+
+    The same fast path as :func:`forward` restricted to one row (tests check they
+    agree), so trying many candidate poses of one finger does not pay for the whole hand.
+    """
+    t = np.radians(np.atleast_2d(np.asarray(angles_deg, dtype=float)))
+    rb = geom.base_rot[row]
+    ang = np.empty((t.shape[0], 3))
+    if row == 0:
+        ang[:, 0] = 0.0
+        ang[:, 1] = t[:, 2]
+        ang[:, 2] = t[:, 2] + t[:, 3]
+        r, p = t[:, 1:2], t[:, 0:1]
+        cr, sr, sp = np.cos(r), np.sin(r), np.sin(p)
+        du = cr * sp * rb[:, 0] + np.cos(p) * rb[:, 1] + sr * sp * rb[:, 2]
+        dv = cr * rb[:, 2] - sr * rb[:, 0]
+    else:
+        ang[:, 0] = t[:, MP_FLEX]
+        ang[:, 1] = ang[:, 0] + t[:, 2]
+        ang[:, 2] = ang[:, 1] + t[:, 3]
+        ab = t[:, MP_ABD, None]
+        du = np.sin(ab) * rb[:, 0] + np.cos(ab) * rb[:, 1]
+        dv = np.broadcast_to(rb[:, 2], du.shape)
+    lf = geom.lengths[row]
+    u = np.cumsum(lf * np.cos(ang), axis=1)
+    v = np.cumsum(lf * np.sin(ang), axis=1)
+    pts = np.empty((t.shape[0], 4, 3))
+    pts[:, 0] = geom.base_pos[row]
+    pts[:, 1:] = geom.base_pos[row] + u[..., None] * du[:, None, :] + v[..., None] * dv[:, None, :]
+    if geom.mirror:
+        pts[..., 0] *= -1.0
+    return pts
+
+
+class HandFk:
+    """:func:`forward` of one (5, 4) hand with fewer numpy calls (the shadow test runs it
+    per frame): the same arithmetic in the same order, so the same points (tests compare them)."""
+
+    def __init__(self, geom: HandGeometry) -> None:
+        self.geom = geom
+        m = np.zeros((5, 4, 3))  # plane angles = t @ m per row
+        m[1:, MP_FLEX, :] = 1.0
+        m[1:, 2, 1:] = 1.0  # + pip
+        m[1:, 3, 2] = 1.0  # + dip
+        m[0, 2, 1:] = 1.0  # thumb: 0, mp, mp + ip
+        m[0, 3, 2] = 1.0
+        self._m = m
+        self._lf = geom.lengths
+        rb = geom.base_rot
+        self._r0, self._r1, self._r2 = rb[:, :, 0], rb[:, :, 1], rb[:, :, 2]  # (5, 3) base axes in the hand frame
+        self._base = geom.base_pos
+
+    def hand(self, angles_deg: Arr) -> Arr:
+        """(5, 4) degrees -> (5, 4, 3) hand frame mm, as ``forward(angles_deg, geom)``."""
+        t = np.radians(angles_deg)
+        ang = np.einsum("rj,rjk->rk", t, self._m)
+        lf = self._lf
+        u = np.cumsum(lf * np.cos(ang), axis=1)
+        v = np.cumsum(lf * np.sin(ang), axis=1)
+        s2, c2 = np.sin(t[:, :2]).tolist(), np.cos(t[:, :2]).tolist()
+        sp, cp, sr, cr = s2[0][0], c2[0][0], s2[0][1], c2[0][1]
+        cu = np.array([[cr * sp, cp, sr * sp]] + [[s2[r][1], c2[r][1], 0.0] for r in range(1, 5)])
+        cv = np.array([[-sr, cr]] + [[0.0, 1.0]] * 4)
+        du = cu[:, 0:1] * self._r0 + cu[:, 1:2] * self._r1 + cu[:, 2:3] * self._r2  # (5, 3)
+        dv = cv[:, 0:1] * self._r0 + cv[:, 1:2] * self._r2
+        pts = np.empty((5, 4, 3))
+        pts[:, 0] = self._base
+        pts[:, 1:] = (u[..., None] * du[:, None, :] + v[..., None] * dv[:, None, :]) + self._base[:, None, :]
+        if self.geom.mirror:
+            pts[..., 0] *= -1.0
+        return pts

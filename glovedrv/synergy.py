@@ -1,4 +1,4 @@
-"""Joint limits (Table 2.2, eq. 2.1) and synergies (docs/method.md §2), vectorised.
+"""Synergies: the couplings between joints (docs/method.md), vectorised; joint limits are in :mod:`glovedrv.limits`.
 
 All functions take and return degrees; ``angles`` is (5, 4) or (N, 5, 4) in
 CONVENTIONS order.
@@ -9,43 +9,11 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
+from glovedrv.limits import clamp, limit_arrays
 from glovedrv.profile.models import HandProfile
 
 Arr = npt.NDArray[np.float64]
-
-
-def limit_arrays(prof: HandProfile) -> tuple[Arr, Arr]:
-    """(lo, hi), each (5, 4) degrees, from ``limits_deg``."""
-    lo = np.zeros((5, 4))
-    hi = np.zeros((5, 4))
-    for i, f in enumerate(FINGERS):
-        lim = getattr(prof.limits_deg, f)
-        for k, j in enumerate(JOINTS[f]):
-            lo[i, k], hi[i, k] = getattr(lim, j)
-    return lo, hi
-
-
-def abduction_bounds(mp_flex: npt.ArrayLike, lo: npt.ArrayLike, hi: npt.ArrayLike,
-                     start_deg: float, slope: float) -> tuple[Arr, Arr]:
-    """eq. 2.1 generalised: both abduction bounds move inward by slope * (mp_flex - start)."""
-    shrink = slope * np.maximum(np.asarray(mp_flex, dtype=float) - start_deg, 0.0)
-    lo2 = np.asarray(lo, dtype=float) + shrink
-    hi2 = np.asarray(hi, dtype=float) - shrink
-    mid = 0.5 * (np.asarray(lo, dtype=float) + np.asarray(hi, dtype=float))
-    crossed = lo2 > hi2
-    return np.where(crossed, mid, lo2), np.where(crossed, mid, hi2)
-
-
-def clamp(angles: AnglesDeg, prof: HandProfile) -> AnglesDeg:
-    """Clamp every joint to its range, then MP abduction by eq. 2.1. NaN stays NaN."""
-    a = np.array(angles, dtype=float, copy=True)
-    lo, hi = limit_arrays(prof)
-    a = np.clip(a, lo, hi)
-    n = prof.abduction_narrowing
-    alo, ahi = abduction_bounds(a[..., 1:, MP_FLEX], lo[1:, MP_ABD], hi[1:, MP_ABD], n.start_deg, n.slope)
-    a[..., 1:, MP_ABD] = np.clip(a[..., 1:, MP_ABD], alo, ahi)
-    return a
 
 
 def poly(coeffs: list[float] | Arr, x: npt.ArrayLike) -> Arr:

@@ -16,7 +16,8 @@ from glovedrv.kinematics import (
     forward,
     forward_reference,
 )
-from glovedrv.synergy import clamp, fill_synergies, grasp_pose, limit_arrays, thumb_total_deg
+from glovedrv.limits import clamp, limit_arrays
+from glovedrv.synergy import fill_synergies, grasp_pose, thumb_total_deg
 
 N = 5000
 

@@ -15,7 +15,8 @@ from glovedrv.estimation.tables import TableSet, build_meta, make_stack, save_ta
 from glovedrv.geometry import hand_rotation, project, to_camera
 from glovedrv.joints import FINGERS
 from glovedrv.kinematics import forward
-from glovedrv.synergy import clamp, grasp_pose, limit_arrays, total_flexion_pt
+from glovedrv.limits import clamp, limit_arrays
+from glovedrv.synergy import grasp_pose, total_flexion_pt
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 ROT = hand_rotation((5.0, -8.0, 3.0))

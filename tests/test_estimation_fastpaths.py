@@ -5,23 +5,38 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from glovedrv.estimation import Estimator, ik
+from glovedrv.estimation import ik
 from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, _solve_small, thumb_tip_base
 from glovedrv.geometry import hand_rotation
 from glovedrv.kinematics import HandGeometry
-from glovedrv.synergy import clamp, grasp_pose
+from glovedrv.limits import JointLimits, clamp
+from glovedrv.synergy import grasp_pose
 
 
-def test_clamp_rows_equals_the_numpy_clamp(hand, camera):
-    est = Estimator(hand, camera, tables=None)
+@pytest.mark.parametrize("nonfinite", ["lower", "centre"])
+def test_clamp_rows_equals_the_numpy_clamp(hand, nonfinite):
+    limits = JointLimits.from_profile(hand)
     rng = np.random.default_rng(3)
     for _ in range(200):
         a = rng.uniform(-40, 140, (5, 4))
         a[rng.random((5, 4)) < 0.1] = np.nan
-        ref = est._clamp(a.copy())
-        got = np.array(est._clamp_rows(a.tolist()))
+        ref = limits.clamp(a[None].copy(), nonfinite)[0]  # the vectorised path ((N, 5, 4))
+        got = np.array(limits.clamp_rows(a.tolist(), nonfinite))
         assert np.array_equal(got, ref)
-        assert np.allclose(got, clamp(np.nan_to_num(a, nan=-1e9), hand))  # = synergy.clamp (NaN -> lower limit)
+        assert np.array_equal(limits.clamp(a.copy(), nonfinite), ref)  # the (5, 4) fast path
+        if nonfinite == "lower":
+            assert np.allclose(got, clamp(np.nan_to_num(a, nan=-1e9), hand))  # NaN -> lower limit
+
+
+def test_clamp_finger_fast_path_equals_the_vectorised_one(hand):
+    limits = JointLimits.from_profile(hand)
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        row = int(rng.integers(0, 5))
+        a = rng.uniform(-40, 140, 4)
+        a[rng.random(4) < 0.2] = np.inf
+        assert np.array_equal(limits.clamp_finger(row, a), limits.clamp_finger(row, a[None])[0])
+        assert np.array_equal(limits.clamp_finger(row, a), limits.clamp(np.tile(a, (5, 1)))[row])
 
 
 @pytest.mark.parametrize("which", ["right", "left"])

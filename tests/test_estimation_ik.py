@@ -18,7 +18,8 @@ from glovedrv.estimation.thumb import (
 )
 from glovedrv.geometry import hand_rotation, project, to_camera
 from glovedrv.kinematics import HandGeometry, dh_thumb_base, forward
-from glovedrv.synergy import clamp, grasp_pose
+from glovedrv.limits import clamp
+from glovedrv.synergy import grasp_pose
 
 ROWS = np.arange(1, 5)
 

@@ -7,8 +7,9 @@ import pytest
 
 from glovedrv.estimation import tablegen
 from glovedrv.estimation.tablegen import GenerationSettings, bin_tables, build_table_set, sample_poses
+from glovedrv.limits import clamp
 from glovedrv.pose import WristPose
-from glovedrv.synergy import clamp, grasp_pose
+from glovedrv.synergy import grasp_pose
 
 SMALL = GenerationSettings(poses=2400, thumb_keys_deg=(0.0, 115.0, 230.0), tilt_keys_deg=(-30.0, 30.0),
                            roll_keys_deg=(), area_cells=8, perimeter_cells=8, aspect_step=0.4)

@@ -10,7 +10,8 @@ import pytest
 from glovedrv.estimation import tablegen as tg
 from glovedrv.estimation.tablegen import GenerationSettings, bin_samples, sample_fist_poses, saturation_flexion_pt
 from glovedrv.joints import DIP, MP_FLEX, PIP
-from glovedrv.synergy import clamp, grasp_pose, total_flexion_pt
+from glovedrv.limits import clamp
+from glovedrv.synergy import grasp_pose, total_flexion_pt
 
 S = GenerationSettings(tilt_keys_deg=(), roll_keys_deg=(), thumb_keys_deg=(0.0, 100.0, 200.0), area_cells=8,
                        perimeter_cells=8)

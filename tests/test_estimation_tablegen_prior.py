@@ -8,8 +8,8 @@ import numpy as np
 
 from glovedrv.estimation.tablegen import GenerationSettings, sample_poses
 from glovedrv.joints import DIP, MP_FLEX, PIP
+from glovedrv.limits import clamp
 from glovedrv.profile.io import load_hand_profile
-from glovedrv.synergy import clamp
 
 PROF = load_hand_profile("default_right")
 

@@ -10,9 +10,9 @@ import pytest
 from glovedrv.cli.main import main
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS, JOINTS
+from glovedrv.limits import limit_arrays
 from glovedrv.pipeline import MAX_STRATEGY_FAILURES, IsolatedStrategy, build_pipeline
 from glovedrv.plugins import collect, get_plugin_manager
-from glovedrv.synergy import limit_arrays
 
 
 @pytest.fixture(scope="module")

@@ -17,11 +17,12 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.geometry import rotation_to_rpy_deg
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, MP_ABD, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.synergy import finger_flexion_pct
 from glovedrv.temporal.posture import TOL, PostureModel, PostureStrategy, grasp_library
-from glovedrv.temporal.util import Limits, fast_replace
+from glovedrv.temporal.util import fast_replace
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 PROF = load_hand_profile("default_right")
@@ -78,7 +79,7 @@ def reference_estimate(strat: PostureStrategy, ctx: EstimationContext, fingers):
     out = {}
     for r in hidden:
         conf = float(np.clip(w_post * np.exp(-spread[r].mean() / 15.0), 0.05, 0.9))
-        a = Limits(PROF).clamp_finger(r, est[r])
+        a = JointLimits.from_profile(PROF).clamp_finger(r, est[r])
         if r in fb:
             a = w_post * a + (1.0 - w_post) * np.asarray(fb[r].angles_deg, dtype=float)
             conf = w_post * conf + (1.0 - w_post) * float(fb[r].confidence)
@@ -151,7 +152,7 @@ def test_posture_fast_path_matches_the_reference(model, k, local_linear, aggrega
 
 
 def test_one_hand_clamp_equals_the_batch_rule():
-    lim = Limits(PROF)
+    lim = JointLimits.from_profile(PROF)
     rng = np.random.default_rng(0)
     batch = rng.uniform(-60, 160, (3000, 5, 4))
     batch[::7, 2, 1] = np.nan

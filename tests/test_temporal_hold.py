@@ -7,15 +7,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from glovedrv.joints import FINGERS
+from glovedrv.limits import JointLimits, clamp
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_hand_profile
-from glovedrv.synergy import clamp
 from glovedrv.temporal.hold import OutputStage, rest_pose
-from glovedrv.temporal.util import Limits
 from glovedrv.types import Estimate, FingerState
 
 PROF = load_hand_profile("default_right")
-LIM = Limits(PROF)
+LIM = JointLimits.from_profile(PROF)
 
 
 def est(seq, t_ns, angles, conf=0.9):

@@ -11,14 +11,13 @@ from glovedrv.estimation.estimator import Estimator, builtin_strategies
 from glovedrv.estimation.strategy import OcclusionStrategy
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS
+from glovedrv.limits import JointLimits, clamp
 from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
-from glovedrv.synergy import clamp
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
 from glovedrv.temporal.hold import OutputStage
 from glovedrv.temporal.posture import build_posture_model
-from glovedrv.temporal.util import Limits
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 PROF = load_hand_profile("default_right")
@@ -76,7 +75,7 @@ def test_random_sequences_never_give_nan_or_out_of_range(frames, best):
     strategies = {**builtin_strategies(PROF), **temporal_strategies()}
     est = Estimator(PROF, CAM, strategies, TemporalCombiner(BEST_POLICY if best else THESIS_POLICY), tables=None)
     out = OutputStage(PROF)
-    lim = Limits(PROF)
+    lim = JointLimits.from_profile(PROF)
     t = 0.0
     for seq, f in enumerate(frames):
         t += f["dt"]

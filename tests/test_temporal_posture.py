@@ -7,11 +7,11 @@ import pytest
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.synergy import finger_flexion_pct
 from glovedrv.temporal.posture import PostureModel, PostureStrategy, build_posture_model, grasp_library
-from glovedrv.temporal.util import Limits
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 PROF = load_hand_profile("default_right")
@@ -27,7 +27,7 @@ def model():
 def test_library_is_deterministic_within_limits_and_not_an_equal_split():
     a = grasp_library(PROF, 2000, seed=1)
     assert np.array_equal(a, grasp_library(PROF, 2000, seed=1))
-    assert np.allclose(Limits(PROF).clamp(a), a)
+    assert np.allclose(JointLimits.from_profile(PROF).clamp(a), a)
     flex = finger_flexion_pct(a, PROF)
     corr = np.corrcoef(flex.T)
     assert corr[1, 2] > corr[0, 3] > 0.0  # neighbours move together more than distant fingers

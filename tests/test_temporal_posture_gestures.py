@@ -9,6 +9,7 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.silhouette import silhouette_features
 from glovedrv.joints import MP_FLEX, PIP
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.render import RenderOptions, SyntheticCamera
@@ -27,7 +28,6 @@ from glovedrv.temporal.posture import (
     hidden_curve,
     library_families,
 )
-from glovedrv.temporal.util import Limits
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 PROF = load_hand_profile("default_right")
@@ -72,7 +72,7 @@ def test_library_is_deterministic_and_within_limits(library):
     again = grasp_library(PROF, 30_000, seed=4)
     assert np.array_equal(a, again)
     assert np.array_equal(fam, library_families(30_000, seed=4))
-    assert np.allclose(Limits(PROF).clamp(a), a)
+    assert np.allclose(JointLimits.from_profile(PROF).clamp(a), a)
     assert not np.array_equal(a[:100], grasp_library(PROF, 100, seed=5))
 
 

@@ -302,13 +302,13 @@ def test_a_stale_prepared_view_is_never_used():
 # ---------------------------------------------------------------- plain-float fast paths
 
 def test_hand_fk_and_float_fast_paths_are_bit_identical():
-    from glovedrv.kinematics import forward
-    from glovedrv.temporal.util import HandFk, Limits
+    from glovedrv.kinematics import HandFk, forward
+    from glovedrv.limits import JointLimits
 
     rng = np.random.default_rng(5)
     for prof in (PROF, load_hand_profile("default_left")):
         geom = HandGeometry.from_profile(prof)
-        fk, lim = HandFk(geom), Limits(prof)
+        fk, lim = HandFk(geom), JointLimits.from_profile(prof)
         for _ in range(200):
             a = lim.clamp(rng.uniform(lim.lo - 10, lim.hi + 10))
             np.testing.assert_array_equal(fk.hand(a), forward(a, geom))

@@ -9,6 +9,7 @@ import numpy as np
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.silhouette import silhouette_features
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.scale import scaled
@@ -17,7 +18,6 @@ from glovedrv.synergy import grasp_pose
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
 from glovedrv.temporal.posture import LIMIT_SHARES, grasp_library
 from glovedrv.temporal.size_adapt import RENDER_SIZE, SilhouetteScale
-from glovedrv.temporal.util import Limits
 from glovedrv.types import Features, MarkerPose
 
 PROF = load_hand_profile("default_right")
@@ -130,7 +130,7 @@ def test_best_policy_corrects_the_stale_fingers_features_and_thesis_does_not():
 
 
 def test_library_can_dwell_at_the_limits():
-    hi = Limits(PROF).hi
+    hi = JointLimits.from_profile(PROF).hi
 
     def shares(a):
         clenched = np.all(a[:, 1:, 2] >= hi[1:, 2] - 12, axis=1) & np.all(a[:, 1:, 0] >= hi[1:, 0] - 12, axis=1)

@@ -43,12 +43,12 @@ from glovedrv.estimation.strategy import (
     call_strategies,
 )
 from glovedrv.estimation.tables import TableSet, load_tables
-from glovedrv.joints import FINGERS, MP_ABD, MP_FLEX
+from glovedrv.joints import FINGERS
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.resources import data_path
-from glovedrv.synergy import limit_arrays
 from glovedrv.types import Estimate, Features, FingerState, MarkerPose
 
 log = logging.getLogger(__name__)
@@ -139,12 +139,7 @@ class Estimator:
         self.combiner: Combiner = combiner or PlanCombiner()
         self._after: dict[str, OcclusionStrategy] | None = None  # who gets after_frame (first call decides)
         self.history: deque[Estimate] = deque(maxlen=history_frames)
-        lo, hi = limit_arrays(hand)
-        self._lo, self._hi = lo, hi
-        n = hand.abduction_narrowing
-        self._narrow = (n.start_deg, n.slope)
-        self._mid_abd = 0.5 * (lo[1:, MP_ABD] + hi[1:, MP_ABD])
-        self._lo_l, self._hi_l, self._mid_abd_l = lo.tolist(), hi.tolist(), self._mid_abd.tolist()
+        self.limits = JointLimits.from_profile(hand)
         if self.tables is None:
             log.warning("no table set for hand profile %r: the table strategies cannot answer, so hidden fingers "
                         "come from the posture prior or the temporal strategies where the policy has them, else "
@@ -210,42 +205,13 @@ class Estimator:
                 rows.append(np.asarray(a.angles_deg, dtype=float).tolist())
                 c = float(a.confidence)
                 states[f] = FingerState(bool(vis[i]), a.source, 0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
-        angles = np.array(self._clamp_rows(rows))
+        angles = np.array(self.limits.clamp_rows(rows))  # the one clamp of the frame's answers
         est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
                        angles_deg=angles, wrist=wrist, fingers=states,
                        hand_present=m is not None or bool(self.history),
                        timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
         self.history.append(est)
         return est
-
-    def _clamp_rows(self, rows: list[list[float]]) -> list[list[float]]:
-        """:meth:`_clamp` in plain Python on five rows of four angles (the per-frame path; tests compare them)."""
-        start, slope = self._narrow
-        out = []
-        for i, (r, lo, hi) in enumerate(zip(rows, self._lo_l, self._hi_l, strict=True)):
-            if len(r) != 4:
-                raise ValueError(f"finger {FINGERS[i]}: expected 4 angles, got {len(r)}")
-            row = [lw if x != x else (h if x > h else (lw if x < lw else x))  # NaN -> lower limit
-                   for x, lw, h in zip(r, lo, hi, strict=True)]
-            if i:  # eq. 2.1
-                shrink = slope * max(row[MP_FLEX] - start, 0.0)
-                mid = self._mid_abd_l[i - 1]
-                alo, ahi = min(lo[MP_ABD] + shrink, mid), max(hi[MP_ABD] - shrink, mid)
-                x = row[MP_ABD]
-                row[MP_ABD] = ahi if x > ahi else (alo if x < alo else x)
-            out.append(row)
-        return out
-
-    def _clamp(self, a: np.ndarray) -> np.ndarray:
-        """Clamp to the ranges and eq. 2.1 (as synergy.clamp); NaN becomes the lower limit. In place."""
-        np.copyto(a, self._lo, where=np.isnan(a))  # never emit NaN
-        np.clip(a, self._lo, self._hi, out=a)
-        start, slope = self._narrow
-        shrink = slope * np.maximum(a[1:, MP_FLEX] - start, 0.0)
-        alo = np.minimum(self._lo[1:, MP_ABD] + shrink, self._mid_abd)
-        ahi = np.maximum(self._hi[1:, MP_ABD] - shrink, self._mid_abd)
-        a[1:, MP_ABD] = np.minimum(np.maximum(a[1:, MP_ABD], alo), ahi)
-        return a
 
 
 def marker_wrist(m: MarkerPose) -> WristPose:

@@ -38,8 +38,9 @@ import numpy.typing as npt
 
 from glovedrv.joints import DIP, MP_ABD, MP_FLEX, PIP
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import limit_arrays, poly
+from glovedrv.synergy import poly
 
 Arr = npt.NDArray[np.float64]
 
@@ -167,10 +168,14 @@ class FingerModel:
                           ("hi_l", self.hi.tolist()), ("d2_l", self.d2_grid.tolist()),
                           ("neg_d2_l", (-self.d2_grid).tolist())):
             object.__setattr__(self, name, val)
+        lo5, hi5 = np.zeros((5, 4)), np.zeros((5, 4))  # the thumb's row is not used here
+        lo5[1:], hi5[1:] = self.lo, self.hi
+        object.__setattr__(self, "_limits", JointLimits(lo5, hi5, self.narrow_start, self.narrow_slope))
 
     @classmethod
     def from_profile(cls, prof: HandProfile, geom: HandGeometry) -> FingerModel:
-        lo, hi = limit_arrays(prof)
+        limits = JointLimits.from_profile(prof)
+        lo, hi = limits.lo, limits.hi
         k = float(prof.synergies.dip_per_pip)
         pip_hi = float(hi[1:, PIP].max())
         pip = np.arange(0.0, pip_hi + 1e-9, PROFILE_STEP_DEG)
@@ -179,9 +184,7 @@ class FingerModel:
         dip = np.clip(k * pipf, lo[1:, DIP, None], hi[1:, DIP, None])
         u, v = plane_tip(np.radians(mp), np.radians(pipf), np.radians(dip), geom.lengths[1:, :, None])
         n = prof.abduction_narrowing
-        shrink = n.slope * np.maximum(mp - n.start_deg, 0.0)
-        alo = np.minimum(lo[1:, MP_ABD, None] + shrink, 0.5 * (lo[1:, MP_ABD, None] + hi[1:, MP_ABD, None]))
-        ahi = np.maximum(hi[1:, MP_ABD, None] - shrink, alo)
+        alo, ahi = limits.abduction_bounds(np.arange(1, 5)[:, None], mp)
         pj = np.radians(np.arange(0.0, pip_hi + 1e-9, 1.0))
         d2 = _dist2(pj[None, :], geom.lengths[1:, :, None], k)
         return cls(geom.lengths[1:].copy(), k, lo[1:].copy(), hi[1:].copy(), n.start_deg, n.slope,
@@ -197,12 +200,14 @@ class FingerModel:
             got = cache[key] = (self.u_grid[idx], self.v_grid[idx], cw[:, idx], sw[:, idx])
         return got
 
+    @property
+    def limits(self) -> JointLimits:
+        """The profile's :class:`~glovedrv.limits.JointLimits` (long fingers: rows 1..4 = ``idx + 1``)."""
+        return self._limits  # type: ignore[attr-defined,no-any-return]
+
     def abd_bounds(self, mp_deg: Arr, idx: npt.NDArray[np.intp]) -> tuple[Arr, Arr]:
         """eq. 2.1 bounds (deg) for fingers ``idx`` (0..3) at MP flexion ``mp_deg``."""
-        shrink = self.narrow_slope * np.maximum(mp_deg - self.narrow_start, 0.0)
-        lo, hi = self.lo[idx, MP_ABD], self.hi[idx, MP_ABD]
-        mid = 0.5 * (lo + hi)
-        return np.minimum(lo + shrink, mid), np.maximum(hi - shrink, mid)
+        return self.limits.abduction_bounds(idx + 1, mp_deg)
 
 
 def _split(lengths: Arr) -> tuple[Arr, Arr, Arr]:
@@ -452,7 +457,7 @@ def solve_ccd(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, init_deg
         ang = np.zeros((f_n, 4))
     else:
         ang = np.array(init_deg, dtype=float, copy=True)
-    ang = _clamp_finger(model, idx, ang)
+    ang = model.limits.clamp_fingers(idx + 1, ang)
     step = np.radians(max_step_deg)
     err = np.linalg.norm(finger_tip_base(ang, lengths) - g, axis=1)
     iters = np.zeros(f_n, dtype=int)
@@ -488,7 +493,7 @@ def solve_ccd(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, init_deg
             trial[:, joint] += np.where(active, delta, 0.0)
             if joint == PIP:
                 trial[:, DIP] = k * trial[:, PIP]
-            trial = _clamp_finger(model, idx, trial)
+            trial = model.limits.clamp_fingers(idx + 1, trial)
             new_err = np.linalg.norm(finger_tip_base(trial, lengths) - g, axis=1)
             better = new_err < err
             ang = np.where(better[:, None], trial, ang)
@@ -496,8 +501,3 @@ def solve_ccd(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, init_deg
     return ang, err, iters
 
 
-def _clamp_finger(model: FingerModel, idx: npt.NDArray[np.intp], ang: Arr) -> Arr:
-    a = np.clip(ang, model.lo[idx], model.hi[idx])
-    alo, ahi = model.abd_bounds(a[:, MP_FLEX], idx)
-    a[:, MP_ABD] = np.clip(a[:, MP_ABD], alo, ahi)
-    return a

@@ -34,8 +34,9 @@ from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import limit_arrays
 from glovedrv.profile.models import HandProfile
-from glovedrv.synergy import grasp_pose, limit_arrays
+from glovedrv.synergy import grasp_pose
 
 log = logging.getLogger(__name__)
 

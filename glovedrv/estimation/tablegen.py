@@ -58,9 +58,10 @@ from glovedrv import __version__
 from glovedrv.estimation.tables import TableSet, TableStack, build_meta, fill_empty, make_stack
 from glovedrv.geometry import hand_rotation
 from glovedrv.joints import DIP, MP_FLEX, PIP
+from glovedrv.limits import clamp
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
+from glovedrv.synergy import fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
 
 log = logging.getLogger(__name__)
 

@@ -27,8 +27,9 @@ import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import limit_arrays
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import limit_arrays, poly
+from glovedrv.synergy import poly
 
 Arr = npt.NDArray[np.float64]
 

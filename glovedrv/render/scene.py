@@ -24,6 +24,7 @@ from glovedrv import synergy
 from glovedrv.geometry import hand_rotation
 from glovedrv.joints import DIP, T_IP
 from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
 
@@ -87,7 +88,7 @@ class AnglePrep:
 
     def __init__(self, hand: HandProfile) -> None:
         self.hand = hand
-        self._lo, self._hi = synergy.limit_arrays(hand)
+        self.limits = JointLimits.from_profile(hand)
         self._nan_zero = np.ones((5, 4), dtype=bool)  # joints whose NaN means 0
         self._nan_zero[1:, DIP] = False
         self._nan_zero[0, T_IP] = False
@@ -113,11 +114,7 @@ class AnglePrep:
         return self._clamp(a)
 
     def _clamp(self, a: F64) -> F64:
-        out = np.clip(a, self._lo, self._hi)
-        n = self.hand.abduction_narrowing
-        alo, ahi = synergy.abduction_bounds(out[..., 1:, 0], self._lo[1:, 1], self._hi[1:, 1], n.start_deg, n.slope)
-        out[..., 1:, 1] = np.clip(out[..., 1:, 1], alo, ahi)
-        return out
+        return self.limits.clamp(a, "keep")
 
 
 @dataclass(frozen=True)

@@ -99,7 +99,7 @@ def _limits_from_ctx(ctx: Any) -> tuple[np.ndarray, np.ndarray]:
     hand = getattr(ctx, "hand", None)
     if hand is None:
         return _DEFAULT_LO, _DEFAULT_HI
-    from glovedrv.synergy import limit_arrays
+    from glovedrv.limits import limit_arrays
 
     return limit_arrays(hand)
 

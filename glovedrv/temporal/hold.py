@@ -25,9 +25,10 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import FINGERS, MP_ABD, AnglesDeg
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import HandProfile
 from glovedrv.temporal.filters import OneEuroFilter
-from glovedrv.temporal.util import Limits, fast_replace
+from glovedrv.temporal.util import fast_replace
 from glovedrv.types import Estimate, FingerState
 
 log = logging.getLogger(__name__)
@@ -37,7 +38,7 @@ Arr = npt.NDArray[np.float64]
 
 def rest_pose(prof: HandProfile) -> AnglesDeg:
     """Open hand at the lower limits, abduction 0 (clamped), (5, 4) degrees."""
-    lim = Limits(prof)
+    lim = JointLimits.from_profile(prof)
     a = lim.lo.copy()
     a[1:, MP_ABD] = 0.0
     return lim.clamp(a)
@@ -57,7 +58,7 @@ class OutputStage:
 
     def __init__(self, prof: HandProfile, *, filtering: bool | None = None) -> None:
         self.prof = prof
-        self.limits = Limits(prof)
+        self.limits = JointLimits.from_profile(prof)
         cfg = prof.temporal
         self.hold_cfg = cfg.hold
         self.filtering = cfg.filter.enabled if filtering is None else bool(filtering)

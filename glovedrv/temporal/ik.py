@@ -14,8 +14,8 @@ import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry, dh_finger_tips_base
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import HandProfile
-from glovedrv.temporal.util import Limits
 
 Arr = npt.NDArray[np.float64]
 
@@ -25,7 +25,7 @@ class LocalIk:
 
     def __init__(self, prof: HandProfile, geom: HandGeometry | None = None) -> None:
         self.geom = geom or HandGeometry.from_profile(prof)
-        self.limits = Limits(prof)
+        self.limits = JointLimits.from_profile(prof)
         self.dip_k = prof.synergies.dip_per_pip
         self.ip_k = prof.synergies.ip_per_mp
         self._pip_grid = np.linspace(0.0, 100.0, 401)

@@ -56,6 +56,7 @@ import numpy.typing as npt
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import finger_flexion_pct, total_flexion_pt
 from glovedrv.temporal.knn_cache import CoherentKnn
@@ -87,7 +88,7 @@ from glovedrv.temporal.posture_model import (
     geometry_key,
     posture_model_for,
 )
-from glovedrv.temporal.util import Limits, fast_replace
+from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +176,7 @@ class PostureStrategy:
             raise ValueError("PostureStrategy needs a PostureModel or a camera profile to build one")
         self.prof = prof
         self.camera = camera
-        self.limits = Limits(prof)
+        self.limits = JointLimits.from_profile(prof)
         self.k = int(k)
         self.local_linear, self.ridge = bool(local_linear), float(ridge)
         self.fallback, self.dense_distance = fallback, float(dense_distance)

@@ -42,9 +42,9 @@ import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import HandProfile
 from glovedrv.synergy import finger_flexion_pct, mp_from_pip, thumb_mp_from_cm, thumb_radial_from_total
-from glovedrv.temporal.util import Limits
 
 Arr = npt.NDArray[np.float64]
 
@@ -99,7 +99,7 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     in proportion (e.g. :data:`LIMIT_SHARES`); (0, 0), the default, draws exactly as before.
     """
     rng = np.random.default_rng(seed)
-    lim = Limits(prof)
+    lim = JointLimits.from_profile(prof)
     k_dip = prof.synergies.dip_per_pip
     geom = HandGeometry.from_profile(prof)
     chol = np.linalg.cholesky(_finger_corr() + 1e-9 * np.eye(4))
@@ -164,7 +164,7 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
 def flexion_share_pct(angles_deg: AnglesDeg, prof: HandProfile) -> Arr:
     """(..., 5) flexion of each finger in % of its range: thumb CM palmar + MP + IP, the others DIP + PIP + MP."""
     a = np.asarray(angles_deg, dtype=float)
-    hi = Limits(prof).hi
+    hi = JointLimits.from_profile(prof).hi
     thumb = a[..., 0, [CM_PALMAR, T_MP, T_IP]].sum(axis=-1) / hi[0, [CM_PALMAR, T_MP, T_IP]].sum() * 100.0
     return np.concatenate([thumb[..., None], finger_flexion_pct(a, prof)], axis=-1)
 

@@ -29,10 +29,10 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.geometry import project
-from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.kinematics import HandFk, HandGeometry, finger_points, forward
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile, ShadowSettings
 from glovedrv.temporal.continuation import PAIR_X, PAIR_Y, SIDE, ContinuationFit
-from glovedrv.temporal.util import HandFk, Limits, finger_points
 
 log = logging.getLogger(__name__)
 
@@ -229,7 +229,7 @@ class ShadowModel:
                  ik: IkSolver | None = None, settings: ShadowSettings | None = None) -> None:
         self.prof = prof
         self.geom = geom or HandGeometry.from_profile(prof)
-        self.limits = Limits(prof)
+        self.limits = JointLimits.from_profile(prof)
         self.cfg = settings or prof.temporal.shadow
         k = camera.intrinsics
         self.intr = (k.fx, k.fy, k.cx, k.cy)

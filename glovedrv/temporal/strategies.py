@@ -32,10 +32,10 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import FINGERS, AnglesDeg
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, ContinuationSettings, HandProfile, ShadowSettings
 from glovedrv.temporal.continuation import ContinuationFit, FingerHistory, fit_fingers
 from glovedrv.temporal.shadow import IkSolver, ShadowModel, View
-from glovedrv.temporal.util import Limits
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +61,7 @@ class ContinuationStrategy:
         self.prof = prof
         self.cfg = settings or prof.temporal.continuation
         self.observed_only = self.cfg.history == "observed"
-        self.limits = Limits(prof)
+        self.limits = JointLimits.from_profile(prof)
         self.ratios = _derived_ratios(prof)
         self.reset()
 
