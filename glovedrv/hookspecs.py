@@ -37,6 +37,8 @@ SourceFactory = Callable[[str, ComponentContext], "CaptureSource"]  # (spec afte
 SinkFactory = Callable[[str, ComponentContext], "Sink"]  # (full sink URL, ctx)
 ExtractorFactory = Callable[[ComponentContext], "FeatureExtractor"]
 StrategyFactory = Callable[[ComponentContext], Any]  # -> an occlusion strategy (glovedrv.estimation)
+# a policy: a glovedrv.temporal.combiner.CombinerPolicy, or a factory (ctx) -> glovedrv.estimation.strategy.Combiner
+Policy = Any
 Register = Callable[[str, Any], None]
 
 
@@ -86,6 +88,20 @@ def glovedrv_register_occlusion_strategies(register: Register) -> None:
     ``factory(ctx)`` returns an occlusion strategy (see ``glovedrv.estimation``).
 
     :param register: callback taking ``(name: str, factory: StrategyFactory)``.
+    """
+
+
+@hookspec
+def glovedrv_register_policies(register: Register) -> None:
+    """Register combiner policies -- who estimates which finger -- : ``register(name, policy)``.
+
+    Called once at start-up, and again when a profile is switched. The ``policy`` setting
+    (``glovedrv run --policy``, ``glovedrv estimate --policy``; ``best`` by default) selects one by
+    name. ``policy`` is either a :class:`glovedrv.temporal.combiner.CombinerPolicy` (the strategy
+    names of each group of fingers, run by the temporal combiner) or a factory ``policy(ctx)``
+    returning a whole :class:`~glovedrv.estimation.strategy.Combiner`.
+
+    :param register: callback taking ``(name: str, policy: Policy)``.
     """
 
 

@@ -1,49 +1,58 @@
-"""The per-frame estimation pipeline: frame -> front end -> strategies + combiner -> output stage.
+"""The per-frame estimation pipeline, the one path from a frame to an estimate.
 
-``build_pipeline(ctx, registry)`` is what ``glovedrv run`` and ``glovedrv estimate``
-use, so both go through the same code. The parts come from the plugin registry:
+    frame -> front end (features) -> combiner + strategies (answers) -> clamp -> output stage -> Estimate
 
-- the feature extractor named ``ctx.settings["extractor"]`` (default ``"default"``);
-- every registered occlusion strategy, each wrapped so a strategy that raises is
-  logged with its name, skipped for that frame (the combiner moves on to the next
-  strategy) and disabled after ``MAX_STRATEGY_FAILURES`` consecutive failures;
-- the combiner: :class:`glovedrv.temporal.combiner.TemporalCombiner` with the policy
-  ``ctx.settings["policy"]`` (``best`` by default, ``thesis`` for the
-  thesis-faithful combination);
-- the table set for the hand profile (:func:`glovedrv.estimation.estimator.find_tables`);
-- the output stage (hold / no hand, One Euro filter, sanitising):
-  :class:`glovedrv.temporal.hold.OutputStage`;
-- cut detection (:mod:`glovedrv.temporal.cuts`, ``ctx.settings["cuts"]``: true by default, false,
-  or a mapping of thresholds): a frame that cannot follow the previous one (unrelated stills in a
-  folder, a video cut, the hand back elsewhere) restarts the history, the strategies' memory and
-  the output filter; ``ctx.settings["independent"]`` (``glovedrv estimate --independent``) restarts
+``build_pipeline(ctx, registry)`` is what ``glovedrv run``, ``glovedrv estimate`` and the benchmarks
+use. Every part comes from the plugin registry (:func:`glovedrv.plugins.collect`):
+
+- the feature extractor named by the ``extractor`` setting (hook ``glovedrv_register_feature_extractors``);
+- every registered occlusion strategy (``glovedrv_register_occlusion_strategies``), each wrapped so a
+  strategy that raises is logged with its name, skipped for that frame (the combiner moves on to the
+  next strategy) and disabled after ``MAX_STRATEGY_FAILURES`` consecutive failures;
+- the combiner policy named by the ``policy`` setting (``glovedrv_register_policies``): a
+  :class:`~glovedrv.temporal.combiner.CombinerPolicy` (run by the temporal combiner) or a factory
+  of a whole :class:`~glovedrv.estimation.strategy.Combiner`;
+- the table set for the hand profile (:func:`glovedrv.estimation.tables.find_tables`);
+- the output stage (hold / no hand, One Euro filter, sanitising): :class:`glovedrv.temporal.hold.OutputStage`;
+- cut detection (:mod:`glovedrv.temporal.cuts`): a frame that cannot follow the previous one restarts
+  the history, the strategies' memory and the output filter; the ``independent`` setting restarts
   everything before every frame.
 
-A frame the front end cannot process, or one without the back-of-hand marker,
-goes to the output stage as "no hand" (the last pose is held, then "no hand").
-Whatever comes in, what comes out is finite and within the profile's limits.
+The combiner's answers are clamped to the profile's limits once, in :meth:`EstimationPipeline.estimate_features`
+(:class:`glovedrv.limits.JointLimits`); a finger no strategy answered is held. A frame the front end
+cannot process, or one without the back-of-hand marker, goes to the output stage as "no hand" (the
+last pose is held, then "no hand"). Whatever comes in, what comes out is finite and within the limits.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from glovedrv.errors import PluginError
-from glovedrv.estimation.estimator import Estimator, find_tables
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy, call_strategies
+from glovedrv.estimation.strategy import Combiner, EstimationContext, FingerAnswer, OcclusionStrategy, call_strategies
+from glovedrv.estimation.tables import TableSet, find_tables
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import FeatureExtractor
+from glovedrv.joints import FINGERS
+from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import JointLimits
+from glovedrv.pose import WristPose
 from glovedrv.temporal.cuts import CutDetector, CutSettings
 from glovedrv.temporal.hold import OutputStage
-from glovedrv.types import Estimate, Features, Frame
+from glovedrv.types import Estimate, Features, FingerState, Frame, MarkerPose
 
 log = logging.getLogger(__name__)
 
 MAX_STRATEGY_FAILURES = 20  # consecutive per-frame failures before a strategy is disabled
+HISTORY_FRAMES = 30  # estimates kept for the strategies (continuation needs the recent past)
 
 
 class IsolatedStrategy:
@@ -52,6 +61,7 @@ class IsolatedStrategy:
     def __init__(self, inner: OcclusionStrategy, name: str) -> None:
         self.inner = inner
         self.name = name
+        self.third_party = False  # registered by a plugin that is not one of glovedrv.plugins.DEFAULT_PLUGINS
         self.failures = 0
         self.disabled = False
 
@@ -80,38 +90,65 @@ class IsolatedStrategy:
             log.error("occlusion strategy %r failed to reset: %s", self.name, e)
 
 
-def build_strategies(ctx: ComponentContext, factories: Mapping[str, Any]) -> dict[str, OcclusionStrategy]:
-    """Instantiate every registered strategy; one whose factory raises is logged and left out."""
+def build_strategies(ctx: ComponentContext, registry: Any) -> dict[str, OcclusionStrategy]:
+    """Instantiate every registered strategy; one whose factory raises is logged and left out.
+
+    Each is wrapped in :class:`IsolatedStrategy`, marked ``third_party`` unless a built-in plugin registered
+    it (the temporal combiner tries third-party strategies first for hidden fingers)."""
+    from glovedrv.plugins import DEFAULT_PLUGINS
+
     out: dict[str, OcclusionStrategy] = {}
-    for name, factory in factories.items():
+    for name, factory in registry.strategies.items():
         try:
-            out[name] = IsolatedStrategy(factory(ctx), name)
+            wrapped = IsolatedStrategy(factory(ctx), name)
         except Exception as e:  # noqa: BLE001
             log.error("occlusion strategy %r could not be built: %s: %s (left out)", name, type(e).__name__, e)
+            continue
+        wrapped.third_party = registry.provided_by.get(("strategy", name)) not in DEFAULT_PLUGINS
+        out[name] = wrapped
     return out
 
 
-def make_combiner(policy: str) -> Any:
-    from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
+def build_combiner(ctx: ComponentContext, registry: Any, name: str) -> Combiner:
+    """The combiner of the policy registered as ``name`` (a CombinerPolicy or a factory ``(ctx) -> Combiner``)."""
+    from glovedrv.temporal.combiner import CombinerPolicy, TemporalCombiner
 
-    policies = {"best": BEST_POLICY, "thesis": THESIS_POLICY}
-    if policy not in policies:
-        raise PluginError(f"unknown combiner policy {policy!r} (choose {', '.join(policies)})")
-    return TemporalCombiner(policies[policy])
+    policy = registry.policies.get(name)
+    if policy is None:
+        known = ", ".join(sorted(registry.policies)) or "none (no policy plugin loaded)"
+        raise PluginError(f"setting policy: unknown combiner policy {name!r} (available: {known})")
+    if isinstance(policy, CombinerPolicy):
+        return TemporalCombiner(policy)
+    return policy(ctx)  # type: ignore[no-any-return]
 
 
 class EstimationPipeline:
-    """Frame -> Estimate. One per stream; not thread-safe (the daemon calls it from one thread)."""
+    """Frame -> Estimate. One per stream; not thread-safe (the daemon calls it from one thread).
+
+    Owns the per-stream state: the estimate history the strategies read, the strategies' and the
+    combiner's memory, the output filter and the cut detector.
+    """
 
     def __init__(self, ctx: ComponentContext, extractor: FeatureExtractor,
-                 strategies: Mapping[str, OcclusionStrategy], *, policy: str = "best",
-                 tables: Any = None, find: bool = True) -> None:
+                 strategies: Mapping[str, OcclusionStrategy], combiner: Combiner, *,
+                 tables: TableSet | None = None, find: bool = True, history_frames: int = HISTORY_FRAMES) -> None:
         self.ctx = ctx
+        self.hand, self.camera = ctx.hand, ctx.camera
         self.extractor = extractor
+        self.strategies: dict[str, OcclusionStrategy] = dict(strategies)
+        self.combiner = combiner
         if tables is None and find:
             tables = find_tables(ctx.hand, ctx.settings.get("tables"))
-        self.estimator = Estimator(ctx.hand, ctx.camera, strategies, make_combiner(policy), tables=tables,
-                                   settings=ctx.settings)
+        self.tables = tables
+        if tables is None:
+            log.warning("no table set for hand profile %r: the table strategies cannot answer, so hidden fingers "
+                        "come from the posture prior or the temporal strategies where the policy has them, else "
+                        "are held (build a set, about a minute: glovedrv tables build --profile %s)",
+                        ctx.hand.name, ctx.hand.name)
+        self.geom = HandGeometry.from_profile(ctx.hand)
+        self.limits = JointLimits.from_profile(ctx.hand)
+        self.history: deque[Estimate] = deque(maxlen=history_frames)
+        self._after: dict[str, OcclusionStrategy] | None = None  # who gets after_frame (first call decides)
         self.output = OutputStage(ctx.hand, filtering=ctx.settings.get("filter"))
         self.cuts = CutDetector(CutSettings.from_value(ctx.settings.get("cuts")))
         self.independent = bool(ctx.settings.get("independent", False))  # every frame on its own
@@ -132,8 +169,7 @@ class EstimationPipeline:
 
     def process(self, frame: Frame, *, defer_after_frame: bool = False) -> Estimate:
         """The estimate for ``frame``. ``defer_after_frame``: leave :meth:`after_frame` to the caller (the
-        daemon runs it once the frame's datagrams are out); by default it runs here, so batch use and the
-        daemon go through the same code."""
+        daemon runs it once the frame's datagrams are out); by default it runs here."""
         t0 = time.perf_counter()
         if self.independent:
             self.reset()
@@ -145,7 +181,7 @@ class EstimationPipeline:
         t1 = time.perf_counter()
         est = None
         if feats is not None and feats.marker is not None:
-            est = self.estimator.estimate(feats)
+            est = self.estimate_features(feats)
         t2 = time.perf_counter()
         out = self.output.process(est, seq=frame.seq, timestamp_ns=frame.timestamp_ns)
         t3 = time.perf_counter()
@@ -155,12 +191,58 @@ class EstimationPipeline:
             self.after_frame()
         return replace(out, timings_ms=timings)
 
+    def context(self, features: Features, wrist: WristPose | None = None) -> EstimationContext:
+        """The base context a combiner gets for ``features`` (no answers yet)."""
+        if wrist is None and features.marker is not None:
+            wrist = features.marker.wrist()
+        return EstimationContext(features, self.hand, self.geom, self.camera, {}, tuple(self.history),
+                                 self.tables, self.ctx.settings, wrist)
+
+    def estimate_features(self, features: Features) -> Estimate:
+        """One frame's features -> the combined, clamped estimate (before the output stage); appended to
+        the history. The estimation step of :meth:`process`, for callers that have features already."""
+        t0 = time.perf_counter()
+        m = features.marker
+        wrist = marker_wrist(m) if m is not None else None
+        answers = self.combiner.combine(self.context(features, wrist), self.strategies)
+        rows = []
+        states: dict[str, FingerState] = {}
+        vis = features.tip_visible.tolist()
+        rest = None
+        for i, f in enumerate(FINGERS):
+            a = answers.get(i)
+            if a is None:  # a combiner that left a finger out: hold it
+                if rest is None:
+                    rest = self.history[-1].angles_deg if self.history else np.zeros((5, 4))
+                rows.append(rest[i].tolist())
+                states[f] = FingerState(bool(vis[i]), "hold", 0.0)
+            else:
+                rows.append(np.asarray(a.angles_deg, dtype=float).tolist())
+                c = float(a.confidence)
+                states[f] = FingerState(bool(vis[i]), a.source, 0.0 if c < 0.0 else (1.0 if c > 1.0 else c))
+        angles = np.array(self.limits.clamp_rows(rows))  # the frame's one clamp (NaN -> lower limit)
+        est = Estimate(seq=features.seq, timestamp_ns=features.timestamp_ns, hand=self.hand.hand,
+                       angles_deg=angles, wrist=wrist, fingers=states,
+                       hand_present=m is not None or bool(self.history),
+                       timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
+        self.history.append(est)
+        return est
+
     def after_frame(self) -> None:
         """Work for the next frame that this frame's output does not wait for: every strategy's optional
-        ``after_frame(history)`` (history ingest, caches keyed by this frame). Answers are the same whether
-        or not it runs (the strategies' contract, glovedrv.estimation.strategy); the daemon runs it after
-        the frame's datagrams were sent, off the latency path."""
-        self.estimator.after_frame()
+        ``after_frame(history)`` (history ingest, caches keyed by this frame), then the combiner's. Answers
+        are the same whether or not it runs (the strategies' contract, glovedrv.estimation.strategy); the
+        daemon runs it after the frame's datagrams were sent, off the latency path."""
+        if not self.history:
+            return
+        if self._after is None:  # the strategies the combiner can call (all, for a combiner that does not say)
+            used = getattr(self.combiner, "used_strategies", None)
+            names = used(self.strategies) if callable(used) else tuple(self.strategies)
+            self._after = {n: self.strategies[n] for n in names if n in self.strategies}
+        call_strategies(self._after, "after_frame", tuple(self.history))
+        after = getattr(self.combiner, "after_frame", None)
+        if callable(after):
+            after()
 
     def warm_up(self) -> None:
         """Make every strategy ready now (those with a ``warm_up()`` method, e.g. the posture prior's model).
@@ -168,7 +250,7 @@ class EstimationPipeline:
         For batch use, where results must not depend on a background load's progress; a strategy whose
         warm-up fails is logged and keeps its own fallback.
         """
-        call_strategies(self.estimator.strategies, "warm_up")
+        call_strategies(self.strategies, "warm_up")
 
     def forget_motion(self, reason: str = "", seq: int | None = None) -> None:
         """A cut (glovedrv.temporal.cuts): drop what assumes continuity -- the estimate history, the
@@ -176,16 +258,26 @@ class EstimationPipeline:
         the same hand and camera (the combiner's learnt hand scale, the front end's background)."""
         self.cut_count += 1
         log.debug("cut before frame %s (%s): temporal state restarted", seq, reason)
-        self.estimator.forget_motion()
+        self.history.clear()
+        forget = getattr(self.combiner, "forget_motion", None)
+        (forget if callable(forget) else self.combiner.reset)()
+        self._reset_strategies()
         self.output.filter.reset()
 
+    def _reset_strategies(self) -> None:
+        for s in self.strategies.values():
+            s.reset()
+
     def reset(self) -> None:
+        """Forget everything about the stream so far (a new sequence)."""
         self.cuts.reset()
-        for part in (self.extractor, self.estimator, self.output):
+        self.history.clear()
+        for part in (self.extractor, self.combiner, self.output):
             try:
                 part.reset()
             except Exception as e:  # noqa: BLE001
                 log.error("reset of %s failed: %s", type(part).__name__, e)
+        self._reset_strategies()
 
     def close(self) -> None:
         close = getattr(self.extractor, "close", None)
@@ -193,11 +285,26 @@ class EstimationPipeline:
             close()
 
 
+def marker_wrist(m: MarkerPose) -> WristPose:
+    """``m.wrist()`` (geometry.rotation_to_rpy_deg) in plain Python: the per-frame path; tests compare them.
+
+    With m = diag(1, -1, -1) R: pitch = asin m21, yaw = atan2(-m01, m11), roll = atan2(-m20, m22).
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = m.rotation.tolist()
+    pitch = math.asin(min(1.0, max(-1.0, -r21)))
+    yaw = math.atan2(-r01, -r11)
+    roll = math.atan2(r20, -r22)
+    p = m.position_mm.tolist()
+    return WristPose((float(p[0]), float(p[1]), float(p[2])),
+                     (math.degrees(roll), math.degrees(pitch), math.degrees(yaw)))
+
+
 OPENCV_THREADS = 1  # per-frame work is small: OpenCV's worker pool costs CPU and buys no latency
 
 
-def build_pipeline(ctx: ComponentContext, registry: Any) -> EstimationPipeline:
-    """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`).
+def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | None = None) -> EstimationPipeline:
+    """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`);
+    ``tables``: a loaded table set (default: the one :func:`find_tables` finds for the profile).
 
     Sets OpenCV's thread count for the process (``ctx.settings["opencv_threads"]``, default 1):
     with the default pool (one thread per core) a 640x480 frame took the same time but twice the
@@ -211,8 +318,9 @@ def build_pipeline(ctx: ComponentContext, registry: Any) -> EstimationPipeline:
     if factory is None:
         known = ", ".join(sorted(registry.extractors)) or "none"
         raise PluginError(f"no feature extractor named {name!r} is registered (available: {known})")
+    combiner = build_combiner(ctx, registry, str(ctx.settings.get("policy", "best")))
     extractor = factory(ctx)
-    strategies = build_strategies(ctx, registry.strategies)
+    strategies = build_strategies(ctx, registry)
     if not strategies:
         raise PluginError("no occlusion strategy is registered: every finger would be held")
-    return EstimationPipeline(ctx, extractor, strategies, policy=str(ctx.settings.get("policy", "best")))
+    return EstimationPipeline(ctx, extractor, strategies, combiner, tables=tables)

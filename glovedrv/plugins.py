@@ -65,22 +65,24 @@ DEFAULT_PLUGINS: tuple[str, ...] = (  # built-in plugins: each module holds its 
     "glovedrv.estimation.strategies",
     "glovedrv.temporal.strategies",
     "glovedrv.temporal.posture",
+    "glovedrv.temporal.combiner",
 )
 
 DIR_MODULE_PREFIX = "glovedrv_plugins_dir."  # sys.modules name of a loose plugin file
 
 
 class Kind(enum.Enum):
-    """The four component kinds, with the register hook that collects each."""
+    """The component kinds, with the register hook that collects each."""
 
     SOURCE = "glovedrv_register_sources"
     SINK = "glovedrv_register_sinks"
     EXTRACTOR = "glovedrv_register_feature_extractors"
     STRATEGY = "glovedrv_register_occlusion_strategies"
+    POLICY = "glovedrv_register_policies"
 
     @property
     def label(self) -> str:
-        return {"SOURCE": "source", "SINK": "sink", "EXTRACTOR": "extractor", "STRATEGY": "strategy"}[self.name]
+        return self.name.lower()
 
 
 @dataclass(frozen=True)
@@ -287,6 +289,7 @@ class Registry:
     sinks: Mapping[str, hookspecs.SinkFactory]
     extractors: Mapping[str, hookspecs.ExtractorFactory]
     strategies: Mapping[str, hookspecs.StrategyFactory]
+    policies: Mapping[str, hookspecs.Policy] = field(default_factory=dict)
     registrations: tuple[Registration, ...] = ()  # everything registered, in call order (incl. overridden)
     failures: tuple[PluginFailure, ...] = ()
     provided_by: Mapping[tuple[str, str], str] = field(default_factory=dict)  # (kind label, name) -> plugin
@@ -330,8 +333,14 @@ def _callers(pm: pluggy.PluginManager, hook_name: str) -> list[tuple[str, Callab
             for impl in caller.get_hookimpls() if not (impl.hookwrapper or impl.wrapper)]
 
 
+def _is_policy(obj: object) -> bool:
+    from glovedrv.temporal.combiner import CombinerPolicy
+
+    return isinstance(obj, CombinerPolicy)
+
+
 def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
-    """Call the four register hooks and build the :class:`Registry`.
+    """Call the register hooks (one per :class:`Kind`) and build the :class:`Registry`.
 
     A hook implementation that raises is logged with its plugin's name and its
     registrations from that call are discarded; the others still count. A
@@ -349,7 +358,7 @@ def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
                          _batch: list[Registration] = batch) -> None:
                 if not isinstance(name, str) or not name or ":" in name:
                     raise PluginError(f"{_kind.label} name must be a non-empty string without ':' (got {name!r})")
-                if not callable(factory):
+                if not callable(factory) and not (_kind is Kind.POLICY and _is_policy(factory)):
                     raise PluginError(f"{_kind.label} {name!r}: factory must be callable "
                                       f"(got {type(factory).__name__})")
                 _batch.append(Registration(_kind, name, factory, _plugin))
@@ -376,6 +385,7 @@ def collect(pm: GlovedrvPluginManager | pluggy.PluginManager) -> Registry:
         sinks=MappingProxyType(maps[Kind.SINK]),
         extractors=MappingProxyType(maps[Kind.EXTRACTOR]),
         strategies=MappingProxyType(maps[Kind.STRATEGY]),
+        policies=MappingProxyType(maps[Kind.POLICY]),
         registrations=tuple(regs),
         failures=prior + tuple(failures),
         provided_by=MappingProxyType(provided),

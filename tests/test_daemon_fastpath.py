@@ -34,8 +34,7 @@ class WarmPipeline(PipelineDouble):
         super().__init__(**kw)
         self.log: list[str] = []
         self.warm_s = warm_s
-        self.estimator = type("E", (), {})()
-        self.estimator.strategies = {"p": Wrapped(Prebuilding(self.log, fail_prebuild)), "plain": object()}
+        self.strategies = {"p": Wrapped(Prebuilding(self.log, fail_prebuild)), "plain": object()}
         self.frozen_at_first_frame = None
 
     def warm_up(self):

@@ -1,4 +1,5 @@
-"""The estimator: plan combiner, built-in strategies end to end on synthetic features, plugin registration."""
+"""Estimation from features: built-in strategies end to end through the pipeline (policy ``tables``), a
+policy's order and declined fingers, plugin registration."""
 
 from __future__ import annotations
 
@@ -7,17 +8,29 @@ import math
 import numpy as np
 import pytest
 
-from glovedrv.estimation import DEFAULT_PLAN, Estimator, PlanCombiner, PlanStep
-from glovedrv.estimation.estimator import builtin_strategies, find_tables, marker_wrist
 from glovedrv.estimation.strategies import TableStrategy
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
-from glovedrv.estimation.tables import TableSet, build_meta, make_stack, save_tables
+from glovedrv.estimation.tables import TableSet, build_meta, find_tables, make_stack, save_tables
 from glovedrv.geometry import hand_rotation, project, to_camera
+from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS
 from glovedrv.kinematics import forward
 from glovedrv.limits import clamp, limit_arrays
+from glovedrv.pipeline import EstimationPipeline, build_combiner, build_strategies, marker_wrist
+from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.synergy import grasp_pose, total_flexion_pt
+from glovedrv.temporal.combiner import TABLES_POLICY, CombinerPolicy, TemporalCombiner
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
+
+REG = collect(get_plugin_manager(load_entrypoints=False))
+
+
+def make(hand, camera, tables, settings=None, strategies=None, combiner=None):
+    """The pipeline's estimation step with the built-in strategies and policy ``tables`` (no table lookup)."""
+    ctx = ComponentContext(hand, camera, {"policy": "tables", **(settings or {})})
+    return EstimationPipeline(ctx, None, strategies if strategies is not None else build_strategies(ctx, REG),
+                              combiner or build_combiner(ctx, REG, "tables"), tables=tables, find=False)
+
 
 ROT = hand_rotation((5.0, -8.0, 3.0))
 POS = np.array([5.0, -10.0, 340.0])
@@ -57,8 +70,8 @@ def check_estimate(est, hand):
 
 def test_visible_fingers_by_ik_hidden_by_tables(hand, geom, camera):
     truth = grasp_pose(hand, np.array([10.0, 20.0, 80.0, 90.0]), 35.0)
-    est = Estimator(hand, camera, tables=const_set(hand, tf=150.0))
-    e = est.estimate(features(truth, geom, camera, [True, True, True, False, False]))
+    est = make(hand, camera, const_set(hand, tf=150.0))
+    e = est.estimate_features(features(truth, geom, camera, [True, True, True, False, False]))
     check_estimate(e, hand)
     src = {f: e.fingers[f].source for f in FINGERS}
     assert src == {"thumb": "ik", "index": "ik", "middle": "ik", "ring": "table", "little": "table"}
@@ -72,8 +85,8 @@ def test_visible_fingers_by_ik_hidden_by_tables(hand, geom, camera):
 
 
 def test_hidden_thumb_uses_the_aspect_tables(hand, geom, camera):
-    est = Estimator(hand, camera, tables=const_set(hand, total=150.0))
-    e = est.estimate(features(grasp_pose(hand, 30.0, 40.0), geom, camera, [False, True, True, True, True]))
+    est = make(hand, camera, const_set(hand, total=150.0))
+    e = est.estimate_features(features(grasp_pose(hand, 30.0, 40.0), geom, camera, [False, True, True, True, True]))
     assert e.fingers["thumb"].source == "aspect_table"
     t = e.angles_deg[0]
     assert t[0] + t[2] + t[3] == pytest.approx(150.0, abs=0.05)
@@ -81,16 +94,16 @@ def test_hidden_thumb_uses_the_aspect_tables(hand, geom, camera):
 
 
 def test_without_tables_hidden_fingers_are_held(hand, geom, camera, caplog):
-    est = Estimator(hand, camera, tables=None)
+    est = make(hand, camera, None)
     assert "tables build" in caplog.text
     truth = grasp_pose(hand, 20.0, 30.0)
-    e1 = est.estimate(features(truth, geom, camera, [True] * 5))
-    e2 = est.estimate(features(truth, geom, camera, [True, True, False, False, False], seq=1))
+    e1 = est.estimate_features(features(truth, geom, camera, [True] * 5))
+    e2 = est.estimate_features(features(truth, geom, camera, [True, True, False, False, False], seq=1))
     assert [e2.fingers[f].source for f in FINGERS] == ["ik", "ik", "hold", "hold", "hold"]
     assert np.allclose(e2.angles_deg[2:], e1.angles_deg[2:])
     assert e2.fingers["middle"].confidence < e1.fingers["middle"].confidence
     est.reset()
-    e3 = est.estimate(features(truth, geom, camera, [False] * 5, seq=2))
+    e3 = est.estimate_features(features(truth, geom, camera, [False] * 5, seq=2))
     assert all(e3.fingers[f].confidence == 0.0 for f in FINGERS)
     check_estimate(e3, hand)
 
@@ -109,32 +122,32 @@ class Recorder:
         self.offered.clear()
 
 
-def test_plan_combiner_order_and_declined_fingers(hand, geom, camera):
+def test_policy_order_and_declined_fingers(hand, geom, camera):
     first = Recorder("ik", take={1, 2})  # declines visible finger 3
     second = Recorder("table", take={0, 3, 4})
     assert isinstance(first, OcclusionStrategy)
-    plan = (PlanStep("ik", "visible"), PlanStep("missing", "any"), PlanStep("table", "hidden"))
-    est = Estimator(hand, camera, {"ik": first, "table": second}, PlanCombiner(plan))
-    e = est.estimate(features(grasp_pose(hand, 10.0, 20.0), geom, camera, [False, True, True, True, False]))
+    policy = CombinerPolicy(visible=("ik",), recent=(), stale=("missing", "table"), fallback=())
+    est = make(hand, camera, None, strategies={"ik": first, "table": second}, combiner=TemporalCombiner(policy))
+    e = est.estimate_features(features(grasp_pose(hand, 10.0, 20.0), geom, camera, [False, True, True, True, False]))
     assert first.offered[0][0] == [1, 2, 3]
-    offered, seen = second.offered[0]
-    assert offered == [0, 3, 4] and set(seen) == {1, 2}  # the declined visible finger counts as hidden
-    assert [e.fingers[f].source for f in FINGERS] == ["table", "ik", "ik", "table", "table"]
+    assert [(f, set(seen)) for f, seen in second.offered] == [([0, 4], {1, 2}), ([3], {0, 1, 2, 4})]
+    assert [e.fingers[f].source for f in FINGERS] == ["table", "ik", "ik", "table", "table"]  # declined -> hidden
     est.reset()
     assert first.offered == []
 
 
-def test_builtin_strategies_match_the_plan_and_settings(hand):
-    s = builtin_strategies(hand)
-    assert set(s) == {"ik", "aspect_table", "table", "hold"}
-    assert {st.strategy for st in DEFAULT_PLAN} == set(s)
-    t = builtin_strategies(hand, {"estimation": {"pip_from_tf": "thesis"}})["table"]
+def test_builtin_strategies_cover_the_policies_and_read_settings(hand, camera):
+    assert {"ik", "aspect_table", "table", "hold"} <= set(REG.strategies)
+    for name in ("best", "thesis", "tables"):
+        assert REG.policies[name].names() <= set(REG.strategies), name
+    assert REG.policies["tables"] is TABLES_POLICY
+    t = REG.strategies["table"](ComponentContext(hand, camera, {"estimation": {"pip_from_tf": "thesis"}}))
     assert isinstance(t, TableStrategy) and t.pip_for(1, 42.0) == 42.0  # eq. 3.2: TF_i percent as degrees
     syn = TableStrategy(hand).pip_for(1, 42.0)
     a = grasp_pose(hand, syn, 0.0)[1]
     assert (a[0] + a[2] + a[3]) / 270 * 100 == pytest.approx(42.0, abs=0.05)  # the synergy inverse
     with pytest.raises(ValueError):
-        builtin_strategies(hand, {"estimation": {"ik_solver": "magic"}})
+        REG.strategies["ik"](ComponentContext(hand, camera, {"estimation": {"ik_solver": "magic"}}))
 
 
 def test_plugin_registration(hand, camera):
@@ -151,10 +164,10 @@ def test_plugin_registration(hand, camera):
     assert got["ik"](ctx).solver == "ccd"
 
 
-def test_ccd_solver_through_the_estimator(hand, geom, camera):
+def test_ccd_solver_through_the_pipeline(hand, geom, camera):
     truth = grasp_pose(hand, np.array([10.0, 25.0, 40.0, 15.0]), 30.0)
-    est = Estimator(hand, camera, settings={"estimation": {"ik_solver": "ccd"}})
-    e = est.estimate(features(truth, geom, camera, [False, True, True, True, True]))
+    est = make(hand, camera, find_tables(hand), settings={"estimation": {"ik_solver": "ccd"}})
+    e = est.estimate_features(features(truth, geom, camera, [False, True, True, True, True]))
     assert np.abs(e.angles_deg[1:] - truth[1:]).max() < 2.0
 
 

@@ -87,7 +87,7 @@ def test_render_samples_adds_the_fist_poses_and_reports_progress_in_poses(hand, 
 
 @pytest.mark.parametrize("name", ["default_right", "default_left"])
 def test_shipped_tables_are_built_with_the_fist_prior_of_the_current_defaults(name):
-    from glovedrv.estimation.estimator import find_tables
+    from glovedrv.estimation.tables import find_tables
     from glovedrv.profile.io import load_hand_profile
 
     gen = find_tables(load_hand_profile(name)).meta.generated

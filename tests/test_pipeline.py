@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -117,7 +118,7 @@ def test_a_raising_strategy_does_not_stop_the_stream(registry, hand, camera):
 
     strategies = dict(registry.strategies)
     strategies["ik"] = lambda ctx: Bad()
-    reg = type(registry)(registry.sources, registry.sinks, registry.extractors, strategies)
+    reg = replace(registry, strategies=strategies)
     ctx = ComponentContext(hand, camera, {})
     pipe = build_pipeline(ctx, reg)
     src = reg.source("synthetic:open_to_fist", ctx)
@@ -143,7 +144,7 @@ def test_front_end_failure_is_no_hand_not_a_crash(registry, hand, camera, caplog
             pass
 
     extractors = {"default": lambda ctx: BadFrontEnd()}
-    reg = type(registry)(registry.sources, registry.sinks, extractors, registry.strategies)
+    reg = replace(registry, extractors=extractors)
     ctx = ComponentContext(hand, camera, {})
     pipe = build_pipeline(ctx, reg)
     from glovedrv.types import Frame
@@ -159,7 +160,7 @@ def test_unknown_extractor_or_no_strategies_is_a_plugin_error(registry, hand, ca
 
     with pytest.raises(PluginError, match="no feature extractor named 'nope'"):
         build_pipeline(ComponentContext(hand, camera, {"extractor": "nope"}), registry)
-    empty = type(registry)(registry.sources, registry.sinks, registry.extractors, {})
+    empty = replace(registry, strategies={})
     with pytest.raises(PluginError, match="no occlusion strategy"):
         build_pipeline(ComponentContext(hand, camera, {}), empty)
 
@@ -175,7 +176,6 @@ def test_a_third_party_strategy_under_a_new_name_answers_hidden_fingers(registry
     """Installing a strategy plugin takes effect without editing a policy: the combiner tries
     strategies it does not know first for hidden fingers."""
     from glovedrv.estimation.strategy import FingerAnswer
-    from glovedrv.temporal.combiner import BUILTIN_STRATEGIES
 
     class Mine:
         name = "mine"
@@ -191,9 +191,7 @@ def test_a_third_party_strategy_under_a_new_name_answers_hidden_fingers(registry
             pass
 
     mine = Mine()
-    assert "mine" not in BUILTIN_STRATEGIES
-    reg = type(registry)(registry.sources, registry.sinks, registry.extractors,
-                         {**registry.strategies, "mine": lambda ctx: mine})
+    reg = replace(registry, strategies={**registry.strategies, "mine": lambda ctx: mine})
     ctx = ComponentContext(hand, camera, {})
     pipe = build_pipeline(ctx, reg)
     src = reg.source("synthetic:open_to_fist", ctx)
@@ -243,9 +241,8 @@ def test_after_frame_reaches_the_strategies_the_policy_can_call_with_the_history
         def after_frame(self, history):
             calls[self.name].append(history[-1].seq)
 
-    reg = type(registry)(registry.sources, registry.sinks, registry.extractors,
-                         {**registry.strategies, "mine": lambda ctx: Recorder("mine"),
-                          "continuation": lambda ctx: Recorder("continuation")})
+    reg = replace(registry, strategies={**registry.strategies, "mine": lambda ctx: Recorder("mine"),
+                                        "continuation": lambda ctx: Recorder("continuation")})
     ctx = ComponentContext(hand, camera, {"policy": "best"})
     pipe = build_pipeline(ctx, reg)
     src = reg.source("synthetic:open_to_fist", ctx)
@@ -261,3 +258,46 @@ def test_after_frame_reaches_the_strategies_the_policy_can_call_with_the_history
     finally:
         src.close()
     assert calls["continuation"] == []
+
+
+def test_a_plugin_policy_is_selected_by_name(registry, hand, camera):
+    """glovedrv_register_policies: a CombinerPolicy or a combiner factory, chosen by the ``policy`` setting."""
+    from glovedrv.errors import PluginError
+    from glovedrv.estimation.strategy import FingerAnswer
+    from glovedrv.hookspecs import hookimpl
+    from glovedrv.plugins import register_inline
+    from glovedrv.temporal.combiner import CombinerPolicy, TemporalCombiner
+
+    class Everything:  # a whole combiner of its own: every finger from "hold"
+        def combine(self, ctx, strategies):
+            return {r: FingerAnswer(np.full(4, 1.0), "everything", 1.0) for r in range(5)}
+
+        def reset(self):
+            pass
+
+    class Policies:
+        @hookimpl
+        def glovedrv_register_policies(self, register):
+            register("ik-only", CombinerPolicy(recent=(), stale=(), fallback=("hold",)))
+            register("everything", lambda ctx: Everything())
+
+    pm = get_plugin_manager(load_entrypoints=False)
+    register_inline(pm, Policies(), "policies")
+    reg = collect(pm)
+    assert {"best", "thesis", "tables", "ik-only", "everything"} <= set(reg.policies)
+    assert reg.provided_by[("policy", "ik-only")] == "policies"
+    pipe = build_pipeline(ComponentContext(hand, camera, {"policy": "ik-only"}), reg)
+    assert isinstance(pipe.combiner, TemporalCombiner) and pipe.combiner.policy.stale == ()
+    src = reg.source("synthetic:open_to_fist", ComponentContext(hand, camera, {}))
+    src.open()
+    try:
+        frames = [src.read() for _ in range(45)]
+    finally:
+        src.close()
+    hidden = [est.fingers[f].source for est in map(pipe.process, frames) for f in FINGERS
+              if not est.fingers[f].visible]
+    assert hidden and set(hidden) <= {"hold"}  # no tables, no temporal strategies: hidden fingers are held
+    pipe = build_pipeline(ComponentContext(hand, camera, {"policy": "everything"}), reg)
+    assert pipe.process(frames[0]).fingers["index"].source == "everything"
+    with pytest.raises(PluginError, match="unknown combiner policy 'nope'.*ik-only"):
+        build_pipeline(ComponentContext(hand, camera, {"policy": "nope"}), reg)

@@ -59,8 +59,8 @@ def test_pipeline_warm_up_reaches_wrapped_strategies_and_isolates_failures(hand,
     registry = collect(get_plugin_manager(load_entrypoints=False))
     pipe = build_pipeline(ComponentContext(hand, camera, {}), registry)
     good, bad = Warm(), Warm(fail=True)
-    pipe.estimator.strategies["good_one"] = IsolatedStrategy(good, "good_one")
-    pipe.estimator.strategies["bad_one"] = IsolatedStrategy(bad, "bad_one")
+    pipe.strategies["good_one"] = IsolatedStrategy(good, "good_one")
+    pipe.strategies["bad_one"] = IsolatedStrategy(bad, "bad_one")
     with caplog.at_level(logging.ERROR, logger="glovedrv.pipeline"):
         pipe.warm_up()
     assert good.warmed == 1 and bad.warmed == 1

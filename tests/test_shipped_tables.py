@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from glovedrv.estimation.estimator import find_tables
-from glovedrv.estimation.tables import load_tables
+from glovedrv.estimation.tables import find_tables, load_tables
 from glovedrv.profile import load_hand_profile
 from glovedrv.resources import data_path
 

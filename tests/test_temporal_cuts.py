@@ -108,10 +108,10 @@ def test_pipeline_restarts_the_filter_and_history_at_a_cut(hand, camera, rendere
     pipe.output.filter.reset = lambda: (resets.append(1), real())[1]
     for f in rendered[1:3]:
         pipe.process(f)
-    assert pipe.cut_count == 0 and len(pipe.estimator.history) > 0 and not resets
+    assert pipe.cut_count == 0 and len(pipe.history) > 0 and not resets
     pipe.process(rendered[3])
     assert pipe.cut_count == 1 and resets == [1]
-    assert len(pipe.estimator.history) == 1  # only the frame after the cut
+    assert len(pipe.history) == 1  # only the frame after the cut
 
 
 def test_independent_frames_match_a_fresh_pipeline(hand, camera, rendered):
@@ -128,7 +128,7 @@ def test_a_cut_keeps_the_learnt_hand_scale_but_forgets_the_fingers(hand, camera,
     pipe = build_pipeline(ComponentContext(hand, camera, {}), registry)
     for f in rendered[:3]:
         pipe.process(f)
-    comb = pipe.estimator.combiner
+    comb = pipe.combiner
     assert any(t is not None for t in comb._t_seen)
     scale = comb.scale
     assert scale is not None

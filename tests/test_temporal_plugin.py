@@ -7,16 +7,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from glovedrv.estimation.estimator import Estimator, builtin_strategies
 from glovedrv.estimation.strategy import OcclusionStrategy
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS
 from glovedrv.limits import JointLimits, clamp
+from glovedrv.pipeline import EstimationPipeline, build_strategies
 from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
-from glovedrv.temporal.hold import OutputStage
 from glovedrv.temporal.posture import build_posture_model
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
@@ -72,15 +71,17 @@ def features(seq, t, f):
 @settings(max_examples=25, deadline=None)
 @given(st.lists(frame, min_size=1, max_size=30), st.booleans())
 def test_random_sequences_never_give_nan_or_out_of_range(frames, best):
-    strategies = {**builtin_strategies(PROF), **temporal_strategies()}
-    est = Estimator(PROF, CAM, strategies, TemporalCombiner(BEST_POLICY if best else THESIS_POLICY), tables=None)
-    out = OutputStage(PROF)
+    ctx = ComponentContext(PROF, CAM, {"posture_model": MODEL})
+    strategies = build_strategies(ctx, collect(get_plugin_manager(load_entrypoints=False)))
+    est = EstimationPipeline(ctx, None, strategies, TemporalCombiner(BEST_POLICY if best else THESIS_POLICY),
+                             find=False)
+    out = est.output
     lim = JointLimits.from_profile(PROF)
     t = 0.0
     for seq, f in enumerate(frames):
         t += f["dt"]
         feat = features(seq, t, f)
-        e = est.estimate(feat)
+        e = est.estimate_features(feat)
         o = out.process(e if feat.marker is not None else None, seq=seq, timestamp_ns=feat.timestamp_ns)
         for a in (e.angles_deg, o.angles_deg):
             assert np.all(np.isfinite(a))

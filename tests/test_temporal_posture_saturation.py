@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from glovedrv.estimation.estimator import find_tables
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.estimation.tablegen import GenerationSettings, saturation_flexion_pt
+from glovedrv.estimation.tables import find_tables
 from glovedrv.joints import DIP, MP_FLEX, PIP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.pose import WristPose

@@ -32,8 +32,9 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object per frame on stdout (the default output)")
     p.add_argument("--overlay", metavar="DIR", help="write a debug overlay image per frame into DIR")
     p.add_argument("--fps", type=float, help="frame rate the frames were taken at (default: the camera profile's)")
-    p.add_argument("--policy", choices=("best", "thesis"), default="best",
-                   help="combiner policy: best (default) or the thesis-faithful combination")
+    p.add_argument("--policy", default="best", metavar="NAME",
+                   help="combiner policy by name: best (default), thesis (the thesis-faithful combination), "
+                        "tables (per frame only), or one a plugin registers")
     p.add_argument("--tables", metavar="DIR", help="table set to use (default: the profile's)")
     p.add_argument("--no-filter", action="store_true", help="do not smooth the output (One Euro filter off)")
     p.add_argument("--independent", action="store_true",
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
-    if "posture" in pipeline.estimator.strategies:
+    if "posture" in pipeline.strategies:
         _posture_model_with_progress(hand, cam)
     pipeline.warm_up()  # stored frames: every strategy ready before the first one, so output is repeatable
     overlay_dir = Path(args.overlay) if args.overlay else None

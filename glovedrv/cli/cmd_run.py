@@ -54,6 +54,8 @@ def add_arguments(p: Any, *, sinks: bool = True) -> None:
     p.add_argument("--render-in-process", action="store_true",
                    help="synthetic source: render in the daemon's own process (default: a child process, "
                         "so rendering does not compete with estimation, as a real camera would not)")
+    p.add_argument("--policy", default="best", metavar="NAME",
+                   help="combiner policy by name: best (default), thesis, tables, or one a plugin registers")
     p.add_argument("--pipeline", choices=("estimator", "truth"), default="estimator",
                    help="'truth' echoes the synthetic ground truth instead of estimating (diagnostics, benchmarks)")
     p.add_argument("--warm-up", type=float, default=30.0, metavar="SECONDS", dest="warm_up",
@@ -201,7 +203,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     hand_name, camera_name = resolve_profiles(args.profile, args.camera)
     current = {"profile": hand_name, "camera": camera_name}
     settings = {"loop": not args.no_loop, "realtime": not args.no_realtime,
-                "render_process": not args.render_in_process}
+                "render_process": not args.render_in_process, "policy": args.policy}
     hand, cam = load_profiles(current["profile"], current["camera"])
     ctx = ComponentContext(hand, cam, settings)
     source = registry.source(args.source, ctx)

@@ -101,8 +101,7 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _resolve_set(args: argparse.Namespace) -> Any:
-    from glovedrv.estimation.estimator import find_tables
-    from glovedrv.estimation.tables import load_tables
+    from glovedrv.estimation.tables import find_tables, load_tables
 
     if args.source and args.profile:
         raise UsageError("give a table-set DIR or --profile, not both")

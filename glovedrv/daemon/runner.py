@@ -87,7 +87,7 @@ def warm_pipeline(pipeline: Any) -> None:
     warm = getattr(pipeline, "warm_up", None)
     if callable(warm):
         warm()
-    strategies = getattr(getattr(pipeline, "estimator", None), "strategies", None) or {}
+    strategies = getattr(pipeline, "strategies", None) or {}
     if strategies:
         from glovedrv.pipeline import call_strategies
 

@@ -51,6 +51,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from glovedrv.errors import ProfileError, TableError
 from glovedrv.estimation.lookup import FILLED_QUALITY, FULL_COUNT, TableStack, fill_empty
 from glovedrv.profile.models import HandProfile
+from glovedrv.resources import data_path
 
 log = logging.getLogger(__name__)
 
@@ -434,3 +435,33 @@ def _plain(x: Any) -> Any:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
+
+
+def find_tables(hand: HandProfile, explicit: str | Path | None = None, *,
+                profile_dir: str | Path | None = None) -> TableSet | None:
+    """The table set for ``hand``: ``explicit`` (must load), else the profile's ``tables`` key
+    (relative to ``profile_dir``), else the user store's ``tables/<name>/``, else the built-in
+    set shipped for the default profiles (``glovedrv/data/tables/<name>/``). None if none exists."""
+    if explicit is not None:
+        return load_tables(explicit, hand)
+    cands: list[Path] = []
+    if hand.tables:
+        p = Path(hand.tables).expanduser()
+        if p.is_absolute():
+            cands.append(p)
+        elif profile_dir is not None:  # a relative key without the profile's directory cannot be resolved
+            cands.append(Path(profile_dir) / p)
+    try:
+        from glovedrv.profile.store import ProfileStore
+
+        cands.append(ProfileStore().table_dir(hand.name))
+    except Exception:  # noqa: BLE001 - a name the store refuses just has no stored tables
+        pass
+    cands.append(data_path("tables", hand.name))
+    for c in cands:
+        if (c / "tables.yaml").is_file():
+            try:
+                return load_tables(c, hand)
+            except TableError as e:
+                log.warning("%s", e)
+    return None

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.temporal.size_adapt import SilhouetteScale
 from glovedrv.temporal.util import fast_replace
 
@@ -73,13 +74,11 @@ class CombinerPolicy:
 # were not seen since the start or the last cut (present only when there are any)
 NEVER_SEEN = "temporal.never_seen"
 
-# every strategy glovedrv itself registers (estimation/strategies.py, temporal/strategies.py, temporal/posture.py)
-BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
-                                "continuation_plus", "shadow_plus", "posture"})
-
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
                              size_adapt=True, held=("hold",))
+# per frame only (no temporal strategies): IK for visible tips, the tables for hidden ones, else hold
+TABLES_POLICY = CombinerPolicy(recent=())
 
 
 class TemporalCombiner:
@@ -166,9 +165,11 @@ class TemporalCombiner:
         return out
 
     def extra_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
-        """Registered strategies the policy does not name (a third-party plugin's): tried first for
-        hidden fingers, so installing one takes effect; each answers only the fingers it can."""
-        return tuple(n for n in strategies if n not in BUILTIN_STRATEGIES and n not in self.policy.names())
+        """Third-party strategies the policy does not name (marked ``third_party`` by
+        :func:`glovedrv.pipeline.build_strategies`): tried first for hidden fingers, so installing one
+        takes effect; each answers only the fingers it can."""
+        names = self.policy.names()
+        return tuple(n for n, s in strategies.items() if getattr(s, "third_party", False) and n not in names)
 
     def used_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
         """The registered strategies :meth:`combine` can call: the policy's and any third-party ones (the
@@ -239,3 +240,11 @@ class TemporalCombiner:
             for r, ans in got.items():
                 if r in todo:
                     answers[r] = fast_replace(ans, extra={**ans.extra, "why": why.get(r, "")})
+
+
+@hookimpl
+def glovedrv_register_policies(register: Register) -> None:
+    """Built-in plugin: the policies ``best`` (the default), ``thesis`` and ``tables`` (docs/temporal.md)."""
+    register("best", BEST_POLICY)
+    register("thesis", THESIS_POLICY)
+    register("tables", TABLES_POLICY)
