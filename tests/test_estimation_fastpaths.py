@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from glovedrv.estimation import ik
-from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, _solve_small, thumb_tip_base
 from glovedrv.geometry import hand_rotation
+from glovedrv.ik import fingers as ik
+from glovedrv.ik.thumb import ThumbModel, ThumbSynergy, _solve_small, thumb_tip_base
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import JointLimits, clamp
 from glovedrv.synergy import grasp_pose

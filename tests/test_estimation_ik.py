@@ -7,8 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from glovedrv.estimation import ik
-from glovedrv.estimation.thumb import (
+from glovedrv.geometry import hand_rotation, project, to_camera
+from glovedrv.ik import fingers as ik
+from glovedrv.ik.thumb import (
     ThumbModel,
     ThumbSynergy,
     real_cubic_roots,
@@ -16,7 +17,6 @@ from glovedrv.estimation.thumb import (
     thumb_from_total,
     thumb_tip_base,
 )
-from glovedrv.geometry import hand_rotation, project, to_camera
 from glovedrv.kinematics import HandGeometry, dh_thumb_base, forward
 from glovedrv.limits import clamp
 from glovedrv.synergy import grasp_pose

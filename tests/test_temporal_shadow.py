@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from glovedrv.ik.points import LocalIk
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.models import ContinuationSettings
 from glovedrv.synergy import grasp_pose
 from glovedrv.temporal.continuation import fit_finger
-from glovedrv.temporal.ik import LocalIk
 from glovedrv.temporal.shadow import Capsules, ShadowModel, View, behind_palm, capsules, in_shadow, segment_distances
 
 PROF = load_hand_profile("default_right")

@@ -1,7 +1,7 @@
 """The built-in occlusion strategies: ``ik``, ``table``, ``aspect_table``, ``hold``.
 
-- ``ik`` (§4): visible tips -> joints (long fingers: :mod:`glovedrv.estimation.ik`;
-  thumb: :mod:`glovedrv.estimation.thumb`).
+- ``ik`` (§4): visible tips -> joints (long fingers: :mod:`glovedrv.ik.fingers`;
+  thumb: :mod:`glovedrv.ik.thumb`).
 - ``aspect_table`` (§9): hidden thumb -> aspect ratio -> T (aspect tables, eq. 3.1
   + linear between aspect tables) -> thumb joints (eq. 4.7, 4.6, 2.3, 4.8).
 - ``table`` (§7-8): hidden long fingers -> TF from (A, P) and T (eq. 3.1, 3.4),
@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from glovedrv.estimation import ik as ikm
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, wrist_of
 from glovedrv.estimation.tables import TableStack
-from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
 from glovedrv.hookspecs import Register, hookimpl
+from glovedrv.ik import fingers as ikm
+from glovedrv.ik.thumb import ThumbModel, ThumbSynergy, thumb_from_total
 from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import limit_arrays

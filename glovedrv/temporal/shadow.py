@@ -234,7 +234,7 @@ class ShadowModel:
         k = camera.intrinsics
         self.intr = (k.fx, k.fy, k.cx, k.cy)
         if ik is None:
-            from glovedrv.temporal.ik import LocalIk
+            from glovedrv.ik.points import LocalIk
 
             ik = LocalIk(prof, self.geom)
         self.ik = ik

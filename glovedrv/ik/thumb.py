@@ -293,7 +293,7 @@ class ThumbModel:
         ki = camera.intrinsics
         fx, fy, cx, cy = ki.fx, ki.fy, ki.cx, ki.cy
         if any(camera.distortion):
-            from glovedrv.estimation.ik import pixel_rays_cam
+            from glovedrv.ik.fingers import pixel_rays_cam
 
             d = pixel_rays_cam(np.asarray(pixel, float)[None], camera)[0]
             px, py = fx * d[0] / d[2] + cx, fy * d[1] / d[2] + cy
