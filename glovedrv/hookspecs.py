@@ -9,11 +9,13 @@ registered through exactly these hooks.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import pluggy
+
+from glovedrv.settings import Settings
 
 if TYPE_CHECKING:
     from glovedrv.interfaces import CaptureSource, FeatureExtractor, Sink
@@ -26,11 +28,16 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 
 @dataclass(frozen=True)
 class ComponentContext:
-    """What a component factory gets: the active profiles and free-form settings."""
+    """What a component factory gets: the active profiles and the run's :class:`~glovedrv.settings.Settings`
+    (a mapping is converted with :meth:`Settings.from_mapping`)."""
 
     hand: HandProfile
     camera: CameraProfile
-    settings: Mapping[str, Any] = field(default_factory=dict)
+    settings: Settings = field(default_factory=Settings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.settings, Settings):
+            object.__setattr__(self, "settings", Settings.from_mapping(self.settings or {}))
 
 
 SourceFactory = Callable[[str, ComponentContext], "CaptureSource"]  # (spec after "scheme:", ctx)

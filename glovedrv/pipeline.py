@@ -138,7 +138,7 @@ class EstimationPipeline:
         self.strategies: dict[str, OcclusionStrategy] = dict(strategies)
         self.combiner = combiner
         if tables is None and find:
-            tables = find_tables(ctx.hand, ctx.settings.get("tables"))
+            tables = find_tables(ctx.hand, ctx.settings.tables)
         self.tables = tables
         if tables is None:
             log.warning("no table set for hand profile %r: the table strategies cannot answer, so hidden fingers "
@@ -149,9 +149,9 @@ class EstimationPipeline:
         self.limits = JointLimits.from_profile(ctx.hand)
         self.history: deque[Estimate] = deque(maxlen=history_frames)
         self._after: dict[str, OcclusionStrategy] | None = None  # who gets after_frame (first call decides)
-        self.output = OutputStage(ctx.hand, filtering=ctx.settings.get("filter"))
-        self.cuts = CutDetector(CutSettings.from_value(ctx.settings.get("cuts")))
-        self.independent = bool(ctx.settings.get("independent", False))  # every frame on its own
+        self.output = OutputStage(ctx.hand, filtering=ctx.settings.filter)
+        self.cuts = CutDetector(CutSettings.from_value(ctx.settings.cuts))
+        self.independent = ctx.settings.independent  # every frame on its own
         self.cut_count = 0
         self.frontend_failures = 0
         self.last_features: Features | None = None  # what the front end saw in the last processed frame
@@ -299,26 +299,25 @@ def marker_wrist(m: MarkerPose) -> WristPose:
                      (math.degrees(roll), math.degrees(pitch), math.degrees(yaw)))
 
 
-OPENCV_THREADS = 1  # per-frame work is small: OpenCV's worker pool costs CPU and buys no latency
 
 
 def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | None = None) -> EstimationPipeline:
     """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`);
     ``tables``: a loaded table set (default: the one :func:`find_tables` finds for the profile).
 
-    Sets OpenCV's thread count for the process (``ctx.settings["opencv_threads"]``, default 1):
+    Sets OpenCV's thread count for the process (setting ``opencv_threads``, default 1):
     with the default pool (one thread per core) a 640x480 frame took the same time but twice the
     CPU (tools/bench_daemon.py).
     """
     import cv2
 
-    cv2.setNumThreads(int(ctx.settings.get("opencv_threads", OPENCV_THREADS)))
-    name = str(ctx.settings.get("extractor", "default"))
+    cv2.setNumThreads(int(ctx.settings.opencv_threads))
+    name = ctx.settings.extractor
     factory = registry.extractors.get(name)
     if factory is None:
         known = ", ".join(sorted(registry.extractors)) or "none"
         raise PluginError(f"no feature extractor named {name!r} is registered (available: {known})")
-    combiner = build_combiner(ctx, registry, str(ctx.settings.get("policy", "best")))
+    combiner = build_combiner(ctx, registry, ctx.settings.policy)
     extractor = factory(ctx)
     strategies = build_strategies(ctx, registry)
     if not strategies:

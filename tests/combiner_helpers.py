@@ -20,14 +20,14 @@ FPS = 30.0
 
 class Scripted:
     """Answers the fingers in ``rows`` (source = its name); records each call as ``calls`` (fingers, the
-    answers it was shown) and ``seen`` (fingers, the context's settings)."""
+    answers it was shown) and ``seen`` (fingers, the context's ``never_seen``)."""
 
     def __init__(self, name, rows=range(5)):
         self.name, self.rows, self.calls, self.seen = name, set(rows), [], []
 
     def estimate(self, c, fingers):
         self.calls.append((list(fingers), dict(c.answers)))
-        self.seen.append((list(fingers), dict(c.settings)))
+        self.seen.append((list(fingers), c.never_seen))
         return {r: FingerAnswer(np.zeros(4), self.name, 0.5) for r in fingers if r in self.rows}
 
     def reset(self):

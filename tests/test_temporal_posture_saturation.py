@@ -133,9 +133,7 @@ def unseen_ctx(tables, rows) -> EstimationContext:
     """The context the combiner's stale group passes: ``rows`` hidden with no sighting since the last cut."""
     from dataclasses import replace
 
-    from glovedrv.temporal.combiner import NEVER_SEEN
-
-    return replace(ctx(tables), settings={NEVER_SEEN: frozenset(rows)})
+    return replace(ctx(tables), never_seen=frozenset(rows))
 
 
 def test_a_finger_never_seen_defers_on_the_tables_reading_alone():

@@ -287,7 +287,7 @@ def camera_factory(spec: str, ctx: Any) -> CameraSource:
     from glovedrv.errors import UsageError
 
     device = parse_device(spec if spec else ctx.camera.device)
-    raw = ctx.settings.get("capture") or {}
+    raw = ctx.settings.capture
     if not isinstance(raw, Mapping):
         raise UsageError("setting 'capture' must be a mapping of reconnect options (see docs/frontend.md)")
     known = {f.name for f in dataclasses.fields(ReconnectPolicy)}

@@ -172,7 +172,7 @@ def images_factory(spec: str, ctx: Any) -> ImageFolderSource:
 
     if not spec:
         raise UsageError("--source images needs a folder: images:DIR")
-    return ImageFolderSource(spec, ctx.camera, loop=bool(ctx.settings.get("loop", False)))
+    return ImageFolderSource(spec, ctx.camera, loop=ctx.settings.loop)
 
 
 @hookimpl

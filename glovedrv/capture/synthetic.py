@@ -45,6 +45,7 @@ from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.render.camera import SyntheticCamera
 from glovedrv.render.motion import Motion, load_motion
 from glovedrv.render.options import RenderOptions
+from glovedrv.settings import Settings
 from glovedrv.types import Frame
 
 log = logging.getLogger(__name__)
@@ -376,9 +377,9 @@ class SyntheticSource:
         self.close()
 
 
-def options_from_settings(settings: Mapping[str, Any]) -> RenderOptions:
-    """RenderOptions from ``ctx.settings``: a ``render`` entry (RenderOptions or mapping) and/or flat keys."""
-    base = settings.get("render")
+def options_from_settings(settings: Settings) -> RenderOptions:
+    """RenderOptions from the ``render`` setting (RenderOptions or mapping) and/or flat keys in ``extra``."""
+    base = settings.render
     values: dict[str, Any] = {}
     if isinstance(base, RenderOptions):
         values = {k: getattr(base, k) for k in OPTION_KEYS}
@@ -386,7 +387,7 @@ def options_from_settings(settings: Mapping[str, Any]) -> RenderOptions:
         values = dict(base)
     elif base is not None:
         raise UsageError(f"setting 'render' must be RenderOptions or a mapping, got {type(base).__name__}")
-    values.update({k: settings[k] for k in OPTION_KEYS if k in settings})
+    values.update({k: settings.extra[k] for k in OPTION_KEYS if k in settings.extra})
     unknown = set(values) - set(OPTION_KEYS)
     if unknown:
         raise UsageError(f"unknown render setting {sorted(unknown)[0]!r} (known: {', '.join(OPTION_KEYS)})")
@@ -399,19 +400,15 @@ def options_from_settings(settings: Mapping[str, Any]) -> RenderOptions:
 def make_source(spec: str, ctx: Any) -> SyntheticSource:
     """Factory for ``--source synthetic[:MOTION]``: ``spec`` is a motion name or path ('' = demo).
 
-    ``ctx.settings`` may hold render options (see :func:`options_from_settings`), ``loop`` (bool),
-    ``realtime`` (bool, pace to the fps), ``offset_ns`` (int, added to every timestamp) and
-    ``render_process`` (bool, render in a child process).
+    Settings read (:class:`glovedrv.settings.Settings`): render options (see :func:`options_from_settings`),
+    ``loop``, ``realtime`` (pace to the fps), ``offset_ns`` (added to every timestamp) and
+    ``render_process`` (render in a child process).
     """
-    settings: Mapping[str, Any] = getattr(ctx, "settings", {}) or {}
+    settings: Settings = ctx.settings
     motion = load_motion(spec or DEFAULT_MOTION, ctx.hand)
-    for key in ("loop", "realtime", "render_process"):
-        if key in settings and not isinstance(settings[key], bool):
-            raise UsageError(f"setting {key!r} must be true or false, got {settings[key]!r}")
     return SyntheticSource(ctx.hand, ctx.camera, motion, options=options_from_settings(settings),
-                           loop=bool(settings.get("loop", False)), realtime=bool(settings.get("realtime", False)),
-                           offset_ns=int(settings.get("offset_ns", 0)),
-                           process=bool(settings.get("render_process", False)))
+                           loop=settings.loop, realtime=settings.realtime, offset_ns=int(settings.offset_ns),
+                           process=settings.render_process)
 
 
 @hookimpl

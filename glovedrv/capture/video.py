@@ -133,7 +133,7 @@ def video_factory(spec: str, ctx: Any) -> VideoFileSource:
 
     if not spec:
         raise UsageError("--source video needs a file: video:PATH")
-    return VideoFileSource(spec, ctx.camera, loop=bool(ctx.settings.get("loop", False)))
+    return VideoFileSource(spec, ctx.camera, loop=ctx.settings.loop)
 
 
 @hookimpl

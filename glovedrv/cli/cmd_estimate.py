@@ -87,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.pipeline import build_pipeline
     from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.settings import Settings
     from glovedrv.types import Frame
 
     if args.fps is not None and args.fps <= 0:
@@ -94,13 +95,8 @@ def run(args: argparse.Namespace) -> int:
     files = expand_inputs(args.inputs)
     dp, dc = default_profile_names()
     hand, cam = load_profiles(args.profile or dp, args.camera or dc)
-    settings: dict[str, Any] = {"policy": args.policy}
-    if args.tables:
-        settings["tables"] = args.tables
-    if args.no_filter:
-        settings["filter"] = False
-    if args.independent:
-        settings["independent"] = True
+    settings = Settings(policy=args.policy, tables=args.tables, filter=False if args.no_filter else None,
+                        independent=bool(args.independent))
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)

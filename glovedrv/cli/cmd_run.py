@@ -180,6 +180,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     from glovedrv.daemon.control import ensure_not_running
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.settings import Settings
 
     _positive("--frames", args.frames)
     _positive("--duration", args.duration)
@@ -202,8 +203,8 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     registry = collect(pm)
     hand_name, camera_name = resolve_profiles(args.profile, args.camera)
     current = {"profile": hand_name, "camera": camera_name}
-    settings = {"loop": not args.no_loop, "realtime": not args.no_realtime,
-                "render_process": not args.render_in_process, "policy": args.policy}
+    settings = Settings(loop=not args.no_loop, realtime=not args.no_realtime,
+                        render_process=not args.render_in_process, policy=args.policy)
     hand, cam = load_profiles(current["profile"], current["camera"])
     ctx = ComponentContext(hand, cam, settings)
     source = registry.source(args.source, ctx)

@@ -13,7 +13,7 @@
   relaxed pose before any estimate.
 
 Each is built by a factory ``factory(ComponentContext)`` (registered by the hookimpl
-at the end of this module); ``ctx.settings["estimation"]`` may carry the
+at the end of this module); the ``estimation`` setting may carry the
 options named in docs/estimation.md.
 """
 
@@ -36,6 +36,7 @@ from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import limit_arrays
 from glovedrv.profile.models import HandProfile
+from glovedrv.settings import Settings
 from glovedrv.synergy import grasp_pose
 
 log = logging.getLogger(__name__)
@@ -47,8 +48,9 @@ HOLD_DECAY = 0.85  # per held frame
 CCD_MAX_ITER = 100  # CCD converges slowly near the goal (tools/bench_ik.py); the closed form needs none
 
 
-def _opt(settings: Mapping[str, Any], key: str, default: Any) -> Any:
-    est = settings.get("estimation", settings)
+def _opt(settings: Settings | Mapping[str, Any], key: str, default: Any) -> Any:
+    """Option ``key`` of the ``estimation`` setting (``settings`` may also be that mapping itself)."""
+    est = settings.estimation if isinstance(settings, Settings) else settings.get("estimation", settings)
     return est.get(key, default) if isinstance(est, Mapping) else default
 
 
@@ -57,7 +59,7 @@ class IKStrategy:
 
     name = "ik"
 
-    def __init__(self, hand: HandProfile, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None) -> None:
         settings = settings or {}
         self.solver = str(_opt(settings, "ik_solver", "analytic"))
         if self.solver not in ("analytic", "ccd"):
@@ -116,7 +118,7 @@ class AspectTableStrategy:
 
     name = "aspect_table"
 
-    def __init__(self, hand: HandProfile, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None) -> None:
         self.syn = ThumbSynergy.from_profile(hand)
 
     def reset(self) -> None:
@@ -139,7 +141,7 @@ class TableStrategy:
 
     name = "table"
 
-    def __init__(self, hand: HandProfile, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None) -> None:
         settings = settings or {}
         self.mode = str(_opt(settings, "pip_from_tf", "synergy"))
         if self.mode not in ("synergy", "thesis"):
@@ -224,7 +226,7 @@ class HoldStrategy:
 
     name = "hold"
 
-    def __init__(self, hand: HandProfile, settings: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None) -> None:
         self.rest = grasp_pose(hand, 15.0, 20.0)
 
     def reset(self) -> None:

@@ -56,10 +56,12 @@ class EstimationContext:
     ``answers``: fingers already solved this frame, by row in FINGERS order
     (0 thumb .. 4 little). ``history``: recent past estimates, newest last.
     ``tables``: the profile's table set, or None when none was found.
-    ``settings``: free-form options from the estimator's configuration.
+    ``settings``: the run's :class:`~glovedrv.settings.Settings`.
     ``wrist``: the marker's pose as roll / pitch / yaw (the estimator fills it once per
     frame; None when no marker was seen or the context was built without it --
     :func:`wrist_of` then derives it).
+    ``never_seen``: hidden fingers (rows) whose tips were not seen since the start or the last cut;
+    the temporal combiner sets it for its stale group (empty otherwise).
     """
 
     features: Features
@@ -69,8 +71,9 @@ class EstimationContext:
     answers: Mapping[int, FingerAnswer]
     history: Sequence[Estimate]
     tables: TableSet | None
-    settings: Mapping[str, Any] = field(default_factory=dict)
+    settings: Any = None  # glovedrv.settings.Settings
     wrist: WristPose | None = None
+    never_seen: frozenset[int] = frozenset()
 
 
 def wrist_of(ctx: EstimationContext) -> WristPose | None:

@@ -7,7 +7,7 @@ Stages, each a replaceable object (pass your own to :class:`FrontEnd`)::
     tips       TipDetector.detect(prep, marker, prev)(glovedrv.features.tips)
     silhouette Segmenter(...) + silhouette_features  (glovedrv.features.silhouette)
 
-Settings come from a mapping (``ComponentContext.settings["frontend"]``), flat dotted keys or
+Settings come from a mapping (the ``frontend`` setting, :class:`glovedrv.settings.Settings`), flat dotted keys or
 nested: ``{"denoise.scale": 2, "segmentation": {"mode": "both"}}``; docs/frontend.md lists them.
 """
 
@@ -321,7 +321,7 @@ class FrontEnd:
 
 def frontend_factory(ctx: Any) -> FrontEnd:
     """ExtractorFactory of the default front end; its options come from the ``frontend`` setting."""
-    return FrontEnd(ctx.hand, ctx.camera, ctx.settings.get("frontend"))
+    return FrontEnd(ctx.hand, ctx.camera, ctx.settings.frontend)
 
 
 @hookimpl

@@ -24,9 +24,9 @@ by the hand's observed scale against the profile's model (:mod:`glovedrv.tempora
 on frames where every tip was seen), so the tables and the posture prior read a hand of the
 profile's size; the thesis policy leaves the features as measured.
 
-The stale group's strategies see, in ``ctx.settings[NEVER_SEEN]``, the hidden fingers whose tips have not been seen
+The stale group's strategies see, in ``ctx.never_seen``, the hidden fingers whose tips have not been seen
 since the start or the last cut (``forget_motion``): no temporal evidence about them at all, as in every
-unrelated still. The posture prior reads it (its saturation rule, docs/temporal.md); the key is absent when every
+unrelated still. The posture prior reads it (its saturation rule, docs/temporal.md); it is empty when every
 hidden finger has been seen.
 
 Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
@@ -69,10 +69,6 @@ class CombinerPolicy:
     def names(self) -> frozenset[str]:
         return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held))
 
-
-# ctx.settings key of the stale group's contexts: frozenset of the hidden rows (0 thumb .. 4 little) whose tips
-# were not seen since the start or the last cut (present only when there are any)
-NEVER_SEEN = "temporal.never_seen"
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
@@ -195,7 +191,7 @@ class TemporalCombiner:
             if i == 3:  # the per-frame silhouette strategies read size-corrected features
                 ctx = self._size_corrected(ctx, answers)
                 if self.last_never_seen:  # ... and learn which hidden fingers have no history at all
-                    ctx = fast_replace(ctx, settings={**ctx.settings, NEVER_SEEN: self.last_never_seen})
+                    ctx = fast_replace(ctx, never_seen=self.last_never_seen)
                 temporal = {r for r in answers if groups[r] in ("recent", "held")}
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables

@@ -36,7 +36,7 @@ both readings put the frame past :func:`glovedrv.estimation.tablegen.saturation_
 own generation settings -- the table's total flexion and the prior's answer (the neighbours' weighted median of
 four-finger flexion) -- the hidden long fingers take the table's answer (source ``table``,
 ``extra["posture"] = "saturated"``). A finger not seen since the start or the last cut (the combiner's
-:data:`NEVER_SEEN` setting: every unrelated still) has no history to guard against the table's over-reading, and
+``ctx.never_seen``: every unrelated still) has no history to guard against the table's over-reading, and
 defers on the table's reading alone (``defer_unseen``). Table sets without the fist prior never defer
 (docs/temporal.md).
 """
@@ -116,7 +116,6 @@ __all__ = [
     "library_families",
     "posture_model_for",
     "tip_visibility",
-    "NEVER_SEEN",
     "SATURATION_RULES",
     "TOL",
     "PostureStrategy",
@@ -140,9 +139,6 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (the behaviour before; ablations)
 SATURATION_RULES = ("both", "table", "off")
-# the combiner's settings key naming the hidden fingers with no sighting since the start / last cut
-# (glovedrv.temporal.combiner.NEVER_SEEN; repeated here so this module does not import the combiner)
-NEVER_SEEN = "temporal.never_seen"
 
 
 def _weighted_median(values: Arr, w: Arr) -> Arr:
@@ -386,7 +382,7 @@ class PostureStrategy:
         sat = self.saturation(ctx.tables) if fb and rules != ("off", "off") else None
         if sat is not None:
             # the silhouette is past the point where it tells flexion apart: the table's fist prior answers
-            unseen = ctx.settings.get(NEVER_SEEN, ()) if hasattr(ctx.settings, "get") else ()
+            unseen = ctx.never_seen
             for r in self._deferred(sat, fb, idx, w, [r for r in hidden if r > 0 and r in fb], unseen):
                 got = fb[r]
                 out[r] = fast_replace(got, extra={**got.extra, "posture": "saturated", "nearest": nearest,
@@ -464,7 +460,7 @@ def make_posture_strategy(ctx: Any) -> PostureStrategy:
     (built in the background on first use; the table strategy answers meanwhile and where the prior is sparse)."""
     from glovedrv.estimation.strategies import TableStrategy
 
-    return PostureStrategy(ctx.hand, ctx.settings.get("posture_model"), camera=ctx.camera,
+    return PostureStrategy(ctx.hand, ctx.settings.posture_model, camera=ctx.camera,
                            fallback=TableStrategy(ctx.hand, ctx.settings))
 
 
