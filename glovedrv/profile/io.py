@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any, TypeVar
@@ -25,6 +26,19 @@ log = logging.getLogger(__name__)
 M = TypeVar("M", bound=BaseModel)
 
 MAX_PROFILE_BYTES = 4 * 1024 * 1024  # refuse absurd files before parsing them
+
+PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")  # a plain profile name, no path
+
+
+def check_name(name: str) -> str:
+    """Accept only plain profile names: no path separators, no leading dot, <= 64 chars."""
+    if not PROFILE_NAME.match(name) or ".." in name:
+        raise ProfileError(
+            "invalid profile name (use letters, digits, '_', '-', '.'; no paths; at most 64 chars)",
+            path=name,
+        )
+    return name
+
 
 def builtin_profiles_dir() -> Path:
     """Directory of the built-in profiles (``glovedrv/data/profiles`` in the package), or ``$GLOVEDRV_PROFILES_DIR``."""
@@ -117,8 +131,6 @@ def resolve(name_or_path: str | os.PathLike[str], kind: str = "hands") -> Path:
         if not p.exists():
             raise ProfileError("file not found", path=s)
         return p
-    from glovedrv.profile.store import check_name  # local import: store imports io
-
     check_name(s)
     candidates = [user_store_dir() / kind / f"{s}.yaml", builtin_profiles_dir() / f"{s}.yaml"]
     for c in candidates:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -30,11 +29,12 @@ from pydantic import BaseModel, ConfigDict
 
 from glovedrv.errors import ProfileError
 from glovedrv.profile import io as pio
+from glovedrv.profile.io import PROFILE_NAME as _NAME
+from glovedrv.profile.io import check_name
 from glovedrv.profile.models import CameraProfile, HandProfile
 
 log = logging.getLogger(__name__)
 
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 Kind = Literal["hand", "camera"]
 KINDS: tuple[Kind, ...] = ("hand", "camera")
@@ -45,16 +45,6 @@ CURRENT_FILE = "current.yaml"
 STALE_TEMP_S = 600.0  # temp files of writes killed mid-save are swept after this age
 
 Profile = HandProfile | CameraProfile
-
-
-def check_name(name: str) -> str:
-    """Accept only plain profile names: no path separators, no leading dot, <= 64 chars."""
-    if not _NAME.match(name) or ".." in name:
-        raise ProfileError(
-            "invalid profile name (use letters, digits, '_', '-', '.'; no paths; at most 64 chars)",
-            path=name,
-        )
-    return name
 
 
 def check_kind(kind: str) -> Kind:
