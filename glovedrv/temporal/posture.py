@@ -137,7 +137,7 @@ TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0,
 HIDDEN_SATURATION = 0.25
 # when the hidden long fingers take the fallback table's fist-prior answer (PostureStrategy.defer_saturated):
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
-# "table" the table's reading alone, "off" never (the behaviour before; ablations)
+# "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
 
 
