@@ -106,14 +106,11 @@ class AnglePrep:
             raise ValueError("angles must be finite degrees or NaN")
         nan = np.isnan(a)
         if not nan.any():
-            return self._clamp(a)
+            return self.limits.clamp(a, "keep")
         a[nan & self._nan_zero] = 0.0
-        a = self._clamp(a)
+        a = self.limits.clamp(a, "keep")
         a = synergy.fill_synergies(a, self.hand)
         a[np.isnan(a)] = 0.0
-        return self._clamp(a)
-
-    def _clamp(self, a: F64) -> F64:
         return self.limits.clamp(a, "keep")
 
 
