@@ -20,7 +20,7 @@ DATA = Path(__file__).resolve().parent / "data"
 FEATURES_FILE = DATA / "estimates_features.pkl.gz"
 REFERENCE_FILE = DATA / "estimates_reference.npz"
 HELDOUT_SEED = 11
-HELDOUT_STEP = 3  # every third frame of tools/bench_heldout.py's motions
+HELDOUT_STEP = 3  # every third frame of glovedrv.bench.heldout's motions
 POSTURE_N, POSTURE_SEED = 300, 5  # the posture prior's library: small, built in a second
 
 _IMAGE = np.zeros((1, 1, 3), np.uint8)

@@ -1,4 +1,4 @@
-"""Estimates equal the recorded ones: tools/bench_heldout.py's motions (policies thesis and best) and the
+"""Estimates equal the recorded ones: glovedrv.bench.heldout's motions (policies thesis and best) and the
 daemon's demo motion, replayed as front-end features through the pipeline frame by frame.
 
 The references (tests/data/estimates_*) were recorded with tools/record_estimates.py. Every finger's

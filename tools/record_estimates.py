@@ -4,7 +4,7 @@
 Two streams, each stored as the front end's features (so the test needs no rendering) and the
 estimates the pipeline gave for them:
 
-- ``heldout``: tools/bench_heldout.py's motions with its seed-11 hand and imaging, every third
+- ``heldout``: ``glovedrv.bench.heldout``'s motions with its seed-11 hand and imaging, every third
   frame, estimated with the ``thesis`` and the ``best`` policy, output filter off (the bench
   measures the estimator's output);
 - ``demo``: the daemon's default motion (``--source synthetic``, ``demo``), every second frame,
@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from estimates_replay import (  # noqa: E402
@@ -45,7 +44,7 @@ from estimates_replay import (  # noqa: E402
 
 
 def heldout_features() -> dict[str, list]:
-    import bench_heldout as bh
+    from glovedrv.bench import heldout as bh
 
     hand, cam = profiles()
     out = {}

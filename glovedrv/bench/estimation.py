@@ -6,10 +6,10 @@ Held-out poses (their own seeds; not the table-generation poses, and not exactly
 on the synergies) are rendered with a *different* hand -- every segment length and
 radius of the profile jittered by a few percent (``--jitter``, default 4 % sd,
 clipped at 2 sd) -- with sensor noise on, then go through the front end
-(glovedrv.features.FrontEnd) and the Estimator built for the *profile*. Printed per
+(glovedrv.features.FrontEnd) and the pipeline (policy ``tables``) built for the *profile*. Printed per
 pose set: mean absolute error of the hidden fingers' joints and of all 20 joints
 (deg), how many fingers were hidden, and the sources used. Speed: the median of
-Estimator.estimate over all frames, repeated ``--repeat`` times (after the front end).
+``EstimationPipeline.estimate_features`` over all frames, repeated ``--repeat`` times (after the front end).
 
 Pose sets (angles deg; each value drawn uniformly in the range, per pose):
 - fist: PIP 90..100, MP 80..90, DIP 55..75, abd +-3; thumb CM 40..60, radial 20..40, MP 35..50, IP 40..60
@@ -34,11 +34,14 @@ from pathlib import Path
 
 import numpy as np
 
-from glovedrv.estimation import Estimator, find_tables, load_tables, save_tables
+from glovedrv.estimation import find_tables, load_tables, save_tables
 from glovedrv.estimation.tablegen import HAND_CENTRE_PER_LENGTH, GenerationSettings, build_table_set, sample_poses
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.geometry import hand_rotation
+from glovedrv.hookspecs import ComponentContext
 from glovedrv.joints import FINGERS
+from glovedrv.pipeline import build_pipeline
+from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.models import HandProfile
@@ -138,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     real = jittered(prof, args.jitter, rng)
     scene = SyntheticCamera(real, cam, RenderOptions(noise_sigma=args.noise, seed=args.seed, blur_px=0.6))
     fe = FrontEnd(prof, cam)
-    settings = {"estimation": {"ik_solver": args.ik_solver, "pip_from_tf": args.pip_from_tf}}
-    est = Estimator(prof, cam, tables=tables, settings=settings)
+    settings = {"policy": "tables", "estimation": {"ik_solver": args.ik_solver, "pip_from_tf": args.pip_from_tf}}
+    est = build_pipeline(ComponentContext(prof, cam, settings), collect(get_plugin_manager(load_entrypoints=False)),
+                         tables=tables)
     all_feats = []
     print(f"{'set':9} {'hidden MAE':>10} {'all MAE':>8} {'thesis':>7} {'hidden fingers':>15}  sources")
     for name in args.sets.split(","):
@@ -156,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             all_feats.append(feats)
             est.reset()
-            e = est.estimate(feats)
+            e = est.estimate_features(feats)
             err = np.abs(e.angles_deg - r.angles_deg)
             errs_all.append(err.mean())
             for i, f in enumerate(FINGERS):
@@ -174,9 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         rep = []
         for f in all_feats:
             est.reset()
-            est.estimate(f)  # a first frame (no history), then the timed one with history
+            est.estimate_features(f)  # a first frame (no history), then the timed one with history
             t0 = time.perf_counter()
-            est.estimate(dataclasses.replace(f, seq=f.seq + 1))
+            est.estimate_features(dataclasses.replace(f, seq=f.seq + 1))
             rep.append((time.perf_counter() - t0) * 1e3)
         times += rep
         per_repeat.append(statistics.median(rep))

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     pipe.warm_up()
     from glovedrv.pipeline import call_strategies
 
-    call_strategies(pipe.estimator.strategies, "prebuild")
+    call_strategies(pipe.strategies, "prebuild")
     for f in frames[:50]:
         pipe.process(f)
     gc.collect()

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from glovedrv.bench._cache import cache_dir, load, save
-from glovedrv.estimation.estimator import Estimator, find_tables
+from glovedrv.estimation.tables import find_tables
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.joints import FINGERS
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
@@ -163,22 +163,22 @@ def render_features(name: str, seed: int, prof: HandProfile, cam, rerender: bool
 
 # ---------------------------------------------------------------- paths
 
-def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None) -> Estimator:
+def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None):
     """glovedrv.bench.temporal's paths (thesis, best, best-nosize, best-nohold), with the product's posture cache."""
     from glovedrv.bench.temporal import build_path as temporal_path
 
     return temporal_path(name, prof, cam, tables, posture_model, cache_dir=None)
 
 
-def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float]]:
-    """(finger-frame MAE (N, 5), hidden (N, 5) bool, per-frame ms)."""
-    est.reset()
+def run_path(pipe, frames) -> tuple[np.ndarray, np.ndarray, list[float]]:
+    """(finger-frame MAE (N, 5), hidden (N, 5) bool, per-frame ms) of a pipeline on features."""
+    pipe.reset()
     err, hidden, ms = [], [], []
     for feat, truth in frames:
         t0 = time.perf_counter()
-        e = est.estimate(feat)
+        e = pipe.estimate_features(feat)
         ms.append((time.perf_counter() - t0) * 1e3)
-        est.after_frame()  # after the datagram in the daemon: not timed
+        pipe.after_frame()  # after the datagram in the daemon: not timed
         err.append(np.abs(e.angles_deg - truth).mean(axis=1))
         hidden.append(~np.asarray(feat.tip_visible, dtype=bool))
     return np.array(err), np.array(hidden), ms

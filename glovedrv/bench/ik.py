@@ -20,11 +20,12 @@ import time
 
 import numpy as np
 
-from glovedrv.estimation import ik
-from glovedrv.estimation.thumb import ThumbModel, thumb_tip_base
+from glovedrv.ik import fingers as ik
+from glovedrv.ik.thumb import ThumbModel, thumb_tip_base
 from glovedrv.kinematics import HandGeometry
+from glovedrv.limits import clamp
 from glovedrv.profile.io import load_hand_profile
-from glovedrv.synergy import clamp, grasp_pose
+from glovedrv.synergy import grasp_pose
 
 
 def timed(fn, repeat):

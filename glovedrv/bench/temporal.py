@@ -5,7 +5,7 @@ Every motion of ``profiles/motions`` that makes tips disappear is rendered by th
 a hand a few percent off the profile (``--off``) and sensor noise (``--noise``), run through the front
 end once, and the *same* features are then estimated by each path:
 
-- ``tables``: the estimator's default plan (IK, aspect table, tables, hold) -- the thesis per frame;
+- ``tables``: policy ``tables`` (IK, aspect table, tables, hold) -- the thesis per frame;
 - ``thesis``: + continuation (§5) and shadow space (§6) exactly as the thesis (other fingers only),
   chosen by the temporal combiner;
 - ``best``: + the palm and the finger's own proximal phalanx as occluders, and the posture prior
@@ -31,19 +31,21 @@ from pathlib import Path
 import numpy as np
 
 from glovedrv.bench._cache import cache_dir, load, save
-from glovedrv.estimation.estimator import Estimator, builtin_strategies
+from glovedrv.estimation.strategy import call_strategies
 from glovedrv.estimation.tables import load_tables, save_tables
 from glovedrv.features.frontend import FrontEnd
+from glovedrv.hookspecs import ComponentContext, hookimpl
 from glovedrv.joints import FINGERS
+from glovedrv.pipeline import EstimationPipeline, build_pipeline
+from glovedrv.plugins import collect, get_plugin_manager, register_inline
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.models import HandProfile
 from glovedrv.profile.scale import scaled
 from glovedrv.render.camera import SyntheticCamera
 from glovedrv.render.motion import load_motion, motion_from_dict
 from glovedrv.render.options import RenderOptions
-from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, TemporalCombiner
+from glovedrv.temporal.combiner import BEST_POLICY
 from glovedrv.temporal.filters import OneEuroFilter
-from glovedrv.temporal.hold import OutputStage
 from glovedrv.temporal.posture import PostureModel, posture_model_for
 from glovedrv.types import Frame
 
@@ -88,7 +90,7 @@ def tables_for(prof, cam, args):
     """The table set the product uses (find_tables: the user's store, else the shipped set); with
     ``--table-poses N`` a set of N poses built by the current generator and cached (ablations)."""
     if not args.table_poses:
-        from glovedrv.estimation.estimator import find_tables
+        from glovedrv.estimation.tables import find_tables
 
         ts = find_tables(prof)
         if ts is not None:
@@ -118,44 +120,48 @@ def _load_model(path: str) -> PostureModel:
     return _LOADED[path]
 
 
+class _Ablations:
+    """The ablation paths, added as policies through the policy hook like any plugin's."""
+
+    @hookimpl
+    def glovedrv_register_policies(self, register):
+        register("best-nosize", replace(BEST_POLICY, size_adapt=False))
+        register("best-nohold", replace(BEST_POLICY, held=()))
+
+
 def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | None = None,
-               cache_dir: Path | None = CACHE) -> Estimator:
-    """The estimator of one path, with the strategies built by the same factories the plugins register
-    (``posture_model``: a saved PostureModel .npz to use instead of the cached one, for ablations;
-    ``cache_dir``: where the posture model is cached, None for the product's cache). Paths: ``tables``,
-    ``thesis``, ``best``, and the ablations ``best-nosize`` (no online size adaptation) and
-    ``best-nohold`` (no held group: stale by age only -> tables). glovedrv.bench.heldout uses it too."""
-    from glovedrv.builtin import temporal as plugin
-    from glovedrv.hookspecs import ComponentContext
-
-    strategies = builtin_strategies(prof)
-    if name == "tables":
-        return Estimator(prof, cam, strategies, tables=tables)
-    model = _load_model(posture_model) if posture_model else posture_model_for(prof, cam, cache_dir=cache_dir)
-    ctx = ComponentContext(prof, cam, {"posture_model": model})
-    for sname, factory in plugin.FACTORIES.items():
-        strategies[sname] = factory(ctx)
-    strategies["posture"].prebuild()  # steady state, as in the daemon (its background load prebuilds the trees)
-    policy = {"thesis": THESIS_POLICY, "best-nosize": replace(BEST_POLICY, size_adapt=False),
-              "best-nohold": replace(BEST_POLICY, held=())}.get(name, BEST_POLICY)
-    return Estimator(prof, cam, strategies, TemporalCombiner(policy), tables=tables)
+               cache_dir: Path | None = CACHE) -> EstimationPipeline:
+    """The pipeline of one path, built from the plugins as ``glovedrv run`` builds it (``posture_model``: a
+    saved PostureModel .npz to use instead of the cached one, for ablations; ``cache_dir``: where the
+    posture model is cached, None for the product's cache). Paths are policies: ``tables``, ``thesis``,
+    ``best``, and the ablations ``best-nosize`` (no online size adaptation) and ``best-nohold`` (no held
+    group: stale by age only -> tables). glovedrv.bench.heldout uses it too."""
+    pm = get_plugin_manager(load_entrypoints=False)
+    register_inline(pm, _Ablations(), "bench-ablations")
+    settings: dict = {"policy": name}
+    if name != "tables":
+        settings["posture_model"] = _load_model(posture_model) if posture_model else \
+            posture_model_for(prof, cam, cache_dir=cache_dir)
+    pipe = build_pipeline(ComponentContext(prof, cam, settings), collect(pm), tables=tables)
+    if "posture" in pipe.strategies and name != "tables":  # steady state, as in the daemon's background load
+        call_strategies({"posture": pipe.strategies["posture"]}, "prebuild")
+    return pipe
 
 
-def run_path(est: Estimator, frames) -> tuple[np.ndarray, np.ndarray, list[float], list[dict[str, str]]]:
+def run_path(pipe: EstimationPipeline, frames) -> tuple[np.ndarray, np.ndarray, list[float], list[dict[str, str]]]:
     """(estimates (N, 5, 4), hidden (N, 5) bool, per-frame ms, per-frame sources).
 
-    Accuracy is measured on the estimator's output (unfiltered); the output stage runs too, for the timing.
-    The time is what the daemon pays before the datagram: ``Estimator.after_frame`` runs after it, untimed.
+    Accuracy is measured on the combined estimate (unfiltered); the output stage runs too, for the timing.
+    The time is what the daemon pays before the datagram: ``after_frame`` runs after it, untimed.
     """
-    est.reset()
-    stage = OutputStage(est.hand)
+    pipe.reset()
     angles, hidden, ms, sources = [], [], [], []
     for feat, _, _ in frames:
         t0 = time.perf_counter()
-        e = est.estimate(feat)
-        stage.process(e if feat.marker is not None else None, seq=feat.seq, timestamp_ns=feat.timestamp_ns)
+        e = pipe.estimate_features(feat)
+        pipe.output.process(e if feat.marker is not None else None, seq=feat.seq, timestamp_ns=feat.timestamp_ns)
         ms.append((time.perf_counter() - t0) * 1e3)
-        est.after_frame()  # the next frame's preparation: after the datagram in the daemon, so not timed
+        pipe.after_frame()  # the next frame's preparation: after the datagram in the daemon, so not timed
         angles.append(e.angles_deg)
         hidden.append(~np.asarray(feat.tip_visible, dtype=bool))
         sources.append({f: e.fingers[f].source for f in FINGERS})
@@ -206,7 +212,7 @@ def accuracy(args, prof, cam, truth, tables) -> dict[str, list[float]]:
         h, al, ph, pa = mae_table(err, hid)
         print(f"{'OVERALL':14s} {p:7s} {h:7.2f} {al:6.2f} {int(hid.sum()):6d}  "
               + " ".join(f"{x:5.1f}/{y:5.1f}" for x, y in zip(ph, pa, strict=True)))
-    print("\nper-frame time of Estimator.estimate + OutputStage.process (whole hand, features given), ms: "
+    print("\nper-frame time of estimate_features + OutputStage.process (whole hand, features given), ms: "
           "median / p90")
     for p in args.paths:
         ms = sorted(timing[p])
