@@ -79,9 +79,9 @@ class ContinuationStrategy:
 
         Ingests that estimate and, with ``prefit`` (the shadow strategies), fits every finger's history as
         it now stands (one batched fit, ~0.2 ms), so the next :meth:`estimate` -- a tip that hides next
-        frame included -- finds its fits ready. Answers are the same whether or not it is called (code driving
-        the Estimator directly may never call it): whatever it prepares is used only while still valid (a fit
-        only for the very history arrays it was made from)."""
+        frame included -- finds its fits ready. Answers are the same whether or not it is called (code
+        driving ``EstimationPipeline.estimate_features`` itself may never call it): whatever it prepares is
+        used only while still valid (a fit only for the very history arrays it was made from)."""
         self.ingest(history)
         if not history or not self._prepare_for(history[-1]):
             return
