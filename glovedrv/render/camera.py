@@ -42,7 +42,7 @@ from glovedrv.render.scene import (
     wrist_arrays,
 )
 from glovedrv.render.silhouette import SilhouettePrims, draw_palm_faces, draw_silhouette, silhouette_prims
-from glovedrv.render.skin import capsule_draws, depth_shade, draw_capsule
+from glovedrv.render.skin import capsule_draws, depth_shade, draw_capsule, light_direction
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +84,7 @@ class SyntheticCamera:
         self._palm_front = PalmTexture(hand, rest, z_mm=bz - th, back=False, aruco=False, px_per_mm=ppm)
         self._skin = np.asarray(hand.skin.color_bgr, dtype=float)
         self._marker_bgr = [np.asarray(getattr(hand.markers.tips, f).color_bgr, dtype=float) for f in FINGERS]
+        self._light_2d = light_direction(options.light_deg)
         self._warned_hand = False
 
     # ------------------------------------------------------------------ public API
@@ -125,7 +126,7 @@ class SyntheticCamera:
             self._draw_sleeve(img, pose.wrist)
         back_view = bool(scene.camera_in_hand_z[0] > self.model.back_z_mm - self.model.thickness_mm / 2)
         behind, front = self._capsule_order(scene, back_view)
-        draws = capsule_draws(scene, prims, self._skin, opt.markers)
+        draws = capsule_draws(scene, prims, self._skin, opt.markers, self._light_2d)
         for k in behind:
             if draws[k] is not None:
                 draw_capsule(img, lab, draws[k], LABEL_SKIN)
@@ -135,7 +136,9 @@ class SyntheticCamera:
                 draw_capsule(img, lab, draws[k], LABEL_SKIN)
         vis = self._markers(img, lab, scene, prims, back_view)
         mask = cv2.threshold(lab, 0, 255, cv2.THRESH_BINARY)[1]
-        img = apply_sensor(img, brightness=opt.brightness, blur_px=opt.blur_px, noise=self._noise, seq=seq)
+        img = apply_sensor(img, brightness=opt.brightness, blur_px=opt.blur_px, noise=self._noise, seq=seq,
+                           motion_blur_px=opt.motion_blur_px, motion_blur_deg=opt.motion_blur_deg,
+                           jpeg_quality=opt.jpeg_quality)
         return self._result(img, mask, scene, vis, pose.wrist, seq)
 
     def render_silhouette(self, angles_deg: npt.ArrayLike, wrist: WristPose,

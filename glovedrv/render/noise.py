@@ -96,12 +96,46 @@ class SensorNoise:
         return cv2.add(img, win, dtype=cv2.CV_8U)
 
 
-def apply_sensor(img: U8, *, brightness: float, blur_px: float, noise: SensorNoise | None, seq: int) -> U8:
-    """Brightness gain, gaussian blur, then additive gaussian noise (in that order); returns a new or the same array."""
+def motion_blur(img: U8, length_px: float, angle_deg: float) -> U8:
+    """A linear motion streak ``length_px`` long in the image direction ``angle_deg`` (counter-clockwise
+    from +x as seen), the kernel's line anti-aliased and normalised to sum 1."""
+    size = int(np.ceil(length_px)) | 1
+    if size < 3:
+        size = 3
+    k = np.zeros((size * 4, size * 4), np.float32)  # drawn at 4x, then averaged down: sub-pixel lengths
+    c = (size * 4 - 1) / 2.0
+    a = np.radians(float(angle_deg))
+    d = np.array([np.cos(a), -np.sin(a)]) * (2.0 * length_px)
+    p0 = (int(round((c - d[0]) * 16)), int(round((c - d[1]) * 16)))
+    p1 = (int(round((c + d[0]) * 16)), int(round((c + d[1]) * 16)))
+    cv2.line(k, p0, p1, 1.0, 2, cv2.LINE_AA, 4)
+    k = cv2.resize(k, (size, size), interpolation=cv2.INTER_AREA)
+    total = float(k.sum())
+    if total <= 0:
+        return img
+    return cv2.filter2D(img, -1, k / total, borderType=cv2.BORDER_REPLICATE)
+
+
+def jpeg_roundtrip(img: U8, quality: int) -> U8:
+    """``img`` encoded as JPEG at ``quality`` (1..100) and decoded again (compression artefacts)."""
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+def apply_sensor(img: U8, *, brightness: float, blur_px: float, noise: SensorNoise | None, seq: int,
+                 motion_blur_px: float = 0.0, motion_blur_deg: float = 0.0, jpeg_quality: int = 0) -> U8:
+    """Brightness gain, gaussian blur, motion blur, additive gaussian noise, then a JPEG round trip (in
+    that order; each only when set); returns a new or the same array."""
     if brightness != 1.0:
         img = cv2.convertScaleAbs(img, alpha=float(brightness))
     if blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(blur_px))
+    if motion_blur_px > 0:
+        img = motion_blur(img, motion_blur_px, motion_blur_deg)
     if noise is not None and noise.sigma > 0:
         img = noise.apply(img, seq)
+    if jpeg_quality > 0:
+        img = jpeg_roundtrip(img, jpeg_quality)
     return img

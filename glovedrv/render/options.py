@@ -27,6 +27,12 @@ class RenderOptions:
     - ``scale``: resolution factor against the camera profile (intrinsics scale with it).
     - ``markers`` / ``aruco``: draw the fingertip colour markers / the back-of-hand ArUco marker.
     - ``sleeve``: draw a dark sleeve over the forearm below the palm (not part of the mask).
+    - ``light_deg``: image-plane direction toward the light that shades the fingers, degrees
+      counter-clockwise from the image's +x axis as seen (``None``: upper left, about 117 deg).
+    - ``motion_blur_px`` / ``motion_blur_deg``: length (pixels) and image direction (degrees)
+      of a linear motion-blur streak, 0 = none (applied after ``blur_px``, before the noise).
+    - ``jpeg_quality``: 1..100 encodes and decodes the finished frame as JPEG at that quality
+      (compression artefacts), 0 = none.
     """
 
     seed: int = 0
@@ -38,15 +44,25 @@ class RenderOptions:
     markers: bool = True
     aruco: bool = True
     sleeve: bool = False
+    light_deg: float | None = None
+    motion_blur_px: float = 0.0
+    motion_blur_deg: float = 0.0
+    jpeg_quality: int = 0
 
     def __post_init__(self) -> None:
         if self.background not in ("plain", "texture"):
             raise ValueError(f"background must be 'plain' or 'texture', got {self.background!r}")
-        for name in ("noise_sigma", "blur_px"):
+        for name in ("noise_sigma", "blur_px", "motion_blur_px"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
         if not np.isfinite(self.brightness) or self.brightness < 0:
             raise ValueError(f"brightness must be a finite number >= 0, got {self.brightness!r}")
+        if self.light_deg is not None and not np.isfinite(self.light_deg):
+            raise ValueError(f"light_deg must be a finite number or None, got {self.light_deg!r}")
+        if not np.isfinite(self.motion_blur_deg):
+            raise ValueError(f"motion_blur_deg must be a finite number, got {self.motion_blur_deg!r}")
+        if not isinstance(self.jpeg_quality, int) or not 0 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be an integer 0..100 (0 = no JPEG), got {self.jpeg_quality!r}")
         if not np.isfinite(self.scale) or not 0.05 <= self.scale <= 8.0:
             raise ValueError(f"scale must be between 0.05 and 8, got {self.scale!r}")
 

@@ -19,6 +19,15 @@ from glovedrv.render.silhouette import SilhouettePrims
 
 F64 = npt.NDArray[np.float64]
 LIGHT_2D = np.array([-0.45, -0.89])  # image-plane direction toward the light (upper left)
+
+
+def light_direction(light_deg: float | None) -> F64:
+    """Unit image-plane direction toward the light: ``light_deg`` counter-clockwise from +x as seen
+    (image y points down), ``None`` the default :data:`LIGHT_2D`."""
+    if light_deg is None:
+        return LIGHT_2D
+    a = np.radians(float(light_deg))
+    return np.array([np.cos(a), -np.sin(a)])
 OUTER_GAIN = 0.8
 BANDS = ((1.35, 0.12, 0.93), (0.5, 0.34, 1.03))  # (width / radius, offset / radius, colour gain)
 DEPTH_FALLOFF_PER_MM = 0.0045
@@ -30,8 +39,9 @@ def depth_shade(z_mm: npt.ArrayLike, z_ref_mm: float) -> F64:
 
 
 def capsule_draws(scene: ProjectedScene, prims: SilhouettePrims, skin_bgr: F64,
-                  marker_discs: bool) -> list[tuple[Any, ...] | None]:
-    """Per capsule (finger * 3 + segment) everything cv2 needs, as Python values (None = not drawable)."""
+                  marker_discs: bool, light_2d: F64 = LIGHT_2D) -> list[tuple[Any, ...] | None]:
+    """Per capsule (finger * 3 + segment) everything cv2 needs, as Python values (None = not drawable);
+    ``light_2d`` the unit image direction toward the light (:func:`light_direction`)."""
     jp = scene.draw_px[0]  # (5, 4, 2)
     jc = scene.draw_cam_mm[0]
     p0, p1 = jp[:, :3].reshape(15, 2), jp[:, 1:].reshape(15, 2)
@@ -42,7 +52,7 @@ def capsule_draws(scene: ProjectedScene, prims: SilhouettePrims, skin_bgr: F64,
     ln = np.hypot(d[:, 0], d[:, 1])
     safe = np.where(ln > 1e-6, ln, 1.0)
     nrm = np.where((ln > 1e-6)[:, None], np.stack([-d[:, 1], d[:, 0]], axis=1) / safe[:, None], 0.0)
-    side = nrm @ LIGHT_2D
+    side = nrm @ light_2d
     rmean = 0.5 * (r0 + r1)
     fx = lambda a: np.rint(np.clip(a, -1e6, 1e6) * ONE).astype(np.int64).tolist()  # noqa: E731
     c0, c1 = fx(p0), fx(p1)
