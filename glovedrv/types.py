@@ -82,12 +82,16 @@ class Features:
     silhouette: SilhouetteFeatures | None
     mask: MaskBuffer | None = None  # hand silhouette, if kept
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # (k, 2) full-resolution pixels where the hand mask touches the image border (subsampled); None = not
+    # computed, empty = the hand is clear of the border (glovedrv.temporal.out_of_view reads it)
+    mask_border_px: npt.NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
 class FingerState:
     visible: bool  # its tip marker was seen
-    source: str  # strategy that produced its angles: ik, table, aspect_table, continuation, shadow, hold, none
+    source: str  # strategy that produced its angles: ik, table, aspect_table, continuation, shadow, hold,
+    # out_of_view (tip outside the image: last answer kept), none
     confidence: float  # 0..1
 
     def to_dict(self) -> dict[str, Any]:

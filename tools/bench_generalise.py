@@ -37,7 +37,7 @@ import pickle
 import statistics
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -180,9 +180,7 @@ def render_sequence(category: str, pose: str, seed: int, prof: HandProfile, cam:
     for i, t in enumerate(motion.frame_times()):
         r = sc.render(motion.pose_at(t), seq=i)
         frame = Frame(r.image, i, int(round(t * 1e9)), source=f"generalise:{category}_{pose}")
-        f = fe.extract(frame)
-        feats.append(Features(f.seq, f.timestamp_ns, f.image_size, f.marker, f.tips_px, f.tip_visible,
-                              f.silhouette, None, f.timings_ms))  # no strategy reads the mask: not cached
+        feats.append(replace(fe.extract(frame), mask=None))  # no strategy reads the mask: not cached
         truth.append(r.angles_deg.copy())
         times.append(t)
     seq = Sequence(feats, np.array(truth), np.array(times))

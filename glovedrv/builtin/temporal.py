@@ -56,8 +56,14 @@ def posture(ctx: ComponentContext) -> Any:
     return PostureStrategy(ctx.hand, model, camera=ctx.camera, fallback=TableStrategy(ctx.hand, ctx.settings))
 
 
-FACTORIES = {"continuation": continuation, "shadow": shadow, "continuation_plus": continuation_plus,
-             "shadow_plus": shadow_plus, "posture": posture}
+def out_of_view(ctx: ComponentContext) -> Any:
+    from glovedrv.temporal.out_of_view import OutOfViewStrategy
+
+    return OutOfViewStrategy(ctx.hand, ctx.camera)
+
+
+FACTORIES = {"out_of_view": out_of_view, "continuation": continuation, "shadow": shadow,
+             "continuation_plus": continuation_plus, "shadow_plus": shadow_plus, "posture": posture}
 
 
 @hookimpl

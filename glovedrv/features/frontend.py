@@ -29,6 +29,7 @@ import numpy.typing as npt
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matrix
 from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi, RoiCanvas
+from glovedrv.features.outline import border_contact
 from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhouette_features
 from glovedrv.features.tips import TipDetector, TipSettings
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -179,7 +180,7 @@ class FrontEnd:
         return Features(
             seq=frame.seq, timestamp_ns=frame.timestamp_ns, image_size=(w, h), marker=marker,
             tips_px=tips.tips_px, tip_visible=tips.visible, silhouette=sil,
-            mask=mask if self.settings.keep_mask else None,
+            mask=mask if self.settings.keep_mask else None, mask_border_px=border_contact(mask, prep.scale),
             timings_ms={"denoise": (t1 - t0) * 1e3, "marker": (t2 - t1) * 1e3, "tips": (t3 - t2) * 1e3,
                         "silhouette": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3},
         )

@@ -54,6 +54,7 @@ KNOWN_SOURCE_CODES: dict[str, int] = {
     "posture": 9,
     "continuation_plus": 10,
     "shadow_plus": 11,
+    "out_of_view": 12,
 }
 OTHER_CODE = 255  # any source name not in the table (a third-party strategy)
 SOURCE_CODES: dict[str, int] = {**KNOWN_SOURCE_CODES, "other": OTHER_CODE}

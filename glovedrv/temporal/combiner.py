@@ -5,6 +5,8 @@ each group's strategies run in order on the fingers still unanswered (a strategy
 it can; later strategies see the earlier answers in ``ctx.answers``):
 
 1. **visible** tips (``features.tip_visible``): ``ik``.
+1b. **out of view**: a hidden tip whose finger reaches past the image border (``out_of_view``,
+   :mod:`glovedrv.temporal.out_of_view`) keeps its previous answer; the groups below take the rest.
 2. **recently hidden** tips -- hidden for at most ``max_age_s`` (profile ``temporal.continuation``)
    and the hand silhouette's area and hull perimeter within ``silhouette_change`` (relative) of what
    they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
@@ -43,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.temporal.out_of_view import SOURCE as OUT_OF_VIEW
 from glovedrv.temporal.size_adapt import SilhouetteScale
 from glovedrv.temporal.util import fast_replace
 
@@ -64,9 +67,11 @@ class CombinerPolicy:
     # a finger past max_age whose silhouette is still as when its tip was last seen, and that the recent group
     # (or this one) answered ever since, keeps its previous answer (group "held") instead of the tables
     held: tuple[str, ...] = ()
+    # tried first for every hidden finger: one whose tip is outside the image keeps its answer (out_of_view.py)
+    out_of_view: tuple[str, ...] = ("out_of_view",)
 
     def names(self) -> frozenset[str]:
-        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held))
+        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held, *self.out_of_view))
 
 
 # ctx.settings key of the stale group's contexts: frozenset of the hidden rows (0 thumb .. 4 little) whose tips
@@ -75,7 +80,7 @@ NEVER_SEEN = "temporal.never_seen"
 
 # every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
 BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
-                                "continuation_plus", "shadow_plus", "posture"})
+                                "continuation_plus", "shadow_plus", "posture", "out_of_view"})
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
@@ -185,17 +190,19 @@ class TemporalCombiner:
         extra = self.extra_strategies(strategies)
         stages: list[tuple[Sequence[str], list[int], str | None]] = [
             (self.policy.visible, [r for r, g in groups.items() if g == "visible"], None),
+            (self.policy.out_of_view, [r for r, g in groups.items() if g != "visible"], None),
             ((*extra, *self.policy.recent), [r for r, g in groups.items() if g == "recent"], None),
             (self.policy.held, [r for r, g in groups.items() if g == "held"], None),
             ((*extra, *self.policy.stale), [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
         ]
         temporal: set[int] = set()  # hidden fingers the recent / held group answered
         for i, (names, rows, _) in enumerate(stages):
-            if i == 3:  # the per-frame silhouette strategies read size-corrected features
+            if i == 4:  # the per-frame silhouette strategies read size-corrected features
                 ctx = self._size_corrected(ctx, answers)
                 if self.last_never_seen:  # ... and learn which hidden fingers have no history at all
                     ctx = fast_replace(ctx, settings={**ctx.settings, NEVER_SEEN: self.last_never_seen})
-                temporal = {r for r in answers if groups[r] in ("recent", "held")}
+                temporal = {r for r in answers if groups[r] in ("recent", "held")
+                            or answers[r].source == OUT_OF_VIEW}
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables
         left = [r for r in range(5) if r not in answers and groups[r] != "stale" and groups[r] != "silhouette"]
