@@ -85,6 +85,9 @@ class Features:
     # (k, 2) full-resolution pixels where the hand mask touches the image border (subsampled); None = not
     # computed, empty = the hand is clear of the border (glovedrv.temporal.out_of_view reads it)
     mask_border_px: npt.NDArray[np.float64] | None = None
+    # (5,) mm: how far the hand outline reaches past each long finger's base joint along the hand's +y, on the
+    # back-of-hand plane (glovedrv.features.outline.finger_reach); NaN thumb / not crossed; None = no marker
+    finger_reach_mm: npt.NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)

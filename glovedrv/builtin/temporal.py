@@ -62,7 +62,13 @@ def out_of_view(ctx: ComponentContext) -> Any:
     return OutOfViewStrategy(ctx.hand, ctx.camera)
 
 
-FACTORIES = {"out_of_view": out_of_view, "continuation": continuation, "shadow": shadow,
+def outline(ctx: ComponentContext) -> Any:
+    from glovedrv.temporal.outline import OutlineStrategy
+
+    return OutlineStrategy(ctx.hand)
+
+
+FACTORIES = {"out_of_view": out_of_view, "outline": outline, "continuation": continuation, "shadow": shadow,
              "continuation_plus": continuation_plus, "shadow_plus": shadow_plus, "posture": posture}
 
 

@@ -29,7 +29,7 @@ import numpy.typing as npt
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matrix
 from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi, RoiCanvas
-from glovedrv.features.outline import border_contact
+from glovedrv.features.outline import FingerSectors, border_contact, finger_reach
 from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhouette_features
 from glovedrv.features.tips import TipDetector, TipSettings
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -111,6 +111,7 @@ class FrontEnd:
         self.tip_detector = tips or TipDetector(hand, camera, s.tips)
         self.segmenter = segmenter or Segmenter(hand.skin.color_bgr, s.segmentation)
         self.marker_center_mm = np.asarray(hand.markers.aruco.center_mm, dtype=np.float64)
+        self.sectors = FingerSectors.from_profile(hand)
         self._prev_marker: MarkerPose | None = None
         self._prev_tips = np.full((5, 2), np.nan)
         self._lost_for = np.zeros(5, dtype=int)
@@ -181,9 +182,18 @@ class FrontEnd:
             seq=frame.seq, timestamp_ns=frame.timestamp_ns, image_size=(w, h), marker=marker,
             tips_px=tips.tips_px, tip_visible=tips.visible, silhouette=sil,
             mask=mask if self.settings.keep_mask else None, mask_border_px=border_contact(mask, prep.scale),
+            finger_reach_mm=self._reach(prep, marker, mask),
             timings_ms={"denoise": (t1 - t0) * 1e3, "marker": (t2 - t1) * 1e3, "tips": (t3 - t2) * 1e3,
                         "silhouette": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3},
         )
+
+    def _reach(self, prep: Prepared, marker: MarkerPose | None, mask: MaskBuffer) -> npt.NDArray[np.float64] | None:
+        if marker is None:
+            return None
+        k = camera_matrix(self.camera, prep.full.shape[1])
+        s = prep.scale
+        return finger_reach(mask, self.sectors, marker.rotation, marker.position_mm, k[0, 0] / s, k[1, 1] / s,
+                            (k[0, 2] - (s - 1) / 2) / s, (k[1, 2] - (s - 1) / 2) / s)
 
     def _detect_marker(self, prep: Prepared) -> MarkerPose | None:
         if isinstance(self.marker_detector, MarkerDetector):

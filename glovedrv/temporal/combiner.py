@@ -69,9 +69,13 @@ class CombinerPolicy:
     held: tuple[str, ...] = ()
     # tried first for every hidden finger: one whose tip is outside the image keeps its answer (out_of_view.py)
     out_of_view: tuple[str, ...] = ("out_of_view",)
+    # run last, every frame, with every answer in ctx.answers and the stale group's hidden long fingers as
+    # ``fingers``: may replace those answers (the outline refiner, outline.py); also sees the visible ones
+    refine: tuple[str, ...] = ()
 
     def names(self) -> frozenset[str]:
-        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held, *self.out_of_view))
+        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held, *self.out_of_view,
+                          *self.refine))
 
 
 # ctx.settings key of the stale group's contexts: frozenset of the hidden rows (0 thumb .. 4 little) whose tips
@@ -80,11 +84,11 @@ NEVER_SEEN = "temporal.never_seen"
 
 # every strategy glovedrv itself registers (glovedrv/builtin/strategies.py, glovedrv/builtin/temporal.py)
 BUILTIN_STRATEGIES = frozenset({"ik", "aspect_table", "table", "hold", "continuation", "shadow",
-                                "continuation_plus", "shadow_plus", "posture", "out_of_view"})
+                                "continuation_plus", "shadow_plus", "posture", "out_of_view", "outline"})
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
-                             size_adapt=True, held=("hold",))
+                             size_adapt=True, held=("hold",), refine=("outline",))
 
 
 class TemporalCombiner:
@@ -209,10 +213,23 @@ class TemporalCombiner:
         self._run(ctx, strategies, self.policy.stale, left, answers, groups)
         left = [r for r in range(5) if r not in answers]
         self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
+        self._refine(ctx, strategies, answers)
         for r, g in groups.items():  # the chain of temporal answers breaks once anything else answers a hidden finger
             if g != "visible" and r not in temporal:
                 self._chain[r] = False
         return answers
+
+    def _refine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy],
+                answers: dict[int, FingerAnswer]) -> None:
+        rows = [r for r in range(1, 5) if r in answers and answers[r].extra.get("why") in ("stale", "silhouette")]
+        for name in self.policy.refine:
+            strat = strategies.get(name)
+            if strat is None:
+                continue
+            got = strat.estimate(fast_replace(ctx, answers=dict(answers)), rows)
+            for r, ans in got.items():
+                if r in rows:
+                    answers[r] = ans
 
     def _size_corrected(self, ctx: EstimationContext, answers: dict[int, FingerAnswer]) -> EstimationContext:
         """Policy ``size_adapt``: learn the hand's silhouette scale from all-visible frames, correct by it."""

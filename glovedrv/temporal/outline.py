@@ -1,0 +1,241 @@
+"""Per-finger evidence for hidden fingers: the hand outline read in the hand frame (policy ``best``).
+
+The tables and the posture prior read the silhouette as a whole (area, hull perimeter, aspect), so
+every hidden finger is inferred from the same few numbers. The marker gives the hand's pose, so the
+outline can be read in metric hand coordinates instead: the front end back-projects the outline onto
+the back-of-hand plane and measures, per long finger, how far it reaches past that finger's knuckle
+inside the finger's strip across the hand (``Features.finger_reach_mm``,
+:func:`glovedrv.features.outline.finger_reach`). An open finger reaches its length; a curled one
+only its PIP knuckle, about ``L3 cos(MP)`` plus the finger's radius -- each finger its own number.
+
+**Model.** :class:`OutlineModel` predicts that reading for a whole-hand pose: every finger's
+capsules, sampled along each segment, seen from the camera onto the same plane (radius scaled alike);
+a sector's reach is the highest point of any capsule overlapping its strip -- so a thumb lying across
+the fingers, or a spread neighbour, is part of the prediction, not mistaken for the finger.
+
+**Hand size.** On frames where a finger's tip is seen and solved by IK and its own capsules make its
+strip's reading, the ratio measured / predicted is recorded (the median of the last ``window``, per
+finger; the median over all fingers until a finger has ``min_samples``): a hand larger than its
+profile reads larger at every pose, so dividing by that ratio keeps a larger hand from being read as
+more open. Without any sample the ratio is 1.
+
+**Refinement.** For each hidden long finger the stale group answered (posture prior / tables), the
+answer is moved along a curl direction (MP, PIP, DIP together, ``curl_direction``) by tau degrees,
+tau on a grid, minimising ``((predicted - measured / ratio) / sigma_mm)^2 + (tau / sigma_tau_deg)^2``
+with the other fingers at their answers. The answer keeps its strategy's ``source``;
+``extra["outline_tau_deg"]`` says how far it moved. DIP and MP move with the reading, not as fixed
+ratios of PIP: the prior's own per-finger joints are the starting point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.features.outline import FingerSectors
+from glovedrv.joints import MP_ABD
+from glovedrv.kinematics import HandGeometry
+from glovedrv.profile.models import HandProfile
+from glovedrv.temporal.util import HandFk, Limits, fast_replace
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+
+
+
+@dataclass(frozen=True)
+class OutlineSettings:
+    sigma_mm: float = 3.0  # the reading's scatter (segmentation, blur, model error)
+    sigma_mp_deg: float = 15.0  # how far the prior's MP flexion may move ...
+    sigma_pip_deg: float = 15.0  # ... and its PIP (DIP moving with it by dip_per_pip_step)
+    range_deg: float = 60.0
+    coarse_steps: int = 7  # per joint over -range..range, then ...
+    fine_step_deg: float = 5.0  # ... a 5 x 5 grid this fine around the best coarse move
+    dip_per_pip_step: float = 0.7
+    max_ratio: float = 1.25  # a calibration ratio beyond 1/this .. this is not recorded
+    window: int = 15
+    min_samples: int = 3
+    own_margin_mm: float = 3.0  # a calibration sample needs the finger's own capsules this far above the others
+    min_reach_mm: float = 15.0
+    calibrate_every: int = 3  # with min_samples per finger, calibrate on every this many-th frame only
+
+
+class OutlineModel:
+    """The predicted per-strip reach of a hand pose (what :func:`finger_reach` would read).
+
+    Each finger is its joints and its segments' midpoints (7 points), each a sphere of the capsule's
+    radius there; seen from the camera onto the back-of-hand plane, a sphere overlapping a strip reaches
+    its centre plus its half-chord there.
+    """
+
+    def __init__(self, hand: HandProfile) -> None:
+        self.geom = g = HandGeometry.from_profile(hand)
+        self.sectors = FingerSectors.from_profile(hand)
+        seg = np.asarray(g.radii, dtype=float)  # (5, 3)
+        joint = np.column_stack([seg[:, 0], np.maximum(seg[:, 0], seg[:, 1]), np.maximum(seg[:, 1], seg[:, 2]),
+                                 seg[:, 2]])
+        self.radii = np.column_stack([joint, seg])  # (5, 7): joints, then midpoints
+        self.fk = HandFk(g)
+        self._rb = np.asarray(g.base_rot, dtype=float)  # (5, 3, 3)
+        self._base = np.asarray(g.base_pos, dtype=float)
+        self._len = np.asarray(g.lengths, dtype=float)
+        self._sign = np.array([-1.0 if g.mirror else 1.0, 1.0, 1.0])
+
+    @staticmethod
+    def _points(joints: Arr) -> Arr:
+        """(..., 4, 3) joints -> (..., 7, 3) joints and segment midpoints."""
+        return np.concatenate([joints, 0.5 * (joints[..., :3, :] + joints[..., 1:, :])], axis=-2)
+
+    def long_finger_joints(self, rows: Sequence[int], angles_deg: Arr) -> Arr:
+        """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip);
+        :func:`glovedrv.temporal.util.finger_points` for several fingers at once."""
+        rows_a = np.asarray(rows)
+        t = np.radians(np.asarray(angles_deg, dtype=float))
+        ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (R, n, 3) mp, mp+pip, mp+pip+dip
+        lf = self._len[rows_a][:, None, :]
+        u = np.cumsum(lf * np.cos(ang), axis=-1)
+        v = np.cumsum(lf * np.sin(ang), axis=-1)
+        rb = self._rb[rows_a]  # (R, 3, 3)
+        ab = t[..., 1:2]  # (R, n, 1)
+        du = np.sin(ab) * rb[:, None, :, 0] + np.cos(ab) * rb[:, None, :, 1]  # (R, n, 3)
+        dv = rb[:, None, :, 2]
+        base = self._base[rows_a][:, None, None, :]
+        pts = np.empty((*t.shape[:2], 4, 3))
+        pts[:, :, 0] = base[:, :, 0]
+        pts[:, :, 1:] = base + u[..., None] * du[:, :, None, :] + v[..., None] * dv[:, :, None, :]
+        return pts * self._sign
+
+    def _plane(self, pts: Arr, rotation: Arr, position_mm: Arr) -> tuple[Arr, Arr, Arr]:
+        """(..., 3) hand-frame points -> their (x, y) on the back-of-hand plane seen from the camera, and the
+        scale s (plane / point distance from the camera) of each."""
+        c = -(np.asarray(rotation).T @ np.asarray(position_mm))
+        dz = c[2] - pts[..., 2]
+        s = np.where(dz > 1e-6, c[2] / np.where(dz > 1e-6, dz, 1.0), np.nan)
+        return c[0] + s * (pts[..., 0] - c[0]), c[1] + s * (pts[..., 1] - c[1]), s
+
+    def _top(self, x: Arr, y: Arr, rho: Arr, lo: Arr, hi: Arr) -> Arr:
+        dx = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+        h2 = rho * rho - dx * dx
+        top = np.where(h2 > 0, y + np.sqrt(np.maximum(h2, 0.0)), -np.inf)
+        return np.where(np.isnan(top), -np.inf, top).max(axis=-1)
+
+    def hand_reach(self, angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
+        """(5, 4) angles of the whole hand -> (5, 5): each finger's (row) reach into each strip (column;
+        -inf where it does not overlap the strip, the thumb's column always)."""
+        pts = self._points(self.fk.hand(np.asarray(angles_deg, dtype=float)))  # (5, 7, 3)
+        x, y, s = self._plane(pts, rotation, position_mm)
+        sec = self.sectors
+        out = np.full((5, 5), -np.inf)
+        lo, hi = sec.x_lo_mm[1:, None, None], sec.x_hi_mm[1:, None, None]  # (4, 1, 1): strips 1..4
+        out[:, 1:] = (self._top(x[None], y[None], (s * self.radii)[None], lo, hi) - sec.base_mm[1:, 1, None]).T
+        return out
+
+    def own_reach(self, rows: Sequence[int], angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
+        """(R, n, 4) candidate angles of long fingers ``rows`` -> (R, n) each one's reach into its own strip."""
+        rows_a = np.asarray(rows)
+        pts = self._points(self.long_finger_joints(rows, angles_deg))  # (R, n, 7, 3)
+        x, y, s = self._plane(pts, rotation, position_mm)
+        sec = self.sectors
+        lo, hi = sec.x_lo_mm[rows_a, None, None], sec.x_hi_mm[rows_a, None, None]
+        rho = s * self.radii[rows_a][:, None, :]
+        return self._top(x, y, rho, lo, hi) - sec.base_mm[rows_a, 1, None]
+
+
+class OutlineStrategy:
+    """A refiner (the combiner's ``refine`` step): moves stale hidden long fingers to match the outline."""
+
+    name = "outline"
+
+    def __init__(self, hand: HandProfile, settings: OutlineSettings | None = None) -> None:
+        self.hand = hand
+        self.settings = s = settings or OutlineSettings()
+        self.model = OutlineModel(hand)
+        self.limits = Limits(hand)
+        g = np.linspace(-s.range_deg, s.range_deg, s.coarse_steps)
+        self.coarse = self._grid(g, g)
+        f = np.arange(-2, 3) * s.fine_step_deg
+        self.fine = self._grid(f, f)
+        self.reset()
+
+    def _grid(self, dmp: Arr, dpip: Arr) -> Arr:
+        """(n, 4) moves of (mp_flex, mp_abd, pip, dip) over the grid dmp x dpip (DIP with PIP)."""
+        dm, dp = np.meshgrid(dmp, dpip, indexing="ij")
+        steps = np.zeros((dm.size, 4))
+        steps[:, 0], steps[:, 2], steps[:, 3] = dm.ravel(), dp.ravel(), self.settings.dip_per_pip_step * dp.ravel()
+        return steps
+
+    def _search(self, rows: list[int], start: Arr, steps: Arr, target: Arr, other: Arr, rot: Arr,
+                pos: Arr) -> tuple[Arr, Arr]:
+        """Candidates (R, n, 4) of fingers ``rows`` moved from ``start`` (R, 4) by ``steps`` (R, n, 4), and the
+        index (R,) of the cheapest of each."""
+        s = self.settings
+        r_a = np.asarray(rows)
+        cand = np.clip(start[:, None, :] + steps, self.limits.lo[r_a][:, None, :], self.limits.hi[r_a][:, None, :])
+        cand[..., MP_ABD] = start[:, None, MP_ABD]
+        pred = np.maximum(self.model.own_reach(rows, cand, rot, pos), other[:, None])
+        moved = cand - start[:, None, :]
+        cost = ((pred - target[:, None]) / s.sigma_mm) ** 2 + (moved[..., 0] / s.sigma_mp_deg) ** 2 \
+            + (moved[..., 2] / s.sigma_pip_deg) ** 2
+        return cand, np.argmin(cost, axis=1)
+
+    def reset(self) -> None:
+        self._ratios: list[deque[float]] = [deque(maxlen=self.settings.window) for _ in range(5)]
+        self._frame = 0
+
+    def ratio(self, row: int) -> float:
+        """Measured / predicted reach of finger ``row``'s strip (the hand's size against the profile)."""
+        own = self._ratios[row]
+        if len(own) >= self.settings.min_samples:
+            return float(np.median(own))
+        every = [v for d in self._ratios for v in d]
+        return float(np.median(every)) if every else 1.0
+
+    def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
+        f = ctx.features
+        reach = f.finger_reach_mm
+        answers = ctx.answers
+        if f.marker is None or reach is None or any(r not in answers for r in range(5)):
+            return {}
+        rot, pos = f.marker.rotation, f.marker.position_mm
+        s = self.settings
+        self._frame += 1
+        vis = np.asarray(f.tip_visible, dtype=bool)
+        seen = [r for r in range(1, 5) if vis[r] and answers[r].source == "ik" and math.isfinite(reach[r])
+                and (len(self._ratios[r]) < s.min_samples or self._frame % s.calibrate_every == 0)]
+        if not seen and not any(r != 0 for r in fingers):
+            return {}
+        cur = np.stack([np.asarray(answers[r].angles_deg, dtype=float) for r in range(5)])
+        contrib = self.model.hand_reach(cur, rot, pos)  # (finger, strip)
+        for r in seen:  # calibration from seen fingers whose own capsules make their strip's reading
+            own, other = contrib[r, r], np.delete(contrib[:, r], r).max()
+            if own > max(other + s.own_margin_mm, s.min_reach_mm) and 1 / s.max_ratio < reach[r] / own < s.max_ratio:
+                self._ratios[r].append(float(reach[r] / own))
+        out: dict[int, FingerAnswer] = {}
+        rows = [r for r in fingers if r != 0 and math.isfinite(reach[r])]
+        if not rows:
+            return out
+        r_a = np.asarray(rows)
+        target = np.array([reach[r] / self.ratio(r) for r in rows])
+        other = np.array([np.delete(contrib[:, r], r).max() for r in rows])
+        start = cur[r_a]
+        n = len(rows)
+        cand, k = self._search(rows, start, np.broadcast_to(self.coarse, (n, *self.coarse.shape)), target, other,
+                               rot, pos)
+        steps = (cand[np.arange(n), k] - start)[:, None, :] + self.fine[None]
+        cand, k = self._search(rows, start, steps, target, other, rot, pos)
+        best = cand[np.arange(n), k]
+        for i, r in enumerate(rows):
+            if np.abs(best[i] - start[i]).max() < 1e-9:
+                continue
+            a = answers[r]
+            move = (float(best[i, 0] - start[i, 0]), float(best[i, 2] - start[i, 2]))
+            out[r] = fast_replace(a, angles_deg=best[i].copy(), extra={**a.extra, "outline_move_deg": move})
+        return out
