@@ -40,33 +40,39 @@ def border_contact(mask: MaskBuffer, scale: float = 1.0, step: int = BORDER_STEP
 class FingerSectors:
     """Where each long finger's outline is read, in the hand frame (the back-of-hand plane z = 0, mm).
 
-    ``base_mm`` (5, 3): every finger's base joint (MP; thumb CM); ``x_lo_mm`` / ``x_hi_mm`` (5,): the
-    strip across the hand (+x) that belongs to each long finger (half way to its neighbours; the outer
-    fingers as wide on their free side); the thumb's row is NaN (not read).
+    Finger ``r``'s strip runs from its base joint ``base_mm[r]`` along its rest direction ``dir_xy[r]``
+    (the finger's splay: a little finger points away from the ring finger), ``half_width_mm[r]`` to
+    each side (half the spacing of the neighbouring bases). The thumb's row is NaN (not read).
     """
 
-    base_mm: npt.NDArray[np.float64]
-    x_lo_mm: npt.NDArray[np.float64]
-    x_hi_mm: npt.NDArray[np.float64]
+    base_mm: npt.NDArray[np.float64]  # (5, 3)
+    dir_xy: npt.NDArray[np.float64]  # (5, 2) unit
+    half_width_mm: npt.NDArray[np.float64]  # (5,)
 
     @classmethod
     def from_profile(cls, hand: HandProfile) -> FingerSectors:
         from glovedrv.kinematics import HandGeometry
         from glovedrv.temporal.util import HandFk
 
-        return cls.from_bases(HandFk(HandGeometry.from_profile(hand)).hand(np.zeros((5, 4)))[:, 0])
+        geom = HandGeometry.from_profile(hand)
+        base = HandFk(geom).hand(np.zeros((5, 4)))[:, 0]
+        d = np.asarray(geom.base_rot, dtype=float)[:, :2, 1].copy()  # rest direction (y_b), canonical frame
+        if geom.mirror:
+            d[:, 0] *= -1.0
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        xs = base[1:, 0]
+        gaps = np.abs(xs[:, None] - xs[None, :]) + np.eye(4) * 1e9
+        half = np.full(5, np.nan)
+        half[1:] = 0.5 * gaps.min(axis=1)
+        d[0] = np.nan
+        return cls(base, d, half)
 
-    @classmethod
-    def from_bases(cls, base_mm: npt.ArrayLike) -> FingerSectors:
-        b = np.asarray(base_mm, dtype=np.float64)
-        order = np.argsort(b[1:, 0]) + 1  # long fingers across the hand (a left hand is mirrored)
-        xs = b[order, 0]
-        mids = 0.5 * (xs[1:] + xs[:-1])
-        lo = np.concatenate([[xs[0] - (mids[0] - xs[0])], mids])
-        hi = np.concatenate([mids, [xs[-1] + (xs[-1] - mids[-1])]])
-        x_lo, x_hi = np.full(5, np.nan), np.full(5, np.nan)
-        x_lo[order], x_hi[order] = lo, hi
-        return cls(b, x_lo, x_hi)
+    def along_across(self, xy: npt.NDArray[np.float64], row: int) -> tuple[npt.NDArray[np.float64],
+                                                                           npt.NDArray[np.float64]]:
+        """Plane points (..., 2) -> (distance along finger ``row``'s rest direction from its base, across)."""
+        d = self.dir_xy[row]
+        rel = xy - self.base_mm[row, :2]
+        return rel[..., 0] * d[0] + rel[..., 1] * d[1], rel[..., 0] * d[1] - rel[..., 1] * d[0]
 
 
 def plane_points(uv_px: npt.ArrayLike, rotation: npt.ArrayLike, position_mm: npt.ArrayLike, fx: float, fy: float,
@@ -86,8 +92,8 @@ def plane_points(uv_px: npt.ArrayLike, rotation: npt.ArrayLike, position_mm: npt
 
 def finger_reach(mask: MaskBuffer, sectors: FingerSectors, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
                  fx: float, fy: float, cx: float, cy: float) -> npt.NDArray[np.float64]:
-    """(5,) how far the hand outline reaches past each long finger's base joint, along the hand's +y
-    (toward the fingertips), in mm on the back-of-hand plane; NaN for the thumb and for a finger whose
+    """(5,) how far the hand outline reaches past each long finger's base joint inside its strip
+    (:class:`FingerSectors`), in mm on the back-of-hand plane; NaN for the thumb and for a finger whose
     strip the outline does not cross. Intrinsics are those of ``mask``'s resolution."""
     out = np.full(5, np.nan)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -95,25 +101,10 @@ def finger_reach(mask: MaskBuffer, sectors: FingerSectors, rotation: npt.ArrayLi
         return out
     pts = contours[0] if len(contours) == 1 else np.concatenate(contours)
     xy = plane_points(pts.reshape(-1, 2).astype(np.float64), rotation, position_mm, fx, fy, cx, cy)
-    ok = np.isfinite(xy[:, 0])
-    x, y = xy[ok, 0], xy[ok, 1]
+    xy = xy[np.isfinite(xy[:, 0])]
     for r in range(1, 5):
-        sel = (x >= sectors.x_lo_mm[r]) & (x < sectors.x_hi_mm[r])
+        along, across = sectors.along_across(xy, r)
+        sel = np.abs(across) < sectors.half_width_mm[r]
         if sel.any():
-            out[r] = float(y[sel].max()) - sectors.base_mm[r, 1]
+            out[r] = float(along[sel].max())
     return out
-
-
-def model_reach(points_mm: npt.ArrayLike, radii_mm: npt.ArrayLike, base_y_mm: float, rotation: npt.ArrayLike,
-                position_mm: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """What :func:`finger_reach` would read for a finger drawn as capsules: ``points_mm`` (k, J, 3) its
-    joint points in the hand frame for k candidate poses, ``radii_mm`` (J,) the capsule radius at each.
-    Each point is seen from the camera onto the z = 0 plane (a central projection keeps a segment's
-    farthest point at an end) and its radius scaled alike -> (k,) mm past ``base_y_mm``."""
-    p = np.asarray(points_mm, dtype=np.float64)
-    r = np.asarray(rotation, dtype=np.float64)
-    c = -(r.T @ np.asarray(position_mm, dtype=np.float64))
-    dz = p[..., 2] - c[2]
-    s = np.where(np.abs(dz) > 1e-6, -c[2] / np.where(np.abs(dz) > 1e-6, dz, 1.0), 1.0)  # (k, J)
-    y = c[1] + s * (p[..., 1] - c[1]) + s * np.asarray(radii_mm, dtype=np.float64)
-    return y.max(axis=-1) - base_y_mm

@@ -66,6 +66,7 @@ class OutlineSettings:
     own_margin_mm: float = 3.0  # a calibration sample needs the finger's own capsules this far above the others
     min_reach_mm: float = 15.0
     calibrate_every: int = 3  # with min_samples per finger, calibrate on every this many-th frame only
+    border_px: float = 40.0  # no calibration from a finger whose tip pixel is this near the mask's border contact
 
 
 class OutlineModel:
@@ -121,10 +122,16 @@ class OutlineModel:
         s = np.where(dz > 1e-6, c[2] / np.where(dz > 1e-6, dz, 1.0), np.nan)
         return c[0] + s * (pts[..., 0] - c[0]), c[1] + s * (pts[..., 1] - c[1]), s
 
-    def _top(self, x: Arr, y: Arr, rho: Arr, lo: Arr, hi: Arr) -> Arr:
-        dx = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    def _top(self, x: Arr, y: Arr, rho: Arr, row: Arr) -> Arr:
+        """Spheres at plane points (x, y) with plane radii ``rho`` -> the farthest reach into the strips of
+        ``row`` (broadcast against the points' leading axes), over the last axis."""
+        sec = self.sectors
+        d, b, w = sec.dir_xy[row], sec.base_mm[row], sec.half_width_mm[row]
+        rx, ry = x - b[..., 0], y - b[..., 1]
+        along = rx * d[..., 0] + ry * d[..., 1]
+        dx = np.maximum(np.abs(rx * d[..., 1] - ry * d[..., 0]) - w, 0.0)
         h2 = rho * rho - dx * dx
-        top = np.where(h2 > 0, y + np.sqrt(np.maximum(h2, 0.0)), -np.inf)
+        top = np.where(h2 > 0, along + np.sqrt(np.maximum(h2, 0.0)), -np.inf)
         return np.where(np.isnan(top), -np.inf, top).max(axis=-1)
 
     def hand_reach(self, angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
@@ -132,10 +139,9 @@ class OutlineModel:
         -inf where it does not overlap the strip, the thumb's column always)."""
         pts = self._points(self.fk.hand(np.asarray(angles_deg, dtype=float)))  # (5, 7, 3)
         x, y, s = self._plane(pts, rotation, position_mm)
-        sec = self.sectors
         out = np.full((5, 5), -np.inf)
-        lo, hi = sec.x_lo_mm[1:, None, None], sec.x_hi_mm[1:, None, None]  # (4, 1, 1): strips 1..4
-        out[:, 1:] = (self._top(x[None], y[None], (s * self.radii)[None], lo, hi) - sec.base_mm[1:, 1, None]).T
+        strips = np.arange(1, 5)[:, None, None]  # (4, 1, 1) against (1, 5, 7)
+        out[:, 1:] = self._top(x[None], y[None], (s * self.radii)[None], strips).T
         return out
 
     def own_reach(self, rows: Sequence[int], angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
@@ -143,10 +149,8 @@ class OutlineModel:
         rows_a = np.asarray(rows)
         pts = self._points(self.long_finger_joints(rows, angles_deg))  # (R, n, 7, 3)
         x, y, s = self._plane(pts, rotation, position_mm)
-        sec = self.sectors
-        lo, hi = sec.x_lo_mm[rows_a, None, None], sec.x_hi_mm[rows_a, None, None]
         rho = s * self.radii[rows_a][:, None, :]
-        return self._top(x, y, rho, lo, hi) - sec.base_mm[rows_a, 1, None]
+        return self._top(x, y, rho, rows_a[:, None, None])
 
 
 class OutlineStrategy:
@@ -186,6 +190,12 @@ class OutlineStrategy:
             + (moved[..., 2] / s.sigma_pip_deg) ** 2
         return cand, np.argmin(cost, axis=1)
 
+    def _near_border(self, border: Arr | None, tip_px: Arr) -> bool:
+        """The finger's outline may be cut by the image border (a reading that says nothing of its length)."""
+        if border is None or len(border) == 0:
+            return False
+        return bool((((border - tip_px) ** 2).sum(axis=1) < self.settings.border_px ** 2).any())
+
     def reset(self) -> None:
         self._ratios: list[deque[float]] = [deque(maxlen=self.settings.window) for _ in range(5)]
         self._frame = 0
@@ -209,7 +219,8 @@ class OutlineStrategy:
         self._frame += 1
         vis = np.asarray(f.tip_visible, dtype=bool)
         seen = [r for r in range(1, 5) if vis[r] and answers[r].source == "ik" and math.isfinite(reach[r])
-                and (len(self._ratios[r]) < s.min_samples or self._frame % s.calibrate_every == 0)]
+                and (len(self._ratios[r]) < s.min_samples or self._frame % s.calibrate_every == 0)
+                and not self._near_border(f.mask_border_px, f.tips_px[r])]
         if not seen and not any(r != 0 for r in fingers):
             return {}
         cur = np.stack([np.asarray(answers[r].angles_deg, dtype=float) for r in range(5)])
