@@ -65,7 +65,7 @@ def out_of_view(ctx: ComponentContext) -> Any:
 def outline(ctx: ComponentContext) -> Any:
     from glovedrv.temporal.outline import OutlineStrategy
 
-    return OutlineStrategy(ctx.hand)
+    return OutlineStrategy(ctx.hand, ctx.camera)
 
 
 FACTORIES = {"out_of_view": out_of_view, "outline": outline, "continuation": continuation, "shadow": shadow,

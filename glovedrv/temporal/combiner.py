@@ -221,7 +221,8 @@ class TemporalCombiner:
 
     def _refine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy],
                 answers: dict[int, FingerAnswer]) -> None:
-        rows = [r for r in range(1, 5) if r in answers and answers[r].extra.get("why") in ("stale", "silhouette")]
+        rows = [r for r in range(1, 5) if r in answers and answers[r].extra.get("why") in ("stale", "silhouette")
+                and answers[r].source != OUT_OF_VIEW]
         for name in self.policy.refine:
             strat = strategies.get(name)
             if strat is None:

@@ -11,7 +11,7 @@ A hidden finger is *out of view* in a frame when both hold:
 1. its previous answer, placed with this frame's marker pose, puts the tip beyond the image border
    or within ``border_margin_px`` of it (the projected tip has left, or is leaving, the image);
 2. the hand mask touches the image border near where the finger's projected polyline (base, two
-   joints, tip) leaves the image -- within ``contact_radii`` x the finger's radius in pixels plus
+   joints, tip) leaves the image -- within ``contact_radii`` (0.6) x the finger's radius in pixels plus
    ``contact_px`` (``Features.mask_border_px``): the finger's silhouette is cut by the border.
    Without that contact the finger has come back into the image (curled, or the hand moved) and is
    left to the other strategies.
@@ -53,7 +53,7 @@ SOURCE = "out_of_view"
 @dataclass(frozen=True)
 class OutOfViewSettings:
     border_margin_px: float = 6.0  # a projected tip this near the border (or beyond) counts as leaving
-    contact_radii: float = 0.9  # the mask must touch the border within this many finger radii ...
+    contact_radii: float = 0.6  # the mask must touch the border within this many finger radii ...
     contact_px: float = 3.0  # ... plus this many pixels of the finger's exit point
     outstretched_confidence: float = 0.3
     decay_per_frame: float = 0.97  # confidence x this per frame out of view

@@ -39,10 +39,11 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
-from glovedrv.features.outline import FingerSectors
+from glovedrv.features.aruco import camera_matrix
+from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.joints import MP_ABD
 from glovedrv.kinematics import HandGeometry
-from glovedrv.profile.models import HandProfile
+from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.temporal.util import HandFk, Limits, fast_replace
 
 log = logging.getLogger(__name__)
@@ -158,8 +159,9 @@ class OutlineStrategy:
 
     name = "outline"
 
-    def __init__(self, hand: HandProfile, settings: OutlineSettings | None = None) -> None:
-        self.hand = hand
+    def __init__(self, hand: HandProfile, camera: CameraProfile, settings: OutlineSettings | None = None) -> None:
+        self.hand, self.camera = hand, camera
+        self._k: dict[int, Arr] = {}
         self.settings = s = settings or OutlineSettings()
         self.model = OutlineModel(hand)
         self.limits = Limits(hand)
@@ -196,6 +198,27 @@ class OutlineStrategy:
             return False
         return bool((((border - tip_px) ** 2).sum(axis=1) < self.settings.border_px ** 2).any())
 
+    def cut_strips(self, ctx: EstimationContext) -> set[int]:
+        """Long fingers whose strip runs into the image border (the mask touches the border there): their
+        reading is cut, not a flexion."""
+        f = ctx.features
+        border = f.mask_border_px
+        if border is None or len(border) == 0 or f.marker is None:
+            return set()
+        w = f.image_size[0]
+        k = self._k.get(w)
+        if k is None:
+            k = self._k[w] = camera_matrix(self.camera, w)
+        xy = plane_points(border, f.marker.rotation, f.marker.position_mm, k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+        xy = xy[np.isfinite(xy[:, 0])]
+        sec = self.model.sectors
+        out = set()
+        for r in range(1, 5):
+            along, across = sec.along_across(xy, r)
+            if ((np.abs(across) < sec.half_width_mm[r]) & (along > 0)).any():
+                out.add(r)
+        return out
+
     def reset(self) -> None:
         self._ratios: list[deque[float]] = [deque(maxlen=self.settings.window) for _ in range(5)]
         self._frame = 0
@@ -231,6 +254,9 @@ class OutlineStrategy:
                 self._ratios[r].append(float(reach[r] / own))
         out: dict[int, FingerAnswer] = {}
         rows = [r for r in fingers if r != 0 and math.isfinite(reach[r])]
+        if rows:
+            cut = self.cut_strips(ctx)
+            rows = [r for r in rows if r not in cut]
         if not rows:
             return out
         r_a = np.asarray(rows)
