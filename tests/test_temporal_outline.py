@@ -1,0 +1,103 @@
+"""Per-finger outline evidence for hidden fingers (glovedrv.features.outline, glovedrv.temporal.outline)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.features.frontend import FrontEnd
+from glovedrv.kinematics import HandGeometry
+from glovedrv.pose import Pose, WristPose
+from glovedrv.profile.scale import scaled
+from glovedrv.render.camera import SyntheticCamera
+from glovedrv.temporal.outline import OutlineModel, OutlineStrategy
+from glovedrv.temporal.util import finger_points
+from glovedrv.types import Frame
+
+WRIST = WristPose((0.0, 10.0, 380.0), (0.0, 0.0, 0.0))
+
+
+def _pose(mp: float, pip: float, dip: float) -> np.ndarray:
+    a = np.array([[20.0, 20.0, 10.0, 10.0]] + [[mp, 0.0, pip, dip]] * 4)
+    return a
+
+
+def _features(hand, camera, angles, render_hand=None):
+    r = SyntheticCamera(render_hand or hand, camera).render(Pose(angles, WRIST))
+    return FrontEnd(hand, camera).extract(Frame(r.image, 0, 0)), r
+
+
+@pytest.mark.parametrize("name", ["default_right", "default_left"])
+def test_batched_long_finger_joints_equal_finger_points(name):
+    from glovedrv.profile.io import load_hand_profile
+
+    model = OutlineModel(load_hand_profile(name))
+    a = np.random.default_rng(1).uniform([0, -20, 0, 0], [90, 20, 100, 80], (4, 7, 4))
+    ref = np.stack([finger_points(model.geom, r, a[r - 1]) for r in range(1, 5)])
+    np.testing.assert_allclose(model.long_finger_joints([1, 2, 3, 4], a), ref, atol=1e-9)
+
+
+@pytest.mark.parametrize("pose", [(5.0, 5.0, 3.0), (45.0, 50.0, 30.0), (80.0, 100.0, 60.0)])
+def test_measured_reach_matches_the_model_and_falls_as_the_fingers_curl(hand, camera, pose):
+    angles = _pose(*pose)
+    f, _ = _features(hand, camera, angles)
+    pred = OutlineModel(hand).hand_reach(angles, f.marker.rotation, f.marker.position_mm).max(axis=0)
+    assert np.isnan(f.finger_reach_mm[0])
+    np.testing.assert_allclose(f.finger_reach_mm[1:], pred[1:], atol=4.0)
+    if pose[0] < 10:  # open: about each finger's length
+        lengths = HandGeometry.from_profile(hand).lengths[1:].sum(axis=1)
+        assert np.all(f.finger_reach_mm[1:] > 0.85 * lengths)
+    if pose[0] > 70:
+        assert np.all(f.finger_reach_mm[1:] < 30.0)
+
+
+def _context(hand, f, answers_deg, sources):
+    answers = {r: FingerAnswer(np.asarray(answers_deg[r], dtype=float), sources[r], 0.5, {}) for r in range(5)}
+    return EstimationContext(f, hand, HandGeometry.from_profile(hand), None, answers, (), None, {}, None)
+
+
+def test_refinement_moves_a_wrong_prior_toward_the_reading(hand, camera):
+    truth = _pose(40.0, 50.0, 30.0)
+    f, _ = _features(hand, camera, truth)
+    prior = truth.copy()
+    prior[2] = [85.0, 0.0, 95.0, 60.0]  # the middle finger read as clenched
+    strat = OutlineStrategy(hand, camera)
+    out = strat.estimate(_context(hand, f, prior, ["ik"] * 5), [2])
+    assert 2 in out and out[2].source == "ik"  # the answer keeps its strategy's source
+    got = out[2].angles_deg
+    assert abs(got[0] - 40.0) < 0.5 * abs(prior[2, 0] - 40.0)
+    refined = prior.copy()
+    refined[2] = got
+    pred = OutlineModel(hand).hand_reach(refined, f.marker.rotation, f.marker.position_mm).max(axis=0)
+    assert abs(pred[2] - f.finger_reach_mm[2]) < 3.0  # what the outline says, within its scatter
+
+
+def test_a_larger_hand_is_calibrated_from_visible_frames(hand, camera):
+    """Fingers seen and solved give the measured / modelled ratio: about 1.1 for a hand 10 % larger,
+    so its curled fingers are not read as open."""
+    a = hand.anthropometry
+    big = scaled(hand, a.hand_length_mm * 1.1, a.hand_breadth_mm * 1.1, name="big")
+    strat = OutlineStrategy(hand, camera)
+    open_ = _pose(10.0, 10.0, 6.0)
+    for _ in range(4):
+        f, _ = _features(hand, camera, open_, render_hand=big)
+        strat.estimate(_context(hand, f, open_, ["ik"] * 5), [])
+    ratios = [strat.ratio(r) for r in range(1, 5)]
+    assert all(1.04 < k < 1.18 for k in ratios), ratios
+    fist = _pose(75.0, 95.0, 60.0)
+    f, _ = _features(hand, camera, fist, render_hand=big)
+    prior = fist.copy()
+    prior[1:, 0] = 60.0  # the stale group read less flexion
+    out = strat.estimate(_context(hand, f, prior, ["ik"] + ["table"] * 4), [1, 2, 3, 4])
+    assert out and np.mean([out[r].angles_deg[0] for r in out]) > 63.0
+
+
+def test_no_marker_or_reading_means_no_answer(hand, camera):
+    f, _ = _features(hand, camera, _pose(40, 50, 30))
+    strat = OutlineStrategy(hand, camera)
+    from dataclasses import replace
+
+    assert strat.estimate(_context(hand, replace(f, finger_reach_mm=None), _pose(80, 90, 60), ["table"] * 5),
+                          [1, 2]) == {}
+    assert strat.estimate(_context(hand, replace(f, marker=None), _pose(80, 90, 60), ["table"] * 5), [1, 2]) == {}
