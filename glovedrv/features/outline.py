@@ -14,6 +14,9 @@ from glovedrv.profile.models import HandProfile
 from glovedrv.types import MaskBuffer
 
 BORDER_STEP_PX = 2  # every this many processing pixels along the border
+# a finger's strip is this share of the spacing to its nearest neighbour to each side: narrow, so a spread
+# neighbour (radius ~9 mm) reaches into it only when it comes within ~13 mm of the finger's axis
+STRIP_SHARE = 0.25
 
 
 def border_contact(mask: MaskBuffer, scale: float = 1.0, step: int = BORDER_STEP_PX) -> npt.NDArray[np.float64]:
@@ -42,7 +45,8 @@ class FingerSectors:
 
     Finger ``r``'s strip runs from its base joint ``base_mm[r]`` along its rest direction ``dir_xy[r]``
     (the finger's splay: a little finger points away from the ring finger), ``half_width_mm[r]`` to
-    each side (half the spacing of the neighbouring bases). The thumb's row is NaN (not read).
+    each side (:data:`STRIP_SHARE` of the spacing to the nearest neighbouring base). The thumb's row is
+    NaN (not read).
     """
 
     base_mm: npt.NDArray[np.float64]  # (5, 3)
@@ -63,7 +67,7 @@ class FingerSectors:
         xs = base[1:, 0]
         gaps = np.abs(xs[:, None] - xs[None, :]) + np.eye(4) * 1e9
         half = np.full(5, np.nan)
-        half[1:] = 0.5 * gaps.min(axis=1)
+        half[1:] = STRIP_SHARE * gaps.min(axis=1)
         d[0] = np.nan
         return cls(base, d, half)
 

@@ -178,17 +178,20 @@ class OutlineStrategy:
         steps[:, 0], steps[:, 2], steps[:, 3] = dm.ravel(), dp.ravel(), self.settings.dip_per_pip_step * dp.ravel()
         return steps
 
-    def _search(self, rows: list[int], start: Arr, steps: Arr, target: Arr, other: Arr, rot: Arr,
+    def _search(self, rows: list[int], start: Arr, steps: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr,
                 pos: Arr) -> tuple[Arr, Arr]:
         """Candidates (R, n, 4) of fingers ``rows`` moved from ``start`` (R, 4) by ``steps`` (R, n, 4), and the
-        index (R,) of the cheapest of each."""
+        index (R,) of the cheapest of each. Where ``cut`` (R,) the reading is a lower bound only (the strip
+        runs into the image border: the hand reaches at least that far)."""
         s = self.settings
         r_a = np.asarray(rows)
         cand = np.clip(start[:, None, :] + steps, self.limits.lo[r_a][:, None, :], self.limits.hi[r_a][:, None, :])
         cand[..., MP_ABD] = start[:, None, MP_ABD]
         pred = np.maximum(self.model.own_reach(rows, cand, rot, pos), other[:, None])
+        miss = pred - target[:, None]
+        miss = np.where(cut[:, None], np.minimum(miss, 0.0), miss)
         moved = cand - start[:, None, :]
-        cost = ((pred - target[:, None]) / s.sigma_mm) ** 2 + (moved[..., 0] / s.sigma_mp_deg) ** 2 \
+        cost = (miss / s.sigma_mm) ** 2 + (moved[..., 0] / s.sigma_mp_deg) ** 2 \
             + (moved[..., 2] / s.sigma_pip_deg) ** 2
         return cand, np.argmin(cost, axis=1)
 
@@ -254,20 +257,19 @@ class OutlineStrategy:
                 self._ratios[r].append(float(reach[r] / own))
         out: dict[int, FingerAnswer] = {}
         rows = [r for r in fingers if r != 0 and math.isfinite(reach[r])]
-        if rows:
-            cut = self.cut_strips(ctx)
-            rows = [r for r in rows if r not in cut]
         if not rows:
             return out
+        cut_rows = self.cut_strips(ctx)
+        cut = np.array([r in cut_rows for r in rows])
         r_a = np.asarray(rows)
         target = np.array([reach[r] / self.ratio(r) for r in rows])
         other = np.array([np.delete(contrib[:, r], r).max() for r in rows])
         start = cur[r_a]
         n = len(rows)
         cand, k = self._search(rows, start, np.broadcast_to(self.coarse, (n, *self.coarse.shape)), target, other,
-                               rot, pos)
+                               cut, rot, pos)
         steps = (cand[np.arange(n), k] - start)[:, None, :] + self.fine[None]
-        cand, k = self._search(rows, start, steps, target, other, rot, pos)
+        cand, k = self._search(rows, start, steps, target, other, cut, rot, pos)
         best = cand[np.arange(n), k]
         for i, r in enumerate(rows):
             if np.abs(best[i] - start[i]).max() < 1e-9:
