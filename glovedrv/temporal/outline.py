@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,8 +58,8 @@ class OutlineSettings:
     sigma_mp_deg: float = 15.0  # how far the prior's MP flexion may move ...
     sigma_pip_deg: float = 15.0  # ... and its PIP (DIP moving with it by dip_per_pip_step)
     range_deg: float = 60.0
-    coarse_steps: int = 7  # per joint over -range..range, then ...
-    fine_step_deg: float = 5.0  # ... a 5 x 5 grid this fine around the best coarse move
+    coarse_steps: int = 5  # per joint over -range..range, then ...
+    fine_step_deg: float = 7.5  # ... a 5 x 5 grid this fine around the best coarse move
     dip_per_pip_step: float = 0.7
     max_ratio: float = 1.25  # a calibration ratio beyond 1/this .. this is not recorded
     window: int = 15
@@ -68,6 +68,10 @@ class OutlineSettings:
     min_reach_mm: float = 15.0
     calibrate_every: int = 3  # with min_samples per finger, calibrate on every this many-th frame only
     border_px: float = 40.0  # no calibration from a finger whose tip pixel is this near the mask's border contact
+    # the last frame's moves are reused while answers, reading and marker pose stay within these of its inputs
+    memo_deg: float = 1.5
+    memo_mm: float = 1.0
+    memo_rotation: float = 0.01  # largest change of a rotation-matrix element (~0.6 deg)
 
 
 class OutlineModel:
@@ -224,15 +228,19 @@ class OutlineStrategy:
 
     def reset(self) -> None:
         self._ratios: list[deque[float]] = [deque(maxlen=self.settings.window) for _ in range(5)]
+        self._ratio: list[float] | None = None  # ratio() of every row until the next sample
+        # the last search: (rows, answers (5, 4), reading (5,), marker position, rotation, ratios, moves (R, 4))
+        self._memo: tuple | None = None
         self._frame = 0
 
     def ratio(self, row: int) -> float:
         """Measured / predicted reach of finger ``row``'s strip (the hand's size against the profile)."""
-        own = self._ratios[row]
-        if len(own) >= self.settings.min_samples:
-            return float(np.median(own))
-        every = [v for d in self._ratios for v in d]
-        return float(np.median(every)) if every else 1.0
+        if self._ratio is None:
+            every = [v for d in self._ratios for v in d]
+            pooled = float(np.median(every)) if every else 1.0
+            self._ratio = [float(np.median(d)) if len(d) >= self.settings.min_samples else pooled
+                           for d in self._ratios]
+        return self._ratio[row]
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         f = ctx.features
@@ -250,31 +258,57 @@ class OutlineStrategy:
         if not seen and not any(r != 0 for r in fingers):
             return {}
         cur = np.stack([np.asarray(answers[r].angles_deg, dtype=float) for r in range(5)])
-        contrib = self.model.hand_reach(cur, rot, pos)  # (finger, strip)
-        for r in seen:  # calibration from seen fingers whose own capsules make their strip's reading
-            own, other = contrib[r, r], np.delete(contrib[:, r], r).max()
-            if own > max(other + s.own_margin_mm, s.min_reach_mm) and 1 / s.max_ratio < reach[r] / own < s.max_ratio:
-                self._ratios[r].append(float(reach[r] / own))
-        out: dict[int, FingerAnswer] = {}
         rows = [r for r in fingers if r != 0 and math.isfinite(reach[r])]
+        if not seen:
+            moves = self._memo_moves(rows, cur, reach, pos, rot)
+            if moves is not None:  # the same inputs as the last frame, to within the reading's own scatter
+                return self._answers(answers, rows, cur, moves)
+        contrib = self.model.hand_reach(cur, rot, pos)  # (finger, strip)
+        others = np.where(np.eye(5, dtype=bool), -np.inf, contrib).max(axis=0)  # (strip,) the other fingers' reach
+        for r in seen:  # calibration from seen fingers whose own capsules make their strip's reading
+            own = contrib[r, r]
+            if own > max(others[r] + s.own_margin_mm, s.min_reach_mm) and 1 / s.max_ratio < reach[r] / own \
+                    < s.max_ratio:
+                self._ratios[r].append(float(reach[r] / own))
+                self._ratio = None
         if not rows:
-            return out
+            self._memo = None
+            return {}
         cut_rows = self.cut_strips(ctx)
         cut = np.array([r in cut_rows for r in rows])
         r_a = np.asarray(rows)
         target = np.array([reach[r] / self.ratio(r) for r in rows])
-        other = np.array([np.delete(contrib[:, r], r).max() for r in rows])
+        other = others[r_a]
         start = cur[r_a]
         n = len(rows)
         cand, k = self._search(rows, start, np.broadcast_to(self.coarse, (n, *self.coarse.shape)), target, other,
                                cut, rot, pos)
         steps = (cand[np.arange(n), k] - start)[:, None, :] + self.fine[None]
         cand, k = self._search(rows, start, steps, target, other, cut, rot, pos)
-        best = cand[np.arange(n), k]
+        moves = cand[np.arange(n), k] - start
+        self._memo = (tuple(rows), cur, reach.copy(), np.asarray(pos, dtype=float).copy(),
+                      np.asarray(rot, dtype=float).copy(), tuple(self.ratio(r) for r in rows), moves)
+        return self._answers(answers, rows, cur, moves)
+
+    def _memo_moves(self, rows: list[int], cur: Arr, reach: Arr, pos: Arr, rot: Arr) -> Arr | None:
+        """The last frame's moves when this frame's inputs are the same to within ``memo_*`` (a held pose)."""
+        m = self._memo
+        s = self.settings
+        if m is None or m[0] != tuple(rows) or m[5] != tuple(self.ratio(r) for r in rows):
+            return None
+        if np.abs(m[1] - cur).max() > s.memo_deg or np.nanmax(np.abs(m[2][1:] - reach[1:])) > s.memo_mm \
+                or np.abs(m[3] - pos).max() > s.memo_mm or np.abs(m[4] - rot).max() > s.memo_rotation:
+            return None
+        return m[6]
+
+    def _answers(self, answers: Mapping[int, FingerAnswer], rows: list[int], cur: Arr,
+                 moves: Arr) -> dict[int, FingerAnswer]:
+        out: dict[int, FingerAnswer] = {}
         for i, r in enumerate(rows):
-            if np.abs(best[i] - start[i]).max() < 1e-9:
+            if np.abs(moves[i]).max() < 1e-9:
                 continue
+            best = np.clip(cur[r] + moves[i], self.limits.lo[r], self.limits.hi[r])
             a = answers[r]
-            move = (float(best[i, 0] - start[i, 0]), float(best[i, 2] - start[i, 2]))
-            out[r] = fast_replace(a, angles_deg=best[i].copy(), extra={**a.extra, "outline_move_deg": move})
+            move = (float(moves[i, 0]), float(moves[i, 2]))
+            out[r] = fast_replace(a, angles_deg=best, extra={**a.extra, "outline_move_deg": move})
         return out
