@@ -70,7 +70,7 @@ def test_refinement_moves_a_wrong_prior_toward_the_reading(hand, camera):
     refined = prior.copy()
     refined[2] = got
     pred = OutlineModel(hand).hand_reach(refined, f.marker.rotation, f.marker.position_mm).max(axis=0)
-    assert abs(pred[2] - f.finger_reach_mm[2]) < 3.0  # what the outline says, within its scatter
+    assert abs(pred[2] - f.finger_reach_mm[2]) < 1.5 * strat.settings.sigma_mm  # what the outline says
 
 
 def test_a_larger_hand_is_calibrated_from_visible_frames(hand, camera):
