@@ -55,6 +55,7 @@ KNOWN_SOURCE_CODES: dict[str, int] = {
     "continuation_plus": 10,
     "shadow_plus": 11,
     "out_of_view": 12,
+    "outline": 13,  # reserved: the outline refiner keeps the source of the answer it refines
 }
 OTHER_CODE = 255  # any source name not in the table (a third-party strategy)
 SOURCE_CODES: dict[str, int] = {**KNOWN_SOURCE_CODES, "other": OTHER_CODE}
