@@ -66,6 +66,25 @@ def mp_from_pip(prof: HandProfile, pip: npt.ArrayLike) -> Arr:
     return np.clip(poly(prof.synergies.mp_from_pip, pip), lo, hi)
 
 
+def dip_ratios(prof: HandProfile) -> Arr:
+    """(4,) DIP / PIP of each long finger: its ``coupling.<finger>.dip_from_pip``, else ``synergies.dip_per_pip``."""
+    k = prof.synergies.dip_per_pip
+    return np.array([c.dip_from_pip if (c := getattr(prof.coupling, f)) is not None else k for f in FINGERS[1:]])
+
+
+def mp_from_pip_fingers(prof: HandProfile, pip: npt.ArrayLike) -> Arr:
+    """MP flexion of each long finger from its PIP, ``pip`` (..., 4): a finger with a ``coupling`` entry
+    uses MP = mp_from_pip * PIP clamped to its own MP range; the others :func:`mp_from_pip` (eq. 3.3)."""
+    p = np.asarray(pip, dtype=float)
+    out = mp_from_pip(prof, p)
+    for j, f in enumerate(FINGERS[1:]):
+        c = getattr(prof.coupling, f)
+        if c is not None:
+            lo, hi = getattr(prof.limits_deg, f).mp_flex
+            out[..., j] = np.clip(c.mp_from_pip * p[..., j], lo, hi)
+    return out
+
+
 def thumb_mp_from_cm(prof: HandProfile, cm_palmar: npt.ArrayLike) -> Arr:
     """eq. 4.6, clamped to the thumb MP range."""
     lo, hi = prof.limits_deg.thumb.mp
@@ -79,11 +98,11 @@ def thumb_radial_from_total(prof: HandProfile, total: npt.ArrayLike) -> Arr:
 
 
 def fill_synergies(angles: AnglesDeg, prof: HandProfile) -> AnglesDeg:
-    """Where DIP / thumb IP are NaN, take them from PIP / thumb MP (eq. 2.2, 2.3)."""
+    """Where DIP / thumb IP are NaN, take them from PIP / thumb MP (eq. 2.2, 2.3; per-finger :func:`dip_ratios`)."""
     a = np.array(angles, dtype=float, copy=True)
     s = prof.synergies
     dip = a[..., 1:, DIP]
-    a[..., 1:, DIP] = np.where(np.isnan(dip), s.dip_per_pip * a[..., 1:, PIP], dip)
+    a[..., 1:, DIP] = np.where(np.isnan(dip), dip_ratios(prof) * a[..., 1:, PIP], dip)
     ip = a[..., 0, T_IP]
     a[..., 0, T_IP] = np.where(np.isnan(ip), s.ip_per_mp * a[..., 0, T_MP], ip)
     return a
@@ -119,8 +138,8 @@ def grasp_pose(prof: HandProfile, pip: npt.ArrayLike, thumb_cm: npt.ArrayLike, a
     a = np.zeros((*shape, 5, 4))
     p4 = np.broadcast_to(pip if (pip.ndim and pip.shape[-1] == 4) else pip[..., None], (*shape, 4))
     a[..., 1:, PIP] = p4
-    a[..., 1:, DIP] = prof.synergies.dip_per_pip * p4
-    a[..., 1:, MP_FLEX] = mp_from_pip(prof, p4)
+    a[..., 1:, DIP] = dip_ratios(prof) * p4
+    a[..., 1:, MP_FLEX] = mp_from_pip_fingers(prof, p4)
     a[..., 1:, MP_ABD] = abd
     mp = thumb_mp_from_cm(prof, thumb_cm)
     a[..., 0, CM_PALMAR] = thumb_cm

@@ -31,10 +31,10 @@ from glovedrv.estimation import ik as ikm
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, wrist_of
 from glovedrv.estimation.tables import TableStack
 from glovedrv.estimation.thumb import ThumbModel, ThumbSynergy, thumb_from_total
-from glovedrv.joints import CM_PALMAR, DIP, MP_FLEX, PIP, T_IP, T_MP
+from glovedrv.joints import CM_PALMAR, DIP, FINGERS, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import HandProfile
-from glovedrv.synergy import grasp_pose, limit_arrays
+from glovedrv.synergy import dip_ratios, grasp_pose, limit_arrays
 
 log = logging.getLogger(__name__)
 
@@ -155,8 +155,13 @@ class TableStrategy:
         flex = (a[:, 1:, DIP] + a[:, 1:, PIP] + a[:, 1:, MP_FLEX]) / np.asarray(self.full) * 100.0
         self._inv = [(np.maximum.accumulate(flex[:, j]).tolist(), a[:, 1 + j, PIP].tolist()) for j in range(4)]
         # fingers whose PIP-from-TF_i answer is the same function (same inverse and PIP limits; pip_for)
-        keys = [(tuple(self._inv[j][0]), tuple(self._inv[j][1]), float(lo[1 + j, PIP]), float(hi[1 + j, PIP]))
-                for j in range(4)]
+        # per-finger couplings (the profile's ``coupling``; None = the shared synergies above)
+        self.k_f = dip_ratios(hand).tolist()
+        self.mp_lin = [None if (c := getattr(hand.coupling, f)) is None
+                       else (c.mp_from_pip, *(float(x) for x in getattr(hand.limits_deg, f).mp_flex))
+                       for f in FINGERS[1:]]
+        keys = [(tuple(self._inv[j][0]), tuple(self._inv[j][1]), float(lo[1 + j, PIP]), float(hi[1 + j, PIP]),
+                 self.k_f[j], self.mp_lin[j]) for j in range(4)]
         self._group = [keys.index(k) for k in keys]
 
     def reset(self) -> None:
@@ -211,8 +216,12 @@ class TableStrategy:
             row = done.get(g)
             if row is None:
                 pip = self.pip_for(i, rest)
-                mp = min(max(((a3 * pip + b3) * pip + c3) * pip, self.mp_lo), self.mp_hi)  # eq. 3.3 (mp_from_pip)
-                row = done[g] = [mp, 0.0, pip, self.k * pip]
+                lin = self.mp_lin[i - 1]
+                if lin is None:
+                    mp = min(max(((a3 * pip + b3) * pip + c3) * pip, self.mp_lo), self.mp_hi)  # eq. 3.3 (mp_from_pip)
+                else:  # the finger's own coupling (synergy.mp_from_pip_fingers)
+                    mp = min(max(lin[0] * pip, lin[1]), lin[2])
+                row = done[g] = [mp, 0.0, pip, self.k_f[i - 1] * pip]
             out[i] = FingerAnswer(np.array(row), "table", conf, {"total_flexion_pt": tf, "finger_flexion_pct": rest})
         return out
 

@@ -60,7 +60,7 @@ from glovedrv.geometry import hand_rotation
 from glovedrv.joints import DIP, MP_FLEX, PIP
 from glovedrv.pose import WristPose
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import clamp, fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
+from glovedrv.synergy import clamp, dip_ratios, fill_synergies, grasp_pose, thumb_total_deg, total_flexion_pt
 
 log = logging.getLogger(__name__)
 
@@ -163,15 +163,16 @@ def _dwell_at_limits(prof: HandProfile, a: Arr, rng: np.random.Generator, s: Gen
     inward = np.abs(rng.normal(0.0, 4.0, (n, 4, 2)))  # a few degrees short of the limit
     k_dip = rng.uniform(0.85, 1.25, (n, 4))  # a tight fist presses the DIP past the 2/3 synergy
     lim = prof.limits_deg
+    kd = dip_ratios(prof)  # per-finger DIP / PIP (the profile's coupling, else the synergy)
     for j, name in enumerate(("index", "middle", "ring", "little")):
         g = getattr(lim, name)
         pip_f, mp_f = g.pip[1] - inward[:, j, 0], g.mp_flex[1] - inward[:, j, 1]
         a[fist, j + 1, PIP] = pip_f[fist]
         a[fist, j + 1, MP_FLEX] = mp_f[fist]
-        a[fist, j + 1, DIP] = np.minimum(prof.synergies.dip_per_pip * pip_f * k_dip[:, j], g.dip[1])[fist]
+        a[fist, j + 1, DIP] = np.minimum(kd[j] * pip_f * k_dip[:, j], g.dip[1])[fist]
         a[flat, j + 1, PIP] = inward[flat, j, 0]
         a[flat, j + 1, MP_FLEX] = inward[flat, j, 1]
-        a[flat, j + 1, DIP] = prof.synergies.dip_per_pip * inward[flat, j, 0]
+        a[flat, j + 1, DIP] = kd[j] * inward[flat, j, 0]
 
 
 def sample_fist_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: GenerationSettings,
@@ -183,11 +184,12 @@ def sample_fist_poses(prof: HandProfile, n: int, rng: np.random.Generator, s: Ge
     inward = np.abs(rng.normal(0.0, FIST_INWARD_SD_DEG, (n, 4, 2)))
     scatter = rng.normal(0.0, s.synergy_sd_deg, (n, 4))
     lim = prof.limits_deg
+    kd = dip_ratios(prof)
     for j, name in enumerate(("index", "middle", "ring", "little")):
         g = getattr(lim, name)
         a[:, j + 1, PIP] = g.pip[1] - inward[:, j, 0]
         a[:, j + 1, MP_FLEX] = g.mp_flex[1] - inward[:, j, 1]
-        a[:, j + 1, DIP] = prof.synergies.dip_per_pip * a[:, j + 1, PIP] + scatter[:, j]
+        a[:, j + 1, DIP] = kd[j] * a[:, j + 1, PIP] + scatter[:, j]
     return clamp(a, prof), wrists
 
 

@@ -139,6 +139,56 @@ class Synergies(_Strict):
     source: str = "placeholders (docs/synergies.md)"
 
 
+DIP_FROM_PIP_RANGE = (0.0, 1.2)  # DIP / PIP slopes seen on real hands: 0.2..1.0 (docs/profiles.md)
+MP_FROM_PIP_RANGE = (0.0, 1.6)  # MP / PIP slopes seen on real hands: 0.3..1.5
+
+
+class FingerCoupling(_Strict):
+    """One long finger's own coupling, slopes through 0 (deg per deg): DIP = dip_from_pip * PIP and,
+    along the grasp synergy, MP flexion = mp_from_pip * PIP (``glovedrv setup`` fits them)."""
+
+    dip_from_pip: Annotated[float, Field(ge=DIP_FROM_PIP_RANGE[0], le=DIP_FROM_PIP_RANGE[1])]
+    mp_from_pip: Annotated[float, Field(ge=MP_FROM_PIP_RANGE[0], le=MP_FROM_PIP_RANGE[1])]
+
+
+class Coupling(_Strict):
+    """Per-finger couplings; a finger left null uses ``synergies`` (the same for every finger)."""
+
+    index: FingerCoupling | None = None
+    middle: FingerCoupling | None = None
+    ring: FingerCoupling | None = None
+    little: FingerCoupling | None = None
+    source: str = ""
+
+
+CURL_SPAN_MIN_DEG = 10.0
+
+
+class CurlRange(_Strict):
+    """A finger's flexion sum (long fingers MP + PIP + DIP, thumb CM palmar + MP + IP), degrees, at the
+    user's open hand (curl 0) and fist (curl 1), as the estimator reports them."""
+
+    open_deg: Annotated[float, Field(ge=-90.0, le=360.0)]
+    fist_deg: Annotated[float, Field(ge=-90.0, le=360.0)]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> CurlRange:
+        if self.fist_deg < self.open_deg + CURL_SPAN_MIN_DEG:
+            raise ValueError(f"fist_deg {self.fist_deg} must exceed open_deg {self.open_deg} by at least "
+                             f"{CURL_SPAN_MIN_DEG:g} (re-run the calibration with a tighter fist)")
+        return self
+
+
+class CurlRanges(_Strict):
+    """Per finger 0..1 curl range of the OSC / OpenGloves mappings; null = the joint limits' sums."""
+
+    thumb: CurlRange | None = None
+    index: CurlRange | None = None
+    middle: CurlRange | None = None
+    ring: CurlRange | None = None
+    little: CurlRange | None = None
+
+
 class ArucoMarker(_Strict):
     dictionary: str = "DICT_4X4_50"
     id: Annotated[int, Field(ge=0)] = 0
@@ -245,6 +295,8 @@ class HandProfile(_Strict):
     limits_deg: Limits = Limits()
     abduction_narrowing: AbductionNarrowing = AbductionNarrowing()
     synergies: Synergies = Synergies()
+    coupling: Coupling = Coupling()  # per-finger DIP / MP couplings (setup's calibration)
+    curl_range: CurlRanges = CurlRanges()  # per-finger 0..1 curl range of the sinks (setup's calibration)
     markers: Markers = Markers()
     skin: Skin = Skin()
     tables: str | None = None  # table-set directory (relative to the profile file) or None

@@ -104,7 +104,7 @@ class Motion:
     description: str = ""
     loop: bool = False  # the file's hint that it is made to loop (last keyframe = first)
     path: str = ""
-    synergy_ratios: tuple[float, float] = (2.0 / 3.0, 4.0 / 3.0)  # DIP/PIP, IP/MP for spans half given
+    synergy_ratios: tuple[float | F64, float] = (2.0 / 3.0, 4.0 / 3.0)  # DIP/PIP (or per long finger, (4,)), IP/MP
 
     @property
     def duration_s(self) -> float:
@@ -305,9 +305,11 @@ def motion_from_dict(data: Any, path: str = "<motion>", hand: HandProfile | None
         angles.append(cur.copy())
         pos.append(wrist["position_mm"])
         rot.append(wrist["rotation_deg"])
-    ratios = (2.0 / 3.0, 4.0 / 3.0)
+    ratios: tuple[float | F64, float] = (2.0 / 3.0, 4.0 / 3.0)
     if prof is not None:
-        ratios = (prof.synergies.dip_per_pip, prof.synergies.ip_per_mp)
+        from glovedrv.synergy import dip_ratios
+
+        ratios = (dip_ratios(prof), prof.synergies.ip_per_mp)
     return Motion(name, fps, np.array(times), np.array(angles), np.array(pos, dtype=float),
                   np.array(rot, dtype=float), interp, side, desc, loop, path, ratios)
 

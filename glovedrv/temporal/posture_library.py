@@ -43,7 +43,13 @@ import numpy.typing as npt
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile.models import HandProfile
-from glovedrv.synergy import finger_flexion_pct, mp_from_pip, thumb_mp_from_cm, thumb_radial_from_total
+from glovedrv.synergy import (
+    dip_ratios,
+    finger_flexion_pct,
+    mp_from_pip_fingers,
+    thumb_mp_from_cm,
+    thumb_radial_from_total,
+)
 from glovedrv.temporal.util import Limits
 
 Arr = npt.NDArray[np.float64]
@@ -100,7 +106,7 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     """
     rng = np.random.default_rng(seed)
     lim = Limits(prof)
-    k_dip = prof.synergies.dip_per_pip
+    k_dip = dip_ratios(prof)  # (4,): per-finger DIP / PIP
     geom = HandGeometry.from_profile(prof)
     chol = np.linalg.cholesky(_finger_corr() + 1e-9 * np.eye(4))
     a = np.zeros((n, 5, 4))
@@ -112,7 +118,7 @@ def grasp_library(prof: HandProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_
     dev = (rng.standard_normal((len(i), 4)) @ chol.T) * rng.uniform(3, 18, (len(i), 1))
     pip = np.clip(level + dev, 0, 100)
     a[i, 1:, PIP] = pip
-    a[i, 1:, MP_FLEX] = mp_from_pip(prof, pip) + rng.normal(0, 8, pip.shape)
+    a[i, 1:, MP_FLEX] = mp_from_pip_fingers(prof, pip) + rng.normal(0, 8, pip.shape)
     a[i, 1:, DIP] = k_dip * pip * rng.uniform(0.7, 1.2, pip.shape)
     # --- wraps around an object of radius R: total curl = length / R, shared MP : PIP : DIP
     i = np.flatnonzero(fam == 1)
