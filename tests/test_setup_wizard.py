@@ -31,7 +31,7 @@ def _odd_hand_file(tmp_path):
 def test_setup_end_to_end_measures_learns_builds_tables_and_selects(home, tmp_path, capsys):
     odd = _odd_hand_file(tmp_path)
     rc = main(["setup", "alice", "--source", "synthetic", "--measure-hand", "--synthetic-hand", str(odd),
-               "--frames", "24", "--table-poses", "2000", "--workers", "1", "--yes"])
+               "--frames", "24", "--table-poses", "2000", "--workers", "1", "--yes", "--no-calibrate-hand"])
     out = capsys.readouterr().out
     assert rc == 0, out
     prof = load_hand_profile("alice")  # by name: found in the store, validated
@@ -57,6 +57,7 @@ def test_setup_end_to_end_measures_learns_builds_tables_and_selects(home, tmp_pa
 
 def test_setup_by_size_without_tables_and_the_profile_alias(home, capsys):
     rc = main(["profile", "setup", "bob", "--hand-length", "175", "--hand-breadth", "80", "--no-tables",
+               "--no-calibrate-hand",
                "--skip-colors", "--yes"])
     assert rc == 0, capsys.readouterr().err
     prof = load_hand_profile("bob")
@@ -80,7 +81,7 @@ def test_bad_flags_are_usage_errors(home, capsys):
 
 
 def test_calibrate_step_on_rendered_boards_and_colour_only_run(home):
-    res = run_setup(SetupOptions(name="carol", calibrate=True, tables=False, frames=8))
+    res = run_setup(SetupOptions(name="carol", calibrate=True, tables=False, frames=8, calibrate_hand=False))
     cam = res.camera
     assert cam.calibrated and cam.name == "carol-camera"
     assert abs(cam.intrinsics.fx / 554.26 - 1) < 0.01 and abs(cam.intrinsics.fy / 554.26 - 1) < 0.01
@@ -103,7 +104,8 @@ def test_setup_from_an_image_folder(home, tmp_path):
     hand, cam = load_hand_profile("default_right"), load_camera_profile("webcam_640x480")
     for fr in synthetic_setup_frames(hand, cam, 16, seed=5):
         cv2.imwrite(str(d / f"{fr.seq:03d}.png"), fr.image)
-    res = run_setup(SetupOptions(name="dora", source=f"images:{d}", measure_hand=True, frames=16, tables=False))
+    res = run_setup(SetupOptions(name="dora", source=f"images:{d}", measure_hand=True, frames=16, tables=False,
+                                 calibrate_hand=False))
     for f in FINGERS[1:]:
         t = sum(getattr(hand.fingers, f).lengths_mm.model_dump().values())
         m = sum(getattr(res.profile.fingers, f).lengths_mm.model_dump().values())
@@ -116,7 +118,7 @@ def test_questions_are_asked_only_on_a_terminal(home, monkeypatch, capsys):
     answers = iter(["n", "t", "180", "82"])
     monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
     monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
-    assert main(["setup", "eve", "--no-tables", "--skip-colors"]) == 0
+    assert main(["setup", "eve", "--no-tables", "--skip-colors", "--no-calibrate-hand"]) == 0
     assert load_hand_profile("eve").anthropometry.hand_length_mm == 180.0
     monkeypatch.setattr("builtins.input", lambda prompt="": pytest.fail("asked despite --yes"))
-    assert main(["setup", "fay", "--no-tables", "--skip-colors", "--yes"]) == 0
+    assert main(["setup", "fay", "--no-tables", "--skip-colors", "--yes", "--no-calibrate-hand"]) == 0

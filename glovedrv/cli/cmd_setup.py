@@ -15,6 +15,7 @@ make it current. Every step runs from flags (scriptable); a question is asked on
 terminal and the flag is missing (--yes: never ask, take the defaults). On the synthetic camera:
 
   glovedrv setup alice --source synthetic --measure-hand --yes
+  glovedrv setup bob --source synthetic --synthetic-hand BOB.yaml --measure-hand --yes
   glovedrv run --profile alice
 
 Reference: docs/setup.md."""
@@ -52,6 +53,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="measure finger lengths and MP joints from the camera (open hand, fingers sweeping)")
     g.add_argument("--synthetic-hand", metavar="PROFILE",
                    help="--source synthetic: the hand the synthetic camera shows (default: the starting profile)")
+    g.add_argument("--no-calibrate-hand", action="store_true",
+                   help="skip the calibration motion (open hand, spread, each finger bent, fist): the posture prior "
+                        "rebuilt for your hand and each finger's 0..1 curl range")
+    g.add_argument("--calibration-fps", type=float, default=None, metavar="FPS",
+                   help="frame rate of the calibration capture (default: the camera's)")
     g = p.add_argument_group("4. tables")
     g.add_argument("--no-tables", action="store_true", help="do not generate the table set")
     g.add_argument("--table-poses", type=int, default=None, metavar="N",
@@ -130,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
     if args.frames < 4:
         raise UsageError(f"--frames {args.frames}: need at least 4")
+    if args.calibration_fps is not None and not 2.0 <= args.calibration_fps <= 240.0:
+        raise UsageError(f"--calibration-fps {args.calibration_fps:g}: expected 2 to 240 frames per second")
     if args.table_poses is not None and args.table_poses < 1000:
         raise UsageError(f"--table-poses {args.table_poses}: need at least 1000")
     opts = SetupOptions(
@@ -137,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         start_from=args.start_from, hand_length_mm=args.hand_length, hand_breadth_mm=args.hand_breadth,
         measure_hand=args.measure_hand, learn_colors=not args.skip_colors, frames=args.frames,
         tables=not args.no_tables, table_poses=args.table_poses, workers=args.workers,
-        synthetic_hand=args.synthetic_hand, seed=args.seed, force=args.force, make_current=not args.no_use,
+        synthetic_hand=args.synthetic_hand, calibrate_hand=not args.no_calibrate_hand,
+        calibration_fps=args.calibration_fps, seed=args.seed, force=args.force, make_current=not args.no_use,
         preview=args.preview,
     )
     res = run_setup(opts, say=print)

@@ -11,9 +11,13 @@ flag left open, and only when stdin is a terminal):
 3. colors  -- each tip marker's HSV range learned from those frames (:mod:`glovedrv.setup.colors`);
 4. hand    -- ``--hand-length/--hand-breadth`` (anthropometric scaling) or ``--measure-hand``
    (:mod:`glovedrv.setup.handmeasure`), else the starting profile's geometry;
-5. tables  -- the table set rendered for the final hand (``glovedrv.estimation.tablegen``), stored in
+5. calibrate -- on by default (``--no-calibrate-hand`` skips it): the built-in ``calibration`` motion
+   captured (rendered for ``--synthetic-hand`` on the synthetic camera; :mod:`glovedrv.setup.calibrate_hand`);
+   after the tables, the posture prior is rebuilt for the final geometry and each finger's curl range
+   set from the capture's open hand and fist;
+6. tables  -- the table set rendered for the final hand (``glovedrv.estimation.tablegen``), stored in
    the profile store's ``tables/<NAME>/``, the profile's ``tables:`` key pointing at it;
-6. save    -- the profile written atomically into the store and made current (with the camera).
+7. save    -- the profile written atomically into the store and made current (with the camera).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from glovedrv.errors import CaptureError, TableError, UsageError
 from glovedrv.joints import FINGERS
@@ -59,6 +64,8 @@ class SetupOptions:
     table_poses: int | None = None  # None: the table generator's default
     workers: int | None = None
     synthetic_hand: str | None = None  # the hand the synthetic camera shows (default: the starting profile)
+    calibrate_hand: bool = True  # the calibration motion: per-finger lengths, couplings and curl range
+    calibration_fps: float | None = None  # frames per second of the calibration capture (default the camera's)
     seed: int = 0
     force: bool = False
     make_current: bool = True
@@ -97,10 +104,17 @@ def synthetic_setup_frames(hand: HandProfile, camera: CameraProfile, n: int, *, 
                           (float(rng.uniform(-tilt_deg, tilt_deg)), float(rng.uniform(-tilt_deg, tilt_deg)),
                            float(rng.uniform(-10, 10))))
         res = cam.render(Pose(a, wrist, hand.hand), seq=i)
-        img = cv2.convertScaleAbs(res.image, alpha=float(rng.uniform(*brightness)))
-        sigma = float(rng.uniform(*noise))
-        img = np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8)
+        img = jitter_image(res.image, rng, brightness, noise)
         yield Frame(img, i, round(i / fps * 1e9), "synthetic:setup", truth=dict(res.truth), name=f"setup_{i:04d}")
+
+
+def jitter_image(image: npt.NDArray[np.uint8], rng: np.random.Generator,
+                 brightness: tuple[float, float] = (0.65, 1.35),
+                 noise: tuple[float, float] = (1.0, 4.0)) -> npt.NDArray[np.uint8]:
+    """A rendered frame under lighting that varies from frame to frame: a random gain and sensor noise."""
+    img = cv2.convertScaleAbs(image, alpha=float(rng.uniform(*brightness)))
+    sigma = float(rng.uniform(*noise))
+    return np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8)
 
 
 def synthetic_board_frames(camera: CameraProfile, n: int = 12, *, seed: int = 0) -> Iterator[Frame]:
@@ -139,11 +153,12 @@ def ask(question: str, default: str = "") -> str:
     return ans.strip() or default
 
 
-def _progress(total: int, desc: str) -> Any:
+def progress_bar(total: int, desc: str, unit: str | None = None) -> Any:
+    """A tqdm bar on stderr (off when stderr is not a terminal)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="pose" if "table" in desc else "frame", disable=None, leave=False,
-                file=sys.stderr)
+    return tqdm(total=total, desc=desc, unit=unit or ("pose" if "table" in desc else "frame"), disable=None,
+                leave=False, file=sys.stderr)
 
 
 def _context(hand: HandProfile, camera: CameraProfile) -> Any:
@@ -163,7 +178,7 @@ def read_frames(spec: str, hand: HandProfile, camera: CameraProfile, n: int, *, 
     frames: list[Frame] = []
     source.open()
     try:
-        with _progress(n, "capture") as bar:
+        with progress_bar(n, "capture") as bar:
             misses = 0
             while len(frames) < n and misses < 50:
                 fr = source.read(1.0)
@@ -263,16 +278,21 @@ def _starting_profile(opts: SetupOptions, store: ProfileStore) -> HandProfile:
     return mirrored(prof, opts.hand)
 
 
+def shown_hand(opts: SetupOptions, hand: HandProfile, store: ProfileStore) -> HandProfile:
+    """The hand the synthetic camera shows: ``--synthetic-hand`` (a name or file), else ``hand``."""
+    if not opts.synthetic_hand:
+        return hand
+    p = store.load(opts.synthetic_hand, "hand")
+    assert isinstance(p, HandProfile)
+    return p
+
+
 def capture_hand_frames(opts: SetupOptions, hand: HandProfile, camera: CameraProfile, store: ProfileStore,
                         say: Say) -> list[Frame]:
     if opts.source.startswith("synthetic"):
-        shown = hand
-        if opts.synthetic_hand:
-            p = store.load(opts.synthetic_hand, "hand")
-            assert isinstance(p, HandProfile)
-            shown = p
+        shown = shown_hand(opts, hand, store)
         frames = []
-        with _progress(opts.frames, "render") as bar:
+        with progress_bar(opts.frames, "render") as bar:
             for fr in synthetic_setup_frames(shown, camera, opts.frames, seed=opts.seed):
                 frames.append(fr)
                 bar.update(1)
@@ -386,7 +406,7 @@ def step_tables(opts: SetupOptions, hand: HandProfile, camera: CameraProfile, st
     say(f"tables: rendering {gs.poses} poses of {hand.name!r} (a few minutes at the default size; "
         "--table-poses N for a quick, coarser set)")
     try:
-        with _progress(gs.poses, "tables") as bar:
+        with progress_bar(gs.poses, "tables") as bar:
             ts, rep, _ = build_table_set(hand, camera, gs, workers=opts.workers, progress=bar.update)
     except ValueError as e:
         raise TableError(f"tables for {hand.name}: {e} (raise --table-poses)") from None
@@ -427,7 +447,19 @@ def run_setup(opts: SetupOptions, *, store: ProfileStore | None = None, say: Say
     hand, w = step_hand(opts, frames, markers, hand, camera, say)
     notes += w
     hand = hand.model_copy(update={"name": opts.name, "tables": None})
+    calib = None
+    if opts.calibrate_hand:
+        from glovedrv.setup.calibrate_steps import capture_calibration
+
+        calib = capture_calibration(opts.source, shown_hand(opts, _starting_profile(opts, store), store), hand,
+                                    camera, seed=opts.seed + 1, fps=opts.calibration_fps, say=say)
     hand, tables_dir = step_tables(opts, hand, camera, store, say)
+    if calib is not None:
+        from glovedrv.setup.calibrate_steps import rebuild_priors, step_curl_range
+
+        rebuild_priors(hand, camera, say)
+        hand, w = step_curl_range(calib, hand, camera, tables_dir, say)
+        notes += w
     path = store.save(hand, force=opts.force)
     say(f"saved hand profile {opts.name!r}: {path}")
     if opts.make_current:

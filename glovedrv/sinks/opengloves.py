@@ -127,8 +127,11 @@ def _norm(v: Arr, lo: Arr, hi: Arr) -> Arr:
 
 
 def map_angles(angles: AnglesDeg, lo: Arr, hi: Arr, *, splay_sign: float = 1.0,
-               gestures: bool = True) -> OpenGlovesFrame:
-    """glovedrv ``(5, 4)`` degrees -> :class:`OpenGlovesFrame` (mapping in the module docstring)."""
+               gestures: bool = True, curl_deg: tuple[Arr, Arr] | None = None) -> OpenGlovesFrame:
+    """glovedrv ``(5, 4)`` degrees -> :class:`OpenGlovesFrame` (mapping in the module docstring).
+
+    ``curl_deg``: per finger (open, fist) flexion sums, (5,) each, for the whole-finger curl (the profile's
+    ``curl_range``, :func:`glovedrv.profile.curl.curl_bounds_deg`); default the joint limits' sums."""
     a = np.nan_to_num(np.asarray(angles, dtype=float))
     if a.shape != (5, 4):
         raise ValueError(f"angles must have shape (5, 4), got {a.shape}")
@@ -139,6 +142,8 @@ def map_angles(angles: AnglesDeg, lo: Arr, hi: Arr, *, splay_sign: float = 1.0,
     curl = np.empty(5)
     curl[f] = _norm(a[f][:, flex_cols].sum(1), lo[f][:, flex_cols].sum(1), hi[f][:, flex_cols].sum(1))
     curl[0] = _norm(a[0, thumb_cols].sum(), lo[0, thumb_cols].sum(), hi[0, thumb_cols].sum())
+    if curl_deg is not None:
+        curl = _norm(np.concatenate([[a[0, thumb_cols].sum()], a[f][:, flex_cols].sum(1)]), *curl_deg)
     joints = np.empty((5, 4))
     joints[f, 0] = curl[f]
     joints[f, 1:] = n[f][:, flex_cols]
@@ -238,7 +243,8 @@ def _option(url: str, q: dict[str, str], key: str, default: float, lo: float, hi
 class OpenGlovesSink:
     """Writes one OpenGloves frame per estimate (at most ``rate`` per second) to a serial port, pty, file or pipe."""
 
-    def __init__(self, url: str, limits: Limits | None = None, profile_hand: str = "right") -> None:
+    def __init__(self, url: str, limits: Limits | None = None, profile_hand: str = "right",
+                 curl_deg: tuple[Arr, Arr] | None = None) -> None:
         if not url.startswith("opengloves:"):
             raise SinkError(f"--sink {url!r}: expected opengloves:PATH, opengloves:pty:LINK or opengloves:pipe:HAND")
         self.name = url
@@ -276,6 +282,7 @@ class OpenGlovesSink:
         if self.lost not in LOST_MODES:
             raise SinkError(f"--sink {url!r}: lost={self.lost!r} is not one of {', '.join(LOST_MODES)}")
         self.lo, self.hi = limit_arrays(limits)
+        self.curl_deg = curl_deg
         self._writer: Any = None
         self._serial = False  # a real tty: the baud rate caps the line rate too
         self._gate = HandGate(self.rate_hz)
@@ -310,7 +317,8 @@ class OpenGlovesSink:
         """The OpenGloves frame for an estimate (:func:`release_frame` for a lost hand with ``lost=release``)."""
         if not estimate.hand_present and self.lost == "release":
             return release_frame()
-        return map_angles(estimate.angles_deg, self.lo, self.hi, splay_sign=self.splay_sign, gestures=self.gestures)
+        return map_angles(estimate.angles_deg, self.lo, self.hi, splay_sign=self.splay_sign, gestures=self.gestures,
+                          curl_deg=self.curl_deg)
 
     def encode(self, estimate: Estimate) -> bytes:
         fr = self.frame(estimate)
@@ -361,4 +369,12 @@ class OpenGlovesSink:
 def make_og_sink(url: str, ctx: Any = None) -> OpenGlovesSink:
     """SinkFactory for ``opengloves:``; the joint ranges (and ``pipe:auto``'s hand) come from ``ctx.hand``."""
     hand = getattr(ctx, "hand", None)
-    return OpenGlovesSink(url, limits=getattr(hand, "limits_deg", None), profile_hand=getattr(hand, "hand", "right"))
+    curl = None
+    if hand is not None:
+        from glovedrv.profile.curl import curl_bounds_deg
+
+        lo, hi = limit_arrays(hand.limits_deg)
+        cols = [MP_FLEX, PIP, DIP]  # = the thumb's CM palmar, MP, IP columns
+        curl = curl_bounds_deg(hand, lo[:, cols].sum(1), hi[:, cols].sum(1))
+    return OpenGlovesSink(url, limits=getattr(hand, "limits_deg", None), profile_hand=getattr(hand, "hand", "right"),
+                          curl_deg=curl)

@@ -66,20 +66,25 @@ _DEFAULT_LO = np.array([[0, 0, 0, 0]] + [[0, -25, 0, 0]] * 4, dtype=float)
 _DEFAULT_HI = np.array([[90, 60, 60, 80]] + [[90, 25, 100, 80]] * 4, dtype=float)
 
 
-def curl_splay(angles: AnglesDeg, lo: AnglesDeg = _DEFAULT_LO, hi: AnglesDeg = _DEFAULT_HI
-               ) -> tuple[np.ndarray, np.ndarray]:
+def curl_splay(angles: AnglesDeg, lo: AnglesDeg = _DEFAULT_LO, hi: AnglesDeg = _DEFAULT_HI,
+               hand: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """Per finger curl 0..1 and splay -1..1 from (5, 4) degrees and the (5, 4) joint ranges.
 
     Curl = (sum of the flexion joints - their minimum) / (their range): fingers mp_flex + pip + dip,
     thumb cm_palmar + mp + ip (the thumb total angle T of docs/method.md §8). Splay: fingers mp_abd
     scaled by the larger of |lo|, |hi| (positive toward the thumb); thumb cm_radial mapped from its
-    range onto -1..1. Both are clipped. Returns two (5,) float arrays in FINGERS order.
+    range onto -1..1. Both are clipped. Returns two (5,) float arrays in FINGERS order. ``hand``: a hand
+    profile whose ``curl_range`` (setup's open hand and fist) replaces the limits' sums where set.
     """
     a = np.asarray(angles, dtype=float)
     cols = [0, 2, 3]
     s = a[:, cols].sum(axis=1)
     s_lo = lo[:, cols].sum(axis=1)
     s_hi = hi[:, cols].sum(axis=1)
+    if hand is not None:
+        from glovedrv.profile.curl import curl_bounds_deg
+
+        s_lo, s_hi = curl_bounds_deg(hand, s_lo, s_hi)
     curl = np.clip((s - s_lo) / np.maximum(s_hi - s_lo, 1e-9), 0.0, 1.0)
     splay = np.empty(5)
     span = np.maximum(np.maximum(np.abs(lo[1:, 1]), np.abs(hi[1:, 1])), 1e-9)
@@ -172,6 +177,7 @@ class OscSink(BundleSink):
         self.name = url
         self._lo, self._hi = _limits_from_ctx(ctx)
         self._gate = HandGate(self.rate_hz)
+        self._ctx = ctx
         self._joint_addr = [[f"{prefix}/{f}/{j}" for j in JOINTS[f]] for f in FINGERS]
         self._avatar = {h: _avatar_addresses(h, self.names) for h in ("right", "left")}
         self.skipped = 0  # estimates held back by the rate cap
@@ -197,7 +203,7 @@ class OscSink(BundleSink):
                 bb.add_content(_msg(f"{p}/wrist/position_mm", *(float(v) for v in est.wrist.position_mm)))
                 bb.add_content(_msg(f"{p}/wrist/rotation_deg", *(float(v) for v in est.wrist.rotation_deg)))
         if self.map in ("vrchat", "both"):
-            curl, splay = curl_splay(a, self._lo, self._hi)
+            curl, splay = curl_splay(a, self._lo, self._hi, getattr(self._ctx, "hand", None))
             curl_addr, splay_addr, present_addr = self._avatar["left" if est.hand == "left" else "right"]
             for i in range(5):
                 bb.add_content(_msg(curl_addr[i], float(curl[i])))
