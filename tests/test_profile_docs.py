@@ -38,7 +38,9 @@ def _keys(model: type[BaseModel], prefix: str = "") -> list[str]:
 
 def _doc_form(key: str) -> str:
     parts = key.split(".")
-    if parts[0] in ("fingers", "limits_deg") and len(parts) > 1 and parts[1] in LONG:
+    if parts[0] in ("fingers", "limits_deg", "coupling") and len(parts) > 1 and parts[1] in LONG:
+        parts[1] = "<finger>"
+    if parts[0] == "curl_range" and len(parts) > 1 and parts[1] in (*LONG, "thumb"):
         parts[1] = "<finger>"
     if parts[:2] == ["markers", "tips"] and len(parts) > 2 and parts[2] in (*LONG, "thumb"):
         parts[2] = "<finger>"
