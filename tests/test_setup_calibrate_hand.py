@@ -127,3 +127,27 @@ def test_setup_on_a_synthetic_hand_writes_the_calibration(tmp_path, monkeypatch,
         if r is not None:
             assert r.fist_deg >= r.open_deg + 10, (f, r)  # the estimator without tables or prior: a shallow fist
     assert prof.anthropometry.hand_length_mm > 195  # measured: the shown hand, not the default 187 mm
+
+
+def test_a_camera_user_is_cued_through_the_motion(tmp_path, monkeypatch):
+    """On a real source the capture runs for the motion's duration and says each next step when it is due."""
+    from glovedrv.profile.io import load_camera_profile
+    from glovedrv.setup.calibrate_hand import CUES_S
+    from glovedrv.setup.calibrate_steps import capture_calibration
+
+    monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
+    d = tmp_path / "frames"
+    d.mkdir()
+    import cv2
+
+    img = np.zeros((480, 640, 3), np.uint8)
+    for i in range(40):
+        cv2.imwrite(str(d / f"{i:03d}.png"), img)
+    said: list[str] = []
+    cam = load_camera_profile("webcam_640x480")
+    prof = load_hand_profile("default_right")
+    frames = capture_calibration(f"images:{d}", prof, prof, cam, seed=0, fps=2.0, say=said.append)
+    assert len(frames) == 35  # 17 s at 2 frames/s, from a folder of 40
+    cues = [s.removeprefix("  now: ") for s in said if s.startswith("  now: ")]
+    ts = [(f.timestamp_ns - frames[0].timestamp_ns) / 1e9 for f in frames]
+    assert cues == [c for t, c in CUES_S if t <= ts[-1]], (cues, ts[-1])

@@ -36,6 +36,13 @@ CALIBRATION_MOTION = "calibration"
 # (start, end) seconds of the holds in the calibration motion, used for the curl range
 OPEN_HOLDS_S: tuple[tuple[float, float], ...] = ((0.1, 0.9), (16.3, 17.0))
 FIST_HOLD_S: tuple[tuple[float, float], ...] = ((14.3, 15.1),)
+# what to do from each time on (seconds into the motion), shown to a camera user as the capture runs
+CUES_S: tuple[tuple[float, str], ...] = (
+    (0.0, "hold the open hand flat"), (1.0, "spread the fingers and sweep them sideways"),
+    (3.2, "bend the INDEX finger slowly, then straighten it"), (5.7, "now the MIDDLE finger"),
+    (8.2, "now the RING finger"), (10.7, "now the LITTLE finger"), (13.2, "make a FIST and hold it"),
+    (15.2, "open the hand and hold it flat"),
+)
 
 
 # ------------------------------------------------------------------ capture

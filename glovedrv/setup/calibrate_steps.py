@@ -12,22 +12,22 @@ from typing import Any
 import numpy as np
 
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.setup.calibrate_hand import CALIBRATION_MOTION, calibration_frames, curl_ranges, phase_masks
+from glovedrv.setup.calibrate_hand import CALIBRATION_MOTION, CUES_S, calibration_frames, curl_ranges, phase_masks
 from glovedrv.types import Frame
 
 log = logging.getLogger(__name__)
 
 Say = Callable[[str], None]
 
-PROMPT = ("Calibration: with the tip markers in view, hold the open hand flat (1 s), spread and sweep the "
-          "fingers sideways (2 s), bend each finger slowly on its own and straighten it, index to little "
-          "(2.5 s each), make a fist and hold it (2 s), open the hand and hold it (2 s).")
+PROMPT = ("Calibration (17 s; follow the cues): with the tip markers in view, hold the open hand flat, spread "
+          "and sweep the fingers sideways, bend each finger slowly on its own and straighten it, index to "
+          "little, make a fist and hold it, open the hand and hold it.")
 
 
 def capture_calibration(source: str, shown: HandProfile, hand: HandProfile, camera: CameraProfile, *, seed: int,
                         fps: float | None, say: Say) -> list[Frame]:
     """The calibration motion's frames: rendered for ``shown`` on the synthetic camera, else read from
-    ``source`` for the motion's duration (the user follows :data:`PROMPT`)."""
+    ``source`` for the motion's duration (the user follows :data:`PROMPT` and the timed cues)."""
     from glovedrv.render.motion import load_motion
     from glovedrv.setup.wizard import jitter_image, progress_bar, read_frames
 
@@ -42,7 +42,17 @@ def capture_calibration(source: str, shown: HandProfile, hand: HandProfile, came
                 bar.update(1)
         say(f"calibration: {len(frames)} synthetic frames of {shown.name!r} performing the calibration motion")
         return frames
-    return read_frames(source, hand, camera, n, say=say, prompt=PROMPT)
+    cues = list(CUES_S)
+    first_ns: list[int] = []
+
+    def cue(fr: Frame) -> None:  # the next instructions whose time has come
+        if not first_ns:
+            first_ns.append(fr.timestamp_ns)
+        t = (fr.timestamp_ns - first_ns[0]) / 1e9
+        while cues and cues[0][0] <= t:
+            say(f"  now: {cues.pop(0)[1]}")
+
+    return read_frames(source, hand, camera, n, say=say, prompt=PROMPT, on_frame=cue)
 
 
 def rebuild_priors(hand: HandProfile, camera: CameraProfile, say: Say) -> None:

@@ -168,8 +168,9 @@ def _context(hand: HandProfile, camera: CameraProfile) -> Any:
 
 
 def read_frames(spec: str, hand: HandProfile, camera: CameraProfile, n: int, *, say: Say,
-                prompt: str = "") -> list[Frame]:
-    """``n`` frames from a capture source (``camera:``, ``video:``, ``images:``, a plugin's scheme)."""
+                prompt: str = "", on_frame: Callable[[Frame], None] | None = None) -> list[Frame]:
+    """``n`` frames from a capture source (``camera:``, ``video:``, ``images:``, a plugin's scheme);
+    ``on_frame`` sees each frame as it arrives (e.g. to cue the user)."""
     from glovedrv.plugins import collect, get_plugin_manager
 
     source = collect(get_plugin_manager()).source(spec, _context(hand, camera))
@@ -190,6 +191,8 @@ def read_frames(spec: str, hand: HandProfile, camera: CameraProfile, n: int, *, 
                     misses += 1
                     continue
                 frames.append(fr)
+                if on_frame is not None:
+                    on_frame(fr)
                 bar.update(1)
     finally:
         source.close()
