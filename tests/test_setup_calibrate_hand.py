@@ -151,3 +151,13 @@ def test_a_camera_user_is_cued_through_the_motion(tmp_path, monkeypatch):
     cues = [s.removeprefix("  now: ") for s in said if s.startswith("  now: ")]
     ts = [(f.timestamp_ns - frames[0].timestamp_ns) / 1e9 for f in frames]
     assert cues == [c for t, c in CUES_S if t <= ts[-1]], (cues, ts[-1])
+
+
+def test_a_coupling_changes_the_table_and_prior_keys_and_its_absence_does_not(prof):
+    from glovedrv.estimation.tables import geometry_hash
+    from glovedrv.temporal.posture_model import geometry_key
+
+    c = _with(prof, coupling={"index": {"dip_from_pip": 0.9, "mp_from_pip": 0.7}})
+    assert geometry_hash(c) != geometry_hash(prof) and geometry_key(c, 100, 0) != geometry_key(prof, 100, 0)
+    same = _with(prof, coupling={"source": "nothing fitted"})
+    assert geometry_hash(same) == geometry_hash(prof) and geometry_key(same, 100, 0) == geometry_key(prof, 100, 0)

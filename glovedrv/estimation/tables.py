@@ -122,6 +122,9 @@ def geometry_hash(prof: HandProfile) -> str:
     keep = {"hand": d["hand"], "fingers": d["fingers"], "palm": d["palm"], "limits_deg": d["limits_deg"],
             "abduction_narrowing": d["abduction_narrowing"], "synergies": syn,
             "aruco_center_mm": d["markers"]["aruco"]["center_mm"]}
+    coupling = {k: v for k, v in d["coupling"].items() if k != "source" and v is not None}
+    if coupling:  # per-finger couplings shape the sampled poses (absent: the hash is as before)
+        keep["coupling"] = coupling
     return "sha256:" + hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()
 
 

@@ -76,6 +76,9 @@ def geometry_key(prof: HandProfile, n: int, seed: int, limit_shares: tuple[float
     keep["synergies"] = {k: v for k, v in d["synergies"].items() if k != "source"}
     keep["aruco"] = d["markers"]["aruco"]["center_mm"]
     keep["tips"] = d["markers"].get("tips")  # the marker size sets which tips the visibility curve hides
+    coupling = {k: v for k, v in d["coupling"].items() if k != "source" and v is not None}
+    if coupling:  # per-finger couplings shape the library (absent: the key is as before)
+        keep["coupling"] = coupling
     # bump when grasp_library or the model changes (5: the gesture family and the visibility curve)
     keep["n"], keep["seed"], keep["v"] = n, seed, 5
     keep["family_shares"] = [float(v) for v in family_shares]
