@@ -29,7 +29,8 @@ def odd_hand() -> HandProfile:
 
 
 @pytest.fixture(scope="module")
-def measured():
+def observed():
+    """The odd hand's setup frames through the front end: (true hand, template, observations, K, profile)."""
     true = odd_hand()
     template = load_hand_profile("default_right")  # what the user starts from: the default hand
     cam = load_camera_profile("webcam_640x480")
@@ -44,7 +45,27 @@ def measured():
         ft = fe.extract(fr)
         if ft.marker is not None:
             obs.append(Observation(ft.marker, ft.tips_px, ft.mask))
+    return true, template, obs, k, prof
+
+
+@pytest.fixture(scope="module")
+def measured(observed):
+    true, template, obs, k, prof = observed
     return true, template, measure_hand(obs, k, prof, name="measured")
+
+
+def test_hand_length_without_the_middle_tip(observed):
+    """A large hand's middle fingertip can leave the top of the image: the hand length then comes from
+    the other fingers (within 5 %), not from the template."""
+    true, _, obs, k, prof = observed
+    hidden = []
+    for o in obs:
+        tips = o.tips_px.copy()
+        tips[FINGERS.index("middle")] = np.nan
+        hidden.append(Observation(o.marker, tips, o.mask))
+    hm = measure_hand(hidden, k, prof)
+    assert hm.fingers["middle"].method == "none"
+    assert abs(hm.hand_length_mm / true.anthropometry.hand_length_mm - 1) < 0.05, hm.hand_length_mm
 
 
 def test_segment_lengths_within_5_percent(measured):

@@ -350,8 +350,13 @@ def measure_hand(observations: Iterable[Observation], k: F64, template: HandProf
             else:
                 meas[f] = FingerMeasurement(f, "template-base", n, l_guess, (float(tb[0]), float(tb[1])))
         mid = meas["middle"]
-        if mid.method != "none":
+        if mid.method not in ("none", "implausible"):
             length = mid.length_mm / MIDDLE_LENGTH_PER_HAND_LENGTH
+        else:  # the middle tip unseen (out of the image on a large hand): the other fitted fingers' median
+            est = [m.length_mm / sum(LENGTH_RATIOS[f]) for f, m in meas.items()
+                   if f in LONG_FINGERS and f != "middle" and m.method in FITTED]
+            if est:
+                length = float(np.median(est))
         if meas["index"].method in FITTED and meas["little"].method in FITTED:
             span = sx * (meas["little"].base_xy_mm[0] - meas["index"].base_xy_mm[0])  # type: ignore[index]
             if span > 0:
