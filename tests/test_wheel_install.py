@@ -125,7 +125,7 @@ def test_the_installed_wheel_works_from_an_empty_folder(installed, user_env, han
     store = Path(env["HOME"]) / ".config" / "glovedrv"
     assert (store / "hands" / "me.yaml").is_file()
     glovedrv(installed, user_env, "setup", "alice", "--source", "synthetic", "--yes", "--frames", "8",
-             "--table-poses", "2000", "--workers", "1")
+             "--table-poses", "2000", "--workers", "1", "--calibration-fps", "5")
     assert (store / "hands" / "alice.yaml").is_file() and (store / "tables" / "alice" / "tables.yaml").is_file()
     listed = glovedrv(installed, user_env, "profile", "list").stdout
     assert "alice" in listed and "default_right" in listed

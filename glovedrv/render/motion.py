@@ -55,18 +55,20 @@ def builtin_motions_dir() -> Path:
 
 
 LEAVES_VIEW = ("hand_away",)  # built-in motions in which the hand leaves the camera's view on purpose
+SETUP_MOTIONS = ("calibration",)  # built-in motions made for `glovedrv setup`, not for benchmarks
 
 
 def list_motions(*, in_view: bool = False) -> list[str]:
     """The built-in motions (``glovedrv/data/profiles/motions``) and the user's (``$GLOVEDRV_HOME/motions``).
 
-    ``in_view``: leave out :data:`LEAVES_VIEW` (for front-end benchmarks, where a hand out of view is a miss).
+    ``in_view``: leave out :data:`LEAVES_VIEW` (for front-end benchmarks, where a hand out of view is a miss)
+    and :data:`SETUP_MOTIONS` (setup's calibration capture).
     """
     from glovedrv.profile.io import user_store_dir
 
     names = {p.stem for d in (builtin_motions_dir(), user_store_dir() / "motions") if d.is_dir()
              for p in d.glob("*.yaml")}
-    return sorted(names - set(LEAVES_VIEW) if in_view else names)
+    return sorted(names - set(LEAVES_VIEW) - set(SETUP_MOTIONS) if in_view else names)
 
 
 def resolve_motion(name_or_path: str | os.PathLike[str]) -> Path:

@@ -1,6 +1,6 @@
 """The calibration capture of ``glovedrv setup`` (docs/setup.md, "Calibration capture").
 
-The user performs the built-in ``calibration`` motion (``profiles/motions/calibration.yaml``): open
+The user performs the built-in ``calibration`` motion (``glovedrv/data/profiles/motions/calibration.yaml``): open
 flat hand, fingers spread and swept sideways, each long finger bent slowly on its own and
 straightened, a fist held, the hand opened again. Once the profile's geometry, tables and posture
 prior exist, the capture is estimated with them and each finger's **0..1 curl range** is set
