@@ -63,6 +63,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (  # built-in plugins: each module holds its 
     "glovedrv.sinks.hid.sink",
     "glovedrv.sinks.opengloves",
     "glovedrv.estimation.strategies",
+    "glovedrv.temporal.out_of_view",
+    "glovedrv.temporal.outline",
     "glovedrv.temporal.strategies",
     "glovedrv.temporal.posture",
     "glovedrv.temporal.combiner",

@@ -55,18 +55,20 @@ def builtin_motions_dir() -> Path:
 
 
 LEAVES_VIEW = ("hand_away",)  # built-in motions in which the hand leaves the camera's view on purpose
+SETUP_MOTIONS = ("calibration",)  # built-in motions made for `glovedrv setup`, not for benchmarks
 
 
 def list_motions(*, in_view: bool = False) -> list[str]:
     """The built-in motions (``glovedrv/data/profiles/motions``) and the user's (``$GLOVEDRV_HOME/motions``).
 
-    ``in_view``: leave out :data:`LEAVES_VIEW` (for front-end benchmarks, where a hand out of view is a miss).
+    ``in_view``: leave out :data:`LEAVES_VIEW` (for front-end benchmarks, where a hand out of view is a miss)
+    and :data:`SETUP_MOTIONS` (setup's calibration capture).
     """
     from glovedrv.profile.io import user_store_dir
 
     names = {p.stem for d in (builtin_motions_dir(), user_store_dir() / "motions") if d.is_dir()
              for p in d.glob("*.yaml")}
-    return sorted(names - set(LEAVES_VIEW) if in_view else names)
+    return sorted(names - set(LEAVES_VIEW) - set(SETUP_MOTIONS) if in_view else names)
 
 
 def resolve_motion(name_or_path: str | os.PathLike[str]) -> Path:
@@ -104,7 +106,7 @@ class Motion:
     description: str = ""
     loop: bool = False  # the file's hint that it is made to loop (last keyframe = first)
     path: str = ""
-    synergy_ratios: tuple[float, float] = (2.0 / 3.0, 4.0 / 3.0)  # DIP/PIP, IP/MP for spans half given
+    synergy_ratios: tuple[float | F64, float] = (2.0 / 3.0, 4.0 / 3.0)  # DIP/PIP (or per long finger, (4,)), IP/MP
 
     @property
     def duration_s(self) -> float:
@@ -305,9 +307,11 @@ def motion_from_dict(data: Any, path: str = "<motion>", hand: HandProfile | None
         angles.append(cur.copy())
         pos.append(wrist["position_mm"])
         rot.append(wrist["rotation_deg"])
-    ratios = (2.0 / 3.0, 4.0 / 3.0)
+    ratios: tuple[float | F64, float] = (2.0 / 3.0, 4.0 / 3.0)
     if prof is not None:
-        ratios = (prof.synergies.dip_per_pip, prof.synergies.ip_per_mp)
+        from glovedrv.synergy import dip_ratios
+
+        ratios = (dip_ratios(prof), prof.synergies.ip_per_mp)
     return Motion(name, fps, np.array(times), np.array(angles), np.array(pos, dtype=float),
                   np.array(rot, dtype=float), interp, side, desc, loop, path, ratios)
 

@@ -5,6 +5,8 @@ each group's strategies run in order on the fingers still unanswered (a strategy
 it can; later strategies see the earlier answers in ``ctx.answers``):
 
 1. **visible** tips (``features.tip_visible``): ``ik``.
+1b. **out of view**: a hidden tip whose finger reaches past the image border (``out_of_view``,
+   :mod:`glovedrv.temporal.out_of_view`) keeps its previous answer; the groups below take the rest.
 2. **recently hidden** tips -- hidden for at most ``max_age_s`` (profile ``temporal.continuation``)
    and the hand silhouette's area and hull perimeter within ``silhouette_change`` (relative) of what
    they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
@@ -44,6 +46,7 @@ import numpy as np
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.hookspecs import Register, hookimpl
+from glovedrv.temporal.out_of_view import SOURCE as OUT_OF_VIEW
 from glovedrv.temporal.size_adapt import SilhouetteScale
 from glovedrv.temporal.util import fast_replace
 
@@ -65,16 +68,23 @@ class CombinerPolicy:
     # a finger past max_age whose silhouette is still as when its tip was last seen, and that the recent group
     # (or this one) answered ever since, keeps its previous answer (group "held") instead of the tables
     held: tuple[str, ...] = ()
+    # tried first for every hidden finger: one whose tip is outside the image keeps its answer (out_of_view.py)
+    out_of_view: tuple[str, ...] = ("out_of_view",)
+    # run last, every frame, with every answer in ctx.answers and the stale group's hidden long fingers as
+    # ``fingers``: may replace those answers (the outline refiner, outline.py); also sees the visible ones
+    refine: tuple[str, ...] = ()
 
     def names(self) -> frozenset[str]:
-        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held))
+        return frozenset((*self.visible, *self.recent, *self.stale, *self.fallback, *self.held, *self.out_of_view,
+                          *self.refine))
 
 
 THESIS_POLICY = CombinerPolicy()
 BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
-                             size_adapt=True, held=("hold",))
-# per frame only (no temporal strategies): IK for visible tips, the tables for hidden ones, else hold
-TABLES_POLICY = CombinerPolicy(recent=())
+                             size_adapt=True, held=("hold",), refine=("outline",))
+# per frame only (no temporal strategies, out_of_view included): IK for visible tips, the tables for hidden
+# ones, else hold
+TABLES_POLICY = CombinerPolicy(recent=(), out_of_view=())
 
 
 class TemporalCombiner:
@@ -182,27 +192,43 @@ class TemporalCombiner:
         extra = self.extra_strategies(strategies)
         stages: list[tuple[Sequence[str], list[int], str | None]] = [
             (self.policy.visible, [r for r, g in groups.items() if g == "visible"], None),
+            (self.policy.out_of_view, [r for r, g in groups.items() if g != "visible"], None),
             ((*extra, *self.policy.recent), [r for r, g in groups.items() if g == "recent"], None),
             (self.policy.held, [r for r, g in groups.items() if g == "held"], None),
             ((*extra, *self.policy.stale), [r for r, g in groups.items() if g in ("stale", "silhouette")], None),
         ]
         temporal: set[int] = set()  # hidden fingers the recent / held group answered
         for i, (names, rows, _) in enumerate(stages):
-            if i == 3:  # the per-frame silhouette strategies read size-corrected features
+            if i == 4:  # the per-frame silhouette strategies read size-corrected features
                 ctx = self._size_corrected(ctx, answers)
                 if self.last_never_seen:  # ... and learn which hidden fingers have no history at all
                     ctx = fast_replace(ctx, never_seen=self.last_never_seen)
-                temporal = {r for r in answers if groups[r] in ("recent", "held")}
+                temporal = {r for r in answers if groups[r] in ("recent", "held")
+                            or answers[r].source == OUT_OF_VIEW}
             self._run(ctx, strategies, names, rows, answers, groups)
         # visible fingers IK could not solve, and recent ones no temporal strategy answered, go to the tables
         left = [r for r in range(5) if r not in answers and groups[r] != "stale" and groups[r] != "silhouette"]
         self._run(ctx, strategies, self.policy.stale, left, answers, groups)
         left = [r for r in range(5) if r not in answers]
         self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
+        self._refine(ctx, strategies, answers)
         for r, g in groups.items():  # the chain of temporal answers breaks once anything else answers a hidden finger
             if g != "visible" and r not in temporal:
                 self._chain[r] = False
         return answers
+
+    def _refine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy],
+                answers: dict[int, FingerAnswer]) -> None:
+        rows = [r for r in range(1, 5) if r in answers and answers[r].extra.get("why") in ("stale", "silhouette")
+                and answers[r].source != OUT_OF_VIEW]
+        for name in self.policy.refine:
+            strat = strategies.get(name)
+            if strat is None:
+                continue
+            got = strat.estimate(fast_replace(ctx, answers=dict(answers)), rows)
+            for r, ans in got.items():
+                if r in rows:
+                    answers[r] = ans
 
     def _size_corrected(self, ctx: EstimationContext, answers: dict[int, FingerAnswer]) -> EstimationContext:
         """Policy ``size_adapt``: learn the hand's silhouette scale from all-visible frames, correct by it."""

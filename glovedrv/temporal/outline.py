@@ -1,0 +1,322 @@
+"""Per-finger evidence for hidden fingers: the hand outline read in the hand frame (policy ``best``).
+
+The tables and the posture prior read the silhouette as a whole (area, hull perimeter, aspect), so
+every hidden finger is inferred from the same few numbers. The marker gives the hand's pose, so the
+outline can be read in metric hand coordinates instead: the front end back-projects the outline onto
+the back-of-hand plane and measures, per long finger, how far it reaches past that finger's knuckle
+inside the finger's strip across the hand (``Features.finger_reach_mm``,
+:func:`glovedrv.features.outline.finger_reach`). An open finger reaches its length; a curled one
+only its PIP knuckle, about ``L3 cos(MP)`` plus the finger's radius -- each finger its own number.
+
+**Model.** :class:`OutlineModel` predicts that reading for a whole-hand pose: every finger's
+capsules, sampled along each segment, seen from the camera onto the same plane (radius scaled alike);
+a sector's reach is the highest point of any capsule overlapping its strip -- so a thumb lying across
+the fingers, or a spread neighbour, is part of the prediction, not mistaken for the finger.
+
+**Hand size.** On frames where a finger's tip is seen and solved by IK and its own capsules make its
+strip's reading, the ratio measured / predicted is recorded (the median of the last ``window``, per
+finger; the median over all fingers until a finger has ``min_samples``): a hand larger than its
+profile reads larger at every pose, so dividing by that ratio keeps a larger hand from being read as
+more open. Without any sample the ratio is 1.
+
+**Refinement.** For each hidden long finger the stale group answered (posture prior / tables), the
+answer is moved along a curl direction (MP, PIP, DIP together, ``curl_direction``) by tau degrees,
+tau on a grid, minimising ``((predicted - measured / ratio) / sigma_mm)^2 + (tau / sigma_tau_deg)^2``
+with the other fingers at their answers. The answer keeps its strategy's ``source``;
+``extra["outline_tau_deg"]`` says how far it moved. DIP and MP move with the reading, not as fixed
+ratios of PIP: the prior's own per-finger joints are the starting point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.features.aruco import camera_matrix
+from glovedrv.features.outline import FingerSectors, plane_points
+from glovedrv.hookspecs import Register, hookimpl
+from glovedrv.joints import MP_ABD
+from glovedrv.kinematics import HandFk, HandGeometry
+from glovedrv.limits import JointLimits
+from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.temporal.util import fast_replace
+
+log = logging.getLogger(__name__)
+
+Arr = npt.NDArray[np.float64]
+
+
+
+@dataclass(frozen=True)
+class OutlineSettings:
+    sigma_mm: float = 3.0  # the reading's scatter (segmentation, blur, model error)
+    sigma_mp_deg: float = 15.0  # how far the prior's MP flexion may move ...
+    sigma_pip_deg: float = 15.0  # ... and its PIP (DIP moving with it by dip_per_pip_step)
+    range_deg: float = 60.0
+    coarse_steps: int = 5  # per joint over -range..range, then ...
+    fine_step_deg: float = 7.5  # ... a 5 x 5 grid this fine around the best coarse move
+    dip_per_pip_step: float = 0.7
+    max_ratio: float = 1.25  # a calibration ratio beyond 1/this .. this is not recorded
+    window: int = 15
+    min_samples: int = 3
+    own_margin_mm: float = 3.0  # a calibration sample needs the finger's own capsules this far above the others
+    min_reach_mm: float = 15.0
+    calibrate_every: int = 3  # with min_samples per finger, calibrate on every this many-th frame only
+    border_px: float = 40.0  # no calibration from a finger whose tip pixel is this near the mask's border contact
+    # the last frame's moves are reused while answers, reading and marker pose stay within these of its inputs
+    memo_deg: float = 1.5
+    memo_mm: float = 1.0
+    memo_rotation: float = 0.01  # largest change of a rotation-matrix element (~0.6 deg)
+
+
+class OutlineModel:
+    """The predicted per-strip reach of a hand pose (what :func:`finger_reach` would read).
+
+    Each finger is its joints and its segments' midpoints (7 points), each a sphere of the capsule's
+    radius there; seen from the camera onto the back-of-hand plane, a sphere overlapping a strip reaches
+    its centre plus its half-chord there.
+    """
+
+    def __init__(self, hand: HandProfile) -> None:
+        self.geom = g = HandGeometry.from_profile(hand)
+        self.sectors = FingerSectors.from_profile(hand)
+        seg = np.asarray(g.radii, dtype=float)  # (5, 3)
+        joint = np.column_stack([seg[:, 0], np.maximum(seg[:, 0], seg[:, 1]), np.maximum(seg[:, 1], seg[:, 2]),
+                                 seg[:, 2]])
+        self.radii = np.column_stack([joint, seg])  # (5, 7): joints, then midpoints
+        self.fk = HandFk(g)
+        self._rb = np.asarray(g.base_rot, dtype=float)  # (5, 3, 3)
+        self._base = np.asarray(g.base_pos, dtype=float)
+        self._len = np.asarray(g.lengths, dtype=float)
+        self._sign = np.array([-1.0 if g.mirror else 1.0, 1.0, 1.0])
+
+    @staticmethod
+    def _points(joints: Arr) -> Arr:
+        """(..., 4, 3) joints -> (..., 7, 3) joints and segment midpoints."""
+        return np.concatenate([joints, 0.5 * (joints[..., :3, :] + joints[..., 1:, :])], axis=-2)
+
+    def long_finger_joints(self, rows: Sequence[int], angles_deg: Arr) -> Arr:
+        """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip);
+        :func:`glovedrv.temporal.util.finger_points` for several fingers at once."""
+        rows_a = np.asarray(rows)
+        t = np.radians(np.asarray(angles_deg, dtype=float))
+        ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (R, n, 3) mp, mp+pip, mp+pip+dip
+        lf = self._len[rows_a][:, None, :]
+        u = np.cumsum(lf * np.cos(ang), axis=-1)
+        v = np.cumsum(lf * np.sin(ang), axis=-1)
+        rb = self._rb[rows_a]  # (R, 3, 3)
+        ab = t[..., 1:2]  # (R, n, 1)
+        du = np.sin(ab) * rb[:, None, :, 0] + np.cos(ab) * rb[:, None, :, 1]  # (R, n, 3)
+        dv = rb[:, None, :, 2]
+        base = self._base[rows_a][:, None, None, :]
+        pts = np.empty((*t.shape[:2], 4, 3))
+        pts[:, :, 0] = base[:, :, 0]
+        pts[:, :, 1:] = base + u[..., None] * du[:, :, None, :] + v[..., None] * dv[:, :, None, :]
+        return pts * self._sign
+
+    def _plane(self, pts: Arr, rotation: Arr, position_mm: Arr) -> tuple[Arr, Arr, Arr]:
+        """(..., 3) hand-frame points -> their (x, y) on the back-of-hand plane seen from the camera, and the
+        scale s (plane / point distance from the camera) of each."""
+        c = -(np.asarray(rotation).T @ np.asarray(position_mm))
+        dz = c[2] - pts[..., 2]
+        s = np.where(dz > 1e-6, c[2] / np.where(dz > 1e-6, dz, 1.0), np.nan)
+        return c[0] + s * (pts[..., 0] - c[0]), c[1] + s * (pts[..., 1] - c[1]), s
+
+    def _top(self, x: Arr, y: Arr, rho: Arr, row: Arr) -> Arr:
+        """Spheres at plane points (x, y) with plane radii ``rho`` -> the farthest reach into the strips of
+        ``row`` (broadcast against the points' leading axes), over the last axis."""
+        sec = self.sectors
+        d, b, w = sec.dir_xy[row], sec.base_mm[row], sec.half_width_mm[row]
+        rx, ry = x - b[..., 0], y - b[..., 1]
+        along = rx * d[..., 0] + ry * d[..., 1]
+        dx = np.maximum(np.abs(rx * d[..., 1] - ry * d[..., 0]) - w, 0.0)
+        h2 = rho * rho - dx * dx
+        top = np.where(h2 > 0, along + np.sqrt(np.maximum(h2, 0.0)), -np.inf)
+        return np.where(np.isnan(top), -np.inf, top).max(axis=-1)
+
+    def hand_reach(self, angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
+        """(5, 4) angles of the whole hand -> (5, 5): each finger's (row) reach into each strip (column;
+        -inf where it does not overlap the strip, the thumb's column always)."""
+        pts = self._points(self.fk.hand(np.asarray(angles_deg, dtype=float)))  # (5, 7, 3)
+        x, y, s = self._plane(pts, rotation, position_mm)
+        out = np.full((5, 5), -np.inf)
+        strips = np.arange(1, 5)[:, None, None]  # (4, 1, 1) against (1, 5, 7)
+        out[:, 1:] = self._top(x[None], y[None], (s * self.radii)[None], strips).T
+        return out
+
+    def own_reach(self, rows: Sequence[int], angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
+        """(R, n, 4) candidate angles of long fingers ``rows`` -> (R, n) each one's reach into its own strip."""
+        rows_a = np.asarray(rows)
+        pts = self._points(self.long_finger_joints(rows, angles_deg))  # (R, n, 7, 3)
+        x, y, s = self._plane(pts, rotation, position_mm)
+        rho = s * self.radii[rows_a][:, None, :]
+        return self._top(x, y, rho, rows_a[:, None, None])
+
+
+class OutlineStrategy:
+    """A refiner (the combiner's ``refine`` step): moves stale hidden long fingers to match the outline."""
+
+    name = "outline"
+
+    def __init__(self, hand: HandProfile, camera: CameraProfile, settings: OutlineSettings | None = None) -> None:
+        self.hand, self.camera = hand, camera
+        self._k: dict[int, Arr] = {}
+        self.settings = s = settings or OutlineSettings()
+        self.model = OutlineModel(hand)
+        self.limits = JointLimits.from_profile(hand)
+        g = np.linspace(-s.range_deg, s.range_deg, s.coarse_steps)
+        self.coarse = self._grid(g, g)
+        f = np.arange(-2, 3) * s.fine_step_deg
+        self.fine = self._grid(f, f)
+        self.reset()
+
+    def _grid(self, dmp: Arr, dpip: Arr) -> Arr:
+        """(n, 4) moves of (mp_flex, mp_abd, pip, dip) over the grid dmp x dpip (DIP with PIP)."""
+        dm, dp = np.meshgrid(dmp, dpip, indexing="ij")
+        steps = np.zeros((dm.size, 4))
+        steps[:, 0], steps[:, 2], steps[:, 3] = dm.ravel(), dp.ravel(), self.settings.dip_per_pip_step * dp.ravel()
+        return steps
+
+    def _search(self, rows: list[int], start: Arr, steps: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr,
+                pos: Arr) -> tuple[Arr, Arr]:
+        """Candidates (R, n, 4) of fingers ``rows`` moved from ``start`` (R, 4) by ``steps`` (R, n, 4), and the
+        index (R,) of the cheapest of each. Where ``cut`` (R,) the reading is a lower bound only (the strip
+        runs into the image border: the hand reaches at least that far)."""
+        s = self.settings
+        r_a = np.asarray(rows)
+        cand = np.clip(start[:, None, :] + steps, self.limits.lo[r_a][:, None, :], self.limits.hi[r_a][:, None, :])
+        cand[..., MP_ABD] = start[:, None, MP_ABD]
+        pred = np.maximum(self.model.own_reach(rows, cand, rot, pos), other[:, None])
+        miss = pred - target[:, None]
+        miss = np.where(cut[:, None], np.minimum(miss, 0.0), miss)
+        moved = cand - start[:, None, :]
+        cost = (miss / s.sigma_mm) ** 2 + (moved[..., 0] / s.sigma_mp_deg) ** 2 \
+            + (moved[..., 2] / s.sigma_pip_deg) ** 2
+        return cand, np.argmin(cost, axis=1)
+
+    def _near_border(self, border: Arr | None, tip_px: Arr) -> bool:
+        """The finger's outline may be cut by the image border (a reading that says nothing of its length)."""
+        if border is None or len(border) == 0:
+            return False
+        return bool((((border - tip_px) ** 2).sum(axis=1) < self.settings.border_px ** 2).any())
+
+    def cut_strips(self, ctx: EstimationContext) -> set[int]:
+        """Long fingers whose strip runs into the image border (the mask touches the border there): their
+        reading is cut, not a flexion."""
+        f = ctx.features
+        border = f.mask_border_px
+        if border is None or len(border) == 0 or f.marker is None:
+            return set()
+        w = f.image_size[0]
+        k = self._k.get(w)
+        if k is None:
+            k = self._k[w] = camera_matrix(self.camera, w)
+        xy = plane_points(border, f.marker.rotation, f.marker.position_mm, k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+        xy = xy[np.isfinite(xy[:, 0])]
+        sec = self.model.sectors
+        out = set()
+        for r in range(1, 5):
+            along, across = sec.along_across(xy, r)
+            if ((np.abs(across) < sec.half_width_mm[r]) & (along > 0)).any():
+                out.add(r)
+        return out
+
+    def reset(self) -> None:
+        self._ratios: list[deque[float]] = [deque(maxlen=self.settings.window) for _ in range(5)]
+        self._ratio: list[float] | None = None  # ratio() of every row until the next sample
+        # the last search: (rows, answers (5, 4), reading (5,), marker position, rotation, ratios, moves (R, 4))
+        self._memo: tuple | None = None
+        self._frame = 0
+
+    def ratio(self, row: int) -> float:
+        """Measured / predicted reach of finger ``row``'s strip (the hand's size against the profile)."""
+        if self._ratio is None:
+            every = [v for d in self._ratios for v in d]
+            pooled = float(np.median(every)) if every else 1.0
+            self._ratio = [float(np.median(d)) if len(d) >= self.settings.min_samples else pooled
+                           for d in self._ratios]
+        return self._ratio[row]
+
+    def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
+        f = ctx.features
+        reach = f.finger_reach_mm
+        answers = ctx.answers
+        if f.marker is None or reach is None or any(r not in answers for r in range(5)):
+            return {}
+        rot, pos = f.marker.rotation, f.marker.position_mm
+        s = self.settings
+        self._frame += 1
+        vis = np.asarray(f.tip_visible, dtype=bool)
+        seen = [r for r in range(1, 5) if vis[r] and answers[r].source == "ik" and math.isfinite(reach[r])
+                and (len(self._ratios[r]) < s.min_samples or self._frame % s.calibrate_every == 0)
+                and not self._near_border(f.mask_border_px, f.tips_px[r])]
+        if not seen and not any(r != 0 for r in fingers):
+            return {}
+        cur = np.stack([np.asarray(answers[r].angles_deg, dtype=float) for r in range(5)])
+        rows = [r for r in fingers if r != 0 and math.isfinite(reach[r])]
+        if not seen:
+            moves = self._memo_moves(rows, cur, reach, pos, rot)
+            if moves is not None:  # the same inputs as the last frame, to within the reading's own scatter
+                return self._answers(answers, rows, cur, moves)
+        contrib = self.model.hand_reach(cur, rot, pos)  # (finger, strip)
+        others = np.where(np.eye(5, dtype=bool), -np.inf, contrib).max(axis=0)  # (strip,) the other fingers' reach
+        for r in seen:  # calibration from seen fingers whose own capsules make their strip's reading
+            own = contrib[r, r]
+            if own > max(others[r] + s.own_margin_mm, s.min_reach_mm) and 1 / s.max_ratio < reach[r] / own \
+                    < s.max_ratio:
+                self._ratios[r].append(float(reach[r] / own))
+                self._ratio = None
+        if not rows:
+            self._memo = None
+            return {}
+        cut_rows = self.cut_strips(ctx)
+        cut = np.array([r in cut_rows for r in rows])
+        r_a = np.asarray(rows)
+        target = np.array([reach[r] / self.ratio(r) for r in rows])
+        other = others[r_a]
+        start = cur[r_a]
+        n = len(rows)
+        cand, k = self._search(rows, start, np.broadcast_to(self.coarse, (n, *self.coarse.shape)), target, other,
+                               cut, rot, pos)
+        steps = (cand[np.arange(n), k] - start)[:, None, :] + self.fine[None]
+        cand, k = self._search(rows, start, steps, target, other, cut, rot, pos)
+        moves = cand[np.arange(n), k] - start
+        self._memo = (tuple(rows), cur, reach.copy(), np.asarray(pos, dtype=float).copy(),
+                      np.asarray(rot, dtype=float).copy(), tuple(self.ratio(r) for r in rows), moves)
+        return self._answers(answers, rows, cur, moves)
+
+    def _memo_moves(self, rows: list[int], cur: Arr, reach: Arr, pos: Arr, rot: Arr) -> Arr | None:
+        """The last frame's moves when this frame's inputs are the same to within ``memo_*`` (a held pose)."""
+        m = self._memo
+        s = self.settings
+        if m is None or m[0] != tuple(rows) or m[5] != tuple(self.ratio(r) for r in rows):
+            return None
+        if np.abs(m[1] - cur).max() > s.memo_deg or np.nanmax(np.abs(m[2][1:] - reach[1:])) > s.memo_mm \
+                or np.abs(m[3] - pos).max() > s.memo_mm or np.abs(m[4] - rot).max() > s.memo_rotation:
+            return None
+        return m[6]
+
+    def _answers(self, answers: Mapping[int, FingerAnswer], rows: list[int], cur: Arr,
+                 moves: Arr) -> dict[int, FingerAnswer]:
+        out: dict[int, FingerAnswer] = {}
+        for i, r in enumerate(rows):
+            if np.abs(moves[i]).max() < 1e-9:
+                continue
+            best = np.clip(cur[r] + moves[i], self.limits.lo[r], self.limits.hi[r])
+            a = answers[r]
+            move = (float(moves[i, 0]), float(moves[i, 2]))
+            out[r] = fast_replace(a, angles_deg=best, extra={**a.extra, "outline_move_deg": move})
+        return out
+
+
+@hookimpl
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Built-in plugin: the outline refiner ``outline``, with the default :class:`OutlineSettings`."""
+    register("outline", lambda ctx: OutlineStrategy(ctx.hand, ctx.camera))
