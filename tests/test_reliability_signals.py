@@ -148,3 +148,15 @@ def test_in_process_no_orphan_threads_and_no_leftovers(tmp_path, hand, camera):
             break
         time.sleep(0.05)
     assert not left, f"threads left running: {[t.name for t in left]}"
+
+
+def test_ctrl_c_while_the_command_line_is_being_built_exits_130_without_a_traceback(monkeypatch, capsys):
+    """The console script's first moments: the parser (and every command module) is built inside main's try."""
+    from glovedrv.cli import main as cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["status"]) == 130
+    assert "Traceback" not in capsys.readouterr().err
