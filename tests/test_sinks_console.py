@@ -41,15 +41,31 @@ def test_lines_show_every_finger_with_source_and_visibility():
     assert "cm_palmar, cm_radial, mp, ip" in lines[-1]
 
 
-def test_file_output_and_rate_cap(tmp_path):
+class _Clock:
+    """A monotonic clock under the test's control (a real one may read anything, e.g. 5 s after boot)."""
+
+    def __init__(self, now_s: float) -> None:
+        self.now_s = now_s
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+@pytest.mark.parametrize("boot_s", [0.0, 5.0, 1e6])
+def test_file_output_and_rate_cap(tmp_path, monkeypatch, boot_s):
+    """The first estimate is always drawn, whatever the clock reads (the limiter starts at "never drawn")."""
+    clock = _Clock(boot_s)
+    monkeypatch.setattr("glovedrv.sinks.console.time.monotonic", clock)
     out = tmp_path / "view.txt"
-    with ConsoleSink(f"console:{out}?rate=1000000") as s:
+    with ConsoleSink(f"console:{out}?rate=4") as s:  # at most one update per 0.25 s
         for i in range(3):
+            clock.now_s += 0.5
             s.send(_est(seq=i))
     text = out.read_text()
     assert text.count("seq ") == 3
     with ConsoleSink(f"console:{out}?rate=0.001") as s:  # one update per 1000 s: only the first shows
         for i in range(5):
+            clock.now_s += 1.0
             s.send(_est(seq=100 + i))
     assert out.read_text().count("seq ") == 4
 
