@@ -38,7 +38,8 @@ from typing import TYPE_CHECKING, Any
 import pluggy
 
 from glovedrv import hookspecs
-from glovedrv.errors import PluginError, UsageError
+from glovedrv.errors import PluginError, UsageError, short_repr
+from glovedrv.sinks import URL_QUOTE_CHARS, sink_arg
 
 if TYPE_CHECKING:
     from glovedrv.hookspecs import ComponentContext
@@ -295,7 +296,8 @@ class Registry:
         factory = self.sources.get(scheme)
         if factory is None:
             known = ", ".join(sorted(self.sources)) or "none (no capture plugin loaded)"
-            raise UsageError(f"--source {spec!r}: unknown source scheme {scheme!r} (available: {known})")
+            raise UsageError(f"--source {short_repr(spec, URL_QUOTE_CHARS)}: unknown source scheme {short_repr(scheme)} "
+                             f"(available: {known})")
         return factory(rest, ctx)
 
     def sink(self, url: str, ctx: ComponentContext) -> Sink:
@@ -304,7 +306,8 @@ class Registry:
         factory = self.sinks.get(scheme)
         if factory is None:
             known = ", ".join(sorted(self.sinks)) or "none (no sink plugin loaded)"
-            raise UsageError(f"--sink {url!r}: unknown sink scheme {scheme!r} (available: {known})")
+            raise UsageError(f"{sink_arg(url)}: unknown sink scheme {short_repr(scheme)} "
+                             f"(available: {known})")
         return factory(url, ctx)
 
 

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 
 from glovedrv import __version__
-from glovedrv.errors import GlovedrvError
+from glovedrv.errors import GlovedrvError, clip
 
 COMMANDS: tuple[str, ...] = (
     "run",
@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as e:  # noqa: BLE001 - last-resort one-line report
         if args is None or args.debug:
             raise
-        print(f"glovedrv {args.command}: internal error: {type(e).__name__}: {e} (rerun with --debug)",
+        print(f"glovedrv {args.command}: internal error: {clip(f'{type(e).__name__}: {e}')} (rerun with --debug)",
               file=sys.stderr)
         return 1
 

@@ -28,7 +28,7 @@ from glovedrv.daemon.control import ControlServer
 from glovedrv.daemon.sinkworker import SinkPolicy, SinkWorker
 from glovedrv.daemon.slot import LatestSlot
 from glovedrv.daemon.stats import RateMeter, Window
-from glovedrv.errors import CaptureError, GlovedrvError
+from glovedrv.errors import CaptureError, GlovedrvError, clip
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import CaptureSource, Sink
 from glovedrv.plugins import call_lifecycle
@@ -436,7 +436,7 @@ class Daemon:
         try:
             comps = self.reloader(profile, camera)
         except Exception as e:  # noqa: BLE001 - a broken profile keeps the old one
-            msg = str(e) if isinstance(e, GlovedrvError) else f"{type(e).__name__}: {e}"
+            msg = str(e) if isinstance(e, GlovedrvError) else clip(f"{type(e).__name__}: {e}")
             log.error("%s failed, keeping the current profile: %s", cmd, msg)
             return {"ok": False, "error": msg}
         old = self.pipeline

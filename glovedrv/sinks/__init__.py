@@ -15,11 +15,17 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from glovedrv.errors import SinkError
+from glovedrv.errors import SinkError, short_repr
 
 log = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
+URL_QUOTE_CHARS = 80  # a sink URL quoted in a message is cut to this many characters
+
+
+def sink_arg(url: str) -> str:
+    """``--sink 'URL'`` for error messages, a long URL cut (a 100 KB argument is not echoed whole)."""
+    return f"--sink {short_repr(url, URL_QUOTE_CHARS)}"
 
 
 @dataclass(frozen=True)
@@ -46,21 +52,21 @@ def parse_net_url(url: str, *, scheme: str, default_port: int, allowed: tuple[st
         parts = urlsplit(url)
         port = parts.port
     except ValueError as e:
-        raise SinkError(f"--sink {url!r}: {e} (expected {scheme}://HOST:PORT)") from None
+        raise SinkError(f"{sink_arg(url)}: {e} (expected {scheme}://HOST:PORT)") from None
     if parts.scheme != scheme:
-        raise SinkError(f"--sink {url!r}: expected a {scheme}:// URL")
+        raise SinkError(f"{sink_arg(url)}: expected a {scheme}:// URL")
     if parts.path not in ("", "/"):
-        raise SinkError(f"--sink {url!r}: unexpected path {parts.path!r} (expected {scheme}://HOST:PORT)")
+        raise SinkError(f"{sink_arg(url)}: unexpected path {short_repr(parts.path)} (expected {scheme}://HOST:PORT)")
     q = parse_qs(parts.query, keep_blank_values=True, strict_parsing=False)
     query: dict[str, str] = {}
     for k, vals in q.items():
         if k not in allowed:
-            raise SinkError(f"--sink {url!r}: unknown option {k!r} (allowed: {', '.join(allowed)})")
+            raise SinkError(f"{sink_arg(url)}: unknown option {short_repr(k)} (allowed: {', '.join(allowed)})")
         if len(vals) != 1:
-            raise SinkError(f"--sink {url!r}: option {k!r} given more than once")
+            raise SinkError(f"{sink_arg(url)}: option {short_repr(k)} given more than once")
         query[k] = vals[0]
     if port == 0:
-        raise SinkError(f"--sink {url!r}: port 0 is not a destination")
+        raise SinkError(f"{sink_arg(url)}: port 0 is not a destination")
     return NetTarget(scheme, parts.hostname or DEFAULT_HOST, port or default_port, query)
 
 
@@ -108,9 +114,9 @@ def float_option(where: str, key: str, raw: str | None, default: float, *, lo: f
     try:
         v = float(raw)
     except ValueError:
-        raise SinkError(f"{where}: option {key}={raw!r} must be a number") from None
+        raise SinkError(f"{where}: option {key}={short_repr(raw)} must be a number") from None
     if not lo <= v <= hi:
-        raise SinkError(f"{where}: option {key}={raw!r} must be within {lo:g}..{hi:g}")
+        raise SinkError(f"{where}: option {key}={short_repr(raw)} must be within {lo:g}..{hi:g}")
     return v
 
 

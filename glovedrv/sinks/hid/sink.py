@@ -16,7 +16,8 @@ from types import TracebackType
 from typing import Any, Protocol
 from urllib.parse import parse_qs
 
-from glovedrv.errors import SinkError
+from glovedrv.errors import SinkError, short_repr
+from glovedrv.sinks import sink_arg
 from glovedrv.sinks.hid.descriptor import GLOVE_DESCRIPTOR, DeviceIdentity
 from glovedrv.sinks.hid.report import pack_report
 from glovedrv.types import Estimate
@@ -46,9 +47,9 @@ def _query(url: str, raw: str, allowed: tuple[str, ...]) -> dict[str, str]:
     for k, vals in parse_qs(raw, keep_blank_values=True).items():
         if k not in allowed:
             hint = f"allowed: {', '.join(allowed)}" if allowed else "this backend takes no options"
-            raise SinkError(f"--sink {url!r}: unknown option {k!r} ({hint})")
+            raise SinkError(f"{sink_arg(url)}: unknown option {short_repr(k)} ({hint})")
         if len(vals) != 1:
-            raise SinkError(f"--sink {url!r}: option {k!r} given more than once")
+            raise SinkError(f"{sink_arg(url)}: option {short_repr(k)} given more than once")
         out[k] = vals[0]
     return out
 
@@ -57,9 +58,9 @@ def _hex16(url: str, what: str, text: str) -> int:
     try:
         v = int(text, 16)
     except ValueError:
-        raise SinkError(f"--sink {url!r}: {what} {text!r} is not a hex number (e.g. 1209)") from None
+        raise SinkError(f"{sink_arg(url)}: {what} {short_repr(text)} is not a hex number (e.g. 1209)") from None
     if not 0 <= v <= 0xFFFF:
-        raise SinkError(f"--sink {url!r}: {what} {text!r} is outside 0000..ffff")
+        raise SinkError(f"{sink_arg(url)}: {what} {short_repr(text)} is outside 0000..ffff")
     return v
 
 
@@ -68,17 +69,18 @@ def _flag(url: str, key: str, text: str) -> bool:
         return True
     if text in ("0", "false", "no", "off", ""):
         return False
-    raise SinkError(f"--sink {url!r}: option {key}={text!r} must be 0 or 1")
+    raise SinkError(f"{sink_arg(url)}: option {key}={short_repr(text)} must be 0 or 1")
 
 
 def parse_hid_url(url: str) -> tuple[str, str, dict[str, str]]:
     """``hid:KIND[:REST][?QUERY]`` -> (kind, rest, options); SinkError naming the URL when malformed."""
     if not url.startswith("hid:"):
-        raise SinkError(f"--sink {url!r}: expected hid:uhid, hid:hidapi:VID:PID or hid:file:PATH")
+        raise SinkError(f"{sink_arg(url)}: expected hid:uhid, hid:hidapi:VID:PID or hid:file:PATH")
     body, _, raw_query = url[4:].partition("?")
     kind, _, rest = body.partition(":")
     if kind not in BACKENDS:
-        raise SinkError(f"--sink {url!r}: unknown HID backend {kind!r} (expected one of {', '.join(BACKENDS)})")
+        raise SinkError(f"{sink_arg(url)}: unknown HID backend {short_repr(kind)} "
+                        f"(expected one of {', '.join(BACKENDS)})")
     return kind, rest, _query(url, raw_query, _OPTIONS[kind])
 
 
@@ -88,7 +90,7 @@ def make_backend(url: str) -> HidBackend:
         from glovedrv.sinks.hid.uhid import UHID_PATH, UhidDevice
 
         if rest:
-            raise SinkError(f"--sink {url!r}: hid:uhid takes options after '?', not ':{rest}'")
+            raise SinkError(f"{sink_arg(url)}: hid:uhid takes options after '?', not ':{rest}'")
         d = DeviceIdentity()
         ident = DeviceIdentity(name=q.get("name", d.name),
                                vendor=_hex16(url, "vid", q["vid"]) if "vid" in q else d.vendor,
@@ -100,13 +102,13 @@ def make_backend(url: str) -> HidBackend:
 
         parts = rest.split(":", 2)
         if len(parts) < 2 or not parts[0] or not parts[1]:
-            raise SinkError(f"--sink {url!r}: expected hid:hidapi:VID:PID[:SERIAL] with VID/PID in hex")
+            raise SinkError(f"{sink_arg(url)}: expected hid:hidapi:VID:PID[:SERIAL] with VID/PID in hex")
         serial = parts[2] if len(parts) == 3 and parts[2] else None
         return HidapiDevice(_hex16(url, "VID", parts[0]), _hex16(url, "PID", parts[1]), serial)
     from glovedrv.sinks.hid.file_backend import FileDevice
 
     if not rest:
-        raise SinkError(f"--sink {url!r}: expected hid:file:PATH")
+        raise SinkError(f"{sink_arg(url)}: expected hid:file:PATH")
     return FileDevice(rest, prefix=q.get("prefix", "none"), append=_flag(url, "append", q.get("append", "0")),
                       rdesc_path=q.get("rdesc") or None, descriptor=GLOVE_DESCRIPTOR)
 
