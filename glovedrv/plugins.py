@@ -296,8 +296,8 @@ class Registry:
         factory = self.sources.get(scheme)
         if factory is None:
             known = ", ".join(sorted(self.sources)) or "none (no capture plugin loaded)"
-            raise UsageError(f"--source {short_repr(spec, URL_QUOTE_CHARS)}: unknown source scheme {short_repr(scheme)} "
-                             f"(available: {known})")
+            raise UsageError(f"--source {short_repr(spec, URL_QUOTE_CHARS)}: unknown source scheme "
+                             f"{short_repr(scheme)} (available: {known})")
         return factory(rest, ctx)
 
     def sink(self, url: str, ctx: ComponentContext) -> Sink:
