@@ -66,7 +66,7 @@ CAMERA_CASES = [
     ("unknown_key", _set(CAMERA, "intrinsics.skew", 0.0), "intrinsics.skew", "unknown key"),
     ("missing_field", _drop(CAMERA, "intrinsics"), "intrinsics", "missing"),
     ("wrong_type", _set(CAMERA, "resolution", "640x480"), "resolution", "list"),
-    ("zero_width", _set(CAMERA, "resolution", [0, 480]), "resolution[0]", "greater than 0"),
+    ("zero_width", _set(CAMERA, "resolution", [0, 480]), "resolution[0]", "greater than or equal to 16"),
 ]
 
 

@@ -6,6 +6,13 @@ claiming huge sizes, sink addresses that can never work, and 100 KB inputs quote
 
 from __future__ import annotations
 
+import os
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
 from glovedrv.cli import main as cli
 from glovedrv.errors import MAX_MESSAGE_CHARS, GlovedrvError, SinkError
 
@@ -35,3 +42,151 @@ def test_every_domain_error_is_clipped_whatever_builds_it():
         text = str(e)
         assert len(text) <= MAX_MESSAGE_CHARS and text.startswith(str(e.args[0])[:20])
     assert str(SinkError("short")) == "short"
+
+
+# ---------------------------------------------------------------- profiles: every number finite and in range
+
+PROFILES = Path(__file__).resolve().parents[1] / "profiles"
+
+
+def _hand_doc() -> dict:
+    return yaml.safe_load((PROFILES / "default_right.yaml").read_text())
+
+
+def _camera_doc() -> dict:
+    return yaml.safe_load((PROFILES / "webcam_640x480.yaml").read_text())
+
+
+def _set(doc: dict, dotted: str, value: object) -> dict:
+    *head, last = dotted.split(".")
+    node = doc
+    for k in head:
+        node = node.setdefault(k, {})
+    node[last] = value
+    return doc
+
+
+NAN, INF = float("nan"), float("inf")
+BAD_HAND = [
+    ("limits_deg.index.pip", [NAN, 100.0], "limits_deg.index.pip"),
+    ("limits_deg.index.pip", [0.0, INF], "limits_deg.index.pip"),
+    ("limits_deg.thumb.ip", [0.0, 1e9], "limits_deg.thumb.ip"),
+    ("synergies.mp_from_pip", [NAN, 0.018, 0.3], "synergies.mp_from_pip"),
+    ("synergies.dip_per_pip", INF, "synergies.dip_per_pip"),
+    ("abduction_narrowing.start_deg", NAN, "abduction_narrowing.start_deg"),
+    ("fingers.index.lengths_mm.proximal", 1e38, "fingers.index.lengths_mm.proximal"),
+    ("fingers.index.radii_mm.distal", NAN, "fingers.index.radii_mm.distal"),
+    ("fingers.ring.base_mm", [0.0, 1e30, 0.0], "fingers.ring.base_mm"),
+    ("fingers.thumb.base_splay_deg", INF, "fingers.thumb.base_splay_deg"),
+    ("palm.outline_mm", [[1.0, 2.0]] * 3, "palm"),
+    ("palm.outline_mm", [[0.0, 0.0], [10.0, 10.0], [20.0, 20.0], [30.0, 30.0]], "palm"),
+    ("palm.outline_mm", [[float(i), float(i % 7)] for i in range(100_000)], "file is"),  # 2.4 MB: the byte limit
+    ("palm.outline_mm", [[float(i % 90), float(i % 7)] for i in range(300)], "palm.outline_mm"),
+    ("palm.thickness_mm", INF, "palm.thickness_mm"),
+    ("anthropometry.hand_length_mm", 1e38, "anthropometry.hand_length_mm"),
+    ("markers.aruco.side_mm", NAN, "markers.aruco.side_mm"),
+    ("markers.tips.radius_mm", 1e9, "markers.tips.radius_mm"),
+    ("temporal.filter.min_cutoff_hz", INF, "temporal.filter.min_cutoff_hz"),
+    ("temporal.hold.half_life_s", NAN, "temporal.hold.half_life_s"),
+    ("temporal.continuation.max_condition", INF, "temporal.continuation.max_condition"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "named"), BAD_HAND, ids=[f"{k}={str(v)[:20]}" for k, v, _ in BAD_HAND])
+def test_hand_profiles_with_non_finite_or_absurd_numbers_are_refused(tmp_path, capsys, key, value, named):
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(_set(_hand_doc(), key, value)))
+    t0 = time.monotonic()
+    err = _one_line_exit_2(capsys, ["profile", "validate", str(f)])
+    assert time.monotonic() - t0 < 5.0
+    assert str(f) in err and f": {named}" in err, err
+
+
+BAD_CAMERA = [
+    ("resolution", [100_000, 100_000], "resolution[0]"),
+    ("resolution", [1, 1], "resolution[0]"),
+    ("distortion", [NAN, 0.0, 0.0, 0.0, 0.0], "distortion[0]"),
+    ("distortion", [0.0, INF, 0.0, 0.0, 0.0], "distortion[1]"),
+    ("distortion", [0.0, 0.0, 0.0], "(top level)"),
+    ("fps", INF, "fps"),
+    ("intrinsics.fx", NAN, "intrinsics.fx"),
+    ("intrinsics.cx", 1e9, "(top level)"),
+]
+
+
+@pytest.mark.parametrize(("key", "value", "named"), BAD_CAMERA, ids=[f"{k}={v}" for k, v, _ in BAD_CAMERA])
+def test_camera_profiles_with_absurd_resolution_or_non_finite_distortion_are_refused(tmp_path, capsys, key,
+                                                                                    value, named):
+    f = tmp_path / "cam.yaml"
+    f.write_text(yaml.safe_dump(_set(_camera_doc(), key, value)))
+    err = _one_line_exit_2(capsys, ["profile", "validate", "--kind", "camera", str(f)])
+    assert f"{f}: {named}: " in err, err
+
+
+def test_the_built_in_profiles_are_inside_every_range(hand, left_hand, camera):
+    assert hand.palm and left_hand.palm and camera.width == 640  # loading them validated every range
+
+
+# ---------------------------------------------------------------- bounded reads
+
+
+@pytest.fixture()
+def fifo(tmp_path):
+    p = tmp_path / "profile.yaml"
+    os.mkfifo(p)
+    return p
+
+
+@pytest.mark.parametrize("kind", ["hand", "camera"])
+def test_dev_zero_as_a_profile_is_refused_at_once(capsys, kind):
+    err = _one_line_exit_2(capsys, ["profile", "validate", "--kind", kind, "/dev/zero"])
+    assert "/dev/zero" in err and "not a regular file" in err, err
+
+
+def test_a_fifo_as_a_profile_is_refused_without_waiting_for_a_writer(capsys, fifo):
+    err = _one_line_exit_2(capsys, ["profile", "validate", str(fifo)])
+    assert str(fifo) in err and "FIFO" in err, err
+
+
+def test_a_profile_over_the_limit_is_refused_before_parsing(tmp_path, capsys):
+    from glovedrv.profile.io import MAX_PROFILE_BYTES
+
+    f = tmp_path / "big.yaml"
+    f.write_text("description: '" + "x" * MAX_PROFILE_BYTES + "'\n")
+    err = _one_line_exit_2(capsys, ["profile", "validate", str(f)])
+    assert "limit" in err
+
+
+@pytest.mark.parametrize("name", ["/dev/zero", "fifo"])
+def test_poses_and_motions_are_read_through_the_same_bound(tmp_path, fifo, name):
+    from glovedrv.errors import ProfileError
+    from glovedrv.pose import load_pose
+    from glovedrv.render.motion import load_motion
+
+    path = str(fifo) if name == "fifo" else name
+    with pytest.raises(ProfileError, match="not a regular file"):
+        load_pose(path)
+    with pytest.raises(ProfileError, match=f"{path}: .*(not a regular file|not found)"):
+        load_motion(path)
+
+
+def test_read_bounded_counts_what_arrives_not_what_stat_says(tmp_path):
+    """/proc files report size 0; a bound on st_size alone would read them whole."""
+    from glovedrv.bounded import read_bounded
+
+    f = tmp_path / "x"
+    f.write_bytes(b"y" * 100)
+    assert read_bounded(f, 100, ValueError) == b"y" * 100
+    with pytest.raises(ValueError, match="limit"):
+        read_bounded(f, 99, ValueError)
+    with pytest.raises(ValueError, match="limit"):
+        read_bounded("/proc/self/maps", 10, ValueError)
+
+
+def test_control_switch_to_dev_zero_is_refused_by_the_reloader(fifo):
+    from glovedrv.cli.cmd_run import load_profiles
+    from glovedrv.errors import ProfileError
+
+    for camera in ("/dev/zero", str(fifo)):
+        with pytest.raises(ProfileError, match="not a regular file"):
+            load_profiles("default_right", camera)

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from glovedrv.bounded import read_bounded
 from glovedrv.errors import ProfileError, short_repr
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.resources import data_path
@@ -24,7 +25,9 @@ log = logging.getLogger(__name__)
 
 M = TypeVar("M", bound=BaseModel)
 
-MAX_PROFILE_BYTES = 4 * 1024 * 1024  # refuse absurd files before parsing them
+# refuse absurd files before parsing them: a hand profile is about 4 KB, and pure-Python YAML parses only
+# a few hundred KB per second on a busy machine
+MAX_PROFILE_BYTES = 256 * 1024
 
 def builtin_profiles_dir() -> Path:
     """Directory of the built-in profiles (``glovedrv/data/profiles`` in the package), or ``$GLOVEDRV_PROFILES_DIR``."""
@@ -41,20 +44,16 @@ def user_store_dir() -> Path:
     return Path(xdg) / "glovedrv"
 
 
-def read_yaml(path: str | os.PathLike[str]) -> Any:
-    """Parse a YAML file safely; errors name the file (and line, for syntax errors)."""
+def read_yaml(path: str | os.PathLike[str], limit_bytes: int = MAX_PROFILE_BYTES) -> Any:
+    """Parse a YAML file safely; errors name the file (and line, for syntax errors).
+
+    At most ``limit_bytes`` are read, from a regular file only (:func:`glovedrv.bounded.read_bounded`).
+    """
     p = Path(path)
+    raw = read_bounded(p, limit_bytes, lambda msg: ProfileError(msg, path=str(p)))
     try:
-        size = p.stat().st_size
-    except FileNotFoundError:
-        raise ProfileError("file not found", path=str(p)) from None
-    except OSError as e:
-        raise ProfileError(f"cannot read ({e.strerror})", path=str(p)) from None
-    if size > MAX_PROFILE_BYTES:
-        raise ProfileError(f"file is {size} bytes, over the {MAX_PROFILE_BYTES}-byte limit", path=str(p))
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
         raise ProfileError(f"cannot read as UTF-8 text ({e})", path=str(p)) from None
     try:
         return yaml.safe_load(text)

@@ -3,6 +3,10 @@
 The on-disk format is documented in ``docs/profiles.md``; every field here is
 listed there with its unit and default. Models are frozen; derive a changed
 profile with ``model_copy(update=...)`` or :func:`glovedrv.profile.scale.scaled`.
+
+Every number is finite (NaN and infinity are refused everywhere) and lies in a range that
+docs/profiles.md ("Ranges") lists: wide enough for any human hand and any webcam, narrow
+enough that nothing downstream can overflow, allocate without bound or divide by nothing.
 """
 
 from __future__ import annotations
@@ -13,46 +17,66 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 SCHEMA_VERSION = 1
 
+# the ranges (docs/profiles.md, "Ranges"); a hand frame coordinate beyond HAND_SPAN_MM is no hand
+HAND_SPAN_MM = 500.0
+MAX_SEGMENT_MM = 150.0  # one phalanx or metacarpal: its length, or its capsule radius
+MAX_OUTLINE_POINTS = 256
+MIN_PALM_AREA_MM2 = 100.0  # a palm polygon smaller than 1 cm^2 (or three points on a line) is degenerate
+MAX_COEFFICIENT = 100.0  # |synergy polynomial coefficient|
+MAX_RESOLUTION_PX = 8192
+MIN_RESOLUTION_PX = 16
+MAX_DISTORTION = 1.0e4  # |OpenCV distortion coefficient|
+
 PosLen = Annotated[float, Field(gt=0)]
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
-Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+Coord = Annotated[float, Field(ge=-HAND_SPAN_MM, le=HAND_SPAN_MM)]
+Vec3 = Annotated[list[Coord], Field(min_length=3, max_length=3)]
+Vec2 = Annotated[list[Coord], Field(min_length=2, max_length=2)]
+Deg = Annotated[float, Field(ge=-180.0, le=180.0)]
+Range = Annotated[list[Deg], Field(min_length=2, max_length=2)]
+SegLen = Annotated[float, Field(gt=0, le=MAX_SEGMENT_MM)]
+Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
+Ratio = Annotated[float, Field(ge=0, le=10.0)]
+Seconds = Annotated[float, Field(gt=0, le=3600.0)]
+Hertz = Annotated[float, Field(gt=0, le=1000.0)]
 Bgr = Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)]
 Hsv = Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class FingerSegments(_Strict):
     """Lengths or radii of a long finger's phalanges (L_i3, L_i2, L_i1), mm."""
 
-    proximal: PosLen
-    middle: PosLen
-    distal: PosLen  # DIP joint to fingertip
+    proximal: SegLen
+    middle: SegLen
+    distal: SegLen  # DIP joint to fingertip
 
 
 class ThumbSegments(_Strict):
     """Lengths or radii of the thumb's links (L03, L02, L01), mm."""
 
-    metacarpal: PosLen  # CM to MP
-    proximal: PosLen  # MP to IP
-    distal: PosLen  # IP to tip
+    metacarpal: SegLen  # CM to MP
+    proximal: SegLen  # MP to IP
+    distal: SegLen  # IP to tip
+
+
+Splay = Annotated[float, Field(ge=-90.0, le=90.0)]
 
 
 class FingerGeometry(_Strict):
     lengths_mm: FingerSegments
     radii_mm: FingerSegments
     base_mm: Vec3  # MP joint centre in the hand frame
-    base_splay_deg: float = 0.0  # rest direction in the palm plane, from +y toward the thumb
+    base_splay_deg: Splay = 0.0  # rest direction in the palm plane, from +y toward the thumb
 
 
 class ThumbGeometry(_Strict):
     lengths_mm: ThumbSegments
     radii_mm: ThumbSegments
     base_mm: Vec3  # CM joint centre in the hand frame
-    base_splay_deg: float = 35.0  # rest direction of the metacarpal, from +y toward the thumb side
+    base_splay_deg: Splay = 35.0  # rest direction of the metacarpal, from +y toward the thumb side
 
 
 class Fingers(_Strict):
@@ -63,10 +87,26 @@ class Fingers(_Strict):
     little: FingerGeometry
 
 
+def polygon_area_mm2(points: list[list[float]]) -> float:
+    """Unsigned area of a closed polygon (shoelace formula), mm^2."""
+    xs, ys = [p[0] for p in points], [p[1] for p in points]
+    n = len(points)
+    return abs(sum(xs[i] * ys[(i + 1) % n] - xs[(i + 1) % n] * ys[i] for i in range(n))) / 2.0
+
+
 class Palm(_Strict):
-    outline_mm: Annotated[list[Vec2], Field(min_length=3)]  # polygon in the hand-frame xy plane
-    thickness_mm: PosLen  # back of hand (z = back_z_mm) to palm surface
-    back_z_mm: float = 0.0  # z of the back-of-hand surface in the hand frame
+    # polygon in the hand-frame xy plane
+    outline_mm: Annotated[list[Vec2], Field(min_length=3, max_length=MAX_OUTLINE_POINTS)]
+    thickness_mm: Annotated[float, Field(gt=0, le=100.0)]  # back of hand (z = back_z_mm) to palm surface
+    back_z_mm: Annotated[float, Field(ge=-100.0, le=100.0)] = 0.0  # z of the back-of-hand surface, hand frame
+
+    @model_validator(mode="after")
+    def _not_degenerate(self) -> Palm:
+        area = polygon_area_mm2(self.outline_mm)
+        if area < MIN_PALM_AREA_MM2:
+            raise ValueError(f"outline_mm: the polygon encloses {area:.3g} mm^2, less than {MIN_PALM_AREA_MM2:g} "
+                             "(repeated or collinear points?)")
+        return self
 
 
 def _check_range(name: str, r: list[float]) -> None:
@@ -113,12 +153,12 @@ class Limits(_Strict):
 class AbductionNarrowing(_Strict):
     """eq. 2.1: |mp_abd| <= max_abd - slope * (mp_flex - start), for mp_flex >= start."""
 
-    start_deg: float = 60.0
-    slope: Annotated[float, Field(ge=0)] = 0.5
+    start_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 60.0
+    slope: Ratio = 0.5
 
 
-Cubic3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Cubic4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+Cubic3 = Annotated[list[Coefficient], Field(min_length=3, max_length=3)]
+Cubic4 = Annotated[list[Coefficient], Field(min_length=4, max_length=4)]
 
 
 class Synergies(_Strict):
@@ -131,8 +171,8 @@ class Synergies(_Strict):
     - ``thumb_radial_from_total``: eq. 4.8, CM radial = a T^3 + b T^2 + c T + d.
     """
 
-    dip_per_pip: Annotated[float, Field(ge=0)] = 2.0 / 3.0
-    ip_per_mp: Annotated[float, Field(ge=0)] = 4.0 / 3.0
+    dip_per_pip: Ratio = 2.0 / 3.0
+    ip_per_mp: Ratio = 4.0 / 3.0
     mp_from_pip: Cubic3 = [-0.00012, 0.018, 0.3]
     thumb_mp_from_cm: Cubic3 = [1.8107e-4, -0.024444, 1.4]
     thumb_radial_from_total: Cubic4 = [0.0, 0.0, 0.15, 10.0]
@@ -191,8 +231,8 @@ class CurlRanges(_Strict):
 
 class ArucoMarker(_Strict):
     dictionary: str = "DICT_4X4_50"
-    id: Annotated[int, Field(ge=0)] = 0
-    side_mm: PosLen = 30.0
+    id: Annotated[int, Field(ge=0, le=65535)] = 0
+    side_mm: Annotated[float, Field(ge=1.0, le=200.0)] = 30.0
     center_mm: Vec3 = [0.0, 0.0, 0.0]  # marker centre in the hand frame (on the back of the hand)
 
 
@@ -209,7 +249,7 @@ class TipMarker(_Strict):
 
 
 class TipMarkers(_Strict):
-    radius_mm: PosLen = 7.0
+    radius_mm: Annotated[float, Field(gt=0, le=30.0)] = 7.0
     thumb: TipMarker = TipMarker(color_bgr=[255, 0, 255])  # magenta
     index: TipMarker = TipMarker(color_bgr=[0, 200, 0])  # green
     middle: TipMarker = TipMarker(color_bgr=[255, 60, 0])  # blue
@@ -227,8 +267,8 @@ class Skin(_Strict):
 
 
 class Anthropometry(_Strict):
-    hand_length_mm: PosLen  # wrist crease to middle fingertip
-    hand_breadth_mm: PosLen  # across the metacarpal heads
+    hand_length_mm: Annotated[float, Field(ge=20.0, le=400.0)]  # wrist crease to middle fingertip
+    hand_breadth_mm: Annotated[float, Field(ge=10.0, le=250.0)]  # across the metacarpal heads
     source: str = ""
 
 
@@ -237,20 +277,20 @@ class ContinuationSettings(_Strict):
 
     history_frames: Annotated[int, Field(ge=4, le=64)] = 8  # n: frames kept per finger
     min_frames: Annotated[int, Field(ge=2, le=64)] = 4  # fewer -> continuation gives no answer
-    equal_tol_deg: Annotated[float, Field(ge=0)] = 0.05  # a frame this close to the previous is not added
-    min_joint_std_deg: Annotated[float, Field(ge=0)] = 1.5  # a joint varying less is "fixed" (Fig. 2.9)
+    equal_tol_deg: Annotated[float, Field(ge=0, le=90.0)] = 0.05  # a frame this close to the previous is not added
+    min_joint_std_deg: Annotated[float, Field(ge=0, le=90.0)] = 1.5  # a joint varying less is "fixed" (Fig. 2.9)
     min_abs_correlation: Annotated[float, Field(ge=0, le=1)] = 0.7  # |Pearson r| below -> uncorrelated (Fig. 2.8)
-    max_condition: Annotated[float, Field(gt=1)] = 1.0e6  # normal-matrix condition number above -> ill-posed
-    max_age_s: Annotated[float, Field(gt=0)] = 1.0  # hidden longer than this -> history stale
-    max_extrapolation_s: Annotated[float, Field(gt=0)] = 0.25  # cubics are not evaluated farther ahead
+    max_condition: Annotated[float, Field(gt=1, le=1.0e15)] = 1.0e6  # normal-matrix condition number above -> ill-posed
+    max_age_s: Seconds = 1.0  # hidden longer than this -> history stale
+    max_extrapolation_s: Seconds = 0.25  # cubics are not evaluated farther ahead
     history: Literal["all", "observed"] = "all"  # all output frames (thesis) or only frames with the tip seen
 
 
 class ShadowSettings(_Strict):
     """docs/method.md §6 (docs/temporal.md): occluders and the pattern-4 IK acceptance."""
 
-    ik_accept_mm: Annotated[float, Field(gt=0)] = 12.0  # IK tip within this of the ray point -> accepted
-    margin_mm: Annotated[float, Field(ge=0)] = 0.0  # added to every capsule radius
+    ik_accept_mm: Annotated[float, Field(gt=0, le=HAND_SPAN_MM)] = 12.0  # IK tip within this of the ray point
+    margin_mm: Annotated[float, Field(ge=0, le=MAX_SEGMENT_MM)] = 0.0  # added to every capsule radius
     own_finger: bool = False  # also count the finger's own proximal phalanx (thesis: False)
     palm: bool = False  # also count the palm slab as an occluder (thesis: False)
     ray_projection: bool = True  # pattern 4: nearest-phalanx ray + IK (thesis); False: keep the previous pose
@@ -260,16 +300,16 @@ class FilterSettings(_Strict):
     """One Euro output filter (Casiez et al. 2012), per joint, in degrees and seconds."""
 
     enabled: bool = True
-    min_cutoff_hz: Annotated[float, Field(gt=0)] = 1.5
-    beta: Annotated[float, Field(ge=0)] = 0.05  # cutoff increase per deg/s of joint speed
-    d_cutoff_hz: Annotated[float, Field(gt=0)] = 1.0
+    min_cutoff_hz: Hertz = 1.5
+    beta: Annotated[float, Field(ge=0, le=100.0)] = 0.05  # cutoff increase per deg/s of joint speed
+    d_cutoff_hz: Hertz = 1.0
 
 
 class HoldSettings(_Strict):
     """Hand left the frame (no marker): hold the last pose, confidence decaying, then report no hand."""
 
-    half_life_s: Annotated[float, Field(gt=0)] = 0.15
-    no_hand_after_s: Annotated[float, Field(gt=0)] = 0.5
+    half_life_s: Seconds = 0.15
+    no_hand_after_s: Seconds = 0.5
 
 
 class TemporalSettings(_Strict):
@@ -304,10 +344,13 @@ class HandProfile(_Strict):
 
 
 class Intrinsics(_Strict):
-    fx: PosLen
-    fy: PosLen
-    cx: float
+    fx: Annotated[float, Field(gt=0, le=1.0e5)]  # px
+    fy: Annotated[float, Field(gt=0, le=1.0e5)]
+    cx: float  # px, within the image (checked by CameraProfile)
     cy: float
+
+
+DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)  # what OpenCV takes: (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [tx ty]]]])
 
 
 class CameraProfile(_Strict):
@@ -317,12 +360,26 @@ class CameraProfile(_Strict):
     kind: Literal["camera"] = "camera"
     name: str
     description: str = ""
-    resolution: Annotated[list[Annotated[int, Field(gt=0)]], Field(min_length=2, max_length=2)]
-    fps: PosLen = 30.0
+    resolution: Annotated[list[Annotated[int, Field(ge=MIN_RESOLUTION_PX, le=MAX_RESOLUTION_PX)]],
+                          Field(min_length=2, max_length=2)]
+    fps: Annotated[float, Field(gt=0, le=1000.0)] = 30.0
     intrinsics: Intrinsics
-    distortion: Annotated[list[float], Field(max_length=14)] = [0.0, 0.0, 0.0, 0.0, 0.0]
+    distortion: Annotated[list[Annotated[float, Field(ge=-MAX_DISTORTION, le=MAX_DISTORTION)]],
+                          Field(max_length=14)] = [0.0, 0.0, 0.0, 0.0, 0.0]
     device: str | int | None = None  # default device for `--source camera`
     calibrated: bool = False
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CameraProfile:
+        if len(self.distortion) not in DISTORTION_LENGTHS:
+            raise ValueError(f"distortion: {len(self.distortion)} coefficients; OpenCV takes "
+                             f"{', '.join(map(str, DISTORTION_LENGTHS[1:]))} (or none)")
+        w, h = self.resolution
+        c = self.intrinsics
+        if not (0 <= c.cx <= w and 0 <= c.cy <= h):
+            raise ValueError(f"intrinsics: the principal point ({c.cx:g}, {c.cy:g}) lies outside the "
+                             f"{w}x{h} image")
+        return self
 
     @property
     def width(self) -> int:
