@@ -6,12 +6,16 @@ claiming huge sizes, sink addresses that can never work, and 100 KB inputs quote
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from test_daemon_doubles import ListSink, PipelineDouble, SourceDouble, UdpCollector, run_daemon
 
 from glovedrv.cli import main as cli
 from glovedrv.errors import MAX_MESSAGE_CHARS, GlovedrvError, SinkError
@@ -190,3 +194,105 @@ def test_control_switch_to_dev_zero_is_refused_by_the_reloader(fifo):
     for camera in ("/dev/zero", str(fifo)):
         with pytest.raises(ProfileError, match="not a regular file"):
             load_profiles("default_right", camera)
+
+
+# ---------------------------------------------------------------- the sink boundary: nothing non-finite goes out
+
+
+class _NanOnOddFrames(PipelineDouble):
+    def process(self, frame):
+        est = super().process(frame)
+        if frame.seq % 2:
+            a = est.angles_deg.copy()
+            a[1, 2] = np.nan  # index PIP
+            return dataclasses.replace(est, angles_deg=a)
+        return est
+
+
+def test_a_non_finite_estimate_never_reaches_a_sink_and_is_counted_as_a_fault():
+    from glovedrv.sinks.udp import UdpSink
+
+    with UdpCollector() as col:
+        sinks = [ListSink(), UdpSink(f"udp://127.0.0.1:{col.port}?format=json")]
+        pipe = _NanOnOddFrames()
+        d = run_daemon(SourceDouble(n=20, fps=400.0), pipe, sinks)
+        odd = sum(1 for s in pipe.processed if s % 2)
+        assert odd > 0
+        st = d.status()["sinks"]
+        assert [s["nonfinite"] for s in st] == [odd, odd], st
+        assert sinks[0].got and all(np.isfinite(e.angles_deg).all() for e in sinks[0].got)
+        assert col.wait_for(st[1]["sent"], timeout_s=5)
+        assert "NaN" not in b"".join(p for _t, p in col.packets).decode()
+        assert all(e.seq % 2 == 0 for e in sinks[0].got)
+
+
+def test_estimate_problem_names_each_non_finite_part():
+    from glovedrv.daemon.sinkworker import estimate_problem
+    from glovedrv.pose import WristPose
+    from glovedrv.types import FingerState
+
+    good = PipelineDouble().process(next(iter(_frames(1))))
+    assert estimate_problem(good) is None
+    bad_wrist = dataclasses.replace(good, wrist=WristPose((0.0, float("inf"), 300.0), (0.0, 0.0, 0.0)))
+    assert "wrist" in estimate_problem(bad_wrist)
+    fingers = {**good.fingers, "ring": FingerState(True, "ik", float("nan"))}
+    assert "confidence" in estimate_problem(dataclasses.replace(good, fingers=fingers))
+    assert "shape" in estimate_problem(dataclasses.replace(good, angles_deg=np.zeros((5, 3))))
+
+
+def _frames(n):
+    src = SourceDouble(n=n, fps=1000.0)
+    src.open()
+    while (f := src.read(1.0)) is not None:
+        yield f
+
+
+# ---------------------------------------------------------------- sink status: "sent" is what was written
+
+
+def test_a_hid_fifo_without_a_reader_reports_drops_not_sends(tmp_path):
+    from glovedrv.daemon.sinkworker import SinkWorker
+    from glovedrv.sinks.hid.sink import HidSink
+
+    os.mkfifo(tmp_path / "hid.fifo")
+    delivered = threading.Semaphore(0)
+
+    class Witnessed(HidSink):
+        def send(self, estimate):
+            try:
+                super().send(estimate)
+            finally:
+                delivered.release()
+
+    w = SinkWorker(Witnessed(f"hid:file:{tmp_path / 'hid.fifo'}"))
+    w.start()
+    try:
+        for f in _frames(10):
+            w.submit(PipelineDouble().process(f))
+            assert delivered.acquire(timeout=5)  # one at a time: none is lost to latest-wins
+    finally:
+        w.stop()
+    st = w.status()
+    assert st["sent"] == 0 and st["sink_dropped"] == 10 and st["dropped"] == 10, st
+    assert st["state"] in ("ok", "closed") and st["failures"] == 0  # no reader is not a failure
+
+
+def test_a_hid_fifo_with_a_reader_counts_every_report_as_sent(tmp_path):
+    from glovedrv.daemon.sinkworker import SinkWorker
+    from glovedrv.sinks.hid.report import REPORT_SIZE
+    from glovedrv.sinks.hid.sink import HidSink
+
+    path = tmp_path / "hid.fifo"
+    os.mkfifo(path)
+    reader = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        w = SinkWorker(HidSink(f"hid:file:{path}"))
+        w.start()
+        for f in _frames(5):
+            w.submit(PipelineDouble().process(f))
+        w.stop()  # flushes what is pending, then closes
+        st = w.status()
+        got = os.read(reader, 1 << 16)
+    finally:
+        os.close(reader)
+    assert st["sink_dropped"] == 0 and st["sent"] == len(got) // REPORT_SIZE > 0, st

@@ -17,14 +17,23 @@ caller's thread while it is healthy -- no thread hand-off between the estimate a
 datagram (about 0.2-0.5 ms of latency on a busy 2-core machine, tools/bench_daemon.py). Opening,
 retrying after a failure and closing stay on the worker thread; a failed inline send hands the
 sink back to the worker thread until it works again.
+
+The sink boundary: an estimate with a non-finite number (angle, wrist, confidence) is never sent; it is
+counted (``nonfinite`` in the status) and logged as a fault -- a bug upstream, since every stage is meant
+to keep its numbers finite. ``sent`` counts what the sink wrote: a sink that keeps its own ``dropped``
+counter (a FIFO without a reader, a full pty) and did not write an estimate has it counted in
+``sink_dropped`` instead (``dropped`` in the status is both kinds: latest-wins and the sink's own).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
+
+import numpy as np
 
 from glovedrv.daemon.slot import LatestSlot
 from glovedrv.daemon.stats import Window
@@ -41,6 +50,38 @@ class SinkPolicy:
     backoff_max_s: float = 8.0
     disabled_retry_s: float = 30.0  # a disabled sink is still tried this often
     stop_timeout_s: float = 2.0  # how long stop() waits for a blocked send
+
+
+def estimate_problem(est: Estimate) -> str | None:
+    """Why ``est`` must not be sent (a non-finite or mis-shaped number), or None.
+
+    The daemon hands one estimate object to every worker: the answer for the last one asked about is kept,
+    so N sinks cost one check.
+    """
+    global _last_checked
+    last = _last_checked
+    if last is not None and last[0] is est:
+        return last[1]
+    problem = _problem(est)
+    _last_checked = (est, problem)
+    return problem
+
+
+def _problem(est: Estimate) -> str | None:
+    a = est.angles_deg
+    if getattr(a, "shape", None) != (5, 4):
+        return f"angles_deg has shape {np.shape(a)}, not (5, 4)"
+    if not math.isfinite(float(a.sum())):  # NaN and inf propagate through the sum
+        return "non-finite joint angles"
+    w = est.wrist
+    if w is not None and not math.isfinite(sum((*w.position_mm, *w.rotation_deg))):
+        return "a non-finite wrist pose"
+    if not math.isfinite(sum(st.confidence for st in est.fingers.values())):
+        return "a non-finite confidence"
+    return None
+
+
+_last_checked: tuple[Estimate, str | None] | None = None
 
 
 def inline_ok(sink: Sink) -> bool:
@@ -64,6 +105,8 @@ class SinkWorker:
         self.held_back = 0  # estimates the sink did not write (its send returned False: rate cap, device busy)
         self.skipped = 0  # estimates not sent because the sink was in backoff
         self.opened_ever = False
+        self.nonfinite = 0  # estimates refused at the sink boundary (a fault upstream)
+        self.sink_dropped = 0  # estimates the sink took but did not write (its own ``dropped`` counter moved)
         self.failures = 0
         self.consecutive = 0
         self.last_error = ""
@@ -84,6 +127,13 @@ class SinkWorker:
     def submit(self, estimate: Estimate) -> None:
         """Hand the newest estimate to the worker (or send it now, inline); never blocks."""
         if self.state in ("closed", "abandoned"):
+            return
+        problem = estimate_problem(estimate)
+        if problem is not None:
+            self.nonfinite += 1
+            if self.nonfinite == 1 or self.nonfinite % 1000 == 0:
+                log.error("sink %s: estimate %d not sent: %s (%d refused so far; a fault upstream)", self.name,
+                          estimate.seq, problem, self.nonfinite)
             return
         if self.inline and self.state == "ok" and self._opened and not self._stopping.is_set() \
                 and self._io.acquire(blocking=False):
@@ -168,16 +218,20 @@ class SinkWorker:
         Failures go to :meth:`_fail`; a ``send`` that returns False held the estimate back (its rate cap).
         """
         t0 = time.monotonic_ns()
+        dropped_before = _own_dropped(self.sink)
         try:
             wrote = self.sink.send(est) is not False
         except Exception as e:  # noqa: BLE001
             self._fail("send", e)
             return False
         t1 = time.monotonic_ns()
-        if wrote:
-            self.sent += 1
-        else:
+        if not wrote:
             self.held_back += 1
+        elif _own_dropped(self.sink) > dropped_before:  # taken, not written: not "sent", not a failure either
+            self.sink_dropped += 1
+            wrote = False
+        else:
+            self.sent += 1
         if self.state == "disabled":
             log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
         self.consecutive = 0
@@ -194,6 +248,13 @@ class SinkWorker:
     def status(self) -> dict:
         return {"name": self.name, "state": self.state, "sent": self.sent, "held_back": self.held_back,
                 "inline": self.inline_sent,
-                "dropped": self.dropped,
-                "skipped": self.skipped, "failures": self.failures, "last_error": self.last_error,
+                "dropped": self.dropped + self.sink_dropped, "sink_dropped": self.sink_dropped,
+                "nonfinite": self.nonfinite, "skipped": self.skipped, "failures": self.failures,
+                "last_error": self.last_error,
                 "send_ms": self.send_ms.summary(), "latency_ms": self.latency_ms.summary()}
+
+
+def _own_dropped(sink: Sink) -> int:
+    """The sink's own count of estimates it could not write (0 for a sink that keeps none)."""
+    n = getattr(sink, "dropped", 0)
+    return n if isinstance(n, int) else 0
