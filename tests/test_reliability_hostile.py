@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import struct
 import threading
 import time
+import zlib
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -296,3 +299,72 @@ def test_a_hid_fifo_with_a_reader_counts_every_report_as_sent(tmp_path):
     finally:
         os.close(reader)
     assert st["sink_dropped"] == 0 and st["sent"] == len(got) // REPORT_SIZE > 0, st
+
+
+# ---------------------------------------------------------------- images: the header is checked before decoding
+
+
+def _png_claiming(width: int, height: int, *, real_rows: bool = False) -> bytes:
+    """A grey PNG whose header says width x height; ``real_rows``: with the whole (all-zero) image data, a
+    decompression bomb of about 1 MB per 10^9 pixels, else with a token IDAT."""
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    if real_rows:
+        z = zlib.compressobj(9)
+        row = b"\0" * (width + 1)
+        idat = b"".join(z.compress(row) for _ in range(height)) + z.flush()
+    else:
+        idat = zlib.compress(b"\0" * 64)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def _estimate_refuses(tmp_path, capsys, name: str, data: bytes, says: str) -> None:
+    f = tmp_path / name
+    f.write_bytes(data)
+    t0 = time.monotonic()
+    err = _one_line_exit_2(capsys, ["estimate", "--camera", "webcam_640x480", str(f)])
+    assert time.monotonic() - t0 < 30 and str(f) in err and says in err, err
+    assert capsys.readouterr().out == ""  # no estimate printed
+
+
+def test_a_png_header_claiming_60000_square_is_refused_before_decoding(tmp_path, capsys):
+    _estimate_refuses(tmp_path, capsys, "huge.png", _png_claiming(60000, 60000), "60000x60000")
+
+
+def test_a_decompression_bomb_is_never_decoded(tmp_path, capsys):
+    bomb = _png_claiming(20000, 20000, real_rows=True)
+    assert len(bomb) < 2_000_000  # 400 megapixels in about a megabyte
+    _estimate_refuses(tmp_path, capsys, "bomb.png", bomb, "20000x20000")
+
+
+@pytest.mark.parametrize("size", [(1, 1), (320, 240), (640, 481)])
+def test_a_frame_of_the_wrong_size_is_refused_not_estimated(tmp_path, capsys, size):
+    ok, png = cv2.imencode(".png", np.zeros((size[1], size[0], 3), np.uint8))
+    assert ok
+    _estimate_refuses(tmp_path, capsys, "small.png", png.tobytes(), f"frame is {size[0]}x{size[1]}, the camera")
+
+
+def test_an_image_folder_skips_bombs_and_wrong_sizes_and_plays_the_rest(tmp_path, camera):
+    from glovedrv.capture.images import ImageFolderSource
+
+    (tmp_path / "a_bomb.png").write_bytes(_png_claiming(20000, 20000))
+    (tmp_path / "b_tiny.png").write_bytes(cv2.imencode(".png", np.zeros((1, 1, 3), np.uint8))[1].tobytes())
+    (tmp_path / "c_zero.png").write_bytes(b"")
+    os.mkfifo(tmp_path / "d_fifo.png")
+    cv2.imwrite(str(tmp_path / "e_good.png"), np.zeros((camera.height, camera.width, 3), np.uint8))
+    with ImageFolderSource(tmp_path, camera) as src:
+        frames = []
+        while (f := src.read()) is not None:
+            frames.append(f.name)
+    assert frames == ["e_good.png"] and src.skipped == 3  # the FIFO is not listed as a frame at all
+
+
+@pytest.mark.parametrize("ext", [".png", ".jpg", ".bmp"])
+def test_header_size_reads_what_opencv_writes(ext):
+    from glovedrv.capture.images import header_size
+
+    ok, data = cv2.imencode(ext, np.zeros((37, 53, 3), np.uint8))
+    assert ok and header_size(data.tobytes()) == (53, 37)
+    assert header_size(data.tobytes()[:5]) is None

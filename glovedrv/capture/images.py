@@ -2,7 +2,12 @@
 
 ``images:DIR`` plays every image in ``DIR`` once (``images:FILE`` plays one). Unreadable
 images and images of the wrong size are skipped, counted (``skipped``) and logged; the
-source never raises mid-stream. If the folder holds the renderer's ground truth
+source never raises mid-stream.
+
+Every image is read with :func:`read_image`: at most :data:`MAX_IMAGE_BYTES` from a regular file,
+and the size its PNG / JPEG / BMP header claims is checked *before* decoding (OpenCV allocates
+whatever a header claims, so a 1 MB file can ask for gigabytes), against the camera profile's
+resolution when there is one. If the folder holds the renderer's ground truth
 (``truth.jsonl``, one object per frame with a ``frame`` key), each frame carries its truth.
 """
 
@@ -11,21 +16,85 @@ from __future__ import annotations
 import json
 import logging
 import re
+import struct
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
+from glovedrv.bounded import read_bounded
 from glovedrv.errors import CaptureError
 from glovedrv.interfaces import SourceState
-from glovedrv.profile.models import CameraProfile
+from glovedrv.profile.models import MAX_RESOLUTION_PX, CameraProfile
 from glovedrv.types import Frame
 
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 TRUTH_FILES = ("truth.jsonl", "truth.json")
+MAX_IMAGE_BYTES = 64 * 1024 * 1024
+MAX_TRUTH_BYTES = 64 * 1024 * 1024
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) as a PNG, JPEG or BMP header states it, or None when ``data`` is none of those
+    (or its header is cut short)."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24 and data[12:16] == b"IHDR":
+        w, h = struct.unpack(">II", data[16:24])
+        return int(w), int(h)
+    if data[:2] == b"BM" and len(data) >= 26:
+        w, h = struct.unpack("<ii", data[18:26])
+        return abs(int(w)), abs(int(h))  # a negative height is a top-down bitmap
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 4 <= len(data):
+            if data[i] != 0xFF:
+                return None
+            marker = data[i + 1]
+            if marker == 0xFF:  # fill byte
+                i += 1
+                continue
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # no length
+                i += 2
+                continue
+            (length,) = struct.unpack(">H", data[i + 2:i + 4])
+            if marker in _JPEG_SOF:
+                if i + 9 > len(data):
+                    return None
+                h, w = struct.unpack(">HH", data[i + 5:i + 9])
+                return int(w), int(h)
+            if marker == 0xDA or length < 2:  # image data before any frame header
+                return None
+            i += 2 + length
+    return None
+
+
+def read_image(path: str | Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Decode the image file ``path`` as 8-bit BGR; CaptureError (naming the file) when it is not a readable
+    PNG / JPEG / BMP of at most :data:`MAX_IMAGE_BYTES`, when its header claims more than
+    MAX_RESOLUTION_PX pixels a side, or -- ``size`` = the expected (width, height) -- another size.
+    The header is checked before anything is decoded."""
+    p = Path(path)
+    data = read_bounded(p, MAX_IMAGE_BYTES, lambda msg: CaptureError(f"{p}: {msg}"))
+    claimed = header_size(data)
+    if claimed is None:
+        raise CaptureError(f"{p}: not a PNG, JPEG or BMP image (or its header is cut short)")
+    w, h = claimed
+    if not (0 < w <= MAX_RESOLUTION_PX and 0 < h <= MAX_RESOLUTION_PX):
+        raise CaptureError(f"{p}: its header claims {w}x{h} pixels; at most {MAX_RESOLUTION_PX} a side are read")
+    if size is not None and (w, h) != tuple(size):
+        raise CaptureError(f"{p}: frame is {w}x{h}, the camera profile expects {size[0]}x{size[1]} "
+                           "(use the camera profile the images were taken with)")
+    try:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error as e:
+        raise CaptureError(f"{p}: cannot be decoded ({str(e).strip().splitlines()[-1]})") from None
+    problem = "cannot be decoded" if img is None else frame_problem(img, size)
+    if problem:
+        raise CaptureError(f"{p}: {problem}")
+    return img
 
 
 def frame_problem(image: Any, size: tuple[int, int] | None) -> str | None:
@@ -61,13 +130,13 @@ def load_truth(folder: Path) -> dict[str, dict[str, Any]]:
             continue
         out: dict[str, dict[str, Any]] = {}
         try:
-            with p.open(encoding="utf-8") as fh:
-                for line in fh:
-                    line = line.strip()
-                    if line:
-                        obj = json.loads(line)
-                        if isinstance(obj, dict) and "frame" in obj:
-                            out[str(obj["frame"])] = obj
+            text = read_bounded(p, MAX_TRUTH_BYTES, lambda msg: ValueError(msg)).decode("utf-8")
+            for line in text.splitlines():
+                line = line.strip()
+                if line:
+                    obj = json.loads(line)
+                    if isinstance(obj, dict) and "frame" in obj:
+                        out[str(obj["frame"])] = obj
         except (OSError, ValueError) as e:
             log.warning("%s: ignoring ground truth (%s)", p, e)
             return {}
@@ -142,11 +211,11 @@ class ImageFolderSource:
             self._i += 1
             idx = self._visited  # files visited so far (skipped ones and loops too): the timestamp clock
             self._visited += 1
-            img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-            problem = "cannot be read as an image" if img is None else frame_problem(img, size)
-            if problem:
+            try:
+                img = read_image(f, size)
+            except CaptureError as e:
                 self.skipped += 1
-                log.warning("%s: skipping %s: %s", self.name, f.name, problem)
+                log.warning("%s: skipping %s", self.name, e)
                 continue
             frame = Frame(image=img, seq=self._seq, timestamp_ns=int(round(idx * 1e9 / self.fps)), source=self.name,
                           truth=self._truth.get(f.name), name=f.name)

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from glovedrv.capture.images import IMAGE_SUFFIXES, list_images
+from glovedrv.capture.images import IMAGE_SUFFIXES, list_images, read_image
 from glovedrv.errors import CaptureError, UsageError
 
 log = logging.getLogger(__name__)
@@ -93,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
     files = expand_inputs(args.inputs)
     dp, dc = default_profile_names()
     hand, cam = load_profiles(args.profile or dp, args.camera or dc)
+    # one image: refused (exit 2) before the estimator is built when it is not a readable frame of this camera
+    single = read_image(files[0], (cam.width, cam.height)) if len(files) == 1 else None
     settings: dict[str, Any] = {"policy": args.policy}
     if args.tables:
         settings["tables"] = args.tables
@@ -115,9 +117,10 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stdout
     try:
         for seq, path in enumerate(files):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                log.error("%s: not a readable image; skipped", path)
+            try:  # header checked before decoding; the wrong size is refused, never estimated
+                image = single if single is not None else read_image(path, (cam.width, cam.height))
+            except CaptureError as e:
+                log.error("%s; skipped", e)
                 skipped += 1
                 continue
             frame = Frame(image=image, seq=seq, timestamp_ns=int(round(seq / fps * 1e9)), source="images",
