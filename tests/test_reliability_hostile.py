@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from test_daemon_doubles import ListSink, PipelineDouble, SourceDouble, UdpCollector, run_daemon
+from test_daemon_doubles import FAST, ListSink, PipelineDouble, RaisingSink, SourceDouble, UdpCollector, run_daemon
 
 from glovedrv.cli import main as cli
 from glovedrv.errors import MAX_MESSAGE_CHARS, GlovedrvError, SinkError
@@ -368,3 +368,46 @@ def test_header_size_reads_what_opencv_writes(ext):
     ok, data = cv2.imencode(ext, np.zeros((37, 53, 3), np.uint8))
     assert ok and header_size(data.tobytes()) == (53, 37)
     assert header_size(data.tobytes()[:5]) is None
+
+
+# ---------------------------------------------------------------- sinks that can never work
+
+
+@pytest.mark.parametrize("url, says", [
+    ("udp://999.1.1.1:9301", "not an IPv4 address"),
+    ("udp://256.0.0.1:9301", "not an IPv4 address"),
+    ("osc://no-such-host.invalid:9000", "cannot resolve host"),
+    ("udp://no-such-host.invalid:9301?format=json", "cannot resolve host"),
+    ("hid:file:{tmp}/missing/x.bin", "does not exist"),
+    ("console:{tmp}/missing/view.txt", "does not exist"),
+    ("opengloves:{tmp}/missing/tty", "does not exist"),
+    ("opengloves:pty:{tmp}/missing/link", "does not exist"),
+])
+def test_a_sink_that_can_never_work_is_refused_at_start(tmp_path, capsys, url, says):
+    err = _one_line_exit_2(capsys, ["run", "--pipeline", "truth", "--no-control", "--sink",
+                                    url.format(tmp=tmp_path)])
+    assert "--sink '" in err and says in err, err
+
+
+def test_when_every_sink_has_failed_long_enough_the_daemon_stops_loudly(caplog):
+    from glovedrv.daemon import Daemon, DaemonConfig
+
+    sinks = [RaisingSink(name="a"), RaisingSink(name="b")]
+    d = Daemon(SourceDouble(n=None, fps=200.0), PipelineDouble(), sinks,
+               config=DaemonConfig(stats_interval_s=0, sink_policy=FAST, sinks_failed_exit_s=0.3, duration_s=30))
+    with d:
+        reason = d.run()
+    assert reason == "sinks failed"
+    assert "every sink has failed for over 0.3 s" in caplog.text and "a: send: SinkError" in caplog.text
+
+
+def test_one_healthy_sink_keeps_the_daemon_running():
+    d = run_daemon(SourceDouble(n=None, fps=200.0), PipelineDouble(), [RaisingSink(), ListSink()],
+                   sinks_failed_exit_s=0.05, frames=60)
+    assert d.stop_reason == "frames"
+
+
+def test_glovedrv_run_ends_with_status_1_when_its_only_sink_keeps_failing(caplog):
+    assert cli.main(["run", "--pipeline", "truth", "--no-control", "--render-in-process", "--stats-interval", "0",
+                     "--warm-up", "0", "--sinks-failed-exit", "0.5", "--sink", "console:/dev/full"]) == 1
+    assert "every sink has failed for over 0.5 s" in caplog.text

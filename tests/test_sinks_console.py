@@ -73,7 +73,9 @@ def test_file_output_and_rate_cap(tmp_path, monkeypatch, boot_s):
 def test_bad_rate_and_unwritable_path(tmp_path):
     with pytest.raises(SinkError, match="rate"):
         ConsoleSink("console:?rate=abc")
-    s = ConsoleSink(f"console:{tmp_path}/no/such/dir/x.txt")
+    with pytest.raises(SinkError, match="does not exist"):  # refused at start, before anything streams
+        ConsoleSink(f"console:{tmp_path}/no/such/dir/x.txt")
+    s = ConsoleSink(f"console:{tmp_path}/")  # a folder, not a file
     with pytest.raises(SinkError, match="cannot open"):
         s.open()
 

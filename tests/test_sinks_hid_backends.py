@@ -83,8 +83,8 @@ def test_fifo_never_blocks_and_follows_its_reader(tmp_path, monkeypatch):
 
 
 def test_file_errors_are_sink_errors(tmp_path):
-    with pytest.raises(SinkError, match="no such file or directory"):
-        make_hid_sink(f"hid:file:{tmp_path}/missing/dir/x.bin", None).open()
+    with pytest.raises(SinkError, match="does not exist"):  # the folder: refused when the URL is read
+        make_hid_sink(f"hid:file:{tmp_path}/missing/dir/x.bin", None)
     with pytest.raises(SinkError, match="is a directory"):
         make_hid_sink(f"hid:file:{tmp_path}", None).open()
 

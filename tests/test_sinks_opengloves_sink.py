@@ -155,8 +155,8 @@ def test_bad_urls(url, msg):
 
 
 def test_missing_serial_port_and_odd_baud(tmp_path, pty_pair):
-    with pytest.raises(SinkError, match="no such file or directory"):
-        make_og_sink(f"opengloves:{tmp_path}/nodir/ttyX", None).open()
+    with pytest.raises(SinkError, match="does not exist"):  # the folder: refused when the URL is read
+        make_og_sink(f"opengloves:{tmp_path}/nodir/ttyX", None)
     _, name = pty_pair
     with pytest.raises(SinkError, match="not a standard rate"):
         make_og_sink(f"opengloves:{name}?baud=12345", None).open()

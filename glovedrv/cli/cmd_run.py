@@ -59,6 +59,8 @@ def add_arguments(p: Any, *, sinks: bool = True) -> None:
     p.add_argument("--warm-up", type=float, default=30.0, metavar="SECONDS", dest="warm_up",
                    help="before streaming, wait at most this long for the estimator to be ready (posture model, "
                         "k-d trees; 0 = stream at once, the strategies use fallbacks meanwhile)")
+    p.add_argument("--sinks-failed-exit", type=float, default=60.0, metavar="SECONDS", dest="sinks_failed_exit",
+                   help="when every sink has failed for this long, stop with exit status 1 (0 = never; default 60)")
     p.add_argument("--instance", default="glovedrv", help="control socket name, for several daemons at once")
     p.add_argument("--no-control", action="store_true", help="do not open the control socket")
     p.add_argument("--log-file", metavar="PATH", default=None,
@@ -183,6 +185,8 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     _positive("--duration", args.duration)
     if args.stats_interval < 0:
         raise UsageError(f"--stats-interval must be >= 0 (got {args.stats_interval})")
+    if not args.sinks_failed_exit >= 0:
+        raise UsageError(f"--sinks-failed-exit must be >= 0 seconds (got {args.sinks_failed_exit})")
     if not args.warm_up >= 0:
         raise UsageError(f"--warm-up must be >= 0 seconds (got {args.warm_up})")
     if args.verbose == 0:  # the periodic statistics line is INFO: show it unless asked to be quiet
@@ -220,7 +224,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
 
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
                           control_path=control_path,
-                          warm_up_s=args.warm_up, log_location=log_location)
+                          warm_up_s=args.warm_up, log_location=log_location, sinks_failed_exit_s=args.sinks_failed_exit)
     daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
     preview = start_preview(daemon, getattr(args, "preview", None))  # an ExitStack, empty without --preview
     with preview, daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled
@@ -232,4 +236,4 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     never = [w for w in daemon.workers if w.never_opened()]
     for w in never:
         dlog.error("sink %s never opened (%d attempts; last: %s)", w.name, w.failures, w.last_error)
-    return 1 if reason == "source failed" or never else 0
+    return 1 if reason in ("source failed", "sinks failed") or never else 0

@@ -77,6 +77,7 @@ class DaemonConfig:
     warm_up_s: float = 30.0  # before streaming, wait this long at most for the pipeline to be ready (0 = don't)
     freeze_gc: bool = True  # after start-up, move every object to the GC's permanent generation (gc.freeze)
     log_location: str = ""  # where the daemon's log goes, in words (status "log")
+    sinks_failed_exit_s: float = 60.0  # every sink failing this long without one success -> stop (0 = never)
 
 
 def warm_pipeline(pipeline: Any) -> None:
@@ -313,6 +314,11 @@ class Daemon:
             if next_stats is not None and now >= next_stats:
                 log.info("%s", self.stats_line())
                 next_stats = now + int(cfg.stats_interval_s * 1e9)
+            if self._all_sinks_failed_for(now) > cfg.sinks_failed_exit_s > 0:
+                log.error("every sink has failed for over %g s (%s); stopping: check the --sink addresses and "
+                          "devices", cfg.sinks_failed_exit_s,
+                          "; ".join(f"{w.name}: {w.last_error}" for w in self.workers))
+                self.stop("sinks failed")
             busy = self._busy_since_ns
             if busy and (now - busy) / 1e9 > cfg.stall_warn_s and warned_for != self._busy_seq:
                 warned_for = self._busy_seq
@@ -324,6 +330,13 @@ class Daemon:
             log.error("pipeline: still busy with frame %d %.1f s after the stop request; abandoned so the "
                       "daemon can shut down", self._busy_seq, cfg.pipeline_stop_timeout_s)
         return self.stop_reason
+
+    def _all_sinks_failed_for(self, now_ns: int) -> float:
+        """Seconds since the last of the sinks started failing, when every sink is failing now; else 0."""
+        since = [w.failing_since_ns for w in self.workers]
+        if not since or not all(since):
+            return 0.0
+        return (now_ns - max(since)) / 1e9
 
     def _loop(self) -> None:
         cfg = self.config

@@ -109,6 +109,7 @@ class SinkWorker:
         self.sink_dropped = 0  # estimates the sink took but did not write (its own ``dropped`` counter moved)
         self.failures = 0
         self.consecutive = 0
+        self.failing_since_ns = 0  # monotonic time of the first failure since the last success (0 = healthy)
         self.last_error = ""
         self.send_ms = Window()
         self.latency_ms = Window()  # capture timestamp -> send() returned
@@ -162,6 +163,8 @@ class SinkWorker:
     def _fail(self, what: str, e: BaseException) -> None:
         self.failures += 1
         self.consecutive += 1
+        if not self.failing_since_ns:
+            self.failing_since_ns = time.monotonic_ns()
         self.last_error = f"{what}: {type(e).__name__}: {e}".splitlines()[0]
         self._close_quietly()
         if self.consecutive >= self.policy.max_failures:
@@ -235,6 +238,7 @@ class SinkWorker:
         if self.state == "disabled":
             log.warning("sink %s: working again after %d failures", self.name, self.consecutive)
         self.consecutive = 0
+        self.failing_since_ns = 0
         self.state = "ok"
         self.send_ms.add((t1 - t0) / 1e6)
         if wrote:

@@ -12,6 +12,7 @@ import ipaddress
 import logging
 import socket
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
@@ -67,7 +68,34 @@ def parse_net_url(url: str, *, scheme: str, default_port: int, allowed: tuple[st
         query[k] = vals[0]
     if port == 0:
         raise SinkError(f"{sink_arg(url)}: port 0 is not a destination")
-    return NetTarget(scheme, parts.hostname or DEFAULT_HOST, port or default_port, query)
+    host = parts.hostname or DEFAULT_HOST
+    check_host(url, host)
+    return NetTarget(scheme, host, port or default_port, query)
+
+
+def check_host(url: str, host: str) -> None:
+    """A sink's host must be an IP address or a name that resolves now: ``udp://999.1.1.1:9301`` or a typo
+    in a host name is refused at start (SinkError), not streamed into the void."""
+    try:
+        ipaddress.ip_address(host.split("%")[0])
+        return
+    except ValueError:
+        pass
+    if host.replace(".", "").isdigit():
+        raise SinkError(f"{sink_arg(url)}: {short_repr(host)} is not an IPv4 address (four numbers 0..255)")
+    try:
+        socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as e:
+        raise SinkError(f"{sink_arg(url)}: cannot resolve host {short_repr(host)} "
+                        f"({getattr(e, 'strerror', None) or e}); check the spelling") from None
+
+
+def check_folder(url: str, path: str) -> None:
+    """A sink writing to ``path`` needs its folder to exist: refused at start (SinkError) otherwise."""
+    folder = Path(path).expanduser().parent
+    if not folder.is_dir():
+        raise SinkError(f"{sink_arg(url)}: folder {short_repr(str(folder), URL_QUOTE_CHARS)} does not exist "
+                        "(create it first)")
 
 
 def is_loopback(host: str) -> bool:

@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from glovedrv.errors import SinkError
 from glovedrv.joints import FINGER_JOINTS, FINGERS, THUMB_JOINTS
+from glovedrv.sinks import check_folder
 from glovedrv.terminal import LiveBlock
 from glovedrv.types import Estimate, FingerState
 
@@ -87,6 +88,8 @@ class ConsoleSink:
             self._min_interval = 1.0 / rate
         except (ValueError, ZeroDivisionError):
             raise SinkError(f"{url}: rate must be a positive number of updates per second") from None
+        if self._path:
+            check_folder(url, self._path)
         self._out: IO[str] | None = None
         self._own = False
         self._last: float | None = None  # when the view was last drawn (None: never)

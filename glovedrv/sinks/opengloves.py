@@ -69,7 +69,7 @@ import numpy.typing as npt
 from glovedrv.errors import SinkError
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, JOINTS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import Limits
-from glovedrv.sinks import HandGate, float_option
+from glovedrv.sinks import HandGate, check_folder, float_option
 from glovedrv.sinks.hid.file_backend import NonBlockingWriter
 from glovedrv.sinks.opengloves_io import PtyWriter, WindowsPipeWriter, configure_tty
 from glovedrv.types import Estimate
@@ -265,6 +265,8 @@ class OpenGlovesSink:
             q.setdefault("format", "pipe_v2")
         if not self.path:
             raise SinkError(f"--sink {url!r}: missing path (e.g. opengloves:/dev/ttyUSB0)")
+        if self.kind != "pipe":
+            check_folder(url, self.path)
         self.format = q.get("format", "alpha")
         if self.format not in FORMATS:
             raise SinkError(f"--sink {url!r}: format={self.format!r} is not one of {', '.join(FORMATS)}")

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 from urllib.parse import parse_qs
 
 from glovedrv.errors import SinkError, short_repr
-from glovedrv.sinks import sink_arg
+from glovedrv.sinks import check_folder, sink_arg
 from glovedrv.sinks.hid.descriptor import GLOVE_DESCRIPTOR, DeviceIdentity
 from glovedrv.sinks.hid.report import pack_report
 from glovedrv.types import Estimate
@@ -109,6 +109,7 @@ def make_backend(url: str) -> HidBackend:
 
     if not rest:
         raise SinkError(f"{sink_arg(url)}: expected hid:file:PATH")
+    check_folder(url, rest)
     return FileDevice(rest, prefix=q.get("prefix", "none"), append=_flag(url, "append", q.get("append", "0")),
                       rdesc_path=q.get("rdesc") or None, descriptor=GLOVE_DESCRIPTOR)
 
