@@ -188,6 +188,8 @@ class EstimationPipeline:
                 log.error("reset of %s failed: %s", type(part).__name__, e)
 
     def close(self) -> None:
+        """Release the front end and stop what the strategies still do in the background (a model build)."""
+        call_strategies(self.estimator.strategies, "close")
         close = getattr(self.extractor, "close", None)
         if callable(close):
             close()

@@ -216,6 +216,9 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     def reloader(profile: str | None, camera: str | None) -> Components:
         p, c = profile or current["profile"], camera or current["camera"]
         h, cm = load_profiles(p, c)
+        if daemon.ctx is not None and h == daemon.ctx.hand and cm == daemon.ctx.camera:
+            current.update(profile=p, camera=c)
+            return Components(daemon.ctx, daemon.pipeline)  # nothing changed: keep all (the daemon says so)
         new_ctx = ComponentContext(h, cm, settings)
         new_pipeline = make_pipeline(args.pipeline, new_ctx, registry)
         new_source = registry.source(args.source, new_ctx) if camera else None

@@ -59,7 +59,8 @@ class Components:
     source: CaptureSource | None = None
 
 
-Reloader = Callable[[str | None, str | None], Components]  # (profile or None, camera or None) -> Components
+# (profile or None, camera or None) -> Components; the daemon's own pipeline back (and no source) = nothing changed
+Reloader = Callable[[str | None, str | None], Components]
 # called on the pipeline thread after each frame's datagrams were sent: (daemon, captured frame, estimate sent)
 FrameObserver = Callable[["Daemon", CapturedFrame, Estimate], None]
 
@@ -93,6 +94,18 @@ def warm_pipeline(pipeline: Any) -> None:
         from glovedrv.pipeline import call_strategies
 
         call_strategies(strategies, "prebuild")
+
+
+def release_memory() -> None:
+    """Collect the old pipeline's cycles and hand freed heap pages back to the system (glibc ``malloc_trim``),
+    so RSS stays flat over many reloads instead of keeping each old model's pages."""
+    gc.collect()
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to trim
+        pass
 
 
 class Daemon:
@@ -156,6 +169,9 @@ class Daemon:
             with contextlib.suppress(Exception):
                 self.pipeline.close()
             raise
+        if self._stop_evt.is_set():  # stopped during the warm-up: open nothing, run() returns at once
+            self._entered = True
+            return self
         try:
             self.source.open()
         except BaseException as e:
@@ -194,7 +210,7 @@ class Daemon:
         """
         budget = self.config.warm_up_s
         t0 = time.monotonic()
-        if budget > 0:
+        if budget > 0 and not self._stop_evt.is_set():
             done = threading.Event()
             pipeline = self.pipeline
 
@@ -207,7 +223,14 @@ class Daemon:
                     done.set()
 
             threading.Thread(target=work, name="glovedrv-warm-up", daemon=True).start()
-            if not done.wait(budget):
+            end = t0 + budget
+            # a stop (a signal, the control socket) ends the wait at once; closing the pipeline then stops the build
+            while not done.wait(0.05) and not self._stop_evt.is_set() and time.monotonic() < end:
+                pass
+            if self._stop_evt.is_set() and not done.is_set():
+                log.info("stopped during the warm-up")
+                return time.monotonic() - t0
+            if not done.is_set():
                 log.warning("the pipeline is not ready after %.0f s (building a model?): streaming now; "
                             "hidden fingers use fallbacks until it is", budget)
         took = time.monotonic() - t0
@@ -238,7 +261,8 @@ class Daemon:
         except Exception as e:  # noqa: BLE001
             log.warning("source %s: close raised %s", getattr(self.source, "name", "?"), e)
         self._fail_pending_actions("daemon stopped")
-        call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
+        if self._started_ns:  # not when stopped during the warm-up: nothing had started
+            call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
         if self._froze_gc:  # hand the start-up objects back to the collector (a process may run daemons in turn)
             self._froze_gc = False
             gc.unfreeze()
@@ -300,7 +324,7 @@ class Daemon:
         if not self._entered:
             raise RuntimeError("use the Daemon as a context manager: `with Daemon(...) as d: d.run()`")
         cfg = self.config
-        if self.capture is None:
+        if self.capture is None and not self._stop_evt.is_set():
             self._start_capture()  # started here, not in __enter__, so frame 0 does not wait for run()
         loop = threading.Thread(target=self._loop, name="glovedrv-pipeline", daemon=True)
         loop.start()
@@ -452,11 +476,16 @@ class Daemon:
             msg = str(e) if isinstance(e, GlovedrvError) else clip(f"{type(e).__name__}: {e}")
             log.error("%s failed, keeping the current profile: %s", cmd, msg)
             return {"ok": False, "error": msg}
+        if comps.pipeline is self.pipeline and comps.source is None:  # the same profiles: nothing to rebuild
+            log.info("%s: profile %s, camera %s unchanged", cmd, comps.ctx.hand.name, comps.ctx.camera.name)
+            return {"ok": True, "profile": comps.ctx.hand.name, "camera": comps.ctx.camera.name, "unchanged": True}
         old = self.pipeline
         self.pipeline = comps.pipeline
         self.ctx = comps.ctx
         with contextlib.suppress(Exception):
-            old.close()
+            old.close()  # also cancels what it still builds in the background (a posture model)
+        del old
+        release_memory()
         if comps.source is not None:
             self._swap_source(comps.source)
         self.reloads += 1

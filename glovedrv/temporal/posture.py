@@ -47,6 +47,8 @@ import atexit
 import logging
 import math
 import threading
+import time
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -74,16 +76,16 @@ from glovedrv.temporal.posture_library import (
     tip_visibility,
 )
 from glovedrv.temporal.posture_model import (
-    _BUILD_LOCK,
-    _TREES,
     FEATURES,
     RENDER_SIZE,
     BuildCancelled,
     PostureModel,
     build_posture_model,
+    check_cancelled,
     default_cache_dir,
     geometry_key,
     posture_model_for,
+    trees_for,
 )
 from glovedrv.temporal.util import Limits, fast_replace
 
@@ -189,6 +191,8 @@ class PostureStrategy:
         self.model: PostureModel | None = None
         self._trees: dict[tuple[int, ...], object] = {}
         self._loader: threading.Thread | None = None
+        self._stop = threading.Event()  # close(): ends a load / build / tree prebuild at its next check
+        _LIVE.add(self)
         hi = self.limits.hi
         self._full = [float(hi[r, DIP] + hi[r, PIP] + hi[r, MP_FLEX]) for r in range(1, 5)]  # flexion 100 %
         self._columns: dict[tuple[int, ...], npt.NDArray[np.intp]] = {}
@@ -201,6 +205,7 @@ class PostureStrategy:
             self._use(model)
 
     def _use(self, model: PostureModel, *, prebuild: bool = False) -> None:
+        """Publish ``model`` (its query columns; with ``prebuild`` every k-d tree first, cancellable)."""
         a, f = model.angles_deg, model.features
         base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
                                 f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
@@ -218,8 +223,7 @@ class PostureStrategy:
             hid = [np.minimum(np.interp(share[:, r], HIDDEN_GRID_PCT, model.hidden_p[r]), cap)[:, None]
                    / TOL["hidden_p"] for r in range(5)]
         # one set of trees per model and process (the query space depends only on the model)
-        with _BUILD_LOCK:
-            trees = _TREES.setdefault(id(model), {})
+        trees = trees_for(model)
         if prebuild:  # every subset of seen fingers, so no frame ever waits for a tree build
             from itertools import combinations
 
@@ -227,6 +231,7 @@ class PostureStrategy:
 
             for n in range(6):
                 for answered in combinations(range(5), n):
+                    check_cancelled(self._stop)
                     if answered not in trees:
                         trees[answered] = cKDTree(_columns(base, per, hid, answered), leafsize=LEAF_SIZE)
         self._base, self._per_finger, self._hidden, self._trees = base, per, hid, trees
@@ -235,43 +240,50 @@ class PostureStrategy:
 
     def _load_in_background(self) -> None:
         """First use without a model: load / build it on a daemon thread; the fallback answers meanwhile."""
-        if self._loader is not None:
+        if self._loader is not None or self._stop.is_set():
             return
         assert self.camera is not None
 
-        stop = threading.Event()
-
         def work() -> None:
             try:
-                self._use(posture_model_for(self.prof, self.camera, stop=stop), prebuild=True)  # type: ignore[arg-type]
+                self._use(posture_model_for(self.prof, self.camera, stop=self._stop),  # type: ignore[arg-type]
+                          prebuild=True)
             except BuildCancelled:
-                log.info("posture model build stopped at shutdown (nothing cached)")
+                log.info("posture model load stopped (its pipeline closed; nothing cached)")
             except Exception:  # noqa: BLE001 - the strategy keeps answering with its fallback
                 log.exception("building the posture model failed; hidden fingers use the fallback")
 
-        def shutdown() -> None:  # runs at interpreter exit: stop after the current chunk, never mid-render
-            stop.set()
-            thread.join(timeout=10.0)
-
-        thread = threading.Thread(target=work, name="glovedrv-posture-model", daemon=True)
-        self._loader = thread
-        atexit.register(shutdown)
-        thread.start()
+        self._loader = threading.Thread(target=work, name="glovedrv-posture-model", daemon=True)
+        self._loader.start()
 
     def warm_up(self) -> None:
         """Load (or, the first time for a hand, build) the model now, on the caller's thread.
 
         Batch tools (``glovedrv estimate``) call this before the first frame, so their output does not
         depend on how far a background load got; the daemon leaves it to the background instead.
-        k-d trees are still built when first needed.
+        k-d trees are still built when first needed. :meth:`close` (from another thread) ends it early.
         """
         if self.model is None and self.camera is not None:
-            self._use(posture_model_for(self.prof, self.camera))
+            try:
+                self._use(posture_model_for(self.prof, self.camera, stop=self._stop))
+            except BuildCancelled:
+                log.info("posture model load stopped (its pipeline closed; nothing cached)")
+
+    def close(self, timeout_s: float = 0.0) -> None:
+        """Stop a load, build or tree prebuild in progress (at its next check: well under a second) and let the
+        model go; ``timeout_s`` > 0 also waits that long for the loader thread to end."""
+        self._stop.set()
+        t = self._loader
+        if t is not None and timeout_s > 0:
+            t.join(timeout_s)
 
     def prebuild(self) -> None:
         """Build every k-d tree now (what the background load does), so no frame waits for one."""
         if self.model is not None:
-            self._use(self.model, prebuild=True)
+            try:
+                self._use(self.model, prebuild=True)
+            except BuildCancelled:
+                log.info("k-d tree prebuild stopped (its pipeline closed)")
 
     def reset(self) -> None:
         self._knn.reset()
@@ -454,3 +466,21 @@ class PostureStrategy:
         """The prior's answer -- the neighbours' weighted median of four-finger flexion -- is past ``pt``."""
         assert self._tf is not None
         return bool(_weighted_median(self._tf[idx][:, None], w)[0] >= pt)
+
+
+_LIVE: weakref.WeakSet[PostureStrategy] = weakref.WeakSet()  # strategies that may have a load in progress
+SHUTDOWN_WAIT_S = 2.0  # at interpreter exit, how long all loads together get to reach a check
+
+
+@atexit.register
+def _stop_loads_at_exit() -> None:
+    """At interpreter exit: stop every load in progress, never mid-render (a daemon thread inside OpenCV
+    while the interpreter finalises can crash it); at most :data:`SHUTDOWN_WAIT_S` in all."""
+    live = list(_LIVE)
+    for strat in live:
+        strat._stop.set()
+    end = time.monotonic() + SHUTDOWN_WAIT_S
+    for strat in live:
+        t = strat._loader
+        if t is not None:
+            t.join(max(0.0, end - time.monotonic()))

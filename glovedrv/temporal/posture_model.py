@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import threading
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,17 +95,24 @@ def default_cache_dir() -> Path:
 
 
 class BuildCancelled(Exception):
-    """A background posture-model build was told to stop (interpreter shutdown)."""
+    """A posture-model build (or the wait for one) was told to stop: its pipeline closed, or shutdown."""
+
+
+def check_cancelled(stop: threading.Event | None) -> None:
+    """Raise :class:`BuildCancelled` when ``stop`` is set (the build's cancellation points call this)."""
+    if stop is not None and stop.is_set():
+        raise BuildCancelled()
 
 
 def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
-                        chunk: int = 1000, stop: threading.Event | None = None,
+                        chunk: int = 250, stop: threading.Event | None = None,
                         limit_shares: tuple[float, float] = (0.0, 0.0),
                         family_shares: Sequence[float] = FAMILY_SHARES,
                         progress: Callable[[int], None] | None = None) -> PostureModel:
     """Render and measure ``n`` library postures at random wrists (a few seconds per 10 000).
 
-    ``stop``: checked between chunks; when set, :class:`BuildCancelled` is raised.
+    ``stop``: checked before every posture is measured (a fraction of a second apart at most, since a
+    chunk's silhouettes render in one batch); when set, :class:`BuildCancelled` is raised.
     ``progress``: called with the number of postures done after each chunk (a progress bar).
     """
     from glovedrv.features.silhouette import silhouette_features
@@ -121,13 +129,13 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
     centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
     feats = np.full((n, len(FEATURES)), np.nan)
     for s in range(0, n, chunk):
-        if stop is not None and stop.is_set():
-            raise BuildCancelled()
+        check_cancelled(stop)
         idx = range(s, min(s + chunk, n))
         wrists = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
                   for i in idx]
         masks = sc.render_silhouettes(angles[s:s + len(idx)], wrists, RENDER_SIZE)
         for j, i in enumerate(idx):
+            check_cancelled(stop)
             w = wrists[j]
             f = silhouette_features(masks[j], w.rotation_matrix(), w.position_mm, centre, lens.fx, lens.fy,
                                     lens.cx, lens.cy)
@@ -135,8 +143,7 @@ def build_posture_model(prof: HandProfile, camera: CameraProfile, n: int = LIBRA
         if progress is not None:
             progress(len(idx))
     ok = np.all(np.isfinite(feats), axis=1) & (feats[:, 0] > 0)
-    if stop is not None and stop.is_set():
-        raise BuildCancelled()
+    check_cancelled(stop)
     m = min(VISIBILITY_SAMPLE, n)  # the library's order is random: its first postures are a fair sample
     sample = [WristPose((float(off[i, 0]), float(off[i, 1]), float(dist[i])), tuple(rot[i].tolist()))
               for i in range(m)]
@@ -153,20 +160,37 @@ def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBR
     :func:`build_posture_model`, called only when it is built).
 
     One build per process and file: concurrent callers (several pipelines starting at
-    once) wait for the first one's result instead of rendering the library again.
+    once) wait for the first one's result instead of rendering the library again. ``stop`` also
+    ends that wait (:class:`BuildCancelled`). A model is kept in memory only while a strategy uses
+    it: once the last one is gone (a reload to another geometry), it and its k-d trees are freed.
     """
     key = geometry_key(prof, n, seed)
     path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = path / f"{prof.name}-{key}.npz"
-    with _BUILD_LOCK:
+    while not _BUILD_LOCK.acquire(timeout=0.05):
+        check_cancelled(stop)
+    try:
         model = _MODELS.get(path)
         if model is None:
-            model = _MODELS[path] = _load_or_build(prof, camera, path, n, seed, stop, progress)
+            model = _load_or_build(prof, camera, path, n, seed, stop, progress)
+            _MODELS[path] = model
+    finally:
+        _BUILD_LOCK.release()
     return model
 
 
+def trees_for(model: PostureModel) -> dict[tuple[int, ...], object]:
+    """The k-d trees of ``model`` (filled by the strategies), one set per model and process, freed with it."""
+    with _BUILD_LOCK:
+        trees = _TREES.get(id(model))
+        if trees is None:
+            trees = _TREES[id(model)] = {}
+            weakref.finalize(model, _TREES.pop, id(model), None)
+    return trees
+
+
 _BUILD_LOCK = threading.Lock()
-_MODELS: dict[Path, PostureModel] = {}
+_MODELS: weakref.WeakValueDictionary[Path, PostureModel] = weakref.WeakValueDictionary()
 _TREES: dict[int, dict[tuple[int, ...], object]] = {}  # id(model) -> k-d trees by answered fingers
 
 

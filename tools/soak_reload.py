@@ -1,0 +1,146 @@
+"""Reload soak: N reloads of a running `glovedrv run`, its RSS and thread count after each, then SIGTERM.
+
+The daemon runs as a subprocess (real estimator, synthetic source, one loopback UDP sink this script
+reads) on a copy of the built-in right-hand profile. Each reload goes through the control socket
+(the same path as SIGHUP); its answer and then fresh datagrams are waited for, so nothing here guesses
+timings. ``--edit`` changes the profile's geometry before every reload (a new posture model each time:
+the build of the previous one must be cancelled and its model freed); without it the profile is
+unchanged (the reload must cost nothing). At the end SIGTERM is sent and the time to exit measured.
+
+    python tools/soak_reload.py --reloads 100           # unchanged profile
+    python tools/soak_reload.py --reloads 100 --edit    # new geometry every reload
+    python tools/soak_reload.py --reloads 10 --json     # one JSON object (tests/test_reliability_lifecycle.py)
+
+Prints RSS (MiB) and threads after the first reload and after the last (and their ranges), the exit
+time and status. Exit status 1 when RSS grew more than 5 %, threads grew, or the exit took over 3 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from glovedrv.daemon.control import request
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def proc_status(pid: int) -> dict[str, int]:
+    """VmRSS (KiB) and Threads of a live process, from /proc."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, val = line.partition(":")
+        if key in ("VmRSS", "Threads"):
+            out[key] = int(val.split()[0])
+    return out
+
+
+def wait_datagrams(sock: socket.socket, n: int, timeout_s: float) -> bool:
+    """True once ``n`` new datagrams arrived (within ``timeout_s``); what was queued before is dropped first."""
+    sock.setblocking(False)
+    try:
+        while True:
+            sock.recv(65536)
+    except BlockingIOError:
+        pass
+    end = time.monotonic() + timeout_s
+    got = 0
+    while got < n:
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        sock.settimeout(left)
+        try:
+            sock.recv(65536)
+        except TimeoutError:
+            return False
+        got += 1
+    return True
+
+
+def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix="glovedrv-soak-reload-"))
+    prof = yaml.safe_load((ROOT / "profiles" / "default_right.yaml").read_text())
+    hand = tmp / "hand.yaml"
+    hand.write_text(yaml.safe_dump(prof, sort_keys=False))
+    rt = tmp / "run"
+    env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp / "home")}
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    argv = [sys.executable, "-m", "glovedrv", "run", "--pipeline", "estimator", "--profile", str(hand),
+            "--stats-interval", "0", "--instance", "soak", "--sink", f"udp://127.0.0.1:{sock.getsockname()[1]}"]
+    log = (tmp / "daemon.log").open("w")
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, env=env)
+    samples: list[dict[str, int]] = []
+    answers: list[dict] = []
+    try:
+        if not wait_datagrams(sock, 5, timeout_s):
+            raise RuntimeError(f"the daemon did not stream (log: {tmp / 'daemon.log'})")
+        for i in range(reloads):
+            if edit:  # a new geometry every time: 0.01 mm on the index finger's proximal phalanx
+                prof["fingers"]["index"]["lengths_mm"]["proximal"] = round(45.81 + 0.01 * (i + 1), 2)
+                hand.write_text(yaml.safe_dump(prof, sort_keys=False))
+            answers.append(request({"cmd": "reload"}, path=rt / "soak.sock", timeout_s=timeout_s))
+            if not wait_datagrams(sock, 3, timeout_s):
+                raise RuntimeError(f"no datagrams after reload {i + 1}")
+            samples.append(proc_status(proc.pid))
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        try:
+            code = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            code = None
+        exit_s = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        sock.close()
+        log.close()
+    rss = [s["VmRSS"] / 1024 for s in samples]
+    threads = [s["Threads"] for s in samples]
+    return {
+        "reloads": reloads, "edit": edit, "ok_answers": sum(1 for a in answers if a.get("ok")),
+        "unchanged_answers": sum(1 for a in answers if a.get("unchanged")),
+        "rss_mib_first": round(rss[0], 1) if rss else None, "rss_mib_last": round(rss[-1], 1) if rss else None,
+        "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
+        "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
+        "threads_max": max(threads) if threads else None,
+        "sigterm_exit_s": round(exit_s, 2), "exit_code": code, "log": str(tmp / "daemon.log"),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reloads", type=int, default=100)
+    ap.add_argument("--edit", action="store_true", help="change the profile's geometry before every reload")
+    ap.add_argument("--json", action="store_true", help="print one JSON object only")
+    args = ap.parse_args()
+    r = soak(args.reloads, args.edit)
+    rss_growth = (r["rss_mib_last"] - r["rss_mib_first"]) / r["rss_mib_first"]
+    ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["sigterm_exit_s"] <= 3.0 \
+        and r["exit_code"] == 0 and r["ok_answers"] == r["reloads"]
+    if args.json:
+        print(json.dumps(r))
+    else:
+        print(f"{r['reloads']} reloads ({'edited' if r['edit'] else 'unchanged'} profile), "
+              f"{r['ok_answers']} answered ok ({r['unchanged_answers']} unchanged)")
+        print(f"  RSS MiB after reload 1 -> {r['reloads']}: {r['rss_mib_first']} -> {r['rss_mib_last']} "
+              f"({rss_growth * 100:+.1f} %; range {r['rss_mib_min']}..{r['rss_mib_max']})")
+        print(f"  threads: {r['threads_first']} -> {r['threads_last']} (max {r['threads_max']})")
+        print(f"  SIGTERM -> exit {r['exit_code']} in {r['sigterm_exit_s']} s")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
