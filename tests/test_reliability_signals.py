@@ -71,32 +71,72 @@ def test_signal_while_streaming_during_a_reload_and_twice(tmp_path, sig):
             _clean(tmp_path, f"{stage}{sig}", rt, err)
 
 
+class _Log:
+    """Reads a daemon's stderr on a thread; ``seen(text)`` is an event set when a line contains ``text``."""
+
+    def __init__(self, proc: subprocess.Popen, marks: tuple[str, ...]) -> None:
+        self.lines: list[str] = []
+        self.events = {m: threading.Event() for m in marks}
+        self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._t.start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stderr:
+            self.lines.append(line)
+            for m, e in self.events.items():
+                if m in line:
+                    e.set()
+
+    def text(self) -> str:
+        self._t.join(10)
+        return "".join(self.lines)
+
+
+# the moments: at once (still importing: Python's default handler), when the control socket opens (the
+# daemon's handlers are installed, nothing streams yet), when it says "running" (sinks and source open)
+MOMENTS = ("importing", "control socket", "running:")
+
+
 def test_signals_at_random_moments_of_start_up(tmp_path):
-    """Before the daemon exists Python's default applies (nothing opened yet); after, a clean 0."""
+    """Before the daemon exists Python's default applies (nothing opened yet); after, a clean 0. Each signal
+    is sent at a moment the daemon's own log marks, so a slow machine only shifts when, not what."""
     rng = random.Random(3)
-    with UdpCollector() as col:
-        runs = []
-        for k in range(6):
-            sig = (signal.SIGTERM, signal.SIGINT)[k % 2]
-            proc, rt = _start(tmp_path, f"start{k}", col.port)
-            runs.append((k, sig, proc, rt, rng.uniform(0.05, 4.0)))
-        t0 = time.monotonic()
-        for _k, sig, proc, _rt, delay in sorted(runs, key=lambda r: r[4]):
-            time.sleep(max(0.0, t0 + delay - time.monotonic()))
-            proc.send_signal(sig)
-        codes = []
-        for k, sig, proc, rt, _delay in runs:
-            rc, err = _finish(proc)
-            started = "control socket" in err  # the daemon existed (its handlers were installed before this)
-            codes.append((sig.name, rc, started))
-            if started:
-                assert rc == 0, (k, sig, rc, err[-1500:])
-                _clean(tmp_path, f"start{k}", rt, err)
-            else:  # still importing: Python's default (numpy may turn Ctrl-C into an ImportError, exit 1)
-                assert rc != 0 and not (rt.exists() and list(rt.glob("*.sock")))
-                assert not (tmp_path / f"og_start{k}").exists()
-    print("signal, exit code, daemon started:", codes)
-    assert any(c[2] for c in codes) and not all(c[2] for c in codes), "the delays missed one of the two stages"
+    procs: list[subprocess.Popen] = []
+    try:
+        with UdpCollector() as col:
+            runs = []
+            for k in range(6):
+                sig = (signal.SIGTERM, signal.SIGINT)[k % 2]
+                moment = MOMENTS[rng.randrange(3)] if k >= 3 else MOMENTS[k]  # each moment at least once
+                proc, rt = _start(tmp_path, f"start{k}", col.port)
+                procs.append(proc)
+                log = _Log(proc, MOMENTS[1:])
+                if moment != "importing":
+                    assert log.events[moment].wait(120), f"no {moment!r} line:\n{''.join(log.lines)[-1500:]}"
+                proc.send_signal(sig)
+                runs.append((k, sig, moment, proc, rt, log))
+            codes = []
+            for k, sig, moment, proc, rt, log in runs:
+                try:
+                    rc = proc.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    raise AssertionError(f"daemon {k} did not exit after {sig.name} at {moment!r}") from None
+                err = log.text()
+                started = "control socket" in err  # the daemon existed (its handlers were installed before this)
+                codes.append((sig.name, moment, rc, started))
+                assert started == (moment != "importing"), (k, moment, err[-1500:])
+                if started:
+                    assert rc == 0, (k, sig, rc, err[-1500:])
+                    _clean(tmp_path, f"start{k}", rt, err)
+                else:  # still importing: Python's default (numpy may turn Ctrl-C into an ImportError, exit 1)
+                    assert rc != 0 and not (rt.exists() and list(rt.glob("*.sock")))
+                    assert not (tmp_path / f"og_start{k}").exists()
+        print("signal, moment, exit code, daemon started:", codes)
+    finally:
+        for proc in procs:  # whatever failed above: no daemon outlives the test
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
 
 
 @pytest.mark.skipif(not HAVE_PIPELINE, reason="no estimator in this checkout")
