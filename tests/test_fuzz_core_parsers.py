@@ -130,3 +130,138 @@ def test_yaml_tags_are_refused(tmp_path):
     else:  # pragma: no cover
         raise AssertionError("a python tag was accepted")
     assert yaml.safe_load("a: 1") == {"a": 1}
+
+
+# ---------------------------------------------------------------- non-finite and oversized values
+
+hostile_numbers = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 1e38, -1e38, 1e308, 5e-324, 0.0, -0.0]),
+                            st.floats(allow_nan=True, allow_infinity=True),
+                            st.integers(-10**30, 10**30))
+hostile_values = st.one_of(hostile_numbers, st.lists(hostile_numbers, min_size=0, max_size=6),
+                           st.lists(st.lists(hostile_numbers, min_size=2, max_size=2), min_size=0, max_size=300))
+
+
+def _numbers(node):
+    if isinstance(node, dict):
+        for v in node.values():
+            yield from _numbers(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _numbers(v)
+    elif isinstance(node, (int, float)) and not isinstance(node, bool):
+        yield node
+
+
+def _numeric_paths(base):
+    paths = []
+
+    def walk(node, path):
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, (*path, k))
+        elif isinstance(node, list):
+            paths.append(path)  # the list as a whole, and each element
+            for i, v in enumerate(node):
+                walk(v, (*path, i))
+        elif isinstance(node, (int, float)) and not isinstance(node, bool):
+            paths.append(path)
+
+    walk(base, ())
+    return paths
+
+
+def _put(doc, path, value):
+    node = doc
+    for p in path[:-1]:
+        node = node[p]
+    node[path[-1]] = value
+    return doc
+
+
+@FUZZ
+@given(st.data())
+def test_an_accepted_hand_profile_holds_only_finite_bounded_numbers(data):
+    import copy
+
+    doc = copy.deepcopy(_base())
+    for _ in range(data.draw(st.integers(1, 3))):
+        _put(doc, data.draw(st.sampled_from(_numeric_paths(_base()))), data.draw(hostile_values))
+    try:
+        prof = validate(HandProfile, doc, path="fuzz.yaml")
+    except ProfileError as e:
+        assert str(e).startswith("fuzz.yaml") and "\n" not in str(e)
+        return
+    numbers = list(_numbers(profile_to_dict(prof)))
+    assert all(math.isfinite(v) and abs(v) <= 1e15 for v in numbers)
+    assert 3 <= len(prof.palm.outline_mm) <= 256
+
+
+@FUZZ
+@given(st.data())
+def test_an_accepted_camera_profile_has_a_sane_resolution_and_finite_distortion(data):
+    from glovedrv.profile import load_camera_profile
+
+    doc = profile_to_dict(load_camera_profile("webcam_640x480"))
+    for _ in range(data.draw(st.integers(1, 3))):
+        _put(doc, data.draw(st.sampled_from(_numeric_paths(doc))), data.draw(hostile_values))
+    try:
+        cam = validate(CameraProfile, doc, path="cam.yaml")
+    except ProfileError as e:
+        assert str(e).startswith("cam.yaml")
+        return
+    assert all(16 <= v <= 8192 for v in cam.resolution)
+    assert all(math.isfinite(v) for v in _numbers(profile_to_dict(cam)))
+    assert 0 <= cam.intrinsics.cx <= cam.width and 0 <= cam.intrinsics.cy <= cam.height
+
+
+@FUZZ
+@given(st.dictionaries(st.sampled_from(["index", "thumb", "middle"]), st.dictionaries(
+    st.sampled_from(["mp_flex", "pip", "dip", "mp_abd", "cm_palmar", "mp", "ip"]), hostile_numbers, max_size=4),
+    max_size=3), st.one_of(st.none(), st.dictionaries(st.sampled_from(["position_mm", "rotation_deg"]),
+                                                      st.lists(hostile_numbers, max_size=4), max_size=2)))
+def test_a_pose_with_non_finite_or_huge_numbers_is_refused_or_finite(angles, wrist):
+    doc = {"hand": "right", "angles_deg": angles, **({"wrist": wrist} if wrist is not None else {})}
+    try:
+        p = pose_from_dict(doc, path="pose.yaml")
+    except ProfileError as e:
+        assert str(e).startswith("pose.yaml")
+        return
+    assert not np.isinf(p.angles_deg).any()
+    assert all(math.isfinite(v) for v in p.wrist.position_mm + p.wrist.rotation_deg)
+
+
+# ---------------------------------------------------------------- image headers
+
+
+def _png_header(width: int, height: int) -> bytes:
+    import struct
+    import zlib
+
+    body = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + body + struct.pack(">I", zlib.crc32(b"IHDR" + body))
+
+
+@FUZZ
+@given(st.binary(max_size=400))
+def test_header_size_never_raises(data):
+    from glovedrv.capture.images import header_size
+
+    for blob in (data, b"\xff\xd8" + data, b"BM" + data, _png_header(1, 1)[:16] + data):
+        size = header_size(blob)
+        assert size is None or (isinstance(size[0], int) and isinstance(size[1], int))
+
+
+@FUZZ
+@given(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.binary(max_size=200))
+def test_read_image_refuses_every_claimed_size_but_the_expected_one_before_decoding(tmp_path_factory, w, h, tail):
+    from glovedrv.capture.images import read_image
+    from glovedrv.errors import CaptureError
+
+    p = tmp_path_factory.mktemp("img") / "x.png"
+    p.write_bytes(_png_header(w, h) + tail)
+    try:
+        img = read_image(p, (640, 480))
+    except CaptureError as e:
+        assert str(e).startswith(str(p)) and "\n" not in str(e)
+        return
+    assert img.shape == (480, 640, 3)  # only a well-formed 640x480 PNG can get here

@@ -399,3 +399,22 @@ def test_struct_layouts_are_what_the_fuzzers_assume():
     assert len(GOOD_PACKET) == PACKET_SIZE and decode(GOOD_PACKET).counter == 7
     assert len(pack_report(_estimate())) == REPORT_SIZE
     assert struct.calcsize("<4sBBBBIIQQ") == 32
+
+
+@FAST
+@given(st.sampled_from(["profile", "camera"]), st.sampled_from(
+    ["/dev/zero", "/dev/urandom", "/proc/self/mem", "/", "fifo", "a" * 60_000, "NaN", "x.yaml", "\x00"])
+    | st.floats(allow_nan=True, allow_infinity=True) | st.integers(-10**30, 10**30))
+def test_control_switch_to_unreadable_files_and_non_finite_values(running_daemon, tmp_path_factory, key, value):
+    """Answered with one short error, never read without bound (a FIFO, /dev/zero), the daemon stays up."""
+    from glovedrv.errors import MAX_MESSAGE_CHARS
+
+    EXECUTIONS["control hostile switch"] += 1
+    d, path = running_daemon
+    if value == "fifo":
+        fifo = tmp_path_factory.mktemp("f") / "p.yaml"
+        os.mkfifo(fifo)
+        value = str(fifo)
+    answers = _ask(path, json.dumps({"cmd": "switch", key: value}).encode() + b"\n")
+    _check_answers(d, answers, 1)
+    assert answers[0]["ok"] is False and len(answers[0]["error"]) <= MAX_MESSAGE_CHARS + 60, answers
