@@ -47,8 +47,8 @@ def test_pose_parser_returns_a_pose_or_a_profile_error(data):
     assert p.wrist.position_mm[2] > 0
 
 
-def _mutations(base):
-    """Hand profiles with one value replaced by a fuzzed one at a random path."""
+def _paths(base, keep=lambda node: True):
+    """Every path into ``base`` (dict keys and list indices, the root included) whose node ``keep`` accepts."""
     paths = []
 
     def walk(node, path):
@@ -58,10 +58,16 @@ def _mutations(base):
         elif isinstance(node, list):
             for i, v in enumerate(node):
                 walk(v, (*path, i))
-        paths.append(path)
+        if keep(node):
+            paths.append(path)
 
     walk(base, ())
-    return st.tuples(st.sampled_from(paths), values)
+    return paths
+
+
+def _mutations(base):
+    """Hand profiles with one value replaced by a fuzzed one at a random path."""
+    return st.tuples(st.sampled_from(_paths(base)), values)
 
 
 _BASE = None
@@ -134,6 +140,8 @@ def test_yaml_tags_are_refused(tmp_path):
 
 # ---------------------------------------------------------------- non-finite and oversized values
 
+HOSTILE = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
 hostile_numbers = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 1e38, -1e38, 1e308, 5e-324, 0.0, -0.0]),
                             st.floats(allow_nan=True, allow_infinity=True),
                             st.integers(-10**30, 10**30))
@@ -153,21 +161,8 @@ def _numbers(node):
 
 
 def _numeric_paths(base):
-    paths = []
-
-    def walk(node, path):
-        if isinstance(node, dict):
-            for k, v in node.items():
-                walk(v, (*path, k))
-        elif isinstance(node, list):
-            paths.append(path)  # the list as a whole, and each element
-            for i, v in enumerate(node):
-                walk(v, (*path, i))
-        elif isinstance(node, (int, float)) and not isinstance(node, bool):
-            paths.append(path)
-
-    walk(base, ())
-    return paths
+    """The paths of every number and every list (as a whole) in ``base``."""
+    return _paths(base, lambda n: isinstance(n, list) or (isinstance(n, (int, float)) and not isinstance(n, bool)))
 
 
 def _put(doc, path, value):
@@ -178,7 +173,7 @@ def _put(doc, path, value):
     return doc
 
 
-@FUZZ
+@HOSTILE
 @given(st.data())
 def test_an_accepted_hand_profile_holds_only_finite_bounded_numbers(data):
     import copy
@@ -196,7 +191,7 @@ def test_an_accepted_hand_profile_holds_only_finite_bounded_numbers(data):
     assert 3 <= len(prof.palm.outline_mm) <= 256
 
 
-@FUZZ
+@HOSTILE
 @given(st.data())
 def test_an_accepted_camera_profile_has_a_sane_resolution_and_finite_distortion(data):
     from glovedrv.profile import load_camera_profile
@@ -214,7 +209,7 @@ def test_an_accepted_camera_profile_has_a_sane_resolution_and_finite_distortion(
     assert 0 <= cam.intrinsics.cx <= cam.width and 0 <= cam.intrinsics.cy <= cam.height
 
 
-@FUZZ
+@HOSTILE
 @given(st.dictionaries(st.sampled_from(["index", "thumb", "middle"]), st.dictionaries(
     st.sampled_from(["mp_flex", "pip", "dip", "mp_abd", "cm_palmar", "mp", "ip"]), hostile_numbers, max_size=4),
     max_size=3), st.one_of(st.none(), st.dictionaries(st.sampled_from(["position_mm", "rotation_deg"]),
@@ -241,7 +236,7 @@ def _png_header(width: int, height: int) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + body + struct.pack(">I", zlib.crc32(b"IHDR" + body))
 
 
-@FUZZ
+@HOSTILE
 @given(st.binary(max_size=400))
 def test_header_size_never_raises(data):
     from glovedrv.capture.images import header_size
@@ -251,7 +246,7 @@ def test_header_size_never_raises(data):
         assert size is None or (isinstance(size[0], int) and isinstance(size[1], int))
 
 
-@FUZZ
+@HOSTILE
 @given(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.binary(max_size=200))
 def test_read_image_refuses_every_claimed_size_but_the_expected_one_before_decoding(tmp_path_factory, w, h, tail):
     from glovedrv.capture.images import read_image
