@@ -12,7 +12,6 @@ import struct
 import threading
 import time
 import zlib
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -22,6 +21,7 @@ from test_daemon_doubles import FAST, ListSink, PipelineDouble, RaisingSink, Sou
 
 from glovedrv.cli import main as cli
 from glovedrv.errors import MAX_MESSAGE_CHARS, GlovedrvError, SinkError
+from glovedrv.profile.io import builtin_profiles_dir
 
 LONG = "A" * 100_000
 
@@ -53,7 +53,7 @@ def test_every_domain_error_is_clipped_whatever_builds_it():
 
 # ---------------------------------------------------------------- profiles: every number finite and in range
 
-PROFILES = Path(__file__).resolve().parents[1] / "profiles"
+PROFILES = builtin_profiles_dir()
 
 
 def _hand_doc() -> dict:

@@ -191,8 +191,9 @@ def test_sigterm_after_edited_reloads_ends_the_daemon_within_3_s(tmp_path):
     import yaml
 
     from glovedrv.daemon.control import request
+    from glovedrv.profile.io import builtin_profiles_dir
 
-    prof = yaml.safe_load((ROOT / "profiles" / "default_right.yaml").read_text())
+    prof = yaml.safe_load((builtin_profiles_dir() / "default_right.yaml").read_text())
     hand = tmp_path / "hand.yaml"
     hand.write_text(yaml.safe_dump(prof))
     with UdpCollector() as col:

@@ -31,8 +31,7 @@ from pathlib import Path
 import yaml
 
 from glovedrv.daemon.control import request
-
-ROOT = Path(__file__).resolve().parents[1]
+from glovedrv.profile.io import builtin_profiles_dir
 
 
 def proc_status(pid: int) -> dict[str, int]:
@@ -70,7 +69,7 @@ def wait_datagrams(sock: socket.socket, n: int, timeout_s: float) -> bool:
 
 def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="glovedrv-soak-reload-"))
-    prof = yaml.safe_load((ROOT / "profiles" / "default_right.yaml").read_text())
+    prof = yaml.safe_load((builtin_profiles_dir() / "default_right.yaml").read_text())
     hand = tmp / "hand.yaml"
     hand.write_text(yaml.safe_dump(prof, sort_keys=False))
     rt = tmp / "run"
@@ -95,6 +94,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
                 raise RuntimeError(f"no datagrams after reload {i + 1}")
             samples.append(proc_status(proc.pid))
         t0 = time.monotonic()
+        sigterm_at = time.strftime("%H:%M:%S", time.localtime()) + f",{int(time.time() % 1 * 1000):03d}"
         proc.send_signal(signal.SIGTERM)
         try:
             code = proc.wait(timeout=30)
@@ -116,7 +116,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
         "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
         "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
         "threads_max": max(threads) if threads else None,
-        "sigterm_exit_s": round(exit_s, 2), "exit_code": code, "log": str(tmp / "daemon.log"),
+        "sigterm_exit_s": round(exit_s, 2), "sigterm_at": sigterm_at, "exit_code": code, "log": str(tmp / "daemon.log"),
     }
 
 

@@ -29,6 +29,7 @@ M = TypeVar("M", bound=BaseModel)
 # a few hundred KB per second on a busy machine
 MAX_PROFILE_BYTES = 256 * 1024
 
+
 def builtin_profiles_dir() -> Path:
     """Directory of the built-in profiles (``glovedrv/data/profiles`` in the package), or ``$GLOVEDRV_PROFILES_DIR``."""
     env = os.environ.get("GLOVEDRV_PROFILES_DIR")
