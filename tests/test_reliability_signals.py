@@ -71,12 +71,14 @@ def test_signal_while_streaming_during_a_reload_and_twice(tmp_path, sig):
             _clean(tmp_path, f"{stage}{sig}", rt, err)
 
 
-class _Log:
-    """Reads a daemon's stderr on a thread; ``seen(text)`` is an event set when a line contains ``text``."""
+class DaemonLog:
+    """Reads a daemon's stderr on a thread; ``events[text]`` is set (and ``when[text]``, monotonic, noted) when
+    a line first contains ``text``."""
 
     def __init__(self, proc: subprocess.Popen, marks: tuple[str, ...]) -> None:
         self.lines: list[str] = []
         self.events = {m: threading.Event() for m in marks}
+        self.when: dict[str, float] = {}
         self._t = threading.Thread(target=self._read, args=(proc,), daemon=True)
         self._t.start()
 
@@ -84,7 +86,8 @@ class _Log:
         for line in proc.stderr:
             self.lines.append(line)
             for m, e in self.events.items():
-                if m in line:
+                if m in line and not e.is_set():
+                    self.when[m] = time.monotonic()
                     e.set()
 
     def text(self) -> str:
@@ -110,7 +113,7 @@ def test_signals_at_random_moments_of_start_up(tmp_path):
                 moment = MOMENTS[rng.randrange(3)] if k >= 3 else MOMENTS[k]  # each moment at least once
                 proc, rt = _start(tmp_path, f"start{k}", col.port)
                 procs.append(proc)
-                log = _Log(proc, MOMENTS[1:])
+                log = DaemonLog(proc, MOMENTS[1:])
                 if moment != "importing":
                     assert log.events[moment].wait(120), f"no {moment!r} line:\n{''.join(log.lines)[-1500:]}"
                 proc.send_signal(sig)

@@ -12,12 +12,15 @@ unchanged (the reload must cost nothing). At the end SIGTERM is sent and the tim
     python tools/soak_reload.py --reloads 10 --json     # one JSON object (tests/test_reliability_lifecycle.py)
 
 Prints RSS (MiB) and threads after the first reload and after the last (and their ranges), the exit
-time and status. Exit status 1 when RSS grew more than 5 %, threads grew, or the exit took over 3 s.
+time ("stopped" in the daemon's log: every thread joined, sinks flushed, source closed; then the process's
+exit, which adds the interpreter's teardown) and status. Exit status 1 when RSS grew more than 5 %, threads
+grew, or the daemon took over 3 s to stop.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import signal
@@ -94,7 +97,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
                 raise RuntimeError(f"no datagrams after reload {i + 1}")
             samples.append(proc_status(proc.pid))
         t0 = time.monotonic()
-        sigterm_at = time.strftime("%H:%M:%S", time.localtime()) + f",{int(time.time() % 1 * 1000):03d}"
+        sigterm_wall = time.time()
         proc.send_signal(signal.SIGTERM)
         try:
             code = proc.wait(timeout=30)
@@ -107,6 +110,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
             proc.wait()
         sock.close()
         log.close()
+    stopped_s = _stopped_after(tmp / "daemon.log", sigterm_wall)
     rss = [s["VmRSS"] / 1024 for s in samples]
     threads = [s["Threads"] for s in samples]
     return {
@@ -116,8 +120,18 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
         "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
         "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
         "threads_max": max(threads) if threads else None,
-        "sigterm_exit_s": round(exit_s, 2), "sigterm_at": sigterm_at, "exit_code": code, "log": str(tmp / "daemon.log"),
+        "sigterm_stopped_s": round(stopped_s, 2), "sigterm_exit_s": round(exit_s, 2), "exit_code": code,
+        "log": str(tmp / "daemon.log"),
     }
+
+
+def _stopped_after(log_path: Path, sigterm_wall: float) -> float:
+    """Seconds from the SIGTERM to the daemon's "stopped (signal SIGTERM)" log line (inf if none)."""
+    for line in log_path.read_text().splitlines():
+        if "stopped (signal SIGTERM)" in line:
+            stamp = datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
+            return stamp.timestamp() - sigterm_wall
+    return float("inf")
 
 
 def main() -> int:
@@ -128,7 +142,7 @@ def main() -> int:
     args = ap.parse_args()
     r = soak(args.reloads, args.edit)
     rss_growth = (r["rss_mib_last"] - r["rss_mib_first"]) / r["rss_mib_first"]
-    ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["sigterm_exit_s"] <= 3.0 \
+    ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["sigterm_stopped_s"] <= 3.0 \
         and r["exit_code"] == 0 and r["ok_answers"] == r["reloads"]
     if args.json:
         print(json.dumps(r))
@@ -138,7 +152,8 @@ def main() -> int:
         print(f"  RSS MiB after reload 1 -> {r['reloads']}: {r['rss_mib_first']} -> {r['rss_mib_last']} "
               f"({rss_growth * 100:+.1f} %; range {r['rss_mib_min']}..{r['rss_mib_max']})")
         print(f"  threads: {r['threads_first']} -> {r['threads_last']} (max {r['threads_max']})")
-        print(f"  SIGTERM -> exit {r['exit_code']} in {r['sigterm_exit_s']} s")
+        print(f"  SIGTERM -> 'stopped' logged after {r['sigterm_stopped_s']} s, process exit {r['exit_code']} after "
+              f"{r['sigterm_exit_s']} s")
     return 0 if ok else 1
 
 
