@@ -11,12 +11,14 @@ from glovedrv.cli.main import main
 
 def test_a_sink_that_never_opens_ends_the_run_non_zero_with_a_summary(tmp_path, caplog, monkeypatch):
     monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
+    (tmp_path / "line").mkdir()  # a folder where the device should be: accepted at start, every open fails
+    # (a path in a missing folder is refused before anything starts: tests/test_reliability_hostile.py)
     with caplog.at_level(logging.INFO, logger="glovedrv.daemon"):
         rc = main(["run", "--source", "synthetic:open_to_fist", "--pipeline", "truth", "--frames", "20",
-                   "--stats-interval", "0", "--no-control", "--sink", f"opengloves:{tmp_path}/missing/dir/line"])
+                   "--stats-interval", "0", "--no-control", "--sink", f"opengloves:{tmp_path}/line"])
     assert rc == 1
     text = caplog.text
-    assert "never opened" in text and "missing/dir/line" in text
+    assert "never opened" in text and f"{tmp_path}/line" in text
     assert "0 sent" in text  # the statistics line is there too
 
 
