@@ -408,6 +408,7 @@ def test_one_healthy_sink_keeps_the_daemon_running():
 
 
 def test_glovedrv_run_ends_with_status_1_when_its_only_sink_keeps_failing(caplog):
-    assert cli.main(["run", "--pipeline", "truth", "--no-control", "--render-in-process", "--stats-interval", "0",
+    assert cli.main(["run", "--source", "synthetic", "--pipeline", "truth", "--no-control", "--render-in-process",
+                     "--stats-interval", "0",
                      "--warm-up", "0", "--sinks-failed-exit", "0.5", "--sink", "console:/dev/full"]) == 1
     assert "every sink has failed for over 0.5 s" in caplog.text

@@ -142,7 +142,8 @@ def _daemon(tmp_path: Path, tag: str, port: int, *extra: str, cache: Path | None
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(tmp_path / f"rt_{tag}"), "GLOVEDRV_HOME": str(tmp_path / "h")}
     if cache is not None:
         env["XDG_CACHE_HOME"] = str(cache)
-    argv = [sys.executable, "-m", "glovedrv", "-v", "run", "--stats-interval", "0", "--instance", tag,
+    argv = [sys.executable, "-m", "glovedrv", "-v", "run", "--source", "synthetic", "--stats-interval", "0",
+            "--instance", tag,
             "--sink", f"udp://127.0.0.1:{port}", *extra]
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
 

@@ -79,7 +79,8 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp / "home")}
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    argv = [sys.executable, "-m", "glovedrv", "run", "--pipeline", "estimator", "--profile", str(hand),
+    argv = [sys.executable, "-m", "glovedrv", "run", "--source", "synthetic", "--pipeline", "estimator",
+            "--profile", str(hand),
             "--stats-interval", "0", "--instance", "soak", "--sink", f"udp://127.0.0.1:{sock.getsockname()[1]}"]
     log = (tmp / "daemon.log").open("w")
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=log, env=env)
