@@ -280,6 +280,8 @@ class EstimationPipeline:
         self._reset_strategies()
 
     def close(self) -> None:
+        """Release the front end and stop what the strategies still do in the background (a model build)."""
+        call_strategies(self.strategies, "close")
         close = getattr(self.extractor, "close", None)
         if callable(close):
             close()

@@ -28,7 +28,7 @@ from glovedrv.daemon.control import ControlServer
 from glovedrv.daemon.sinkworker import SinkPolicy, SinkWorker
 from glovedrv.daemon.slot import LatestSlot
 from glovedrv.daemon.stats import RateMeter, Window
-from glovedrv.errors import CaptureError, GlovedrvError
+from glovedrv.errors import CaptureError, GlovedrvError, clip
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import CaptureSource, Sink
 from glovedrv.plugins import call_lifecycle
@@ -59,7 +59,8 @@ class Components:
     source: CaptureSource | None = None
 
 
-Reloader = Callable[[str | None, str | None], Components]  # (profile or None, camera or None) -> Components
+# (profile or None, camera or None) -> Components; the daemon's own pipeline back (and no source) = nothing changed
+Reloader = Callable[[str | None, str | None], Components]
 # called on the pipeline thread after each frame's datagrams were sent: (daemon, captured frame, estimate sent)
 FrameObserver = Callable[["Daemon", CapturedFrame, Estimate], None]
 
@@ -77,6 +78,7 @@ class DaemonConfig:
     warm_up_s: float = 30.0  # before streaming, wait this long at most for the pipeline to be ready (0 = don't)
     freeze_gc: bool = True  # after start-up, move every object to the GC's permanent generation (gc.freeze)
     log_location: str = ""  # where the daemon's log goes, in words (status "log")
+    sinks_failed_exit_s: float = 60.0  # every sink failing this long without one success -> stop (0 = never)
 
 
 def warm_pipeline(pipeline: Any) -> None:
@@ -92,6 +94,18 @@ def warm_pipeline(pipeline: Any) -> None:
         from glovedrv.pipeline import call_strategies
 
         call_strategies(strategies, "prebuild")
+
+
+def release_memory() -> None:
+    """Collect the old pipeline's cycles and hand freed heap pages back to the system (glibc ``malloc_trim``),
+    so RSS stays flat over many reloads instead of keeping each old model's pages."""
+    gc.collect()
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to trim
+        pass
 
 
 class Daemon:
@@ -155,6 +169,9 @@ class Daemon:
             with contextlib.suppress(Exception):
                 self.pipeline.close()
             raise
+        if self._stop_evt.is_set():  # stopped during the warm-up: open nothing, run() returns at once
+            self._entered = True
+            return self
         try:
             self.source.open()
         except BaseException as e:
@@ -193,7 +210,7 @@ class Daemon:
         """
         budget = self.config.warm_up_s
         t0 = time.monotonic()
-        if budget > 0:
+        if budget > 0 and not self._stop_evt.is_set():
             done = threading.Event()
             pipeline = self.pipeline
 
@@ -206,7 +223,14 @@ class Daemon:
                     done.set()
 
             threading.Thread(target=work, name="glovedrv-warm-up", daemon=True).start()
-            if not done.wait(budget):
+            end = t0 + budget
+            # a stop (a signal, the control socket) ends the wait at once; closing the pipeline then stops the build
+            while not done.wait(0.05) and not self._stop_evt.is_set() and time.monotonic() < end:
+                pass
+            if self._stop_evt.is_set() and not done.is_set():
+                log.info("stopped during the warm-up")
+                return time.monotonic() - t0
+            if not done.is_set():
                 log.warning("the pipeline is not ready after %.0f s (building a model?): streaming now; "
                             "hidden fingers use fallbacks until it is", budget)
         took = time.monotonic() - t0
@@ -237,7 +261,8 @@ class Daemon:
         except Exception as e:  # noqa: BLE001
             log.warning("source %s: close raised %s", getattr(self.source, "name", "?"), e)
         self._fail_pending_actions("daemon stopped")
-        call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
+        if self._started_ns:  # not when stopped during the warm-up: nothing had started
+            call_lifecycle(self.pm, "glovedrv_shutdown", reason=self.stop_reason)
         if self._froze_gc:  # hand the start-up objects back to the collector (a process may run daemons in turn)
             self._froze_gc = False
             gc.unfreeze()
@@ -299,7 +324,7 @@ class Daemon:
         if not self._entered:
             raise RuntimeError("use the Daemon as a context manager: `with Daemon(...) as d: d.run()`")
         cfg = self.config
-        if self.capture is None:
+        if self.capture is None and not self._stop_evt.is_set():
             self._start_capture()  # started here, not in __enter__, so frame 0 does not wait for run()
         loop = threading.Thread(target=self._loop, name="glovedrv-pipeline", daemon=True)
         loop.start()
@@ -313,6 +338,11 @@ class Daemon:
             if next_stats is not None and now >= next_stats:
                 log.info("%s", self.stats_line())
                 next_stats = now + int(cfg.stats_interval_s * 1e9)
+            if self._all_sinks_failed_for(now) > cfg.sinks_failed_exit_s > 0:
+                log.error("every sink has failed for over %g s (%s); stopping: check the --sink addresses and "
+                          "devices", cfg.sinks_failed_exit_s,
+                          "; ".join(f"{w.name}: {w.last_error}" for w in self.workers))
+                self.stop("sinks failed")
             busy = self._busy_since_ns
             if busy and (now - busy) / 1e9 > cfg.stall_warn_s and warned_for != self._busy_seq:
                 warned_for = self._busy_seq
@@ -324,6 +354,13 @@ class Daemon:
             log.error("pipeline: still busy with frame %d %.1f s after the stop request; abandoned so the "
                       "daemon can shut down", self._busy_seq, cfg.pipeline_stop_timeout_s)
         return self.stop_reason
+
+    def _all_sinks_failed_for(self, now_ns: int) -> float:
+        """Seconds since the last of the sinks started failing, when every sink is failing now; else 0."""
+        since = [w.failing_since_ns for w in self.workers]
+        if not since or not all(since):
+            return 0.0
+        return (now_ns - max(since)) / 1e9
 
     def _loop(self) -> None:
         cfg = self.config
@@ -436,14 +473,19 @@ class Daemon:
         try:
             comps = self.reloader(profile, camera)
         except Exception as e:  # noqa: BLE001 - a broken profile keeps the old one
-            msg = str(e) if isinstance(e, GlovedrvError) else f"{type(e).__name__}: {e}"
+            msg = str(e) if isinstance(e, GlovedrvError) else clip(f"{type(e).__name__}: {e}")
             log.error("%s failed, keeping the current profile: %s", cmd, msg)
             return {"ok": False, "error": msg}
+        if comps.pipeline is self.pipeline and comps.source is None:  # the same profiles: nothing to rebuild
+            log.info("%s: profile %s, camera %s unchanged", cmd, comps.ctx.hand.name, comps.ctx.camera.name)
+            return {"ok": True, "profile": comps.ctx.hand.name, "camera": comps.ctx.camera.name, "unchanged": True}
         old = self.pipeline
         self.pipeline = comps.pipeline
         self.ctx = comps.ctx
         with contextlib.suppress(Exception):
-            old.close()
+            old.close()  # also cancels what it still builds in the background (a posture model)
+        del old
+        release_memory()
         if comps.source is not None:
             self._swap_source(comps.source)
         self.reloads += 1

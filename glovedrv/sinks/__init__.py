@@ -12,14 +12,21 @@ import ipaddress
 import logging
 import socket
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from glovedrv.errors import SinkError
+from glovedrv.errors import SinkError, short_repr
 
 log = logging.getLogger(__name__)
 
 DEFAULT_HOST = "127.0.0.1"
+URL_QUOTE_CHARS = 80  # a sink URL quoted in a message is cut to this many characters
+
+
+def sink_arg(url: str) -> str:
+    """``--sink 'URL'`` for error messages, a long URL cut (a 100 KB argument is not echoed whole)."""
+    return f"--sink {short_repr(url, URL_QUOTE_CHARS)}"
 
 
 @dataclass(frozen=True)
@@ -46,22 +53,49 @@ def parse_net_url(url: str, *, scheme: str, default_port: int, allowed: tuple[st
         parts = urlsplit(url)
         port = parts.port
     except ValueError as e:
-        raise SinkError(f"--sink {url!r}: {e} (expected {scheme}://HOST:PORT)") from None
+        raise SinkError(f"{sink_arg(url)}: {e} (expected {scheme}://HOST:PORT)") from None
     if parts.scheme != scheme:
-        raise SinkError(f"--sink {url!r}: expected a {scheme}:// URL")
+        raise SinkError(f"{sink_arg(url)}: expected a {scheme}:// URL")
     if parts.path not in ("", "/"):
-        raise SinkError(f"--sink {url!r}: unexpected path {parts.path!r} (expected {scheme}://HOST:PORT)")
+        raise SinkError(f"{sink_arg(url)}: unexpected path {short_repr(parts.path)} (expected {scheme}://HOST:PORT)")
     q = parse_qs(parts.query, keep_blank_values=True, strict_parsing=False)
     query: dict[str, str] = {}
     for k, vals in q.items():
         if k not in allowed:
-            raise SinkError(f"--sink {url!r}: unknown option {k!r} (allowed: {', '.join(allowed)})")
+            raise SinkError(f"{sink_arg(url)}: unknown option {short_repr(k)} (allowed: {', '.join(allowed)})")
         if len(vals) != 1:
-            raise SinkError(f"--sink {url!r}: option {k!r} given more than once")
+            raise SinkError(f"{sink_arg(url)}: option {short_repr(k)} given more than once")
         query[k] = vals[0]
     if port == 0:
-        raise SinkError(f"--sink {url!r}: port 0 is not a destination")
-    return NetTarget(scheme, parts.hostname or DEFAULT_HOST, port or default_port, query)
+        raise SinkError(f"{sink_arg(url)}: port 0 is not a destination")
+    host = parts.hostname or DEFAULT_HOST
+    check_host(url, host)
+    return NetTarget(scheme, host, port or default_port, query)
+
+
+def check_host(url: str, host: str) -> None:
+    """A sink's host must be an IP address or a name that resolves now: ``udp://999.1.1.1:9301`` or a typo
+    in a host name is refused at start (SinkError), not streamed into the void."""
+    try:
+        ipaddress.ip_address(host.split("%")[0])
+        return
+    except ValueError:
+        pass
+    if host.replace(".", "").isdigit():
+        raise SinkError(f"{sink_arg(url)}: {short_repr(host)} is not an IPv4 address (four numbers 0..255)")
+    try:
+        socket.getaddrinfo(host, None, type=socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as e:
+        raise SinkError(f"{sink_arg(url)}: cannot resolve host {short_repr(host)} "
+                        f"({getattr(e, 'strerror', None) or e}); check the spelling") from None
+
+
+def check_folder(url: str, path: str) -> None:
+    """A sink writing to ``path`` needs its folder to exist: refused at start (SinkError) otherwise."""
+    folder = Path(path).expanduser().parent
+    if not folder.is_dir():
+        raise SinkError(f"{sink_arg(url)}: folder {short_repr(str(folder), URL_QUOTE_CHARS)} does not exist "
+                        "(create it first)")
 
 
 def is_loopback(host: str) -> bool:
@@ -108,9 +142,9 @@ def float_option(where: str, key: str, raw: str | None, default: float, *, lo: f
     try:
         v = float(raw)
     except ValueError:
-        raise SinkError(f"{where}: option {key}={raw!r} must be a number") from None
+        raise SinkError(f"{where}: option {key}={short_repr(raw)} must be a number") from None
     if not lo <= v <= hi:
-        raise SinkError(f"{where}: option {key}={raw!r} must be within {lo:g}..{hi:g}")
+        raise SinkError(f"{where}: option {key}={short_repr(raw)} must be within {lo:g}..{hi:g}")
     return v
 
 
