@@ -8,10 +8,9 @@ was last seen exceeds the profile's hold time (``temporal.hold.no_hand_after_s``
 
 from __future__ import annotations
 
-import threading
-
 import numpy as np
 import pytest
+from stream_helpers import collecting
 from test_sinks_net_osc import OscReceiver
 from test_sinks_vmc import VmcReceiver
 
@@ -35,18 +34,7 @@ def transitions(states: list[bool]) -> list[bool]:
 def hand_away_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("hand_away")
     hid_path, og_path = tmp / "hid.bin", tmp / "og.txt"
-    got = []
-    with Receiver(port=0) as rx, OscReceiver() as osc, VmcReceiver() as vmc:
-        stop = threading.Event()
-
-        def collect() -> None:
-            while not stop.is_set():
-                d = rx.recv(0.05)
-                if d is not None:
-                    got.append(d)
-
-        t = threading.Thread(target=collect, daemon=True)
-        t.start()
+    with Receiver(port=0) as rx, OscReceiver() as osc, VmcReceiver() as vmc, collecting(rx) as got:
         rc = main(["run", "--source", "synthetic:hand_away", "--no-loop", "--no-realtime", "--no-control",
                    "--stats-interval", "0",
                    "--warm-up", "0", "--sink", f"udp://127.0.0.1:{rx.port}",
@@ -55,8 +43,6 @@ def hand_away_run(tmp_path_factory):
                    "--sink", f"hid:file:{hid_path}", "--sink", f"opengloves:{og_path}?rate=0"])
         n = len(got)
         sent_ok = osc.wait_for("/glovedrv/seq")
-        stop.set()
-        t.join()
         osc_msgs, vmc_msgs = list(osc.got), list(vmc.got)
     assert rc == 0 and sent_ok and n > 0
     return {"udp": got, "osc": osc_msgs, "vmc": vmc_msgs, "hid": hid_path.read_bytes(),

@@ -97,7 +97,7 @@ def test_file_errors_are_sink_errors(tmp_path):
     ("hid:hidapi:1209", "VID:PID"),
     ("hid:hidapi:zz:0001", "not a hex number"),
     ("hid:hidapi:12345:0001", "outside"),
-    ("hid:hidapi:1209:0001?x=1", "takes no options"),
+    ("hid:hidapi:1209:0001?x=1", "allowed: hand"),
     ("udp://x", "expected hid:"),
 ])
 def test_bad_urls(url, msg):

@@ -38,10 +38,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.capture.two_hands import (
+    TWO_HAND_MOTIONS,
+    Hands,
+    HandsMotion,
+    dump_hands,
+    hands_for,
+    load_hands,
+    make_camera,
+    two_hand_motion,
+)
 from glovedrv.errors import UsageError
 from glovedrv.interfaces import SourceState
-from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.render.camera import SyntheticCamera
+from glovedrv.profile.models import CameraProfile
 from glovedrv.render.motion import Motion, load_motion
 from glovedrv.render.options import RenderOptions
 from glovedrv.types import Frame
@@ -56,8 +65,8 @@ RENDER_NICE = 10  # the render process's niceness increment: a real camera costs
 OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "scale", "markers", "aruco", "sleeve")
 
 
-def _render_worker(conn: Any, hand_data: dict[str, Any], camera_data: dict[str, Any],
-                   options: RenderOptions, motion: Motion | None = None) -> None:
+def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
+                   options: RenderOptions, motion: Motion | HandsMotion | None = None) -> None:
     """Child process: render ``(seq, pose or motion time s, shm name or None)`` requests until ``None``
     or the parent goes away (a motion time is turned into a pose here, with ``motion``).
 
@@ -67,9 +76,8 @@ def _render_worker(conn: Any, hand_data: dict[str, Any], camera_data: dict[str, 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
     with contextlib.suppress(OSError):  # the stand-in camera yields the CPU to the daemon it feeds
         os.nice(RENDER_NICE)
-    hand = HandProfile.model_validate(hand_data)
     camera = CameraProfile.model_validate(camera_data)
-    cam = SyntheticCamera(hand, camera, options)
+    cam = make_camera(load_hands(hand_data), camera, options)
     blocks: dict[str, shared_memory.SharedMemory] = {}
     try:
         while True:
@@ -153,12 +161,12 @@ class _RenderProcess:
     is enough: the next frame is requested only after this one has been copied out.
     """
 
-    def __init__(self, hand: HandProfile, camera: CameraProfile, options: RenderOptions,
-                 motion: Motion | None = None, use_shm: bool = True) -> None:
+    def __init__(self, hand: Hands, camera: CameraProfile, options: RenderOptions,
+                 motion: Motion | HandsMotion | None = None, use_shm: bool = True) -> None:
         mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
         self.conn, child = mp.Pipe()
         self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
-                               args=(child, hand.model_dump(mode="json"), camera.model_dump(mode="json"), options,
+                               args=(child, dump_hands(hand), camera.model_dump(mode="json"), options,
                                      motion))
         with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
             self.proc.start()
@@ -221,9 +229,13 @@ class _RenderProcess:
 
 
 class SyntheticSource:
-    """interfaces.CaptureSource rendering ``motion`` with ``SyntheticCamera``; use as a context manager."""
+    """interfaces.CaptureSource rendering ``motion`` with ``SyntheticCamera``; use as a context manager.
 
-    def __init__(self, hand: HandProfile, camera: CameraProfile, motion: Motion, *,
+    ``hand`` may be a tuple of profiles with a :class:`~glovedrv.capture.two_hands.HandsMotion`: then
+    every frame shows those hands (glovedrv.capture.two_hands).
+    """
+
+    def __init__(self, hand: Hands, camera: CameraProfile, motion: Motion | HandsMotion, *,
                  options: RenderOptions = RenderOptions(), loop: bool = False, realtime: bool = False,
                  offset_ns: int = 0, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, process: bool = False) -> None:
@@ -237,7 +249,7 @@ class SyntheticSource:
         self.name = f"synthetic:{motion.name}"
         self._clock = clock
         self._sleep = sleep
-        self._cam: SyntheticCamera | None = None
+        self._cam: Any = None  # a SyntheticCamera (a HandsCamera for several hands)
         self._process = process
         self._worker: _RenderProcess | None = None
         self._ready: tuple[Any, dict[str, Any]] | None = None  # paced: frame ``_seq`` received, not yet due
@@ -270,7 +282,7 @@ class SyntheticSource:
             self._worker.request(0, float(self.time_of(0)))
             self._worker.wait_ready(START_TIMEOUT_S)
         else:
-            self._cam = SyntheticCamera(self.hand, self.camera, self.options)
+            self._cam = make_camera(self.hand, self.camera, self.options)
         self._seq = 0
         self._ready = None
         self._t0 = self._clock()
@@ -400,14 +412,21 @@ def make_source(spec: str, ctx: Any) -> SyntheticSource:
 
     ``ctx.settings`` may hold render options (see :func:`options_from_settings`), ``loop`` (bool),
     ``realtime`` (bool, pace to the fps), ``offset_ns`` (int, added to every timestamp) and
-    ``render_process`` (bool, render in a child process).
+    ``render_process`` (bool, render in a child process). A two-hand motion (``two_hands``) shows
+    ``settings["hands"]`` (the daemon's profiles), else ``ctx.hand`` and the other side's default profile.
     """
     settings: Mapping[str, Any] = getattr(ctx, "settings", {}) or {}
-    motion = load_motion(spec or DEFAULT_MOTION, ctx.hand)
+    hand: Hands = ctx.hand
+    motion: Motion | HandsMotion
+    if spec in TWO_HAND_MOTIONS:
+        hand = hands_for(ctx.hand, settings.get("hands"))
+        motion = two_hand_motion(spec, hand)
+    else:
+        motion = load_motion(spec or DEFAULT_MOTION, ctx.hand)
     for key in ("loop", "realtime", "render_process"):
         if key in settings and not isinstance(settings[key], bool):
             raise UsageError(f"setting {key!r} must be true or false, got {settings[key]!r}")
-    return SyntheticSource(ctx.hand, ctx.camera, motion, options=options_from_settings(settings),
+    return SyntheticSource(hand, ctx.camera, motion, options=options_from_settings(settings),
                            loop=bool(settings.get("loop", False)), realtime=bool(settings.get("realtime", False)),
                            offset_ns=int(settings.get("offset_ns", 0)),
                            process=bool(settings.get("render_process", False)))

@@ -31,11 +31,14 @@ def register(sub: Any) -> None:
 
 def add_arguments(p: Any, *, sinks: bool = True) -> None:
     """The options of ``run`` (``glovedrv preview`` takes them all but ``--sink``)."""
-    p.add_argument("--profile", help="hand profile name or file (default: the current one, else default_right)")
+    p.add_argument("--profile", action="append", metavar="PROFILE",
+                   help="hand profile name or file (default: the current one, else default_right); give it twice, "
+                        "a right and a left profile, for two hands in one view (told apart by their marker ids)")
     p.add_argument("--camera", help="camera profile name or file (default: the current one, else webcam_640x480)")
     p.add_argument("--source", default=DEFAULT_SOURCE,
                    help="camera[:INDEX_OR_PATH], video:PATH, images:DIR, synthetic[:MOTION] (default camera: the "
-                        "camera profile's device, else index 0; the synthetic demo only when asked)")
+                        "camera profile's device, else index 0; the synthetic demo only when asked; "
+                        "synthetic:two_hands shows a right and a left hand)")
     if sinks:
         p.add_argument("--sink", action="append", metavar="URL",
                        help=f"udp://HOST:PORT[?format=json], osc://HOST:PORT, vmc://HOST:PORT, hid:..., "
@@ -178,8 +181,10 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, log_location: str) -> int:
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
     from glovedrv.daemon.control import ensure_not_running
+    from glovedrv.daemon.hands import build_sink, check_hands
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.profile.io import load_camera_profile, load_hand_profile
 
     _positive("--frames", args.frames)
     _positive("--duration", args.duration)
@@ -202,37 +207,53 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
         ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
     pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
     registry = collect(pm)
-    hand_name, camera_name = resolve_profiles(args.profile, args.camera)
-    current = {"profile": hand_name, "camera": camera_name}
-    settings = {"loop": not args.no_loop, "realtime": not args.no_realtime,
-                "render_process": not args.render_in_process}
-    hand, cam = load_profiles(current["profile"], current["camera"])
-    ctx = ComponentContext(hand, cam, settings)
+    first, *others = args.profile or [None]
+    hand_name, camera_name = resolve_profiles(first, args.camera)
+    current: dict[str, Any] = {"profiles": [hand_name, *others], "camera": camera_name}
+    settings: dict[str, Any] = {"loop": not args.no_loop, "realtime": not args.no_realtime,
+                                "render_process": not args.render_in_process}
+
+    def contexts(profiles: list[str], camera: str) -> list[Any]:
+        hands = [load_hand_profile(p) for p in profiles]
+        check_hands(hands)
+        cm = load_camera_profile(camera)
+        if len(hands) > 1:  # a two-hand source (synthetic:two_hands) shows these
+            settings["hands"] = tuple(hands)
+        return [ComponentContext(h, cm, settings) for h in hands]
+
+    ctxs = contexts(current["profiles"], current["camera"])
+    current["ctxs"] = ctxs
+    ctx = ctxs[0]
+    cam = ctx.camera
     source = registry.source(args.source, ctx)
-    sinks = [registry.sink(u, ctx) for u in urls]
+    sinks = [build_sink(u, ctxs, registry.sink) for u in urls]
     probe_source(source)
-    pipeline = make_pipeline(args.pipeline, ctx, registry)
+    pipelines = [make_pipeline(args.pipeline, c, registry) for c in ctxs]
 
     def reloader(profile: str | None, camera: str | None) -> Components:
-        p, c = profile or current["profile"], camera or current["camera"]
-        h, cm = load_profiles(p, c)
-        if daemon.ctx is not None and h == daemon.ctx.hand and cm == daemon.ctx.camera:
-            current.update(profile=p, camera=c)
-            return Components(daemon.ctx, daemon.pipeline)  # nothing changed: keep all (the daemon says so)
-        new_ctx = ComponentContext(h, cm, settings)
-        new_pipeline = make_pipeline(args.pipeline, new_ctx, registry)
-        new_source = registry.source(args.source, new_ctx) if camera else None
-        current.update(profile=p, camera=c)
-        return Components(new_ctx, new_pipeline, new_source)
+        ps, c = list(current["profiles"]), camera or current["camera"]
+        if profile:  # a switch replaces the profile of the same side (with one hand: the profile)
+            side = load_hand_profile(profile).hand
+            i = next((k for k, n in enumerate(ps) if load_hand_profile(n).hand == side), 0) if len(ps) > 1 else 0
+            ps[i] = profile
+        new_ctxs = contexts(ps, c)
+        old_ctxs = current["ctxs"]
+        if [x.hand for x in new_ctxs] == [x.hand for x in old_ctxs] and new_ctxs[0].camera == old_ctxs[0].camera:
+            current.update(profiles=ps, camera=c)  # nothing changed: keep all (the daemon says so)
+            return Components(daemon.ctx or old_ctxs[0], daemon.pipeline, others=tuple(daemon.pipelines[1:]))
+        new_pipelines = [make_pipeline(args.pipeline, x, registry) for x in new_ctxs]
+        new_source = registry.source(args.source, new_ctxs[0]) if camera else None
+        current.update(profiles=ps, camera=c, ctxs=new_ctxs)
+        return Components(new_ctxs[0], new_pipelines[0], new_source, others=tuple(new_pipelines[1:]))
 
     config = DaemonConfig(frames=args.frames, duration_s=args.duration, stats_interval_s=args.stats_interval,
                           control_path=control_path,
                           warm_up_s=args.warm_up, log_location=log_location, sinks_failed_exit_s=args.sinks_failed_exit)
-    daemon = Daemon(source, pipeline, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
+    daemon = Daemon(source, pipelines, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
     preview = start_preview(daemon, getattr(args, "preview", None))  # an ExitStack, empty without --preview
     with preview, daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled
         log.info("running: source %s, sinks %s, profile %s, camera %s; log: %s", args.source,
-                 ", ".join(urls) or "none", hand.name, cam.name, log_location)
+                 ", ".join(urls) or "none", " + ".join(c.hand.name for c in ctxs), cam.name, log_location)
         reason = daemon.run()
     dlog = logging.getLogger("glovedrv.daemon")
     dlog.info("%s", daemon.stats_line())

@@ -1,5 +1,9 @@
 """The daemon: capture thread -> latest-frame slot -> pipeline thread -> one worker per sink.
 
+The pipeline thread runs one pipeline per hand (two hands in one view: a right and a left
+profile, told apart by their back-of-hand marker ids); each hand's estimate goes to the sinks
+as soon as it is ready, the first hand's before the second is estimated.
+
 Use it as a context manager (it owns the source, the sink workers, the capture
 thread and the control socket) and call :meth:`Daemon.run`, which blocks until
 ``--frames``/``--duration`` is reached, the source ends, or :meth:`Daemon.stop`
@@ -52,11 +56,15 @@ class Pipeline(Protocol):
 
 @dataclass(frozen=True)
 class Components:
-    """What a reload/switch produces: new context and pipeline, and a new source when the camera changed."""
+    """What a reload/switch produces: new context and pipeline, and a new source when the camera changed.
+
+    ``others``: the pipelines of the other hands (two hands in one daemon), after ``pipeline``.
+    """
 
     ctx: ComponentContext
     pipeline: Pipeline
     source: CaptureSource | None = None
+    others: tuple[Pipeline, ...] = ()
 
 
 # (profile or None, camera or None) -> Components; the daemon's own pipeline back (and no source) = nothing changed
@@ -109,13 +117,16 @@ def release_memory() -> None:
 
 
 class Daemon:
-    """The run loop. ``pipeline`` is injected (tests pass a double); sinks are built, not yet opened."""
+    """The run loop. ``pipeline`` is injected (tests pass a double), or one pipeline per hand in a
+    sequence (each frame goes through each, in order); sinks are built, not yet opened."""
 
-    def __init__(self, source: CaptureSource, pipeline: Pipeline, sinks: Sequence[Sink], *,
+    def __init__(self, source: CaptureSource, pipeline: Pipeline | Sequence[Pipeline], sinks: Sequence[Sink], *,
                  ctx: ComponentContext | None = None, config: DaemonConfig = DaemonConfig(),
                  pm: Any = None, reloader: Reloader | None = None) -> None:
         self.source = source
-        self.pipeline = pipeline
+        self.pipelines: list[Pipeline] = list(pipeline) if isinstance(pipeline, (list, tuple)) else [pipeline]
+        if not self.pipelines:
+            raise ValueError("the daemon needs at least one pipeline")
         self.ctx = ctx
         self.config = config
         self.pm = pm
@@ -139,7 +150,7 @@ class Daemon:
         self.pipeline_errors = 0
         self.last_pipeline_error = ""
         self.reloads = 0
-        self._consecutive_errors = 0
+        self._errors_in_row = [0] * len(self.pipelines)  # per hand: consecutive pipeline errors
         self._dropped_base = 0
         self.fps = RateMeter()
         self.pipeline_ms = Window()
@@ -158,6 +169,20 @@ class Daemon:
         """
         self.observers.append(observer)
 
+    @property
+    def pipeline(self) -> Pipeline:
+        """The first hand's pipeline (the only one with one hand)."""
+        return self.pipelines[0]
+
+    @pipeline.setter
+    def pipeline(self, value: Pipeline) -> None:
+        self.pipelines[0] = value
+
+    def _close_pipelines(self) -> None:
+        for p in self.pipelines:
+            with contextlib.suppress(Exception):
+                p.close()
+
     # ---------------------------------------------------------------- lifecycle
 
     def __enter__(self) -> Daemon:
@@ -166,8 +191,7 @@ class Daemon:
             # source would fall behind its clock and then deliver a burst
             self.warm_up()
         except BaseException:
-            with contextlib.suppress(Exception):
-                self.pipeline.close()
+            self._close_pipelines()
             raise
         if self._stop_evt.is_set():  # stopped during the warm-up: open nothing, run() returns at once
             self._entered = True
@@ -175,8 +199,7 @@ class Daemon:
         try:
             self.source.open()
         except BaseException as e:
-            with contextlib.suppress(Exception):
-                self.pipeline.close()
+            self._close_pipelines()
             if isinstance(e, GlovedrvError) or not isinstance(e, Exception):
                 raise
             raise CaptureError(f"source {getattr(self.source, 'name', '?')}: open failed: "
@@ -212,11 +235,12 @@ class Daemon:
         t0 = time.monotonic()
         if budget > 0 and not self._stop_evt.is_set():
             done = threading.Event()
-            pipeline = self.pipeline
+            pipelines = list(self.pipelines)
 
             def work() -> None:
                 try:
-                    warm_pipeline(pipeline)
+                    for pipeline in pipelines:
+                        warm_pipeline(pipeline)
                 except Exception as e:  # noqa: BLE001 - the pipeline still runs, only less ready
                     log.error("pipeline warm-up failed: %s: %s", type(e).__name__, e)
                 finally:
@@ -254,8 +278,7 @@ class Daemon:
         for w in self.workers:
             w.stop()
         if not self._pipeline_abandoned:  # closing a pipeline another thread is inside would race it
-            with contextlib.suppress(Exception):
-                self.pipeline.close()
+            self._close_pipelines()
         try:
             self.source.close()
         except Exception as e:  # noqa: BLE001
@@ -386,38 +409,36 @@ class Daemon:
         self._busy_seq = item.frame.seq
         self._busy_since_ns = t0
         c0 = time.thread_time_ns()
-        after = getattr(self.pipeline, "after_frame", None)
+        t1 = c1 = 0
+        timings: dict[str, float] = {}
+        afters: list[Callable[[], None]] = []
+        outs: list[Estimate] = []  # each hand's estimate, as sent
         try:
-            est = self.pipeline.process(item.frame, defer_after_frame=True) if after else \
-                self.pipeline.process(item.frame)
-        except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
-            self.pipeline_errors += 1
-            self._consecutive_errors += 1
-            self.last_pipeline_error = f"{type(e).__name__}: {e}".splitlines()[0]
-            if self._consecutive_errors == 1 or self.pipeline_errors % 100 == 0:
-                log.error("pipeline raised on frame %d (%d errors so far; frame skipped): %s",
-                          item.frame.seq, self.pipeline_errors, self.last_pipeline_error,
-                          exc_info=log.isEnabledFor(logging.DEBUG))
-            if self._consecutive_errors == self.config.pipeline_reset_after:
-                with contextlib.suppress(Exception):
-                    self.pipeline.reset()
-            return
+            for i, pipeline in enumerate(self.pipelines):  # one per hand
+                after = getattr(pipeline, "after_frame", None)
+                est = self._estimate(i, pipeline, item, after is not None)
+                if est is None:
+                    continue
+                t1 = time.monotonic_ns()
+                c1 = time.thread_time_ns()
+                out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
+                for w in self.workers:
+                    w.submit(out)
+                outs.append(out)
+                timings.update(est.timings_ms if i == 0 else {f"{est.hand}.{k}": v for k, v in est.timings_ms.items()})
+                if after is not None:
+                    afters.append(after)
         finally:
             self._busy_since_ns = 0
-        t1 = time.monotonic_ns()
-        c1 = time.thread_time_ns()
-        self._consecutive_errors = 0
-        out = dataclasses.replace(est, timestamp_ns=item.capture_ns)
-        for w in self.workers:
-            w.submit(out)
-        timings = est.timings_ms
-        if after:  # the next frame's preparation, once this frame's datagrams are out
+        if not t1:  # every hand's pipeline raised: the frame is skipped
+            return
+        for after in afters:  # the next frame's preparation, once this frame's datagrams are out
             ta = time.monotonic_ns()
             try:
                 after()
             except Exception as e:  # noqa: BLE001 - same isolation as process()
                 log.error("pipeline after_frame raised on frame %d: %s: %s", item.frame.seq, type(e).__name__, e)
-            timings = {**timings, "after_frame": (time.monotonic_ns() - ta) / 1e6}
+            timings["after_frame"] = timings.get("after_frame", 0.0) + (time.monotonic_ns() - ta) / 1e6
         self.processed += 1
         self.fps.tick(t1)
         self.pipeline_ms.add((t1 - t0) / 1e6)
@@ -428,14 +449,36 @@ class Daemon:
             if win is None:
                 win = self.stage_ms[k] = Window()
             win.add(v)
-        for obs in self.observers:
-            try:
-                obs(self, item, out)
-            except Exception as e:  # noqa: BLE001 - an observer's bug must not stop the stream
-                self.observer_errors += 1
-                if self.observer_errors == 1 or self.observer_errors % 100 == 0:
-                    log.error("frame observer %r raised on frame %d (%d so far): %s: %s", obs, item.frame.seq,
-                              self.observer_errors, type(e).__name__, e)
+        for out in outs:  # (with two hands, the observers see each hand's estimate)
+            for obs in self.observers:
+                try:
+                    obs(self, item, out)
+                except Exception as e:  # noqa: BLE001 - an observer's bug must not stop the stream
+                    self.observer_errors += 1
+                    if self.observer_errors == 1 or self.observer_errors % 100 == 0:
+                        log.error("frame observer %r raised on frame %d (%d so far): %s: %s", obs, item.frame.seq,
+                                  self.observer_errors, type(e).__name__, e)
+
+    def _estimate(self, i: int, pipeline: Pipeline, item: CapturedFrame, defer: bool) -> Estimate | None:
+        """Hand ``i``'s estimate of the frame, or None when its pipeline raised (counted, logged, reset after
+        ``pipeline_reset_after`` errors in a row)."""
+        try:
+            est = pipeline.process(item.frame, defer_after_frame=True) if defer else \
+                pipeline.process(item.frame)
+        except Exception as e:  # noqa: BLE001 - a component raising per frame must not stop the stream
+            self.pipeline_errors += 1
+            self._errors_in_row[i] += 1
+            self.last_pipeline_error = f"{type(e).__name__}: {e}".splitlines()[0]
+            if self._errors_in_row[i] == 1 or self.pipeline_errors % 100 == 0:
+                log.error("pipeline raised on frame %d (%d errors so far; frame skipped): %s",
+                          item.frame.seq, self.pipeline_errors, self.last_pipeline_error,
+                          exc_info=log.isEnabledFor(logging.DEBUG))
+            if self._errors_in_row[i] == self.config.pipeline_reset_after:
+                with contextlib.suppress(Exception):
+                    pipeline.reset()
+            return None
+        self._errors_in_row[i] = 0
+        return est
 
     # ---------------------------------------------------------------- control
 
@@ -479,11 +522,12 @@ class Daemon:
         if comps.pipeline is self.pipeline and comps.source is None:  # the same profiles: nothing to rebuild
             log.info("%s: profile %s, camera %s unchanged", cmd, comps.ctx.hand.name, comps.ctx.camera.name)
             return {"ok": True, "profile": comps.ctx.hand.name, "camera": comps.ctx.camera.name, "unchanged": True}
-        old = self.pipeline
-        self.pipeline = comps.pipeline
+        old, self.pipelines = self.pipelines, [comps.pipeline, *comps.others]
+        self._errors_in_row = [0] * len(self.pipelines)
         self.ctx = comps.ctx
-        with contextlib.suppress(Exception):
-            old.close()  # also cancels what it still builds in the background (a posture model)
+        for p in old:
+            with contextlib.suppress(Exception):
+                p.close()  # also cancels what it still builds in the background (a posture model)
         del old
         release_memory()
         if comps.source is not None:

@@ -4,6 +4,11 @@ A sink that blocks only delays itself: the daemon's loop puts each estimate into
 every worker's slot and moves on; a worker that is still busy finds only the
 newest estimate when it gets back (older ones are counted as ``dropped``).
 
+Estimates are keyed by hand in the slot: with two hands, a busy worker finds each hand's
+newest estimate, not only the last one put. A sink that serves one hand (``sink.only_hand``
+= ``"left"`` or ``"right"``: an OpenGloves pipe, a HID device given ``?hand=``) is given only
+that hand's estimates.
+
 A sink whose ``open`` or ``send`` raises is logged with its name, closed, and
 retried after a backoff that doubles from ``backoff_s`` up to ``backoff_max_s``
 (estimates in the meantime are ``skipped``); after ``max_failures`` consecutive
@@ -98,6 +103,7 @@ class SinkWorker:
         self.inline_sent = 0  # of ``sent``, how many went out on the caller's thread
         self._io = threading.Lock()  # one thread at a time in the sink (inline sends vs the worker)
         self.name = str(getattr(sink, "name", type(sink).__name__))
+        self.only_hand: str | None = getattr(sink, "only_hand", None)  # None = every hand
         self.policy = policy
         self.slot: LatestSlot[Estimate] = LatestSlot()
         self.state = "starting"  # starting | ok | backoff | disabled | closed | abandoned
@@ -127,7 +133,7 @@ class SinkWorker:
 
     def submit(self, estimate: Estimate) -> None:
         """Hand the newest estimate to the worker (or send it now, inline); never blocks."""
-        if self.state in ("closed", "abandoned"):
+        if self.state in ("closed", "abandoned") or (self.only_hand is not None and estimate.hand != self.only_hand):
             return
         problem = estimate_problem(estimate)
         if problem is not None:
@@ -145,7 +151,7 @@ class SinkWorker:
                     return
             finally:
                 self._io.release()
-        self.slot.put(estimate)
+        self.slot.put(estimate, estimate.hand)
 
     def stop(self) -> None:
         """Send what is pending (flush), close the sink, join; abandon a sink blocked past the timeout."""

@@ -2,7 +2,8 @@
 
 It measures the daemon, the transport and the consumers without the estimator:
 the sinks get exactly the angles the synthetic camera rendered. Frames without
-ground truth (real cameras) give "no hand" estimates.
+ground truth (real cameras) give "no hand" estimates. With several hands in the frame
+(``truth["hands"]``, synthetic:two_hands), each pipeline echoes its own hand's truth.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ class TruthPipeline:
 
     def process(self, frame: Frame) -> Estimate:
         truth = frame.truth or {}
+        truth = truth.get("hands", {}).get(self.hand, truth)
         if "angles_deg" not in truth:
             return Estimate(frame.seq, frame.timestamp_ns, self.hand, np.zeros((5, 4)), None,
                             {f: FingerState(False, "none", 0.0) for f in FINGERS}, hand_present=False)

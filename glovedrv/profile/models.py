@@ -179,6 +179,9 @@ class Synergies(_Strict):
     source: str = "placeholders (docs/synergies.md)"
 
 
+# back-of-hand marker id when a profile gives none: two hands in one view are told apart by it
+DEFAULT_MARKER_ID = {"right": 0, "left": 1}
+
 DIP_FROM_PIP_RANGE = (0.0, 1.2)  # DIP / PIP slopes seen on real hands: 0.2..1.0 (docs/profiles.md)
 MP_FROM_PIP_RANGE = (0.0, 1.6)  # MP / PIP slopes seen on real hands: 0.3..1.5
 
@@ -231,7 +234,7 @@ class CurlRanges(_Strict):
 
 class ArucoMarker(_Strict):
     dictionary: str = "DICT_4X4_50"
-    id: Annotated[int, Field(ge=0, le=65535)] = 0
+    id: Annotated[int, Field(ge=0, le=65535)] = DEFAULT_MARKER_ID["right"]  # a left hand's default: see HandProfile
     side_mm: Annotated[float, Field(ge=1.0, le=200.0)] = 30.0
     center_mm: Vec3 = [0.0, 0.0, 0.0]  # marker centre in the hand frame (on the back of the hand)
 
@@ -341,6 +344,18 @@ class HandProfile(_Strict):
     skin: Skin = Skin()
     tables: str | None = None  # table-set directory (relative to the profile file) or None
     temporal: TemporalSettings = TemporalSettings()  # glovedrv.temporal settings (docs/temporal.md)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _side_marker_id(cls, data: object) -> object:
+        """A profile that gives no ``markers.aruco.id`` gets its side's default (right 0, left 1)."""
+        if not isinstance(data, dict) or data.get("hand") != "left":
+            return data
+        markers = data.get("markers", {})
+        aruco = markers.get("aruco", {}) if isinstance(markers, dict) else None
+        if not isinstance(aruco, dict) or "id" in aruco:
+            return data
+        return {**data, "markers": {**markers, "aruco": {**aruco, "id": DEFAULT_MARKER_ID["left"]}}}
 
 
 class Intrinsics(_Strict):

@@ -81,7 +81,7 @@ LETTERS = "ABCDE"  # thumb, index, middle, ring, pinky
 PIPE_V2 = struct.Struct("<20f5f2f8?f")
 PIPE_V2_NAME = "\\\\.\\pipe\\vrapplication\\input\\glove\\v2\\{hand}"
 FORMATS = ("alpha", "pipe_v2")
-OPTIONS = ("format", "rate", "max", "baud", "joints", "splay", "gestures", "splay_sign", "driver", "lost")
+OPTIONS = ("format", "rate", "max", "baud", "joints", "splay", "gestures", "splay_sign", "driver", "lost", "hand")
 DRIVERS = ("v0.5.2", "develop")  # the released driver, and its development branch
 LOST_MODES = ("release", "hold")
 # per-joint keys each driver version reads (the whole-finger, splay, trigger and button keys are common)
@@ -263,6 +263,12 @@ class OpenGlovesSink:
                 raise SinkError(f"--sink {url!r}: opengloves:pipe:left|right|auto (got {hand!r})")
             self.kind, self.path = "pipe", PIPE_V2_NAME.format(hand=profile_hand if hand == "auto" else hand)
             q.setdefault("format", "pipe_v2")
+            if hand != "auto" and q.setdefault("hand", hand) != hand:
+                raise SinkError(f"--sink {url!r}: the pipe is the {hand} hand's, but hand={q['hand']!r}")
+        # an OpenGloves device is one glove: it gets one hand's estimates (two hands: one sink per hand)
+        self.only_hand = q.get("hand", profile_hand)
+        if self.only_hand not in ("left", "right"):
+            raise SinkError(f"--sink {url!r}: hand={self.only_hand!r} must be right or left")
         if not self.path:
             raise SinkError(f"--sink {url!r}: missing path (e.g. opengloves:/dev/ttyUSB0)")
         if self.kind != "pipe":

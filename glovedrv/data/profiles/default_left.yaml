@@ -84,7 +84,7 @@ synergies:
 markers:
   aruco:
     dictionary: DICT_4X4_50
-    id: 0
+    id: 1
     side_mm: 30.0
     center_mm: [0.0, 0.0, 0.0]
   tips:

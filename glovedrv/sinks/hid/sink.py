@@ -25,11 +25,12 @@ from glovedrv.types import Estimate
 log = logging.getLogger(__name__)
 
 BACKENDS = ("uhid", "hidapi", "file")
-_OPTIONS = {
-    "uhid": ("name", "vid", "pid", "bus", "uniq", "path"),
-    "hidapi": (),
-    "file": ("prefix", "append", "rdesc"),
+_OPTIONS = {  # and every backend: hand=right|left (this device carries only that hand)
+    "uhid": ("name", "vid", "pid", "bus", "uniq", "path", "hand"),
+    "hidapi": ("hand",),
+    "file": ("prefix", "append", "rdesc", "hand"),
 }
+HANDS = ("right", "left")
 
 
 class HidBackend(Protocol):
@@ -115,10 +116,18 @@ def make_backend(url: str) -> HidBackend:
 
 
 class HidSink:
-    """Sends every estimate as one glove input report through ``backend``."""
+    """Sends every estimate as one glove input report through ``backend``.
+
+    With two hands, one device carries both (the report's left-hand bit tells them apart), or
+    ``?hand=right`` / ``?hand=left`` makes a device that carries only that hand (``only_hand``).
+    """
 
     def __init__(self, url: str, backend: HidBackend | None = None) -> None:
         self.name = url
+        hand = parse_hid_url(url)[2].get("hand")
+        if hand is not None and hand not in HANDS:
+            raise SinkError(f"--sink {url!r}: hand={hand!r} must be right or left")
+        self.only_hand: str | None = hand
         self.backend: HidBackend = backend if backend is not None else make_backend(url)
         self.sent = 0
         self._open = False
