@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import select
+import struct
 import sys
 import termios
 import time
@@ -88,12 +89,35 @@ def test_rate_cap_and_baud_cap(tmp_path, pty_pair):
     assert slow.sent == 1 and slow.skipped == 1
 
 
+def _unread_bytes(fd: int) -> int:
+    import fcntl
+    import termios
+
+    return struct.unpack("i", fcntl.ioctl(fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
+def _wait_until_settled(fd: int, timeout_s: float = 5.0) -> None:
+    """Until two reads of the pty's unread count, 20 ms apart, agree (or the timeout)."""
+    end = time.monotonic() + timeout_s
+    last = _unread_bytes(fd)
+    while time.monotonic() < end:
+        time.sleep(0.02)
+        now = _unread_bytes(fd)
+        if now == last:
+            return
+        last = now
+
+
 def test_created_pty_link_serves_a_late_reader(tmp_path):
     link = tmp_path / "og-right"
     with make_og_sink(f"opengloves:pty:{link}?rate=0", None) as sink:
         assert os.path.islink(link)
         for k in range(3000):  # nobody reads: must neither block nor fail
             sink.send(estimate(0.2, seq=k))
+        # the line discipline takes written bytes in asynchronously (later under load): wait until the
+        # unread count it reports has settled, then one more line lets the writer see the whole backlog
+        _wait_until_settled(sink._writer.slave)
+        sink.send(estimate(0.2))
         rfd = os.open(link, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
         try:
             sink.send(estimate(1.0))
