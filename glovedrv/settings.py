@@ -47,6 +47,8 @@ class Settings:
     - ``realtime``: synthetic: pace frames to the camera's fps.
     - ``render_process``: synthetic: render in a child process.
     - ``offset_ns``: synthetic: added to every timestamp.
+    - ``hands``: synthetic, a two-hand motion (``two_hands``): the daemon's hand profiles it shows;
+      None: the context's hand and the other side's built-in default profile.
     - ``render``: synthetic: :class:`glovedrv.render.options.RenderOptions` or a mapping of its fields.
     - ``capture``: cameras: a mapping of :class:`glovedrv.capture.camera.ReconnectPolicy` fields.
 
@@ -68,6 +70,7 @@ class Settings:
     realtime: bool = False
     render_process: bool = False
     offset_ns: int = 0
+    hands: tuple[Any, ...] | None = None
     render: Any = None
     capture: Mapping[str, Any] = field(default_factory=lambda: _EMPTY)
     extra: Mapping[str, Any] = field(default_factory=lambda: _EMPTY)
