@@ -180,7 +180,11 @@ def test_an_accepted_hand_profile_holds_only_finite_bounded_numbers(data):
 
     doc = copy.deepcopy(_base())
     for _ in range(data.draw(st.integers(1, 3))):
-        _put(doc, data.draw(st.sampled_from(_numeric_paths(_base()))), data.draw(hostile_values))
+        # paths of the document as it now is: an earlier mutation may have replaced a list by a number
+        paths = _numeric_paths(doc)
+        if not paths:
+            break
+        _put(doc, data.draw(st.sampled_from(paths)), data.draw(hostile_values))
     try:
         prof = validate(HandProfile, doc, path="fuzz.yaml")
     except ProfileError as e:
