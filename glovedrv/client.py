@@ -54,7 +54,7 @@ class DatagramError(ValueError):
 
 @dataclass(frozen=True)
 class Datagram:
-    """One decoded estimate datagram. ``angles_deg`` is (5, 4) float64, degrees, CONVENTIONS order."""
+    """One decoded estimate datagram. ``angles_deg`` is (5, 4) float64, degrees, the standard joint order."""
 
     format: str  # "binary" | "json"
     packet: int  # the sink's datagram counter (uint32, wraps): gaps are network loss

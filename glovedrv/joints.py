@@ -25,7 +25,7 @@ FLAT_NAMES: tuple[str, ...] = tuple(f"{f}.{j}" for f in FINGERS for j in JOINTS[
 CM_PALMAR, CM_RADIAL, T_MP, T_IP = 0, 1, 2, 3
 MP_FLEX, MP_ABD, PIP, DIP = 0, 1, 2, 3
 
-AnglesDeg = npt.NDArray[np.float64]  # (5, 4) or (N, 5, 4), degrees, CONVENTIONS order
+AnglesDeg = npt.NDArray[np.float64]  # (5, 4) or (N, 5, 4), degrees, the standard joint order
 
 
 def finger_index(name: str) -> int:

@@ -34,7 +34,7 @@ class WristPose:
 
 @dataclass(frozen=True)
 class Pose:
-    """A hand pose: ``angles_deg`` (5, 4) degrees in CONVENTIONS order (NaN = take from synergy)."""
+    """A hand pose: ``angles_deg`` (5, 4) degrees in joint order (NaN = take from synergy)."""
 
     angles_deg: AnglesDeg
     wrist: WristPose = field(default_factory=WristPose)

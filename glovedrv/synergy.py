@@ -1,7 +1,7 @@
 """Synergies: the couplings between joints (docs/method.md), vectorised; joint limits are in :mod:`glovedrv.limits`.
 
 All functions take and return degrees; ``angles`` is (5, 4) or (N, 5, 4) in
-CONVENTIONS order.
+the standard joint order.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ class Frame:
     seq: int  # per-source sequence number, from 0
     timestamp_ns: int  # capture time, time.monotonic_ns() clock (synthetic/video: seq / fps)
     source: str = ""  # e.g. "synthetic:open_to_fist", "camera:0"
-    truth: dict[str, Any] | None = None  # ground truth (synthetic source only), CONVENTIONS keys
+    truth: dict[str, Any] | None = None  # ground truth (synthetic source only), the documented ground-truth keys
     name: str = ""  # file name for stored frames
 
 

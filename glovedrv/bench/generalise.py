@@ -76,7 +76,7 @@ def _finger(rng: np.random.Generator, pip: tuple[float, float], mp_per_pip: tupl
 
 
 def held_pose(pose: str, rng: np.random.Generator) -> dict[str, dict[str, float]]:
-    """Angles (degrees, CONVENTIONS names) of the pose to hold, off the synergies."""
+    """Angles (degrees, the standard joint names) of the pose to hold, off the synergies."""
     if pose == "fist":  # tight: PIP 95-110, MP 60-90, DIP 40-75 (rendered within the profile's limits)
         out = {f: {"mp_flex": float(rng.uniform(60, 90)), "mp_abd": 0.0, "pip": float(min(100.0, rng.uniform(95, 110))),
                    "dip": float(rng.uniform(40, 75))} for f in FINGERS[1:]}

@@ -29,14 +29,14 @@ if TYPE_CHECKING:
     from glovedrv.profile.models import CameraProfile, HandProfile
     from glovedrv.types import Estimate, Features
 
-FingerAngles = npt.NDArray[np.float64]  # (4,) degrees, one finger's joints in CONVENTIONS order
+FingerAngles = npt.NDArray[np.float64]  # (4,) degrees, one finger's joints in the joint order of docs/conventions.md
 
 
 @dataclass(frozen=True)
 class FingerAnswer:
     """One finger's answer from one strategy.
 
-    ``angles_deg``: (4,) degrees in the finger's CONVENTIONS joint order (thumb:
+    ``angles_deg``: (4,) degrees in the finger's joint order (thumb:
     cm_palmar, cm_radial, mp, ip; others: mp_flex, mp_abd, pip, dip). The
     estimator clamps them to the profile's limits afterwards.
     ``extra`` carries strategy-specific by-products (e.g. ``tip_mm``: the 3-D tip

@@ -1,6 +1,6 @@
 """The thumb: joints from its total angle (eq. 4.7, §9) and IK for a visible thumb tip (§4).
 
-Thumb joint columns (CONVENTIONS): cm_palmar, cm_radial, mp, ip. IP follows MP
+Thumb joint columns: cm_palmar, cm_radial, mp, ip. IP follows MP
 by eq. 2.3 (IP = k MP, profile ``ip_per_mp``) everywhere here.
 
 - :func:`thumb_from_total`: T = IP + MP + CM palmar with MP = eq. 4.6(CM) and IP =

@@ -108,7 +108,7 @@ class OpenGlovesFrame:
 
 
 def limit_arrays(limits: Limits | None = None) -> tuple[Arr, Arr]:
-    """(lo, hi), each (5, 4) degrees in CONVENTIONS order, from a profile's ``limits_deg``."""
+    """(lo, hi), each (5, 4) degrees in the joint order of docs/conventions.md, from a profile's ``limits_deg``."""
     lim = limits if limits is not None else Limits()
     lo, hi = np.zeros((5, 4)), np.zeros((5, 4))
     for i, f in enumerate(FINGERS):

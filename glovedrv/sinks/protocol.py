@@ -12,7 +12,7 @@ Little-endian, fixed size :data:`PACKET_SIZE` (176 bytes)::
     12      4   uint32    sender_latency_us: capture -> packet built, on the sender (0xFFFFFFFF unknown)
     16      8   uint64    seq: the frame's sequence number (gaps here = frames the daemon skipped)
     24      8   uint64    timestamp_ns: capture time, sender's CLOCK_MONOTONIC
-    32     80   float32[20] angles, degrees, CONVENTIONS flat order
+    32     80   float32[20] angles, degrees, flat joint order
    112     12   float32[3]  wrist position_mm (camera frame); 0 when not wrist_valid
    124     12   float32[3]  wrist rotation_deg (roll, pitch, yaw); 0 when not wrist_valid
    136     40   5 x {uint8 visible, uint8 source code, uint16 reserved 0, float32 confidence 0..1}
@@ -74,7 +74,7 @@ class PacketError(ValueError):
 
 @dataclass(frozen=True)
 class Packet:
-    """A decoded packet. ``angles_deg`` is (5, 4) float64, degrees, CONVENTIONS order."""
+    """A decoded packet. ``angles_deg`` is (5, 4) float64, degrees, the standard joint order."""
 
     version: int
     counter: int  # per-sink datagram counter (uint32, wraps)

@@ -25,7 +25,7 @@ FORMATS = ("binary", "json")
 
 
 def estimate_json_line(est: Estimate, counter: int = 0) -> bytes:
-    """The CONVENTIONS estimate JSON plus ``timestamp_ns`` (capture time, monotonic) and ``packet``
+    """The estimate JSON (docs/conventions.md) plus ``timestamp_ns`` (capture time, monotonic) and ``packet``
     (this sink's datagram counter), newline-terminated."""
     d = est.to_json_dict()
     d["timestamp_ns"] = int(est.timestamp_ns)

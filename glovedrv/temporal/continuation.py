@@ -39,7 +39,7 @@ from glovedrv.profile.models import ContinuationSettings
 log = logging.getLogger(__name__)
 
 Vec = npt.NDArray[np.float64]
-FingerAngles = npt.NDArray[np.float64]  # (4,) or (k, 4) degrees, one finger's joints in CONVENTIONS order
+FingerAngles = npt.NDArray[np.float64]  # (4,) or (k, 4) degrees, one finger's joints in joint order
 
 PAIR_X, SIDE, PAIR_Y, DERIVED = 0, 1, 2, 3
 

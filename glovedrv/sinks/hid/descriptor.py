@@ -4,9 +4,9 @@ Usages (HID Usage Tables, checked against hid-tools' HUT data in the tests):
 
 - VR Controls page ``0x03``: **Glove** ``0x04`` (CA) is the application
   collection; one **Flexor** ``0x03`` (CP) physical collection per finger, in
-  CONVENTIONS order (thumb, index, middle, ring, little).
+  the standard joint order (thumb, index, middle, ring, little).
 - Ordinal page ``0x0A``: **Instance 1..4** name the four joints of a finger in
-  CONVENTIONS column order (thumb: cm_palmar, cm_radial, mp, ip; fingers:
+  joint column order (thumb: cm_palmar, cm_radial, mp, ip; fingers:
   mp_flex, mp_abd, pip, dip). The VR page has no per-joint usages; the HUT says
   VR controls rely on designators, which need a physical descriptor almost no
   host parses -- ordinals keep the joints distinguishable in any parser.
