@@ -58,21 +58,7 @@ class SinkPolicy:
 
 
 def estimate_problem(est: Estimate) -> str | None:
-    """Why ``est`` must not be sent (a non-finite or mis-shaped number), or None.
-
-    The daemon hands one estimate object to every worker: the answer for the last one asked about is kept,
-    so N sinks cost one check.
-    """
-    global _last_checked
-    last = _last_checked
-    if last is not None and last[0] is est:
-        return last[1]
-    problem = _problem(est)
-    _last_checked = (est, problem)
-    return problem
-
-
-def _problem(est: Estimate) -> str | None:
+    """Why ``est`` must not be sent (a non-finite or mis-shaped number), or None (a few µs: 20 angles)."""
     a = est.angles_deg
     if getattr(a, "shape", None) != (5, 4):
         return f"angles_deg has shape {np.shape(a)}, not (5, 4)"
@@ -84,9 +70,6 @@ def _problem(est: Estimate) -> str | None:
     if not math.isfinite(sum(st.confidence for st in est.fingers.values())):
         return "a non-finite confidence"
     return None
-
-
-_last_checked: tuple[Estimate, str | None] | None = None
 
 
 def inline_ok(sink: Sink) -> bool:
