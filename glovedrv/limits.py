@@ -7,6 +7,11 @@ centre. :class:`JointLimits` holds both for one profile, as (5, 4) arrays in FIN
 (thumb: cm_palmar, cm_radial, mp, ip; long fingers: mp_flex, mp_abd, pip, dip), and clamps whole
 hands, single fingers, or rows of several fingers.
 
+The thumb's IK clamps its candidates with the thumb's couplings as well (:meth:`JointLimits.clamp_thumb`):
+IP follows MP (eq. 2.3, ``synergies.ip_per_mp``) and, when the solver does not solve the radial angle,
+CM radial follows the thumb's total angle (eq. 4.8, ``synergies.thumb_radial_from_total``); each coupled
+joint is clipped to its own range.
+
 What happens to a joint that is not a finite number is the caller's choice (``nonfinite``):
 
 - ``"centre"`` (default): NaN and inf become the range centre -- nothing non-finite is emitted;
@@ -26,7 +31,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from glovedrv.joints import FINGERS, JOINTS, MP_ABD, MP_FLEX, AnglesDeg
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, FINGERS, JOINTS, MP_ABD, MP_FLEX, T_IP, T_MP, AnglesDeg
 from glovedrv.profile.models import HandProfile
 
 Arr = npt.NDArray[np.float64]
@@ -47,11 +52,14 @@ def limit_arrays(prof: HandProfile) -> tuple[Arr, Arr]:
 class JointLimits:
     """One profile's joint ranges and abduction narrowing (see the module docstring)."""
 
-    def __init__(self, lo: Arr, hi: Arr, narrow_start_deg: float, narrow_slope: float) -> None:
+    def __init__(self, lo: Arr, hi: Arr, narrow_start_deg: float, narrow_slope: float, ip_per_mp: float = 0.0,
+                 thumb_radial_cubic: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)) -> None:
         self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)  # (5, 4) each
         self.mid = 0.5 * (self.lo + self.hi)
         self.narrow_start = float(narrow_start_deg)
         self.narrow_slope = float(narrow_slope)
+        self.ip_per_mp = float(ip_per_mp)  # eq. 2.3
+        self.thumb_radial_cubic = tuple(float(c) for c in thumb_radial_cubic)  # eq. 4.8 [a, b, c, d] of T
         # plain-float copies for the per-frame paths (a few fingers: numpy's per-call cost dominates)
         self._lo_abd, self._hi_abd, self._mid_abd = (v[:, MP_ABD].tolist() for v in (self.lo, self.hi, self.mid))
         self._lo_l, self._hi_l, self._mid_l = self.lo.tolist(), self.hi.tolist(), self.mid.tolist()
@@ -59,8 +67,9 @@ class JointLimits:
     @classmethod
     def from_profile(cls, prof: HandProfile) -> JointLimits:
         lo, hi = limit_arrays(prof)
-        n = prof.abduction_narrowing
-        return cls(lo, hi, n.start_deg, n.slope)
+        n, syn = prof.abduction_narrowing, prof.synergies
+        ra, rb, rc, rd = syn.thumb_radial_from_total
+        return cls(lo, hi, n.start_deg, n.slope, syn.ip_per_mp, (ra, rb, rc, rd))
 
     # ---------------------------------------------------------------- the rule
 
@@ -170,6 +179,33 @@ class JointLimits:
         a = np.clip(angles_deg, self.lo[r], self.hi[r])
         alo, ahi = self.abduction_bounds(r, a[:, MP_FLEX])
         a[:, MP_ABD] = np.clip(a[:, MP_ABD], alo, ahi)
+        return a
+
+    def clamp_thumb(self, angles_deg: Arr, radial_from_total: bool = False) -> Arr:
+        """Clamp (..., 4) thumb angles (a new array) to their ranges, then couple them (module docstring):
+        IP = k MP, and with ``radial_from_total`` CM radial = eq. 4.8 of T = CM palmar + MP + IP."""
+        lo, hi = self.lo[0], self.hi[0]
+        a = np.clip(angles_deg, lo, hi)
+        a[..., T_IP] = np.clip(self.ip_per_mp * a[..., T_MP], lo[T_IP], hi[T_IP])
+        if radial_from_total:
+            ra, rb, rc, rd = self.thumb_radial_cubic
+            t = a[..., CM_PALMAR] + a[..., T_MP] + a[..., T_IP]
+            a[..., CM_RADIAL] = np.clip(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL], hi[CM_RADIAL])
+        return a
+
+    def clamp_thumb1(self, a: list[float], radial_from_total: bool = False) -> list[float]:
+        """:meth:`clamp_thumb` of one thumb's four plain floats, in place (returns ``a``; the same arithmetic)."""
+        lo, hi = self._lo_l[0], self._hi_l[0]
+        for j in range(4):
+            x = a[j]
+            a[j] = hi[j] if x > hi[j] else (lo[j] if x < lo[j] else x)
+        ip = self.ip_per_mp * a[T_MP]
+        a[T_IP] = hi[T_IP] if ip > hi[T_IP] else (lo[T_IP] if ip < lo[T_IP] else ip)
+        if radial_from_total:
+            ra, rb, rc, rd = self.thumb_radial_cubic
+            t = a[CM_PALMAR] + a[T_MP] + a[T_IP]
+            r = ((ra * t + rb) * t + rc) * t + rd
+            a[CM_RADIAL] = hi[CM_RADIAL] if r > hi[CM_RADIAL] else (lo[CM_RADIAL] if r < lo[CM_RADIAL] else r)
         return a
 
 

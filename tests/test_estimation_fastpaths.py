@@ -7,10 +7,9 @@ import pytest
 
 from glovedrv.geometry import hand_rotation
 from glovedrv.ik import fingers as ik
-from glovedrv.ik.thumb import ThumbModel, ThumbSynergy, _solve_small, thumb_tip_base
+from glovedrv.ik.thumb import ThumbSynergy, _solve_small
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import JointLimits, clamp
-from glovedrv.synergy import grasp_pose
 
 
 @pytest.mark.parametrize("nonfinite", ["lower", "centre"])
@@ -71,21 +70,16 @@ def test_small_solver_matches_numpy():
             assert np.allclose(_solve_small(h.tolist(), b.tolist()), np.linalg.solve(h, b), rtol=1e-8, atol=1e-10)
 
 
-@pytest.mark.parametrize("radial", ["solved", "synergy"])
-def test_scalar_thumb_newton_equals_the_numpy_one(radial, hand, geom):
-    tm = ThumbModel(hand, geom, radial=radial)
+@pytest.mark.parametrize("radial_from_total", [False, True])
+def test_scalar_thumb_clamp_equals_the_numpy_one(hand, radial_from_total):
+    limits = JointLimits.from_profile(hand)
     rng = np.random.default_rng(6)
-    agree = 0
-    for _ in range(40):
-        truth = grasp_pose(hand, 30.0, rng.uniform(5, 85))[0]
-        truth[1] = rng.uniform(5, 55)
-        goal = thumb_tip_base(truth, tm.lengths) + rng.normal(0, 2.0, 3)
-        init = tuple(tm._clamp(truth + rng.normal(0, 12.0, 4)).tolist())
-        a_ref, e_ref = tm.solve_newton(goal, init_deg=np.array(init))
-        a, e = tm.solve_newton1(tuple(goal.tolist()), init)
-        assert abs(e - float(np.linalg.norm(thumb_tip_base(a, tm.lengths) - goal))) < 1e-9
-        agree += bool(np.allclose(a, a_ref, atol=1e-6) and abs(e - e_ref) < 1e-6)
-    assert agree >= 38  # identical up to rounding (a rare near-tie of the accept test may branch differently)
+    a = rng.uniform(limits.lo[0] - 30.0, limits.hi[0] + 30.0, size=(300, 4))
+    want = limits.clamp_thumb(a, radial_from_total)
+    got = [limits.clamp_thumb1(row, radial_from_total) for row in a.tolist()]
+    assert np.array_equal(np.array(got), want)
+    assert np.all(want >= limits.lo[0]) and np.all(want <= limits.hi[0])
+    assert np.allclose(want[:, 3], np.clip(hand.synergies.ip_per_mp * want[:, 2], limits.lo[0, 3], limits.hi[0, 3]))
 
 
 def test_cm_from_total_uses_the_numeric_inverse_where_the_clamps_bite(hand):

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from glovedrv.ik.points import LocalIk
+from glovedrv.ik.points import PointIk
 from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.profile.models import ContinuationSettings
@@ -173,8 +173,8 @@ def test_ray_projection_targets_the_nearest_phalanx_ray_in_image_order():
     assert np.all(np.diff(dist_img[tried]) >= -1e-9)  # nearest in the image first
 
 
-def test_ray_projection_with_local_ik_accepts_a_reachable_point():
-    model = ShadowModel(PROF, CAM, GEOM, ik=LocalIk(PROF, GEOM))
+def test_ray_projection_with_the_point_ik_accepts_a_reachable_point():
+    model = ShadowModel(PROF, CAM, GEOM, ik=PointIk(PROF, GEOM))
     prev_pose = grasp_pose(PROF, np.array([10.0, 60.0, 10.0, 10.0]), 30.0)
     prev = View(prev_pose, NEUTRAL.rotation, NEUTRAL.position_mm)
     sol = model.ray_projection(2, prev_pose[2], NEUTRAL, prev)

@@ -86,10 +86,7 @@ def main(argv=None):
     th[:, 1] = rng.uniform(0, 60, nt)
     goals = thumb_tip_base(th, geom.lengths[0])
     init = np.array([30.0, 20.0, 20.0, 26.7])
-    init_t = tuple(init.tolist())
-    for name, solver in (("thumb damped least squares", tm.solve_newton),
-                         ("thumb DLS, plain Python", lambda g, init_deg: tm.solve_newton1(tuple(g.tolist()), init_t)),
-                         ("thumb CCD", tm.solve_ccd)):
+    for name, solver in (("thumb damped least squares", tm.solve_newton), ("thumb CCD", tm.solve_ccd)):
         res, t = timed(lambda s=solver: [s(g, init_deg=init) for g in goals], args.repeat)
         err_mm = np.array([r[1] for r in res])
         err_deg = np.array([np.abs(r[0] - th[i]).max() for i, r in enumerate(res)])

@@ -232,6 +232,18 @@ def _dist2(p: Arr, lengths: Arr, k: float) -> Arr:
             + 2 * l2 * l1 * np.cos(k * p))
 
 
+def bend_for_reach(p: Arr, dist2_mm2: Arr, lengths: Arr, k: float, steps: int) -> Arr:
+    """Newton's method on D^2(p) = ``dist2_mm2`` from the start ``p`` (F,) radians: the bend p of the middle
+    joint (the distal one turning k p) that puts the tip at that squared distance from the chain's root;
+    lengths (F, 3) [L3, L2, L1]. The long fingers' PIP (DIP = k PIP) and the thumb's MP (IP = k MP)."""
+    l3, l2, l1 = lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    for _ in range(steps):
+        f = _dist2(p, lengths, k) - dist2_mm2
+        df = -2 * (l3 * l2 * np.sin(p) + l3 * l1 * (1 + k) * np.sin((1 + k) * p) + l2 * l1 * k * np.sin(k * p))
+        p = p - f / np.where(np.abs(df) > 1e-9, df, -1e-9)
+    return p
+
+
 def finger_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
     """Tip (..., 3) in the base frame for (..., 4) [mp_flex, mp_abd, pip, dip] degrees, lengths (..., 3)."""
     t = np.radians(angles_deg)
@@ -353,11 +365,7 @@ def solve_analytic(model: FingerModel, idx: npt.NDArray[np.intp], goal: Arr, new
     rows = np.arange(len(idx))
     lo_d, hi_d = d2g[rows, j], d2g[rows, j - 1]
     p = np.radians((j - 1) + np.clip((hi_d - dd2) / np.where(hi_d > lo_d, hi_d - lo_d, 1.0), 0.0, 1.0))
-    l3, l2, l1 = lengths[:, 0], lengths[:, 1], lengths[:, 2]
-    for _ in range(newton_steps):
-        f = _dist2(p, lengths, k) - dd2
-        df = -2 * (l3 * l2 * np.sin(p) + l3 * l1 * (1 + k) * np.sin((1 + k) * p) + l2 * l1 * k * np.sin(k * p))
-        p = p - f / np.where(np.abs(df) > 1e-9, df, -1e-9)
+    p = bend_for_reach(p, dd2, lengths, k, newton_steps)
     p_lo, p_hi = np.radians(model.lo[idx, PIP]), np.radians(model.hi[idx, PIP])
     p = np.clip(p, p_lo, p_hi)
     u0, v0 = plane_tip(np.zeros_like(p), p, k * p, lengths)

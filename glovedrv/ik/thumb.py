@@ -27,7 +27,7 @@ import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
-from glovedrv.limits import limit_arrays
+from glovedrv.limits import JointLimits, limit_arrays
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import poly
 
@@ -37,6 +37,7 @@ GRID_STEP_DEG = 3.0  # coarse surface grid for the visible-thumb search
 GN_STEPS = 5  # Gauss-Newton refinements of the grid's best point
 FD_DEG = 0.05  # finite-difference step of the Jacobians
 _RAD = math.pi / 180.0  # math.radians(x) == x * _RAD exactly
+DEFAULT_INIT_DEG = (30.0, 20.0, 20.0, 0.0)  # the iterative solvers' start without a better guess (then clamped)
 
 
 # ---------------------------------------------------------------- eq. 4.7
@@ -211,6 +212,45 @@ def thumb_frames(angles_deg: Arr, lengths: Arr) -> tuple[Arr, Arr]:
     return origins, axes
 
 
+# ---------------------------------------------------------------- closed form to a point
+
+THUMB_REACH_SAMPLES = 301  # MP samples of the reach curve that start the Newton solve
+THUMB_NEWTON_STEPS = 3
+
+
+def solve_thumb_analytic(limits: JointLimits, lengths: Arr, goal_base: Arr) -> tuple[Arr, Arr]:
+    """Thumb joints (k, 4) deg reaching base-frame points ``goal_base`` (k, 3) mm, IP = k MP, in closed form.
+
+    |tip - CM| depends on MP alone: MP solves that distance equation (the nearest sample of the reach
+    curve over the MP range, then Newton, :func:`glovedrv.ik.fingers.bend_for_reach`, kept in the range).
+    With u, v the tip's coordinates along the metacarpal and toward its flexion side,
+    y = u cos(palmar) gives CM palmar and (x, z) = (u sin(palmar), v) turned by the radial angle gives
+    CM radial (:func:`thumb_tip_base`). Results are clamped (:meth:`JointLimits.clamp_thumb`); returns
+    the angles and the tip's distance to each goal, mm.
+    """
+    from glovedrv.ik.fingers import bend_for_reach, plane_tip
+
+    q = np.asarray(goal_base, dtype=float)
+    k_ip = limits.ip_per_mp
+    m_lo, m_hi = float(limits.lo[0, T_MP]), float(limits.hi[0, T_MP])
+    grid = np.radians(np.linspace(m_lo, m_hi, THUMB_REACH_SAMPLES))
+    lengths = np.asarray(lengths, dtype=float)  # (3,) [L03, L02, L01]
+    u_g, v_g = plane_tip(np.zeros_like(grid), grid, k_ip * grid, lengths)  # along / across the metacarpal
+    d2 = np.einsum("ij,ij->i", q, q)
+    i = np.argmin(np.abs(u_g * u_g + v_g * v_g - d2[:, None]), axis=1)
+    m = bend_for_reach(grid[i], d2, np.broadcast_to(lengths, (len(q), 3)), k_ip, THUMB_NEWTON_STEPS)
+    m = np.clip(m, math.radians(m_lo), math.radians(m_hi))
+    u, v = plane_tip(np.zeros_like(m), m, k_ip * m, lengths)
+    p = np.arccos(np.clip(q[:, 1] / np.maximum(u, 1e-9), -1.0, 1.0))
+    r = np.arctan2(q[:, 2], q[:, 0]) - np.arctan2(v, u * np.sin(p))
+    r = (r + np.pi) % (2 * np.pi) - np.pi
+    out = np.empty((len(q), 4))
+    out[:, CM_PALMAR], out[:, CM_RADIAL], out[:, T_MP] = np.degrees(p), np.degrees(r), np.degrees(m)
+    out[:, T_IP] = 0.0
+    ang = limits.clamp_thumb(out)
+    return ang, np.linalg.norm(thumb_tip_base(ang, lengths) - q, axis=1)
+
+
 # ---------------------------------------------------------------- IK
 
 @dataclass(frozen=True)
@@ -228,7 +268,9 @@ class ThumbModel:
         if radial not in ("solved", "synergy"):
             raise ValueError(f"radial must be 'solved' or 'synergy', got {radial!r}")
         self.syn = ThumbSynergy.from_profile(prof)
+        self.limits = JointLimits.from_profile(prof)
         self.radial_mode = radial
+        self._radial_coupled = radial == "synergy"  # CM radial follows eq. 4.8 instead of being solved
         self.lengths = geom.lengths[0].copy()
         self.rot = geom.base_rot[0].copy()
         self.pos = geom.base_pos[0].copy()
@@ -245,6 +287,10 @@ class ThumbModel:
         self.grid_base = thumb_tip_base(self.angles(mesh), self.lengths)
         self._grid_h = np.vstack([self.grid_base.T, np.ones(len(mesh))])  # (4, N) homogeneous, rows contiguous
         self._len = tuple(self.lengths.tolist())
+
+    def _clamp(self, ang: Arr) -> Arr:
+        """The profile's thumb limits with the couplings of this solver's mode."""
+        return self.limits.clamp_thumb(ang, self._radial_coupled)
 
     def angles(self, params: Arr) -> Arr:
         """Surface parameters (..., 2) -> thumb angles (..., 4) deg."""
@@ -363,33 +409,29 @@ class ThumbModel:
         if solver == "ccd":
             ang2, err = self.solve_ccd(goal, init_deg=ang)
         else:
-            ang2, err = self.solve_newton1((gx, gy, gz), ang_t)
+            ang2, err = self.solve_newton((gx, gy, gz), ang_t)
         return ThumbIKResult(ang2, goal, res_px, err)
 
-    def _clamp1(self, a: list[float]) -> list[float]:
-        """Scalar :meth:`_clamp` on a list of four angles (in place; returns it)."""
-        syn = self.syn
-        lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
-        for j in range(4):
-            x = a[j]
-            a[j] = hi[j] if x > hi[j] else (lo[j] if x < lo[j] else x)
-        ip = syn.k_ip * a[T_MP]
-        a[T_IP] = hi[T_IP] if ip > hi[T_IP] else (lo[T_IP] if ip < lo[T_IP] else ip)
-        if self.radial_mode == "synergy":
-            ra, rb, rc, rd = syn.radial_cubic
-            t = a[CM_PALMAR] + a[T_MP] + a[T_IP]
-            r = ((ra * t + rb) * t + rc) * t + rd
-            a[CM_RADIAL] = hi[CM_RADIAL] if r > hi[CM_RADIAL] else (lo[CM_RADIAL] if r < lo[CM_RADIAL] else r)
-        return a
+    def solve_newton(self, goal_base: npt.ArrayLike, init_deg: npt.ArrayLike | None = None, max_iter: int = 20,
+                     tol_mm: float = 0.05) -> tuple[Arr, float]:
+        """Damped least squares (Levenberg-Marquardt) on (CM palmar, MP, CM radial) -- without CM radial when
+        it follows the synergy -- with IP = k MP, to reach the base-frame point ``goal_base`` (3,) mm.
 
-    def solve_newton1(self, goal_base: tuple[float, float, float], init_deg: tuple[float, ...] | list[float],
-                      max_iter: int = 20, tol_mm: float = 0.05) -> tuple[Arr, float]:
-        """:meth:`solve_newton` in plain Python (the per-frame path: 2-3 unknowns; tests compare them)."""
-        gx, gy, gz = goal_base
+        Forward-difference Jacobian, steps of at most 20 degrees per joint, every candidate clamped with the
+        thumb's couplings (:meth:`glovedrv.limits.JointLimits.clamp_thumb1`). Plain floats: with 2-3 unknowns
+        numpy's per-call cost would dominate. Returns angles (4,) deg and the tip's distance to the goal, mm.
+        """
+        if isinstance(goal_base, tuple):  # the per-frame caller passes plain floats
+            gx, gy, gz = goal_base
+        else:
+            gx, gy, gz = np.asarray(goal_base, dtype=float).reshape(3).tolist()
         free = (CM_PALMAR, T_MP, CM_RADIAL) if self.radial_mode == "solved" else (CM_PALMAR, T_MP)
         n = len(free)
-        tip1, clamp1 = self._tip1, self._clamp1
-        ang = clamp1(list(init_deg))
+        tip1, clamp1, coupled = self._tip1, self.limits.clamp_thumb1, self._radial_coupled
+        if init_deg is None:
+            init_deg = DEFAULT_INIT_DEG
+        ang = clamp1(list(init_deg) if isinstance(init_deg, tuple) else np.asarray(init_deg, dtype=float).tolist(),
+                     coupled)
         lam = 1e-2
         for _ in range(max_iter):
             x0, y0, z0 = tip1(ang)  # type: ignore[arg-type]
@@ -401,7 +443,7 @@ class ThumbModel:
             for j in free:
                 tr = list(ang)
                 tr[j] += FD_DEG
-                x1, y1, z1 = tip1(clamp1(tr))  # type: ignore[arg-type]
+                x1, y1, z1 = tip1(clamp1(tr, coupled))  # type: ignore[arg-type]
                 cols.append(((x1 - x0) / FD_DEG, (y1 - y0) / FD_DEG, (z1 - z0) / FD_DEG))
             # (J^T J + lam I) delta = -J^T f, solved by Cramer's rule (n = 2 or 3)
             h = [[cols[i][0] * cols[j][0] + cols[i][1] * cols[j][1] + cols[i][2] * cols[j][2]
@@ -411,7 +453,7 @@ class ThumbModel:
             cand = list(ang)
             for j, dj in zip(free, delta, strict=True):
                 cand[j] += -20.0 if dj < -20.0 else (20.0 if dj > 20.0 else dj)
-            clamp1(cand)
+            clamp1(cand, coupled)
             x2, y2, z2 = tip1(cand)  # type: ignore[arg-type]
             e2 = math.sqrt((x2 - gx) ** 2 + (y2 - gy) ** 2 + (z2 - gz) ** 2)
             if e2 < err:
@@ -423,52 +465,11 @@ class ThumbModel:
         x0, y0, z0 = tip1(ang)  # type: ignore[arg-type]
         return np.array(ang), math.sqrt((x0 - gx) ** 2 + (y0 - gy) ** 2 + (z0 - gz) ** 2)
 
-    def _clamp(self, ang: Arr) -> Arr:
-        a = np.clip(ang, self.syn.lo, self.syn.hi)
-        a[..., T_IP] = self.syn.ip(a[..., T_MP])
-        if self.radial_mode == "synergy":
-            a[..., CM_RADIAL] = self.syn.radial(a[..., CM_PALMAR] + a[..., T_MP] + a[..., T_IP])
-        return a
-
-    def solve_newton(self, goal_base: Arr, init_deg: Arr | None = None, max_iter: int = 20,
-                     tol_mm: float = 0.05) -> tuple[Arr, float]:
-        """Damped least squares on (CM palmar, CM radial, MP) with IP = k MP to reach a base-frame point."""
-        g = np.asarray(goal_base, dtype=float)
-        ang = self._clamp(np.array([30.0, 20.0, 20.0, 0.0]) if init_deg is None else np.array(init_deg, float))
-        free = [CM_PALMAR, T_MP] + ([CM_RADIAL] if self.radial_mode == "solved" else [])
-        n = len(free)
-        steps = np.zeros((n + 1, 4))
-        for i, j in enumerate(free):
-            steps[i + 1, j] = FD_DEG
-        err = np.inf
-        lam = 1e-2
-        for _ in range(max_iter):
-            trial = self._clamp(ang + steps)
-            tips = thumb_tip_base(trial, self.lengths)
-            f0 = tips[0] - g
-            err = float(np.linalg.norm(f0))
-            if err < tol_mm:
-                break
-            jac = (tips[1:] - tips[0]).T / FD_DEG  # (3, n)
-            delta = np.linalg.solve(jac.T @ jac + lam * np.eye(n), -jac.T @ f0)
-            cand = ang.copy()
-            cand[free] += np.clip(delta, -20.0, 20.0)
-            cand = self._clamp(cand)
-            e2 = float(np.linalg.norm(thumb_tip_base(cand, self.lengths) - g))
-            if e2 < err:
-                ang, lam = cand, max(lam * 0.3, 1e-6)
-            else:
-                lam *= 10.0
-                if lam > 1e6:
-                    break
-        err = float(np.linalg.norm(thumb_tip_base(ang, self.lengths) - g))
-        return ang, err
-
     def solve_ccd(self, goal_base: Arr, init_deg: Arr | None = None, max_iter: int = 30,
                   tol_mm: float = 0.1, max_step_deg: float = 30.0) -> tuple[Arr, float]:
         """§4 CCD for the thumb: MP (IP follows, damped by the tip's rate), CM palmar, CM radial."""
         g = np.asarray(goal_base, dtype=float)
-        ang = self._clamp(np.array([30.0, 20.0, 20.0, 0.0]) if init_deg is None else np.array(init_deg, float))
+        ang = self._clamp(np.array(DEFAULT_INIT_DEG if init_deg is None else init_deg, dtype=float))
         err = float(np.linalg.norm(thumb_tip_base(ang, self.lengths) - g))
         order = [(T_MP, 2), (CM_PALMAR, 1)] + ([(CM_RADIAL, 0)] if self.radial_mode == "solved" else [])
         step = math.radians(max_step_deg)

@@ -234,9 +234,9 @@ class ShadowModel:
         k = camera.intrinsics
         self.intr = (k.fx, k.fy, k.cx, k.cy)
         if ik is None:
-            from glovedrv.ik.points import LocalIk
+            from glovedrv.ik.points import PointIk
 
-            ik = LocalIk(prof, self.geom)
+            ik = PointIk(prof, self.geom)
         self.ik = ik
         # per finger row: the capsule indices (row, link) of the occluders, in a flat 15-capsule layout
         self._others = [np.array([q * 3 + d for q in range(5) if q != r for d in range(3)]) for r in range(5)]
