@@ -1,8 +1,8 @@
 """The thesis's printed tables loaded into the table-set format.
 
 They ship in the package (``glovedrv/data/reference/thesis_tables.yaml``, found with
-:mod:`importlib.resources`); ``$GLOVEDRV_THESIS_TABLES`` or ``--reference`` names another
-file of the same layout. Each printed table is 12 x 12 cells: rows by
+:mod:`importlib.resources`); ``glovedrv tables plot --reference`` names another file of the
+same layout. Each printed table is 12 x 12 cells: rows by
 hand area (x 1e7 px mm^2, first row the LARGEST), columns by hull perimeter (x 1e3
 px mm, first column the smallest); ``area_edges`` / ``perimeter_edges`` are the 11
 boundaries between cells, the outer cells open-ended. Here rows are flipped to
@@ -14,7 +14,7 @@ other printed cell count 1.
 
 from __future__ import annotations
 
-import os
+from os import PathLike
 from pathlib import Path
 from typing import Any
 
@@ -26,14 +26,10 @@ from glovedrv.resources import data_path
 
 AREA_SCALE = 1e7
 PERIMETER_SCALE = 1e3
-ENV_VAR = "GLOVEDRV_THESIS_TABLES"
 
 
 def default_reference_path() -> Path:
-    """``$GLOVEDRV_THESIS_TABLES``, else the copy shipped in the package."""
-    env = os.environ.get(ENV_VAR)
-    if env:
-        return Path(env)
+    """The copy of the thesis tables shipped in the package."""
     return data_path("reference", "thesis_tables.yaml")
 
 
@@ -68,7 +64,7 @@ def _table(entry: Any, path: str, name: str) -> tuple[np.ndarray, np.ndarray, np
     return area, per, vals, np.ones_like(vals)
 
 
-def load_reference(path: str | os.PathLike[str] | None = None) -> TableSet:
+def load_reference(path: str | PathLike[str] | None = None) -> TableSet:
     """The thesis tables as a :class:`TableSet` (normalisation ``thesis``, no profile)."""
     from glovedrv.profile.io import read_yaml
 
@@ -76,7 +72,7 @@ def load_reference(path: str | os.PathLike[str] | None = None) -> TableSet:
     try:
         data = read_yaml(p)
     except ProfileError as e:
-        raise TableError(f"{e} (give the thesis tables with --reference PATH or ${ENV_VAR})") from None
+        raise TableError(f"{e} (give the thesis tables with --reference PATH)") from None
     if not isinstance(data, dict):
         raise TableError(f"{p}: expected a mapping of tables")
     tf: list[tuple[float, tuple[np.ndarray, ...]]] = []

@@ -14,8 +14,8 @@ are what hide fingertips curled behind the hand in the dorsal view.
 :meth:`ShadowModel.step_many` applies Table 2.5 to continuation fits (§5) and returns the pose to use and
 the pattern that chose it. Its per-frame path is fused: one forward-kinematics call for
 the current and the previous view, one capsule + palm test for every tip of both views, one more for
-every pattern 3 / 4 candidate of every finger. tests/test_temporal_shadow_fast.py keeps the straightforward
-per-view code it replaced as a reference (same answers).
+every pattern 3 / 4 candidate of every finger. tests/test_temporal_shadow_fast.py checks it against a
+straightforward per-view version (same answers).
 """
 
 from __future__ import annotations
@@ -236,7 +236,7 @@ class ShadowModel:
         if ik is None:
             from glovedrv.ik.points import PointIk
 
-            ik = PointIk(prof, self.geom)
+            ik = PointIk(prof, self.geom)  # the visible-tip IK's closed-form solvers, to a hand-frame point
         self.ik = ik
         # per finger row: the capsule indices (row, link) of the occluders, in a flat 15-capsule layout
         self._others = [np.array([q * 3 + d for q in range(5) if q != r for d in range(3)]) for r in range(5)]
