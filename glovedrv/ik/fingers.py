@@ -235,8 +235,9 @@ def _dist2(p: Arr, lengths: Arr, k: float) -> Arr:
 def bend_for_reach(p: Arr, dist2_mm2: Arr, lengths: Arr, k: float, steps: int) -> Arr:
     """Newton's method on D^2(p) = ``dist2_mm2`` from the start ``p`` (F,) radians: the bend p of the middle
     joint (the distal one turning k p) that puts the tip at that squared distance from the chain's root;
-    lengths (F, 3) [L3, L2, L1]. The long fingers' PIP (DIP = k PIP) and the thumb's MP (IP = k MP)."""
-    l3, l2, l1 = lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    lengths (F, 3), or one chain's (3,), [L3, L2, L1]. The long fingers' PIP (DIP = k PIP) and the thumb's
+    MP (IP = k MP)."""
+    l3, l2, l1 = _split(lengths)
     for _ in range(steps):
         f = _dist2(p, lengths, k) - dist2_mm2
         df = -2 * (l3 * l2 * np.sin(p) + l3 * l1 * (1 + k) * np.sin((1 + k) * p) + l2 * l1 * k * np.sin(k * p))

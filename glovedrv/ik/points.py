@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.ik.fingers import FingerModel, hand_to_base, solve_analytic
-from glovedrv.ik.thumb import solve_thumb_analytic
+from glovedrv.ik.thumb import solve_thumb_analytic, thumb_reach_curve
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import HandProfile
@@ -27,6 +27,7 @@ class PointIk:
         self.geom = geom or HandGeometry.from_profile(prof)
         self.limits = JointLimits.from_profile(prof)
         self.fingers = FingerModel.from_profile(prof, self.geom)
+        self._thumb_reach = thumb_reach_curve(self.limits, self.geom.lengths[0])
 
     def __call__(self, row: int, target_hand_mm: Arr) -> Arr | None:
         sol = self.solve_many(row, np.asarray(target_hand_mm, dtype=float)[None])[0]
@@ -40,7 +41,7 @@ class PointIk:
         out = np.full((qb.shape[0], 4), np.nan)
         if np.any(ok):
             if row == 0:
-                out[ok] = solve_thumb_analytic(self.limits, self.geom.lengths[0], qb[ok])[0]
+                out[ok] = solve_thumb_analytic(self.limits, self.geom.lengths[0], qb[ok], self._thumb_reach)[0]
             else:
                 out[ok] = solve_analytic(self.fingers, rows[ok] - 1, qb[ok])[0]
         return out

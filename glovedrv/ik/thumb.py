@@ -218,28 +218,39 @@ THUMB_REACH_SAMPLES = 301  # MP samples of the reach curve that start the Newton
 THUMB_NEWTON_STEPS = 3
 
 
-def solve_thumb_analytic(limits: JointLimits, lengths: Arr, goal_base: Arr) -> tuple[Arr, Arr]:
+def thumb_reach_curve(limits: JointLimits, lengths: Arr) -> tuple[Arr, Arr]:
+    """(MP samples (S,) radians over the MP range, |tip - CM|^2 (S,) mm^2 at each, IP = k MP): the start of
+    :func:`solve_thumb_analytic`'s distance equation (build once per profile)."""
+    from glovedrv.ik.fingers import plane_tip
+
+    k_ip = limits.ip_per_mp
+    grid = np.radians(np.linspace(float(limits.lo[0, T_MP]), float(limits.hi[0, T_MP]), THUMB_REACH_SAMPLES))
+    u, v = plane_tip(np.zeros_like(grid), grid, k_ip * grid, np.asarray(lengths, dtype=float))
+    return grid, u * u + v * v
+
+
+def solve_thumb_analytic(limits: JointLimits, lengths: Arr, goal_base: Arr,
+                         reach: tuple[Arr, Arr] | None = None) -> tuple[Arr, Arr]:
     """Thumb joints (k, 4) deg reaching base-frame points ``goal_base`` (k, 3) mm, IP = k MP, in closed form.
 
     |tip - CM| depends on MP alone: MP solves that distance equation (the nearest sample of the reach
-    curve over the MP range, then Newton, :func:`glovedrv.ik.fingers.bend_for_reach`, kept in the range).
-    With u, v the tip's coordinates along the metacarpal and toward its flexion side,
-    y = u cos(palmar) gives CM palmar and (x, z) = (u sin(palmar), v) turned by the radial angle gives
-    CM radial (:func:`thumb_tip_base`). Results are clamped (:meth:`JointLimits.clamp_thumb`); returns
-    the angles and the tip's distance to each goal, mm.
+    curve, :func:`thumb_reach_curve` -- pass ``reach`` to reuse one -- then Newton,
+    :func:`glovedrv.ik.fingers.bend_for_reach`, kept in the MP range). With u, v the tip's coordinates
+    along the metacarpal and toward its flexion side, y = u cos(palmar) gives CM palmar and
+    (x, z) = (u sin(palmar), v) turned by the radial angle gives CM radial (:func:`thumb_tip_base`).
+    Results are clamped (:meth:`JointLimits.clamp_thumb`); returns the angles and the tip's distance to
+    each goal, mm.
     """
     from glovedrv.ik.fingers import bend_for_reach, plane_tip
 
     q = np.asarray(goal_base, dtype=float)
-    k_ip = limits.ip_per_mp
-    m_lo, m_hi = float(limits.lo[0, T_MP]), float(limits.hi[0, T_MP])
-    grid = np.radians(np.linspace(m_lo, m_hi, THUMB_REACH_SAMPLES))
     lengths = np.asarray(lengths, dtype=float)  # (3,) [L03, L02, L01]
-    u_g, v_g = plane_tip(np.zeros_like(grid), grid, k_ip * grid, lengths)  # along / across the metacarpal
+    k_ip = limits.ip_per_mp
+    grid, reach2 = reach if reach is not None else thumb_reach_curve(limits, lengths)
     d2 = np.einsum("ij,ij->i", q, q)
-    i = np.argmin(np.abs(u_g * u_g + v_g * v_g - d2[:, None]), axis=1)
-    m = bend_for_reach(grid[i], d2, np.broadcast_to(lengths, (len(q), 3)), k_ip, THUMB_NEWTON_STEPS)
-    m = np.clip(m, math.radians(m_lo), math.radians(m_hi))
+    i = np.argmin(np.abs(reach2 - d2[:, None]), axis=1)
+    m = bend_for_reach(grid[i], d2, lengths, k_ip, THUMB_NEWTON_STEPS)
+    m = np.clip(m, grid[0], grid[-1])
     u, v = plane_tip(np.zeros_like(m), m, k_ip * m, lengths)
     p = np.arccos(np.clip(q[:, 1] / np.maximum(u, 1e-9), -1.0, 1.0))
     r = np.arctan2(q[:, 2], q[:, 0]) - np.arctan2(v, u * np.sin(p))
