@@ -20,7 +20,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -34,7 +34,7 @@ from glovedrv.features.silhouette import SegmentationSettings, Segmenter, silhou
 from glovedrv.features.tips import TipDetector, TipSettings
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.types import Features, Frame, MarkerPose, MaskBuffer
+from glovedrv.types import Features, Frame, MarkerPose, MaskBuffer, SilhouetteFeatures
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +96,16 @@ class FrontEndSettings:
         return cls(**built)
 
 
+class _Hand(NamedTuple):
+    """One frame's hand mask: the whole frame's and the part that was cleaned up (the ROI, or the whole)."""
+
+    mask: MaskBuffer  # (h, w) processing resolution, the whole frame
+    part: MaskBuffer  # the cleaned-up part of it (a view of the ROI, or ``mask`` itself)
+    offset: tuple[int, int]  # processing pixel of ``part``'s (0, 0)
+    bbox: tuple[int, int, int, int]  # x, y, w, h of the hand pixels in ``mask`` (zeros when none)
+    features: SilhouetteFeatures | None
+
+
 class FrontEnd:
     """interfaces.FeatureExtractor: marker pose, visible tips and silhouette features of one frame."""
 
@@ -123,6 +133,7 @@ class FrontEnd:
         self.last_roi: Roi | None = None  # the ROI the last frame was processed in (None = whole frame)
         self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
         self._raw_canvas, self._blob_canvas = RoiCanvas(), RoiCanvas()  # tracked frames' raw / blob masks
+        self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None  # (frame width, camera matrix)
         if s.background_image:
             img = cv2.imread(str(Path(s.background_image).expanduser()), cv2.IMREAD_COLOR)
             if img is None:
@@ -163,45 +174,55 @@ class FrontEnd:
         t2 = time.perf_counter()
         if prep.roi is not None and (marker is None or not self._quad_inside(prep, marker)):
             prep = self.denoiser(image)  # lost (the marker stage searched the whole frame) or leaving the ROI
-        tips, mask, sil, t3 = self._rest(prep, marker)
-        bbox = cv2.boundingRect(mask)
-        if prep.roi is not None and self._reaches_roi_edge(bbox, mask.shape, prep.roi):
+        tips, hand, t3 = self._rest(prep, marker)
+        if prep.roi is not None and self._reaches_roi_edge(hand.bbox, hand.mask.shape, prep.roi):
             self.roi_fallbacks += 1  # the hand grew or moved past the margin: the whole frame, as untracked
             prep = self.denoiser(image)
-            tips, mask, sil, _ = self._rest(prep, marker)
-            bbox = cv2.boundingRect(mask)
+            tips, hand, _ = self._rest(prep, marker)
+        mask = hand.mask
+        reach = self._reach(prep, marker, hand)
         t4 = time.perf_counter()
         self.last_roi = prep.roi
         self._prev_marker = marker
         track = self.settings.track and self._can_track
-        box = self._box(prep, marker, bbox, mask.shape) if track else None
+        box = self._box(prep, marker, hand.bbox, mask.shape) if track else None
         self._prev_box = self._hand_box if box is not None else None
         self._hand_box = box
         self._update_tracks(tips.tips_px, tips.visible)
         h, w = image.shape[:2]
         return Features(
             seq=frame.seq, timestamp_ns=frame.timestamp_ns, image_size=(w, h), marker=marker,
-            tips_px=tips.tips_px, tip_visible=tips.visible, silhouette=sil,
+            tips_px=tips.tips_px, tip_visible=tips.visible, silhouette=hand.features,
             mask=mask if self.settings.keep_mask else None, mask_border_px=border_contact(mask, prep.scale),
-            finger_reach_mm=self._reach(prep, marker, mask),
+            finger_reach_mm=reach,
             timings_ms={"denoise": (t1 - t0) * 1e3, "marker": (t2 - t1) * 1e3, "tips": (t3 - t2) * 1e3,
                         "silhouette": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3},
         )
 
-    def _reach(self, prep: Prepared, marker: MarkerPose | None, mask: MaskBuffer) -> npt.NDArray[np.float64] | None:
+    def _intrinsics(self, prep: Prepared, x0: int = 0, y0: int = 0) -> tuple[float, float, float, float]:
+        """fx, fy, cx, cy at the processing resolution, for a mask whose pixel (0, 0) is processing pixel (x0, y0)."""
+        width = prep.full.shape[1]
+        if self._k_cache is None or self._k_cache[0] != width:
+            self._k_cache = (width, camera_matrix(self.camera, width))
+        k = self._k_cache[1]
+        s = prep.scale
+        return (float(k[0, 0] / s), float(k[1, 1] / s), float((k[0, 2] - (s - 1) / 2) / s - x0),
+                float((k[1, 2] - (s - 1) / 2) / s - y0))
+
+    def _reach(self, prep: Prepared, marker: MarkerPose | None, hand: _Hand) -> npt.NDArray[np.float64] | None:
         if marker is None:
             return None
-        k = camera_matrix(self.camera, prep.full.shape[1])
-        s = prep.scale
-        return finger_reach(mask, self.sectors, marker.rotation, marker.position_mm, k[0, 0] / s, k[1, 1] / s,
-                            (k[0, 2] - (s - 1) / 2) / s, (k[1, 2] - (s - 1) / 2) / s)
+        # the mask is zero outside the part that was cleaned up: the part's outline is the whole mask's
+        x0, y0 = hand.offset
+        fx, fy, cx, cy = self._intrinsics(prep, x0, y0)
+        return finger_reach(hand.part, self.sectors, marker.rotation, marker.position_mm, fx, fy, cx, cy)
 
     def _detect_marker(self, prep: Prepared) -> MarkerPose | None:
         if isinstance(self.marker_detector, MarkerDetector):
             return self.marker_detector.detect(prep, self._prev_marker)  # converts only what it searches
         return self.marker_detector.detect(prep.gray, self._prev_marker)
 
-    def _rest(self, prep: Prepared, marker: MarkerPose | None) -> tuple[Any, MaskBuffer, Any, float]:
+    def _rest(self, prep: Prepared, marker: MarkerPose | None) -> tuple[Any, _Hand, float]:
         if prep.roi is not None:
             shape = prep.small_shape
             raw = self.segmenter.raw_mask(prep.small, prep.hsv, roi=prep.roi,
@@ -217,8 +238,7 @@ class FrontEnd:
             raw = self.segmenter.raw_mask(prep.small, prep.hsv)
             tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
         t3 = time.perf_counter()
-        mask, sil = self._silhouette(prep, marker, raw, tips.blobs)
-        return tips, mask, sil, t3
+        return tips, self._silhouette(prep, marker, raw, tips.blobs), t3
 
     # ------------------------------------------------------------ tracking
 
@@ -292,7 +312,7 @@ class FrontEnd:
         self._prev_tips[vis] = tips[vis]
         self._prev_tips[self._lost_for > self.settings.tip_hold_frames] = np.nan
 
-    def _silhouette(self, prep: Prepared, marker: MarkerPose | None, raw: MaskBuffer, blobs: MaskBuffer):
+    def _silhouette(self, prep: Prepared, marker: MarkerPose | None, raw: MaskBuffer, blobs: MaskBuffer) -> _Hand:
         """Hand mask (processing resolution, whole frame) and its features.
 
         Tracked (``prep.roi``), the clean-up runs on the ROI only: the hand lies inside it with a
@@ -303,31 +323,33 @@ class FrontEnd:
         if prep.roi is not None:
             x0, y0, x1, y1 = prep.roi
             raw, blobs, small = raw[y0:y1, x0:x1], blobs[y0:y1, x0:x1], small[y0:y1, x0:x1]
-        off = np.array([x0, y0], dtype=np.float64)
         # marker/skin mixed pixels at a tip's rim have a hue between both ranges: grow the tip
         # pixels by one so skin and marker join (the boundary is re-decided by refine_edges)
-        extra = cv2.dilate(blobs, _K3)
+        extra = cv2.dilate(blobs, _K3)  # a new array: the marker quad may be drawn into it
         seed = None
         if marker is not None:
-            mid = marker.corners_px.mean(axis=0)
-            quad = prep.to_small(self._grown_quad(marker)) - off
-            extra = extra.copy()
+            c = marker.corners_px
+            mid = c.mean(axis=0)
+            quad = prep.to_small(mid + (c - mid) * self.settings.marker_fill)
+            quad[:, 0] -= x0
+            quad[:, 1] -= y0
             cv2.fillConvexPoly(extra, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
-            seed = tuple(prep.to_small(mid) - off)
+            q = prep.to_small(mid)
+            seed = (float(q[0]) - x0, float(q[1]) - y0)
         part = self.segmenter.finish(raw, small, extra, seed)
         if prep.roi is None:
             mask = part
         else:
             mask = np.zeros(prep.small_shape, np.uint8)
             mask[y0:y0 + part.shape[0], x0:x0 + part.shape[1]] = part
+        bx, by, bw, bh = cv2.boundingRect(part)
+        hand = _Hand(mask, part, (x0, y0), (bx + x0, by + y0, bw, bh) if bw and bh else (0, 0, 0, 0), None)
         if marker is None:
-            return mask, None
-        k = camera_matrix(self.camera, prep.full.shape[1])
-        s = prep.scale
+            return hand
+        fx, fy, cx, cy = self._intrinsics(prep, x0, y0)
         sil = silhouette_features(part, marker.rotation, marker.position_mm, self.marker_center_mm,
-                                  k[0, 0] / s, k[1, 1] / s, (k[0, 2] - (s - 1) / 2) / s - x0,
-                                  (k[1, 2] - (s - 1) / 2) / s - y0, pixel_scale=s)
-        return mask, sil
+                                  fx, fy, cx, cy, pixel_scale=prep.scale)
+        return hand._replace(features=sil)
 
 
 def frontend_factory(ctx: Any) -> FrontEnd:
