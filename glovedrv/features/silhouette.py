@@ -313,12 +313,14 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
     ring_in = cv2.subtract(inner, cv2.erode(inner, _K3))
     ring_out = cv2.subtract(cv2.dilate(outer_m, _K3), outer_m)
     ksz = (window, window)
-    # one 4-channel box sum per ring: B, G, R of the ring's pixels and 255 x their count (alpha)
+    # one 4-channel box sum per ring: B, G, R of the ring's pixels and 255 x their count (alpha); integer
+    # sums (at most window^2 x 255, which 16 bits hold for windows up to 15) are exact and half float32's size
     img4 = cv2.cvtColor(img, cv2.COLOR_BGR2BGRA)
+    depth = cv2.CV_16U if window * window * 255 <= 65535 else cv2.CV_32F
 
     def box(ring: npt.NDArray[np.uint8]) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-        b4 = cv2.boxFilter(cv2.bitwise_and(img4, img4, mask=ring), cv2.CV_32F, ksz, normalize=False)
-        b4 = np.take(b4.reshape(-1, 4), flat, axis=0)
+        b4 = cv2.boxFilter(cv2.bitwise_and(img4, img4, mask=ring), depth, ksz, normalize=False)
+        b4 = np.take(b4.reshape(-1, 4), flat, axis=0).astype(np.float32)
         n = b4[:, 3] * (1.0 / 255.0)
         return n, b4[:, :3] / np.maximum(n, 1)[:, None]
 
