@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -146,6 +147,23 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
     return c
 
 
+def _finite(a: npt.NDArray[np.float64]) -> bool:
+    """All of a small array's numbers finite (its sum is: NaN and inf propagate), without numpy's reductions."""
+    return math.isfinite(sum(a.ravel().tolist()))
+
+
+def _trace_ab(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> float:
+    """trace(a.T @ b) of two 3x3 matrices, i.e. the sum of their elementwise products."""
+    return float(np.vdot(a, b))
+
+
+def _rms_px(proj: npt.NDArray[np.float64], img: npt.NDArray[np.float64]) -> float:
+    """Root mean square distance (px) between projected and detected corners, (n, 1, 2) each."""
+    p, q = proj.reshape(-1).tolist(), img.reshape(-1).tolist()
+    sq = [(p[i] - q[i]) ** 2 + (p[i + 1] - q[i + 1]) ** 2 for i in range(0, len(p), 2)]
+    return math.sqrt(sum(sq) / len(sq))
+
+
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
 
@@ -264,10 +282,12 @@ class MarkerDetector:
         st = self.settings
         fast, slow = self._detectors
         if prev is not None:
-            lo, hi = prev.corners_px.min(axis=0), prev.corners_px.max(axis=0)
-            m = np.maximum((hi - lo) * st.roi_margin, st.roi_min_px)
-            x0, y0 = (int(max(0, v)) for v in lo - m)
-            x1, y1 = int(min(w, hi[0] + m[0])), int(min(h, hi[1] + m[1]))
+            (ax, ay), (bx, by), (cx, cy), (dx, dy) = prev.corners_px.tolist()
+            lx, hx = min(ax, bx, cx, dx), max(ax, bx, cx, dx)
+            ly, hy = min(ay, by, cy, dy), max(ay, by, cy, dy)
+            mx, my = max((hx - lx) * st.roi_margin, st.roi_min_px), max((hy - ly) * st.roi_margin, st.roi_min_px)
+            x0, y0 = int(max(0, lx - mx)), int(max(0, ly - my))
+            x1, y1 = int(min(w, hx + mx)), int(min(h, hy + my))
             if x1 - x0 > 16 and y1 - y0 > 16:
                 c = self._find(fast, gray.region(x0, y0, x1, y1))
                 if c is not None:
@@ -294,13 +314,13 @@ class MarkerDetector:
         ok, rvecs, tvecs, errs = cv2.solvePnPGeneric(self.object_points, img, k, self.dist,
                                                      flags=cv2.SOLVEPNP_IPPE_SQUARE)
         ippe_err = np.asarray(errs, dtype=np.float64).ravel() if errs is not None else None  # sorted, best first
-        if not ok or not rvecs or not all(np.all(np.isfinite(r)) for r in rvecs):
+        if not ok or not rvecs or not all(_finite(r) for r in rvecs):
             # IPPE_SQUARE is NaN on an exactly fronto-parallel, centred square (synthetic frames): SQPnP
             try:
                 ok, rv, tv = cv2.solvePnP(self.object_points, img, k, self.dist, flags=cv2.SOLVEPNP_SQPNP)
             except cv2.error:  # degenerate corners (collapsed quad)
                 return None
-            if not ok or not np.all(np.isfinite(rv)):
+            if not ok or not _finite(rv):
                 return None
             rvecs, tvecs, ippe_err = (rv,), (tv,), None
         ratio = self.settings.ambiguity_ratio
@@ -311,7 +331,7 @@ class MarkerDetector:
         if ambiguous and prev is not None:
             # the two poses reproject almost equally (a near-frontal view): refine the one continuing
             # the last pose first, and the other only when the refined first could be clearly worse
-            order = sorted(range(2), key=lambda j: -float(np.trace(prev.rotation.T @ sols[j][3])))
+            order = sorted(range(2), key=lambda j: -_trace_ab(prev.rotation, sols[j][3]))
             first = self._refined(sols[order[0]], img, k)
             if first[0] <= max(sols[order[1]][2] * ratio, 0.05):
                 best = first
@@ -319,7 +339,7 @@ class MarkerDetector:
                 cands = sorted([first, self._refined(sols[order[1]], img, k)], key=lambda c: c[0])
                 best = cands[0]
                 if cands[1][0] <= max(best[0] * ratio, 0.05):
-                    best = max(cands, key=lambda c: float(np.trace(prev.rotation.T @ c[1])))
+                    best = max(cands, key=lambda c: _trace_ab(prev.rotation, c[1]))
         elif ambiguous:  # first frame: no pose to continue, the better refined one
             best = min((self._refined(sol, img, k) for sol in sols), key=lambda c: c[0])
         else:  # one clear solution (the second, if any, reprojects clearly worse: no refinement)
@@ -337,12 +357,11 @@ class MarkerDetector:
         rv, tv, _, rot = sol
         if self.settings.refine_lm:
             rv2, tv2 = cv2.solvePnPRefineLM(self.object_points, img, k, self.dist, rv.copy(), tv.copy(), _LM)
-            if np.all(np.isfinite(rv2)) and np.all(np.isfinite(tv2)):  # LM can fail on exactly frontal views
+            if _finite(rv2) and _finite(tv2):  # LM can fail on exactly frontal views
                 rv, tv = rv2, tv2
                 rot = cv2.Rodrigues(rv)[0]
         proj, _ = cv2.projectPoints(self.object_points, rv, tv, k, self.dist)
-        err = float(np.sqrt(np.mean(np.sum((proj.reshape(4, 2) - img.reshape(4, 2)) ** 2, axis=1))))
-        return err, rot, tv.reshape(3)
+        return _rms_px(proj, img), rot, tv.reshape(3)
 
     def detect(self, gray: npt.NDArray[np.uint8] | Any, prev: MarkerPose | None = None) -> MarkerPose | None:
         """``gray``: the full-resolution grey frame, or a Prepared frame (see :meth:`find_corners`)."""
