@@ -113,6 +113,7 @@ class TipDetector:
         blobs = blobs_out if blobs_out is not None and blobs_out.shape == prep.hsv.shape[:2] else \
             np.zeros(prep.hsv.shape[:2], np.uint8)
         hsv, off = prep.hsv, (0, 0)
+        prev_xy = prev_tips.tolist() if prev_tips is not None else None
         if support is not None:
             # tip markers touch skin: search the bounding box of the hand-coloured pixels only
             bx, by, bw, bh = cv2.boundingRect(support)
@@ -140,9 +141,11 @@ class TipDetector:
                 if fill < st.min_fill:
                     others.append(c)
                     continue  # bars, rings, slivers, clutter: not a disc nor most of one
-                centre = prep.to_full((ex, ey))
-                near = prev_tips is not None and bool(np.all(np.isfinite(prev_tips[i]))) and \
-                    float(np.hypot(*(centre - prev_tips[i]))) <= st.track_px
+                near = False
+                if prev_xy is not None:
+                    px, py = prev_xy[i]
+                    if math.isfinite(px) and math.isfinite(py):  # the centre in full-resolution pixels
+                        near = math.hypot(ex * k + (k - 1) / 2.0 - px, ey * k + (k - 1) / 2.0 - py) <= st.track_px
                 cands.append(((near, fill >= st.cut_fill, area), c))  # tracked, then whole discs, then larger
             cands.sort(key=lambda kc: kc[0], reverse=True)
             others += [c for _, c in cands[st.max_candidates:]]
@@ -200,10 +203,11 @@ class TipDetector:
         if area <= 0:
             return None
         pts = c.reshape(-1, 2).astype(np.float64)
-        gx, gy = pts[:, 0] + x0, pts[:, 1] + y0
-        inner = (gx > 0) & (gy > 0) & (gx < W - 1) & (gy < H - 1)
-        touches_border = not bool(inner.all())
+        bx, by, bw, bh = cv2.boundingRect(c)
+        touches_border = x0 + bx <= 0 or y0 + by <= 0 or x0 + bx + bw >= W or y0 + by + bh >= H
         if touches_border:
+            gx, gy = pts[:, 0] + x0, pts[:, 1] + y0
+            inner = (gx > 0) & (gy > 0) & (gx < W - 1) & (gy < H - 1)
             # cut by the image border: the circle through the outline away from the border
             arc = pts[inner]
             fit = fit_circle(arc) if len(arc) >= 8 else None
