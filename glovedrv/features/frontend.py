@@ -134,6 +134,7 @@ class FrontEnd:
         self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
         self._raw_canvas, self._blob_canvas = RoiCanvas(), RoiCanvas()  # tracked frames' raw / blob masks
         self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None  # (frame width, camera matrix)
+        self._quad_memo: tuple[MarkerPose, int, npt.NDArray[np.float64]] | None = None  # this frame's marker quad
         if s.background_image:
             img = cv2.imread(str(Path(s.background_image).expanduser()), cv2.IMREAD_COLOR)
             if img is None:
@@ -265,13 +266,12 @@ class FrontEnd:
 
     def _quad_inside(self, prep: Prepared, marker: MarkerPose) -> bool:
         assert prep.roi is not None
-        q = prep.to_small(self._grown_quad(marker))
+        lx, ly, hx, hy = self._quad_box(prep, marker)
         x0, y0, x1, y1 = prep.roi
         g = self._guard()
         h, w = prep.small_shape
-        lo, hi = q.min(axis=0), q.max(axis=0)
-        return bool((x0 == 0 or lo[0] >= x0 + g) and (y0 == 0 or lo[1] >= y0 + g)
-                    and (x1 == w or hi[0] <= x1 - 1 - g) and (y1 == h or hi[1] <= y1 - 1 - g))
+        return bool((x0 == 0 or lx >= x0 + g) and (y0 == 0 or ly >= y0 + g)
+                    and (x1 == w or hx <= x1 - 1 - g) and (y1 == h or hy <= y1 - 1 - g))
 
     def _reaches_roi_edge(self, bbox: tuple[int, int, int, int], shape: tuple[int, ...], roi: Roi) -> bool:
         """True when the hand mask (box ``bbox``) comes within the guard of an ROI side that is not
@@ -291,21 +291,32 @@ class FrontEnd:
         None without marker."""
         if marker is None:
             return None
-        q = prep.to_small(self._grown_quad(marker))
-        lo, hi = np.floor(q.min(axis=0)), np.ceil(q.max(axis=0)) + 1
+        lx, ly, hx, hy = self._quad_box(prep, marker)
+        lx, ly, hx, hy = math.floor(lx), math.floor(ly), math.ceil(hx) + 1, math.ceil(hy) + 1
         x, y, bw, bh = bbox
         if bw and bh:
-            lo = np.minimum(lo, (x, y))
-            hi = np.maximum(hi, (x + bw, y + bh))
+            lx, ly, hx, hy = min(lx, x), min(ly, y), max(hx, x + bw), max(hy, y + bh)
         h, w = shape[:2]
-        x0, y0 = int(max(0, lo[0])), int(max(0, lo[1]))
-        x1, y1 = int(min(w, hi[0])), int(min(h, hi[1]))
+        x0, y0 = int(max(0, lx)), int(max(0, ly))
+        x1, y1 = int(min(w, hx)), int(min(h, hy))
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
     def _grown_quad(self, marker: MarkerPose) -> npt.NDArray[np.float64]:
         c = marker.corners_px
         mid = c.mean(axis=0)
         return mid + (c - mid) * self.settings.marker_fill
+
+    def _quad_small(self, prep: Prepared, marker: MarkerPose) -> npt.NDArray[np.float64]:
+        """The grown marker quad (4, 2) at the processing resolution; worked out once per frame."""
+        memo = self._quad_memo
+        if memo is None or memo[0] is not marker or memo[1] != prep.scale:
+            memo = self._quad_memo = (marker, prep.scale, prep.to_small(self._grown_quad(marker)))
+        return memo[2]
+
+    def _quad_box(self, prep: Prepared, marker: MarkerPose) -> tuple[float, float, float, float]:
+        """min x, min y, max x, max y of :meth:`_quad_small`."""
+        (ax, ay), (bx, by), (cx, cy), (dx, dy) = self._quad_small(prep, marker).tolist()
+        return min(ax, bx, cx, dx), min(ay, by, cy, dy), max(ax, bx, cx, dx), max(ay, by, cy, dy)
 
     def _update_tracks(self, tips: npt.NDArray[np.float64], vis: npt.NDArray[np.bool_]) -> None:
         self._lost_for = np.where(vis, 0, self._lost_for + 1)
@@ -328,13 +339,9 @@ class FrontEnd:
         extra = cv2.dilate(blobs, _K3)  # a new array: the marker quad may be drawn into it
         seed = None
         if marker is not None:
-            c = marker.corners_px
-            mid = c.mean(axis=0)
-            quad = prep.to_small(mid + (c - mid) * self.settings.marker_fill)
-            quad[:, 0] -= x0
-            quad[:, 1] -= y0
+            quad = self._quad_small(prep, marker) - (x0, y0)
             cv2.fillConvexPoly(extra, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
-            q = prep.to_small(mid)
+            q = prep.to_small(marker.corners_px.mean(axis=0))
             seed = (float(q[0]) - x0, float(q[1]) - y0)
         part = self.segmenter.finish(raw, small, extra, seed)
         if prep.roi is None:
