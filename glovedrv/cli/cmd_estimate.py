@@ -11,11 +11,18 @@ import argparse
 import json
 import logging
 import sys
+from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from glovedrv.capture.images import IMAGE_SUFFIXES, list_images, read_image
 from glovedrv.errors import CaptureError, UsageError
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
+
+    import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +67,34 @@ def expand_inputs(inputs: list[str]) -> list[Path]:
         else:
             raise CaptureError(f"{p}: no such file or folder")
     return out
+
+
+PREFETCH_FRAMES = 3  # frames decoded ahead of the one being estimated
+
+
+def prefetched(files: list[Path], size: tuple[int, int]) -> Iterator[Future[np.ndarray]]:
+    """One future per file, in order, of ``read_image(file, size)``, decoded ahead on a worker thread (OpenCV
+    decodes without holding the GIL, so the next frames' decoding overlaps this frame's estimate): its
+    ``result()`` is the image or raises the file's CaptureError. At most :data:`PREFETCH_FRAMES` frames
+    are decoded ahead of the one taken."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="glovedrv-decode") as pool:
+        pending: deque[Future[np.ndarray]] = deque()
+        todo = iter(files)
+        try:
+            while True:
+                while len(pending) <= PREFETCH_FRAMES:
+                    path = next(todo, None)
+                    if path is None:
+                        break
+                    pending.append(pool.submit(read_image, path, size))
+                if not pending:
+                    return
+                yield pending.popleft()
+        finally:
+            for f in pending:
+                f.cancel()
 
 
 def _posture_model_with_progress(hand: Any, cam: Any) -> None:
@@ -112,10 +147,18 @@ def run(args: argparse.Namespace) -> int:
     fps = args.fps or cam.fps
     skipped = 0
     out = sys.stdout
+    if single is not None:
+        from concurrent.futures import Future
+
+        done: Future[np.ndarray] = Future()
+        done.set_result(single)
+        decoded: Iterator[Future[np.ndarray]] = iter([done])
+    else:
+        decoded = prefetched(files, (cam.width, cam.height))
     try:
         for seq, path in enumerate(files):
             try:  # header checked before decoding; the wrong size is refused, never estimated
-                image = single if single is not None else read_image(path, (cam.width, cam.height))
+                image = next(decoded).result()
             except CaptureError as e:
                 log.error("%s; skipped", e)
                 skipped += 1
@@ -132,6 +175,9 @@ def run(args: argparse.Namespace) -> int:
                     cv2.imwrite(str(overlay_dir / f"{path.stem}.overlay.png"), draw_overlay(image, feats, cam))
         out.flush()
     finally:
+        close = getattr(decoded, "close", None)
+        if close is not None:
+            close()
         pipeline.close()
     if skipped:
         log.warning("%d of %d frames were unreadable and skipped", skipped, len(files))
