@@ -87,28 +87,37 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
     c0 = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     c = c0
     t = _linspace(n_t)
+    rows = _rows(4 * n_t)
     for _ in range(iters):
-        p1 = c[_NEXT]
-        d = p1 - c
-        ln = np.hypot(d[:, 0], d[:, 1])
-        if ln.min() < 4:
-            return c0
-        u = d / ln[:, None]
-        nrm = np.empty_like(u)
-        nrm[:, 0], nrm[:, 1] = u[:, 1], -u[:, 0]
-        nrm[((nrm * (0.5 * (c + p1) - c.mean(axis=0))).sum(axis=1)) < 0] *= -1.0  # outward
-        w = max(1.5, min(4.0, 0.7 * float(ln.mean()) / n_modules))
+        # the square's sides in plain floats: side k runs from corner k to corner k + 1
+        cl = c.tolist()
+        mx = (((cl[0][0] + cl[1][0]) + cl[2][0]) + cl[3][0]) / 4
+        my = (((cl[0][1] + cl[1][1]) + cl[2][1]) + cl[3][1]) / 4
+        dl, nl, lns = [], [], []
+        for k in range(4):
+            (ax, ay), (bx, by) = cl[k], cl[(k + 1) % 4]
+            dx, dy = bx - ax, by - ay
+            ln = math.hypot(dx, dy)
+            if ln < 4:
+                return c0
+            ux, uy = dx / ln, dy / ln
+            nx, ny = uy, -ux
+            if nx * (0.5 * (ax + bx) - mx) + ny * (0.5 * (ay + by) - my) < 0:  # outward
+                nx, ny = -nx, -ny
+            dl.append((dx, dy))
+            nl.append((nx, ny))
+            lns.append(ln)
+        d, nrm = np.array(dl), np.array(nl)
+        w = max(1.5, min(4.0, 0.7 * ((((lns[0] + lns[1]) + lns[2]) + lns[3]) / 4) / n_modules))
         s = np.arange(-w, w + 1e-9, 0.5)
         ns = len(s)
         base = c[:, None, :] + t[None, :, None] * d[:, None, :]  # (4, T, 2)
         pts = (base[:, :, None, :] + s[None, None, :, None] * nrm[:, None, None, :]).reshape(4 * n_t, ns, 2)
-        # one two-channel float32 map (same samples as separate x / y maps)
         prof = cv2.remap(gray, pts.astype(np.float32), None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         lo, hi = prof[:, :3].sum(axis=1) / 3, prof[:, -3:].sum(axis=1) / 3  # ink inside, paper outside
         mid = 0.5 * (lo + hi)
         idx = (prof >= mid[:, None]).argmax(axis=1)  # first sample at or above the mid level
-        rows = _rows(4 * n_t)
         i0 = np.maximum(idx - 1, 0)
         v0, v1 = prof[rows, i0], prof[rows, idx]
         dv = v1 - v0
@@ -132,18 +141,23 @@ def refine_corners_edges(gray: npt.NDArray[np.uint8], corners: npt.ArrayLike, n_
         q = (e - m[:, None, :]) * np.sqrt(wgt)[..., None]
         qx, qy = q[..., 0], q[..., 1]
         ang = 0.5 * np.arctan2(2 * (qx * qy).sum(1), (qx ** 2).sum(1) - (qy ** 2).sum(1))
-        dirs = np.empty((4, 2))
-        dirs[:, 0], dirs[:, 1] = np.cos(ang), np.sin(ang)
-        da, ma = dirs[_PREV], m[_PREV]  # corner k: side k-1 meets side k
-        det = da[:, 1] * dirs[:, 0] - da[:, 0] * dirs[:, 1]
-        if np.abs(det).min() < 1e-6:
-            return c0
-        rhs = m - ma
-        a = (rhs[:, 1] * dirs[:, 0] - rhs[:, 0] * dirs[:, 1]) / det
-        new = ma + a[:, None] * da
-        if np.abs(new - c0).max() > max_shift_px:
-            return c0
-        c = new
+        # adjacent sides' lines meet in the corners (plain floats: four 2x2 systems)
+        cs, sn, ml = np.cos(ang).tolist(), np.sin(ang).tolist(), m.tolist()
+        new = []
+        c0l = c0.tolist()
+        for k in range(4):  # corner k: side k - 1 meets side k
+            j = (k + 3) % 4
+            dax, day, dbx, dby = cs[j], sn[j], cs[k], sn[k]
+            det = day * dbx - dax * dby
+            if abs(det) < 1e-6:
+                return c0
+            rx, ry = ml[k][0] - ml[j][0], ml[k][1] - ml[j][1]
+            a = (ry * dbx - rx * dby) / det
+            px, py = ml[j][0] + a * dax, ml[j][1] + a * day
+            if abs(px - c0l[k][0]) > max_shift_px or abs(py - c0l[k][1]) > max_shift_px:
+                return c0
+            new.append((px, py))
+        c = np.array(new)
     return c
 
 
@@ -164,8 +178,6 @@ def _rms_px(proj: npt.NDArray[np.float64], img: npt.NDArray[np.float64]) -> floa
     return math.sqrt(sum(sq) / len(sq))
 
 
-_NEXT = np.array([1, 2, 3, 0])
-_PREV = np.array([3, 0, 1, 2])
 
 
 @functools.lru_cache(maxsize=8)
