@@ -194,11 +194,20 @@ class FrontEnd:
         return Features(
             seq=frame.seq, timestamp_ns=frame.timestamp_ns, image_size=(w, h), marker=marker,
             tips_px=tips.tips_px, tip_visible=tips.visible, silhouette=hand.features,
-            mask=mask if self.settings.keep_mask else None, mask_border_px=border_contact(mask, prep.scale),
+            mask=mask if self.settings.keep_mask else None, mask_border_px=self._border(mask, hand.bbox, prep.scale),
             finger_reach_mm=reach,
             timings_ms={"denoise": (t1 - t0) * 1e3, "marker": (t2 - t1) * 1e3, "tips": (t3 - t2) * 1e3,
                         "silhouette": (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3},
         )
+
+    @staticmethod
+    def _border(mask: MaskBuffer, bbox: tuple[int, int, int, int], scale: int) -> npt.NDArray[np.float64]:
+        """:func:`border_contact` of the mask; with the hand's box clear of the image edges, nothing to look at."""
+        x, y, bw, bh = bbox
+        h, w = mask.shape[:2]
+        if bw and bh and x > 0 and y > 0 and x + bw < w and y + bh < h:
+            return np.empty((0, 2))
+        return border_contact(mask, scale)
 
     def _intrinsics(self, prep: Prepared, x0: int = 0, y0: int = 0) -> tuple[float, float, float, float]:
         """fx, fy, cx, cy at the processing resolution, for a mask whose pixel (0, 0) is processing pixel (x0, y0)."""
@@ -319,9 +328,16 @@ class FrontEnd:
         return min(ax, bx, cx, dx), min(ay, by, cy, dy), max(ax, bx, cx, dx), max(ay, by, cy, dy)
 
     def _update_tracks(self, tips: npt.NDArray[np.float64], vis: npt.NDArray[np.bool_]) -> None:
-        self._lost_for = np.where(vis, 0, self._lost_for + 1)
-        self._prev_tips[vis] = tips[vis]
-        self._prev_tips[self._lost_for > self.settings.tip_hold_frames] = np.nan
+        hold = self.settings.tip_hold_frames
+        lost, prev = self._lost_for, self._prev_tips
+        for i, seen in enumerate(vis.tolist()):  # five fingers: plain indexing beats numpy's masks here
+            if seen:
+                lost[i] = 0
+                prev[i] = tips[i]
+            else:
+                lost[i] += 1
+                if lost[i] > hold:
+                    prev[i] = np.nan
 
     def _silhouette(self, prep: Prepared, marker: MarkerPose | None, raw: MaskBuffer, blobs: MaskBuffer) -> _Hand:
         """Hand mask (processing resolution, whole frame) and its features.
