@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 class MarkerSettings:
     roi_margin: float = 0.9  # ROI = corners' bounding box grown by this x its size on each side
     roi_min_px: int = 48  # ... and at least this many pixels on each side
+    lead_margin: float = 0.35  # first, the box moved on by the last step, grown by this x its size + the step ...
+    lead_min_px: int = 12  # ... and at least this many pixels (0 margin: search only the ROI above)
     corner_refine: str = "edges"  # edges (line fit to the square's sides) | subpix | contour | apriltag | none
     thresh_window_px: int = 11  # adaptive-threshold window of the fast pass (the fallback pass tries 3..23)
     ambiguity_ratio: float = 1.6  # IPPE: prefer the pose nearer the last one when errors are this close
@@ -244,7 +246,9 @@ class MarkerDetector:
         self.camera = camera
         self.dist = np.asarray(camera.distortion, dtype=np.float64)
         self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None
-        self.last_search = ""  # "roi", "full", "full-slow" or "none", for timings and tests
+        self.last_search = ""  # "lead", "roi", "full", "full-slow" or "none", for timings and tests
+        self._found: npt.NDArray[np.float64] | None = None  # what the last call found
+        self._before: npt.NDArray[np.float64] | None = None  # the corners the last call started from
 
     def _k(self, width: int) -> npt.NDArray[np.float64]:
         if self._k_cache is None or self._k_cache[0] != width:
@@ -272,9 +276,14 @@ class MarkerDetector:
         detector on the full frame.
         """
         src = _GraySource(gray)
-        c = self._search(src, prev)
+        # the corners before ``prev``, when ``prev`` is what the last call found: the marker's last step
+        before = self._before if prev is not None and self._found is not None and \
+            prev.corners_px is self._found else None
+        c = self._search(src, prev, before)
         if c is not None and self.settings.corner_refine == "edges":
             c = self._refine(src, c)
+        self._before = prev.corners_px if prev is not None else None
+        self._found = c
         return c
 
     def _refine(self, src: _GraySource, c: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -287,7 +296,8 @@ class MarkerDetector:
         return refine_corners_edges(src.region(x0, y0, x1, y1), c - off, self.n_modules,
                                     method=self.settings.edge_method) + off
 
-    def _search(self, gray: _GraySource | Any, prev: MarkerPose | None) -> npt.NDArray[np.float64] | None:
+    def _search(self, gray: _GraySource | Any, prev: MarkerPose | None,
+                before: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float64] | None:
         if not isinstance(gray, _GraySource):
             gray = _GraySource(gray)
         h, w = gray.shape
@@ -297,14 +307,23 @@ class MarkerDetector:
             (ax, ay), (bx, by), (cx, cy), (dx, dy) = prev.corners_px.tolist()
             lx, hx = min(ax, bx, cx, dx), max(ax, bx, cx, dx)
             ly, hy = min(ay, by, cy, dy), max(ay, by, cy, dy)
+            rois = []
+            if before is not None and st.lead_margin > 0:
+                # first a tight ROI where the marker goes on at its last step's speed
+                sx, sy = (prev.corners_px - before).mean(axis=0).tolist()
+                mx = max((hx - lx) * st.lead_margin, st.lead_min_px) + abs(sx)
+                my = max((hy - ly) * st.lead_margin, st.lead_min_px) + abs(sy)
+                rois.append((lx + sx - mx, ly + sy - my, hx + sx + mx, hy + sy + my))
             mx, my = max((hx - lx) * st.roi_margin, st.roi_min_px), max((hy - ly) * st.roi_margin, st.roi_min_px)
-            x0, y0 = int(max(0, lx - mx)), int(max(0, ly - my))
-            x1, y1 = int(min(w, hx + mx)), int(min(h, hy + my))
-            if x1 - x0 > 16 and y1 - y0 > 16:
-                c = self._find(fast, gray.region(x0, y0, x1, y1))
-                if c is not None:
-                    self.last_search = "roi"
-                    return c + [x0, y0]
+            rois.append((lx - mx, ly - my, hx + mx, hy + my))
+            for name, (rx0, ry0, rx1, ry1) in zip(("lead", "roi")[-len(rois):], rois, strict=True):
+                x0, y0 = int(max(0, rx0)), int(max(0, ry0))
+                x1, y1 = int(min(w, rx1)), int(min(h, ry1))
+                if x1 - x0 > 16 and y1 - y0 > 16:
+                    c = self._find(fast, gray.region(x0, y0, x1, y1))
+                    if c is not None:
+                        self.last_search = name
+                        return c + [x0, y0]
         whole = gray.whole()
         for name, det in (("full", fast), ("full-slow", slow)):
             c = self._find(det, whole)
