@@ -40,7 +40,7 @@ def render_hidden_frames(motion_name: str, count: int, out: Path, profile: str,
     files: list[Path] = []
     hidden = 0
     seq = 0
-    while len(files) < count and seq < 20 * max(count, motion.frame_count):
+    while len(files) < count and seq < 4 * max(count, motion.frame_count):
         r = sc.render(motion.pose_at((seq % motion.frame_count) / motion.fps), seq=seq)
         seq += 1
         n = sum(v < HIDDEN_BELOW for v in r.truth["tip_visible_fraction"].values())
