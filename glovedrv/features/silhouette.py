@@ -353,7 +353,7 @@ def keep_component(mask: MaskBuffer, seed_px: tuple[float, float] | None, fill_h
                 break
     if pick < 0:
         pick = outer[0] if len(outer) == 1 else max(outer, key=lambda i: cv2.contourArea(contours[i]))
-    keep = np.zeros_like(mask)
+    keep = np.zeros(mask.shape, np.uint8)
     cv2.drawContours(keep, contours, pick, 255, -1)
     holes = [i for i in range(len(contours)) if hier[0, i, 3] == pick]
     big = [contours[i] for i in holes if cv2.contourArea(contours[i]) >= fill_holes_px]
@@ -361,6 +361,6 @@ def keep_component(mask: MaskBuffer, seed_px: tuple[float, float] | None, fill_h
         return cv2.bitwise_and(keep, mask)  # no hole to fill: the component as segmented
     if not big:
         return keep
-    hole_area = np.zeros_like(mask)
+    hole_area = np.zeros(mask.shape, np.uint8)
     cv2.drawContours(hole_area, big, -1, 255, -1)
     return cv2.bitwise_and(keep, cv2.bitwise_or(mask, cv2.bitwise_not(hole_area)))

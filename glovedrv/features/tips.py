@@ -196,7 +196,7 @@ class TipDetector:
         if not contours:
             return None
         c = max(contours, key=cv2.contourArea)
-        blob = np.zeros_like(m)
+        blob = np.zeros(m.shape, np.uint8)  # (zeros_like costs several times more at this size)
         cv2.drawContours(blob, [c], 0, 255, -1)  # filled: a specular highlight is no hole in the marker
         mom = cv2.moments(blob, True)
         area = mom["m00"]
