@@ -1,20 +1,20 @@
 """Marginal time per frame of ``glovedrv estimate`` (PNG decode included) on frames with hidden fingers.
 
-    python -m glovedrv.bench.estimate [--frames 60] [--repeats 3] [--motion hidden_motion]
+    python -m glovedrv.bench.estimate [--frames 120] [--repeats 3] [--motion hidden_motion]
 
 Frames of a motion are rendered once to PNG files (synthetic camera, noise 2, blur 0.8); only frames
 where the renderer hides at least one fingertip (visible fraction below 0.5) are kept. Then
-``glovedrv estimate --json`` runs as a child process, as a user would run it, on the first ``N`` and on
-all ``3 N`` of those frames, alternated, ``--repeats`` times each. The marginal time per frame is the
-difference of the two runs' times over the ``2 N`` extra frames, so start-up (imports, profile and model
-loading, warm-up) drops out: wall time and the child's CPU time (user + system), medians over repeats.
+``glovedrv estimate --json`` runs on them as a child process, as a user would run it, with its output
+unbuffered; each JSON line is timed as it arrives. After the first ``--skip`` lines (start-up and the
+first frames' one-off work), the marginal time per frame is the median interval between lines (wall
+time, p90 beside it) and the child's CPU time (user + system, from /proc) over those frames divided by
+their number. Medians over ``--repeats`` runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -55,43 +55,63 @@ def render_hidden_frames(motion_name: str, count: int, out: Path, profile: str,
     return files, hidden / len(files)
 
 
-def timed_estimate(files: list[Path], profile: str, camera: str, policy: str) -> tuple[float, float]:
-    """(wall s, child CPU s) of one ``glovedrv estimate --json`` run over ``files``."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "glovedrv", "estimate", "--json", "--profile", profile, "--camera", camera,
-                    "--policy", policy, *map(str, files)], check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def timed_estimate(files: list[Path], profile: str, camera: str, policy: str,
+                   skip: int) -> tuple[list[float], float, float]:
+    """One ``glovedrv estimate --json`` run over ``files``: (intervals between output lines after the first
+    ``skip`` (s), wall s and CPU s from line ``skip`` to the last)."""
+    cmd = [sys.executable, "-u", "-m", "glovedrv", "estimate", "--json", "--profile", profile, "--camera", camera,
+           "--policy", policy, *map(str, files)]
+    arrivals: list[tuple[float, float]] = []
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL) as child:
+        assert child.stdout is not None
+        for n, _line in enumerate(child.stdout, 1):
+            cpu = _cpu_s(child.pid) if n == skip or n == len(files) else float("nan")
+            arrivals.append((time.perf_counter(), cpu))
+        if child.wait() != 0 or len(arrivals) != len(files):
+            raise SystemExit(f"glovedrv estimate failed (exit {child.returncode}, "
+                             f"{len(arrivals)} of {len(files)} lines)")
+    t = [a[0] for a in arrivals]
+    gaps = [b - a for a, b in zip(t[skip - 1:], t[skip:], strict=False)]
+    return gaps, t[-1] - t[skip - 1], arrivals[-1][1] - arrivals[skip - 1][1]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=60, help="N: the short run's frames (the long run has 3 N)")
+    ap.add_argument("--frames", type=int, default=120, help="frames with a hidden tip to estimate per run")
+    ap.add_argument("--skip", type=int, default=10, help="output lines left out at the start")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--motion", default="hidden_motion")
     ap.add_argument("--profile", default="default_right")
     ap.add_argument("--camera", default="webcam_640x480")
     ap.add_argument("--policy", default="best")
     args = ap.parse_args(argv)
-    if args.frames < 1 or args.repeats < 1:
-        ap.error("--frames and --repeats must be at least 1")
-    n = args.frames
+    if args.repeats < 1 or not 1 <= args.skip < args.frames - 1:
+        ap.error("--repeats must be at least 1 and --skip between 1 and --frames - 2")
     with tempfile.TemporaryDirectory(prefix="glovedrv-bench-estimate-") as tmp:
-        files, hidden = render_hidden_frames(args.motion, 3 * n, Path(tmp), args.profile, args.camera)
+        files, hidden = render_hidden_frames(args.motion, args.frames, Path(tmp), args.profile, args.camera)
         print(f"{len(files)} PNG frames of {args.motion} with a hidden tip ({hidden:.2f} hidden tips per frame); "
-              f"policy {args.policy}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs", flush=True)
-        wall, cpu = [], []
+              f"policy {args.policy}; first {args.skip} left out; load average {os.getloadavg()[0]:.2f} "
+              f"on {os.cpu_count()} CPUs", flush=True)
+        p50, p90, cpu = [], [], []
         for i in range(args.repeats):
-            w1, c1 = timed_estimate(files[:n], args.profile, args.camera, args.policy)
-            w3, c3 = timed_estimate(files, args.profile, args.camera, args.policy)
-            wall.append((w3 - w1) / (2 * n) * 1e3)
-            cpu.append((c3 - c1) / (2 * n) * 1e3)
-            print(f"  #{i + 1}: {n} frames {w1:.2f} s, {3 * n} frames {w3:.2f} s -> marginal {wall[-1]:.2f} ms/frame "
-                  f"wall, {cpu[-1]:.2f} ms/frame CPU", flush=True)
-    print(f"median marginal time per frame: {statistics.median(wall):.2f} ms wall, {statistics.median(cpu):.2f} ms CPU "
-          f"(target <= 3 ms)")
+            gaps, wall, cpu_s = timed_estimate(files, args.profile, args.camera, args.policy, args.skip)
+            n = len(gaps)
+            p50.append(statistics.median(gaps) * 1e3)
+            p90.append(sorted(gaps)[int(0.9 * (n - 1))] * 1e3)
+            cpu.append(cpu_s / n * 1e3)
+            print(f"  #{i + 1}: {n} frames in {wall:.2f} s: {wall / n * 1e3:.2f} ms/frame wall (median "
+                  f"{p50[-1]:.2f}, p90 {p90[-1]:.2f}), {cpu[-1]:.2f} ms/frame CPU", flush=True)
+    print(f"median marginal time per frame: {statistics.median(p50):.2f} ms wall (p90 {statistics.median(p90):.2f}), "
+          f"{statistics.median(cpu):.2f} ms CPU (target <= 3 ms)")
     return 0
 
 
