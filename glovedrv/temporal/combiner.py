@@ -128,6 +128,7 @@ class TemporalCombiner:
         self._t_seen: list[float | None] = [None] * 5
         self._sil_seen: list[tuple[float, float] | None] = [None] * 5
         self._t_last: float | None = None
+        self._out_seen = [False] * 5  # answered out_of_view since the start / last cut (its state was observed)
         self._chain = [False] * 5  # answered by the recent / held group every frame since its tip was last seen
         self.last_groups: dict[int, str] = {}
         self.last_never_seen: frozenset[int] = frozenset()  # hidden rows not seen since the start / last cut
@@ -167,7 +168,8 @@ class TemporalCombiner:
             else:
                 out[r] = "recent"
         self.last_groups = out
-        self.last_never_seen = frozenset(r for r in range(5) if not vis[r] and self._t_seen[r] is None)
+        self.last_never_seen = frozenset(r for r in range(5) if not vis[r] and self._t_seen[r] is None
+                                         and not self._out_seen[r])
         return out
 
     def extra_strategies(self, strategies: Mapping[str, OcclusionStrategy]) -> tuple[str, ...]:
@@ -212,6 +214,9 @@ class TemporalCombiner:
         left = [r for r in range(5) if r not in answers]
         self._run(ctx, strategies, self.policy.fallback, left, answers, dict.fromkeys(left, "fallback"))
         self._refine(ctx, strategies, answers)
+        for r, ans in answers.items():
+            if ans.source == OUT_OF_VIEW:
+                self._out_seen[r] = True
         for r, g in groups.items():  # the chain of temporal answers breaks once anything else answers a hidden finger
             if g != "visible" and r not in temporal:
                 self._chain[r] = False

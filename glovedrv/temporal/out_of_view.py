@@ -3,26 +3,46 @@
 A fingertip the front end does not detect is either **hidden** (behind the hand or another finger:
 the silhouette strategies and the tables read it) or **outside the image** (the hand is near the
 border, the finger reaches past it). The silhouette of a finger cut by the border says nothing about
-its flexion -- it only shrinks the hand's area and hull, which the tables would read as a curling
-finger -- so such a finger keeps its last well-supported answer instead.
+the part beyond the border -- it only shrinks the hand's area and hull, which the tables would read as
+a curling finger -- so such a finger is answered here instead.
 
-A hidden finger is *out of view* in a frame when both hold:
+**Which fingers are out of view.** A hidden finger is *out of view* in a frame when both hold:
 
-1. its previous answer, placed with this frame's marker pose, puts the tip beyond the image border
-   or within ``border_margin_px`` of it (the projected tip has left, or is leaving, the image);
-2. the hand mask touches the image border near where the finger's projected polyline (base, two
-   joints, tip) leaves the image -- within ``contact_radii`` (0.6) x the finger's radius in pixels plus
-   ``contact_px`` (``Features.mask_border_px``): the finger's silhouette is cut by the border.
-   Without that contact the finger has come back into the image (curled, or the hand moved) and is
-   left to the other strategies.
+1. the finger held straight (its last abduction, flexion 0), placed with this frame's marker pose and
+   its lengths grown by ``reach_scale`` (a hand larger than its profile), puts the tip beyond the image
+   border or within ``border_margin_px`` of it -- the finger *can* reach past the border;
+2. the hand mask runs off the image along it: where that straight finger's projected polyline leaves the
+   image lies on a **run** of the mask's border contact (``Features.mask_border_px``: consecutive contact
+   pixels along one side, split at gaps over ``run_gap_px``), to within ``run_tolerance_radii`` x the
+   finger's radius in pixels plus ``contact_px``. A run belongs to the fingers whose exit points lie on
+   it: a curled finger next to one still running off the image is not taken for out of view (its exit
+   point lies beside its neighbour's run, not on it).
 
-It then keeps that previous answer's angles with source ``out_of_view`` and a confidence falling by
-``decay_per_frame`` per frame out of view (from the last answer's confidence, at least
-``min_confidence``): a consumer sees a finger that is there but not looked at. A finger with no
-previous answer that passes the test (the hand came in with its fingertips outside the image), or
-whose previous answer does not while its outstretched pose does (it was read curled, but the mask
-runs off the image along it), gets the outstretched pose (the profile's lower limits, abduction 0)
-with confidence ``outstretched_confidence``.
+Once the finger curls so far that its silhouette no longer reaches the border (the run it stood on ends,
+or it moves), it is no longer out of view and the hidden-finger strategies take it in that same frame.
+
+**The answer.** On the frame a finger goes out of view its *reference* is recorded: its previous answer
+(the outstretched pose -- the profile's lower limits, abduction 0 -- when it has none), moved toward
+the outstretched pose as far as needed for its silhouette to reach the border (a finger read curled
+whose mask runs off the image is straighter than read), and the whole hand's previous answer. Each
+frame out of view the finger then:
+
+- **follows the other long fingers** (synergy): its MP, PIP and DIP move from the reference by the
+  weighted mean change since the reference of the long fingers not out of view (this frame's answer of
+  a visible one, the last answer of a hidden one; weight 1 / the distance between the fingers' rows);
+  with no such finger it keeps the reference;
+- **must still reach the border**: the visible part of the finger, from its knuckle to the border, is
+  there, so its predicted reach on the back-of-hand plane
+  (:meth:`glovedrv.temporal.outline.OutlineModel.own_reach`) must be at least ``1 - reach_slack`` x
+  the border's distance along the finger's strip (the run's contact pixels back-projected onto that
+  plane). The move is cut where the reach would fall short; and when the full move falls short by more
+  than ``off_synergy_mm``, the finger is not moving with the others (it stays out while they curl: a
+  gesture, not a grasp) and keeps the reference (in between, the move shrinks linearly).
+
+Source ``out_of_view``; confidence falling by ``decay_per_frame`` per frame out of view (from the
+reference answer's confidence, at least ``min_confidence``; ``outstretched_confidence`` for the
+outstretched pose). ``extra``: ``frames_out_of_view``, ``border_reach_mm`` (the border's distance
+along the strip), ``synergy_share`` (0 = the reference kept, 1 = the full move of the other fingers).
 """
 
 from __future__ import annotations
@@ -36,25 +56,35 @@ import numpy.typing as npt
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
+from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.geometry import project, to_camera
 from glovedrv.hookspecs import Register, hookimpl
-from glovedrv.joints import FINGERS
+from glovedrv.joints import DIP, FINGERS, MP_ABD, MP_FLEX, PIP
 from glovedrv.kinematics import HandFk, HandGeometry
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.temporal.hold import rest_pose
+from glovedrv.temporal.outline import OutlineModel
 
 log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
 
 SOURCE = "out_of_view"
+FLEX_COLS = (MP_FLEX, PIP, DIP)  # the joints that follow the other fingers (long fingers)
+_STEPS = np.linspace(0.0, 1.0, 11)  # shares of a move at which the reach is checked
 
 
 @dataclass(frozen=True)
 class OutOfViewSettings:
     border_margin_px: float = 6.0  # a projected tip this near the border (or beyond) counts as leaving
-    contact_radii: float = 0.6  # the mask must touch the border within this many finger radii ...
-    contact_px: float = 3.0  # ... plus this many pixels of the finger's exit point
+    reach_scale: float = 1.1  # the straight finger's lengths x this for the test above (hands larger than the profile)
+    run_gap_px: float = 10.0  # border contact pixels farther apart than this along a side start a new run
+    run_tolerance_radii: float = 0.3  # the exit point may lie this many finger radii ...
+    contact_px: float = 3.0  # ... plus this many pixels beside a run
+    reach_slack: float = 0.1  # the finger must reach (1 - this) x the border's distance along its strip
+    off_synergy_mm: float = 3.0  # a move falling short of the border by this much is not taken at all
+    synergy_share: float = 1.0  # how much of the other long fingers' move a finger out of view follows (0: none)
     outstretched_confidence: float = 0.3
     decay_per_frame: float = 0.97  # confidence x this per frame out of view
     min_confidence: float = 0.05
@@ -80,8 +110,46 @@ def exit_point(poly_px: Arr, width: int, height: int) -> Arr | None:
     return np.clip(a + max(t, 0.0) * d, lo, hi)
 
 
+def contact_runs(border_px: Arr, width: int, height: int, gap_px: float) -> list[Arr]:
+    """The border contact pixels ``border_px`` (k, 2) split into runs: consecutive pixels along one side of
+    the image, no two neighbours farther apart than ``gap_px``. Each run (m, 2) is sorted along its side."""
+    b = np.asarray(border_px, dtype=float).reshape(-1, 2)
+    runs: list[Arr] = []
+    used = np.zeros(len(b), dtype=bool)
+    for axis, fixed in ((1, 0.0), (1, height - 1.0), (0, 0.0), (0, width - 1.0)):
+        on = (np.abs(b[:, axis] - fixed) < 1.0) & ~used
+        if not on.any():
+            continue
+        used |= on
+        side = b[on]
+        along = side[:, 1 - axis]
+        order = np.argsort(along)
+        side, along = side[order], along[order]
+        cuts = np.flatnonzero(np.diff(along) > gap_px) + 1
+        runs.extend(np.split(side, cuts))
+    return runs
+
+
+def _distance_to_run(p: Arr, run: Arr) -> float:
+    """Distance from point ``p`` (2,) to the segment between a run's ends."""
+    a, b = run[0], run[-1]
+    d = b - a
+    n = float(d @ d)
+    t = 0.0 if n == 0.0 else min(max(float((p - a) @ d) / n, 0.0), 1.0)
+    return float(np.hypot(*(a + t * d - p)))
+
+
+@dataclass
+class _Reference:
+    """A finger's state when it went out of view."""
+
+    pose_deg: Arr  # (4,) its answer then, reaching the border
+    hand_deg: Arr | None  # (5, 4) the whole hand's answer then (None until a previous answer exists)
+    confidence: float
+
+
 class OutOfViewStrategy:
-    """OcclusionStrategy ``out_of_view``: hidden fingers whose tip is outside the image keep their answer."""
+    """OcclusionStrategy ``out_of_view``: hidden fingers whose tip is outside the image (module docstring)."""
 
     name = SOURCE
 
@@ -92,11 +160,15 @@ class OutOfViewStrategy:
         self.fk = HandFk(geom)
         self.radius_mm = np.asarray(geom.radii, dtype=float)[:, 2]  # (5,) distal segment radius
         self.outstretched = rest_pose(hand)
+        self.limits = JointLimits.from_profile(hand)
+        self.sectors = FingerSectors.from_profile(hand)
+        self.outline = OutlineModel(hand)
         self._k: dict[int, Arr] = {}
         self.reset()
 
     def reset(self) -> None:
         self._frames_out = [0] * 5
+        self._ref: list[_Reference | None] = [None] * 5
 
     def _intrinsics(self, width: int) -> tuple[float, float, float, float]:
         k = self._k.get(width)
@@ -104,59 +176,163 @@ class OutOfViewStrategy:
             k = self._k[width] = camera_matrix(self.camera, width)
         return float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
 
-    def out_of_view(self, ctx: EstimationContext, previous_deg: Arr) -> list[bool]:
-        """Per finger row: is it out of view in this frame, given its previous angles ``previous_deg`` (5, 4)?"""
+    # ------------------------------------------------------------ which fingers
+
+    def straight(self, abduction_deg: Arr) -> Arr:
+        """(5, 4) the outstretched pose with the given per-row abductions (5,) (clamped)."""
+        a = self.outstretched.copy()
+        a[1:, MP_ABD] = np.asarray(abduction_deg, dtype=float)[1:]
+        return self.limits.clamp(a)
+
+    def out_of_view(self, ctx: EstimationContext, abduction_deg: Arr | None = None) -> dict[int, Arr]:
+        """The finger rows out of view in this frame, each with its border run's contact pixels (m, 2)
+        nearest its exit point. ``abduction_deg`` (5,): the fingers' abductions (default 0)."""
         f = ctx.features
         border = f.mask_border_px
         if f.marker is None or border is None or len(border) == 0:
-            return [False] * 5
+            return {}
         w, h = f.image_size
-        pts = to_camera(self.fk.hand(previous_deg), f.marker.rotation, f.marker.position_mm)  # (5, 4, 3)
+        s = self.settings
+        pose = self.straight(np.zeros(5) if abduction_deg is None else abduction_deg)
+        hand_pts = self.fk.hand(pose)  # (5, 4, 3)
+        base = hand_pts[:, :1]
+        hand_pts = base + (hand_pts - base) * s.reach_scale
+        pts = to_camera(hand_pts, f.marker.rotation, f.marker.position_mm)
         if (pts[..., 2] <= 1.0).any():
-            return [False] * 5
+            return {}
         fx, fy, cx, cy = self._intrinsics(w)
         uv = project(pts, fx, fy, cx, cy)
         r_px = self.radius_mm * fx / np.maximum(pts[:, 3, 2], 1.0)  # (5,) the distal radius at the tip's depth
-        s = self.settings
         m = s.border_margin_px
-        out = []
+        runs = contact_runs(border, w, h, s.run_gap_px)
+        out: dict[int, Arr] = {}
         for r in range(5):
             tip = uv[r, 3]
-            leaving = tip[0] < m or tip[1] < m or tip[0] > w - 1 - m or tip[1] > h - 1 - m
-            if not leaving:
-                out.append(False)
+            if not (tip[0] < m or tip[1] < m or tip[0] > w - 1 - m or tip[1] > h - 1 - m):
                 continue
             ext = exit_point(uv[r], w, h)
             if ext is None:  # within the margin but inside: the border point nearest the tip
                 ext = np.array([0.0 if tip[0] < m else (w - 1.0 if tip[0] > w - 1 - m else tip[0]),
                                 0.0 if tip[1] < m else (h - 1.0 if tip[1] > h - 1 - m else tip[1])])
-            d2 = ((border - ext) ** 2).sum(axis=1).min()
-            out.append(bool(d2 <= (s.contact_radii * r_px[r] + s.contact_px) ** 2))
+            tol = s.run_tolerance_radii * r_px[r] + s.contact_px
+            near = [run for run in runs if _distance_to_run(ext, run) <= tol]
+            if near:
+                run = min(near, key=lambda q: _distance_to_run(ext, q))
+                d = np.hypot(*(run - ext).T)
+                own = run[d <= max(r_px[r], tol)]  # the run's pixels of this finger (a run may hold two)
+                out[r] = own if len(own) else run
         return out
+
+    def border_reach_mm(self, ctx: EstimationContext, row: int, pixels: Arr) -> float:
+        """How far past long finger ``row``'s knuckle, along its strip on the back-of-hand plane, its border
+        contact ``pixels`` lie (the median; NaN for the thumb or when they do not meet the plane)."""
+        if row == 0:
+            return float("nan")
+        f = ctx.features
+        fx, fy, cx, cy = self._intrinsics(f.image_size[0])
+        xy = plane_points(pixels, f.marker.rotation, f.marker.position_mm, fx, fy, cx, cy)
+        xy = xy[np.isfinite(xy[:, 0])]
+        if not len(xy):
+            return float("nan")
+        along, _ = self.sectors.along_across(xy, row)
+        return float(np.median(along))
+
+    # ------------------------------------------------------------ answers
+
+    def _reach(self, ctx: EstimationContext, row: int, poses: Arr) -> Arr:
+        """(n,) finger ``row``'s reach into its own strip for its candidate angles ``poses`` (n, 4)."""
+        m = ctx.features.marker
+        return self.outline.own_reach([row], poses[None], m.rotation, m.position_mm)[0]
+
+    def _path(self, row: int, start: Arr, end: Arr) -> Arr:
+        """(len(_STEPS), 4) poses from ``start`` to ``end`` (flexion joints only), clamped."""
+        p = np.repeat(start[None], len(_STEPS), axis=0)
+        cols = list(FLEX_COLS)
+        p[:, cols] = start[cols] + _STEPS[:, None] * (end[cols] - start[cols])
+        return np.clip(p, self.limits.lo[row], self.limits.hi[row])
+
+    def _reaching(self, ctx: EstimationContext, row: int, pose: Arr, target_mm: float) -> Arr:
+        """``pose`` moved toward the outstretched pose just as far as its reach needs to reach ``target_mm``."""
+        if row == 0 or not np.isfinite(target_mm):
+            return pose
+        path = self._path(row, pose, self.outstretched[row])
+        ok = np.flatnonzero(self._reach(ctx, row, path) >= target_mm)
+        return path[ok[0]] if len(ok) else path[-1]
+
+    def _synergy_move(self, row: int, ref: _Reference, now: Arr, tracked: Sequence[int]) -> Arr | None:
+        """(4,) the reference pose moved by the tracked long fingers' weighted mean flexion change; None
+        without any."""
+        if ref.hand_deg is None or not tracked:
+            return None
+        w = np.array([1.0 / abs(o - row) for o in tracked])
+        delta = (now[list(tracked)] - ref.hand_deg[list(tracked)]) * (w / w.sum())[:, None]
+        pred = ref.pose_deg.copy()
+        cols = list(FLEX_COLS)
+        pred[cols] += self.settings.synergy_share * delta.sum(axis=0)[cols]
+        return np.clip(pred, self.limits.lo[row], self.limits.hi[row])
+
+    def _follow(self, ctx: EstimationContext, row: int, ref: _Reference, pred: Arr,
+                target_mm: float) -> tuple[Arr, float]:
+        """The share of the move reference -> ``pred`` that keeps the finger reaching ``target_mm`` (shrunk
+        to nothing when the whole move falls short by ``off_synergy_mm``), and the pose there."""
+        path = self._path(row, ref.pose_deg, pred)
+        reach = self._reach(ctx, row, path)
+        if reach[-1] >= target_mm:
+            return path[-1], 1.0
+        ok = np.flatnonzero(reach < target_mm)
+        cap = float(_STEPS[max(int(ok[0]) - 1, 0)])
+        short = (target_mm - float(reach[-1])) / max(self.settings.off_synergy_mm, 1e-9)
+        share = cap * max(0.0, 1.0 - short)
+        return self._path(row, ref.pose_deg, ref.pose_deg + share * (pred - ref.pose_deg))[-1], share
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         f = ctx.features
         if not fingers or f.marker is None or f.mask_border_px is None or len(f.mask_border_px) == 0:
-            self._frames_out = [0] * 5
+            self.reset()
             return {}
         prev = ctx.history[-1] if ctx.history else None
-        flags = self.out_of_view(ctx, prev.angles_deg) if prev is not None else [False] * 5
-        stretched = self.out_of_view(ctx, self.outstretched) if not all(flags[r] for r in fingers) else flags
-        s = self.settings
-        out: dict[int, FingerAnswer] = {}
+        prev_a = np.asarray(prev.angles_deg, dtype=float) if prev is not None and prev.hand_present else None
+        abd = np.zeros(5)
+        for r in range(1, 5):
+            ref = self._ref[r]
+            abd[r] = ref.pose_deg[MP_ABD] if ref is not None else (prev_a[r, MP_ABD] if prev_a is not None else 0.0)
+        found = self.out_of_view(ctx, abd)
+        flagged = [r for r in fingers if r in found]
         for r in range(5):
-            if r not in fingers or not (flags[r] or stretched[r]):
-                self._frames_out[r] = 0
-                continue
+            if r not in flagged:
+                self._frames_out[r], self._ref[r] = 0, None
+        if not flagged:
+            return {}
+        s = self.settings
+        now = prev_a.copy() if prev_a is not None else None
+        if now is not None:
+            for r, ans in ctx.answers.items():
+                now[r] = ans.angles_deg
+        tracked_all = [o for o in range(1, 5) if o not in flagged and (now is not None)]
+        out: dict[int, FingerAnswer] = {}
+        for r in flagged:
+            target = self.border_reach_mm(ctx, r, found[r]) * (1.0 - s.reach_slack)
+            ref = self._ref[r]
+            if ref is None:
+                if prev_a is not None:
+                    state = prev.fingers.get(FINGERS[r]) if prev is not None else None
+                    c0 = float(state.confidence) if state is not None else s.outstretched_confidence
+                    base = prev_a[r].copy()
+                else:
+                    c0, base = s.outstretched_confidence, self.outstretched[r].copy()
+                ref = self._ref[r] = _Reference(self._reaching(ctx, r, base, target), prev_a, c0)
+            elif ref.hand_deg is None and prev_a is not None:
+                ref.hand_deg = prev_a
+            angles, share = ref.pose_deg.copy(), 0.0
+            if s.synergy_share > 0 and r > 0 and now is not None and np.isfinite(target):
+                pred = self._synergy_move(r, ref, now, tracked_all)
+                if pred is not None:
+                    angles, share = self._follow(ctx, r, ref, pred, target)
             n = self._frames_out[r] = self._frames_out[r] + 1
-            if flags[r] and prev is not None:
-                state = prev.fingers.get(FINGERS[r])
-                c0 = float(state.confidence) if state is not None else s.outstretched_confidence
-                angles = np.array(prev.angles_deg[r], dtype=float)
-            else:
-                c0, angles = s.outstretched_confidence, self.outstretched[r].copy()
-            conf = max(s.min_confidence, c0 * s.decay_per_frame)
-            out[r] = FingerAnswer(angles, SOURCE, conf, {"frames_out_of_view": n})
+            conf = max(s.min_confidence, ref.confidence * s.decay_per_frame ** n)
+            out[r] = FingerAnswer(angles, SOURCE, conf, {"frames_out_of_view": n,
+                                                         "border_reach_mm": target / (1.0 - s.reach_slack),
+                                                         "synergy_share": share})
         return out
 
 
