@@ -47,6 +47,7 @@ import numpy as np
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.temporal.out_of_view import SOURCE as OUT_OF_VIEW
+from glovedrv.temporal.out_of_view import completed_features
 from glovedrv.temporal.size_adapt import SilhouetteScale
 from glovedrv.temporal.util import fast_replace
 
@@ -201,7 +202,9 @@ class TemporalCombiner:
         ]
         temporal: set[int] = set()  # hidden fingers the recent / held group answered
         for i, (names, rows, _) in enumerate(stages):
-            if i == 4:  # the per-frame silhouette strategies read size-corrected features
+            if i == 4:  # the per-frame silhouette strategies read the whole hand's features, size-corrected
+                feats = completed_features(ctx.features, answers) if self.policy.out_of_view else ctx.features
+                ctx = ctx if feats is ctx.features else fast_replace(ctx, features=feats)
                 ctx = self._size_corrected(ctx, answers)
                 if self.last_never_seen:  # ... and learn which hidden fingers have no history at all
                     ctx = fast_replace(ctx, never_seen=self.last_never_seen)

@@ -47,8 +47,9 @@ along the strip), ``synergy_share`` (0 = the reference kept, 1 = the full move o
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,8 @@ from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.temporal.hold import rest_pose
 from glovedrv.temporal.outline import OutlineModel
+from glovedrv.temporal.util import fast_replace
+from glovedrv.types import Features
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +75,7 @@ Arr = npt.NDArray[np.float64]
 
 SOURCE = "out_of_view"
 FLEX_COLS = (MP_FLEX, PIP, DIP)  # the joints that follow the other fingers (long fingers)
+HEIGHT_SHARE = 0.5  # the parts beyond the border grow the hand's height by this share of the longest (they splay)
 _STEPS = np.linspace(0.0, 1.0, 11)  # shares of a move at which the reach is checked
 
 
@@ -82,6 +86,7 @@ class OutOfViewSettings:
     run_gap_px: float = 10.0  # border contact pixels farther apart than this along a side start a new run
     run_tolerance_radii: float = 0.3  # the exit point may lie this many finger radii ...
     contact_px: float = 3.0  # ... plus this many pixels beside a run
+    reach_model_scale: float = 1.0  # a finger's silhouette reaches this x the outline model's (silhouette completion)
     reach_slack: float = 0.1  # the finger must reach (1 - this) x the border's distance along its strip
     off_synergy_mm: float = 3.0  # a move falling short of the border by this much is not taken at all
     synergy_share: float = 1.0  # how much of the other long fingers' move a finger out of view follows (0: none)
@@ -159,6 +164,7 @@ class OutOfViewStrategy:
         geom = HandGeometry.from_profile(hand)
         self.fk = HandFk(geom)
         self.radius_mm = np.asarray(geom.radii, dtype=float)[:, 2]  # (5,) distal segment radius
+        self.finger_radius_mm = np.asarray(geom.radii, dtype=float)[:, 1:].mean(axis=1)  # (5,) middle, distal
         self.outstretched = rest_pose(hand)
         self.limits = JointLimits.from_profile(hand)
         self.sectors = FingerSectors.from_profile(hand)
@@ -330,10 +336,37 @@ class OutOfViewStrategy:
                     angles, share = self._follow(ctx, r, ref, pred, target)
             n = self._frames_out[r] = self._frames_out[r] + 1
             conf = max(s.min_confidence, ref.confidence * s.decay_per_frame ** n)
-            out[r] = FingerAnswer(angles, SOURCE, conf, {"frames_out_of_view": n,
-                                                         "border_reach_mm": target / (1.0 - s.reach_slack),
-                                                         "synergy_share": share})
+            border_mm = target / (1.0 - s.reach_slack)
+            beyond = 0.0
+            if r > 0 and np.isfinite(border_mm):
+                beyond = max(0.0, float(self._reach(ctx, r, angles[None])[0]) * s.reach_model_scale - border_mm)
+            px_per_mm = self._intrinsics(f.image_size[0])[0] / max(float(f.marker.position_mm[2]), 1.0)
+            out[r] = FingerAnswer(angles, SOURCE, conf, {
+                "frames_out_of_view": n, "border_reach_mm": border_mm, "synergy_share": share,
+                "beyond_border_mm": beyond, "beyond_area_mm2": 2.0 * float(self.finger_radius_mm[r]) * beyond,
+                "beyond_height_px": beyond * px_per_mm})
         return out
+
+
+def completed_features(features: Features, answers: Mapping[int, FingerAnswer]) -> Features:
+    """``features`` with the silhouette grown by the parts of the out-of-view long fingers beyond the border
+    (their answers' ``extra``: ``beyond_border_mm``, ``beyond_area_mm2``, ``beyond_height_px``), so the silhouette
+    strategies read a whole hand, not one the frame cuts short. Area: + each finger's part beyond the border;
+    hull perimeter: + the lengths of the outermost two (one finger: twice its length); height (and aspect): + the
+    longest. The same object when no long finger reaches beyond the border."""
+    sil = features.silhouette
+    parts = [(r, a.extra) for r, a in sorted(answers.items()) if a.source == SOURCE and r > 0
+             and a.extra.get("beyond_border_mm", 0.0) > 0.0]
+    if sil is None or not parts or not (sil.area_mm2 > 0 and sil.perimeter_mm > 0 and sil.height_px > 0):
+        return features
+    area = sil.area_mm2 + sum(float(x["beyond_area_mm2"]) for _, x in parts)
+    perim = sil.perimeter_mm + float(parts[0][1]["beyond_border_mm"]) + float(parts[-1][1]["beyond_border_mm"])
+    ka, kp = area / sil.area_mm2, perim / sil.perimeter_mm
+    kh = (sil.height_px + HEIGHT_SHARE * max(float(x["beyond_height_px"]) for _, x in parts)) / sil.height_px
+    grown = dataclasses.replace(sil, area_px=sil.area_px * ka, area_norm=sil.area_norm * ka, area_mm2=area,
+                                hull_perimeter_px=sil.hull_perimeter_px * kp, perimeter_norm=sil.perimeter_norm * kp,
+                                perimeter_mm=perim, height_px=sil.height_px * kh, aspect=sil.aspect * kh)
+    return fast_replace(features, silhouette=grown)
 
 
 @hookimpl
