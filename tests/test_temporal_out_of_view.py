@@ -107,3 +107,67 @@ def test_frontend_reports_border_contact(hand, camera):
     f_clear = fe.extract(Frame(clear.image, 1, 0))
     assert (f_cut.mask_border_px[:, 1] < 1).sum() > 10  # fingers run off the top
     assert not (f_clear.mask_border_px[:, 1] < 1).any()
+
+
+def test_contact_runs_split_at_gaps_and_per_side():
+    from glovedrv.temporal.out_of_view import contact_runs
+
+    top = np.array([[x, 0.0] for x in (*range(200, 240, 4), *range(270, 300, 4))])
+    left = np.array([[0.0, y] for y in range(100, 120, 4)])
+    runs = contact_runs(np.concatenate([top, left]), 640, 480, 10.0)
+    spans = sorted((tuple(r[0]), tuple(r[-1])) for r in runs)
+    assert spans == [((0.0, 100.0), (0.0, 116.0)), ((200.0, 0.0), (236.0, 0.0)), ((270.0, 0.0), (298.0, 0.0))]
+
+
+def _raised_curl(hand, camera, registry, final_pip, frames=16):
+    """The open hand raised until the long fingertips leave the top, then curling to ``final_pip`` (4,)."""
+    poses = []
+    for i in range(frames + 8):
+        k = min(1.0, max(0.0, (i - 3) / frames))
+        poses.append(Pose(grasp_pose(hand, np.asarray(final_pip, dtype=float) * k, 20.0),
+                          WristPose((0.0, -60.0, 300.0), (0.0, 0.0, 0.0))))
+    return [(p.angles_deg, e) for p, (e, _, _) in zip(poses, _run(hand, camera, registry, poses, "best"), strict=True)]
+
+
+def test_fingers_curling_out_of_view_follow_the_fingers_that_came_back(hand, camera, registry):
+    """Every long finger curls while its tip is above the image: as soon as one finger's silhouette leaves the
+    border and is read curled, the ones still out of view curl with it (not held open until they re-enter)."""
+    res = _raised_curl(hand, camera, registry, [100.0] * 4)
+    followed = 0
+    for truth, e in res:
+        assert e.hand_present and all(st.source != "none" for st in e.fingers.values())
+        for j, f in enumerate(FINGERS[1:], start=1):
+            if e.fingers[f].source == SOURCE and truth[j, 2] > 35.0:
+                assert e.angles_deg[j, 2] > 20.0, (f, truth[j], e.angles_deg[j])  # follows, not held at 0
+                followed += 1
+    assert followed >= 2
+    for _, e in res[-4:]:  # the fist: read curled, whatever strategy answers
+        assert (e.angles_deg[1:, 2] > 60.0).all(), e.angles_deg
+
+
+def test_fingers_staying_out_while_the_others_curl_stay_open(hand, camera, registry):
+    """Index and middle stay straight out of the top while ring and little curl: once the others have curled
+    too far for a finger following them to still reach the border, the two are read open again."""
+    res = _raised_curl(hand, camera, registry, [0.0, 0.0, 100.0, 100.0])
+    for _, e in res[-8:]:
+        for j in (1, 2):
+            assert e.fingers[FINGERS[j]].source == SOURCE
+            assert e.angles_deg[j, 2] < 12.0 and e.angles_deg[j, 0] < 12.0, e.angles_deg[j]
+        assert (e.angles_deg[3:, 2] > 60.0).all()
+
+
+def test_completed_features_grow_the_silhouette_by_what_lies_beyond_the_border():
+    from glovedrv.estimation.strategy import FingerAnswer
+    from glovedrv.temporal.out_of_view import completed_features
+    from glovedrv.types import Features, SilhouetteFeatures
+
+    sil = SilhouetteFeatures(100.0, 1e6, 5000.0, 40.0, 1e4, 300.0, 120.0, 100.0, 1.2)
+    feats = Features(seq=0, timestamp_ns=0, image_size=(640, 480), marker=None, tips_px=np.zeros((5, 2)),
+                     tip_visible=np.zeros(5, bool), silhouette=sil)
+    out = {"beyond_border_mm": 30.0, "beyond_area_mm2": 500.0, "beyond_height_px": 60.0}
+    answers = {2: FingerAnswer(np.zeros(4), SOURCE, 0.5, out), 3: FingerAnswer(np.zeros(4), "table", 0.5, out)}
+    got = completed_features(feats, answers).silhouette
+    assert got.area_mm2 == pytest.approx(5500.0) and got.area_px == pytest.approx(110.0)
+    assert got.perimeter_mm == pytest.approx(360.0)  # one finger: both sides of its part beyond the border
+    assert got.aspect > sil.aspect and got.height_px > sil.height_px
+    assert completed_features(feats, {3: answers[3]}) is feats  # nothing out of view: unchanged
