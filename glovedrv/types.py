@@ -94,7 +94,7 @@ class Features:
 class FingerState:
     visible: bool  # its tip marker was seen
     source: str  # strategy that produced its angles: ik, table, aspect_table, continuation, shadow, hold,
-    # out_of_view (tip outside the image: last answer kept), none
+    # out_of_view (tip outside the image: follows the other fingers or keeps its last answer), none
     confidence: float  # 0..1
 
     def to_dict(self) -> dict[str, Any]:

@@ -6,7 +6,8 @@ it can; later strategies see the earlier answers in ``ctx.answers``):
 
 1. **visible** tips (``features.tip_visible``): ``ik``.
 1b. **out of view**: a hidden tip whose finger reaches past the image border (``out_of_view``,
-   :mod:`glovedrv.temporal.out_of_view`) keeps its previous answer; the groups below take the rest.
+   :mod:`glovedrv.temporal.out_of_view`) is answered there (its reference, moved with the other fingers);
+   the groups below take the rest, reading the silhouette grown by what lies beyond the border.
 2. **recently hidden** tips -- hidden for at most ``max_age_s`` (profile ``temporal.continuation``)
    and the hand silhouette's area and hull perimeter within ``silhouette_change`` (relative) of what
    they were the last frame the tip was seen: ``shadow`` (§6, which includes the §5 continuation),
@@ -69,7 +70,7 @@ class CombinerPolicy:
     # a finger past max_age whose silhouette is still as when its tip was last seen, and that the recent group
     # (or this one) answered ever since, keeps its previous answer (group "held") instead of the tables
     held: tuple[str, ...] = ()
-    # tried first for every hidden finger: one whose tip is outside the image keeps its answer (out_of_view.py)
+    # tried first for every hidden finger: one whose tip is outside the image is answered there (out_of_view.py)
     out_of_view: tuple[str, ...] = ("out_of_view",)
     # run last, every frame, with every answer in ctx.answers and the stale group's hidden long fingers as
     # ``fingers``: may replace those answers (the outline refiner, outline.py); also sees the visible ones
