@@ -8,7 +8,8 @@ a curling finger -- so such a finger is answered here instead.
 
 **Which fingers are out of view.** A hidden finger is *out of view* in a frame when both hold:
 
-1. the finger held straight (its last abduction, flexion 0), placed with this frame's marker pose and
+1. the finger held straight (flexion 0; its last abduction if that was measured -- its tip seen, or kept
+   from such an answer out of view -- else 0), placed with this frame's marker pose and
    its lengths grown by ``reach_scale`` (a hand larger than its profile), puts the tip beyond the image
    border or within ``border_margin_px`` of it -- the finger *can* reach past the border;
 2. the hand mask runs off the image along it: where that straight finger's projected polyline leaves the
@@ -151,6 +152,12 @@ class _Reference:
     pose_deg: Arr  # (4,) its answer then, reaching the border
     hand_deg: Arr | None  # (5, 4) the whole hand's answer then (None until a previous answer exists)
     confidence: float
+    test_abduction_deg: float  # the abduction its straight pose is tested with (out_of_view)
+
+
+def _trusted(state: object) -> bool:
+    """Whether a previous answer's abduction was measured (its tip seen) or kept from one that was."""
+    return state is not None and getattr(state, "source", None) in ("ik", SOURCE)
 
 
 class OutOfViewStrategy:
@@ -298,10 +305,13 @@ class OutOfViewStrategy:
             return {}
         prev = ctx.history[-1] if ctx.history else None
         prev_a = np.asarray(prev.angles_deg, dtype=float) if prev is not None and prev.hand_present else None
-        abd = np.zeros(5)
+        abd = np.zeros(5)  # the abductions the straight fingers are tested with: seen (or out of view) ones only
         for r in range(1, 5):
             ref = self._ref[r]
-            abd[r] = ref.pose_deg[MP_ABD] if ref is not None else (prev_a[r, MP_ABD] if prev_a is not None else 0.0)
+            if ref is not None:
+                abd[r] = ref.test_abduction_deg
+            elif prev_a is not None and prev is not None and _trusted(prev.fingers.get(FINGERS[r])):
+                abd[r] = prev_a[r, MP_ABD]
         found = self.out_of_view(ctx, abd)
         flagged = [r for r in fingers if r in found]
         for r in range(5):
@@ -326,7 +336,7 @@ class OutOfViewStrategy:
                     base = prev_a[r].copy()
                 else:
                     c0, base = s.outstretched_confidence, self.outstretched[r].copy()
-                ref = self._ref[r] = _Reference(self._reaching(ctx, r, base, target), prev_a, c0)
+                ref = self._ref[r] = _Reference(self._reaching(ctx, r, base, target), prev_a, c0, float(abd[r]))
             elif ref.hand_deg is None and prev_a is not None:
                 ref.hand_deg = prev_a
             angles, share = ref.pose_deg.copy(), 0.0
