@@ -36,9 +36,10 @@ frame out of view the finger then:
   there, so its predicted reach on the back-of-hand plane
   (:meth:`glovedrv.temporal.outline.OutlineModel.own_reach`) must be at least ``1 - reach_slack`` x
   the border's distance along the finger's strip (the run's contact pixels back-projected onto that
-  plane). The move is cut where the reach would fall short; and when the full move falls short by more
-  than ``off_synergy_mm``, the finger is not moving with the others (it stays out while they curl: a
-  gesture, not a grasp) and keeps the reference (in between, the move shrinks linearly).
+  plane). The move is cut where the reach would fall short; and the further the full move falls short
+  (relative to that target, ``off_synergy_short``: from 0 to 15 % the share taken falls from the cut to
+  nothing), the less the finger is taken to move with the others (it stays out while they curl: a
+  gesture, not a grasp); at 15 % or more it keeps the reference.
 
 Source ``out_of_view``; confidence falling by ``decay_per_frame`` per frame out of view (from the
 reference answer's confidence, at least ``min_confidence``; ``outstretched_confidence`` for the
@@ -89,7 +90,9 @@ class OutOfViewSettings:
     contact_px: float = 3.0  # ... plus this many pixels beside a run
     reach_model_scale: float = 1.0  # a finger's silhouette reaches this x the outline model's (silhouette completion)
     reach_slack: float = 0.1  # the finger must reach (1 - this) x the border's distance along its strip
-    off_synergy_mm: float = 3.0  # a move falling short of the border by this much is not taken at all
+    # a move whose reach falls short of the target by more than the first share of it is scaled down, by the
+    # second or more it is not taken at all
+    off_synergy_short: tuple[float, float] = (0.0, 0.15)
     synergy_share: float = 1.0  # how much of the other long fingers' move a finger out of view follows (0: none)
     outstretched_confidence: float = 0.3
     decay_per_frame: float = 0.97  # confidence x this per frame out of view
@@ -287,15 +290,16 @@ class OutOfViewStrategy:
     def _follow(self, ctx: EstimationContext, row: int, ref: _Reference, pred: Arr,
                 target_mm: float) -> tuple[Arr, float]:
         """The share of the move reference -> ``pred`` that keeps the finger reaching ``target_mm`` (shrunk
-        to nothing when the whole move falls short by ``off_synergy_mm``), and the pose there."""
+        to nothing as the whole move falls short by ``off_synergy_short`` of it), and the pose there."""
         path = self._path(row, ref.pose_deg, pred)
         reach = self._reach(ctx, row, path)
         if reach[-1] >= target_mm:
             return path[-1], 1.0
         ok = np.flatnonzero(reach < target_mm)
         cap = float(_STEPS[max(int(ok[0]) - 1, 0)])
-        short = (target_mm - float(reach[-1])) / max(self.settings.off_synergy_mm, 1e-9)
-        share = cap * max(0.0, 1.0 - short)
+        lo, hi = self.settings.off_synergy_short
+        short = (target_mm - float(reach[-1])) / max(target_mm, 1e-9)  # how far short, relative to the target
+        share = cap * min(1.0, max(0.0, (hi - short) / max(hi - lo, 1e-9)))
         return self._path(row, ref.pose_deg, ref.pose_deg + share * (pred - ref.pose_deg))[-1], share
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
