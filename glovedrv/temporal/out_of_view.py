@@ -180,6 +180,7 @@ class OutOfViewStrategy:
         self.sectors = FingerSectors.from_profile(hand)
         self.outline = OutlineModel(hand)
         self._k: dict[int, Arr] = {}
+        self._straight_memo: dict[tuple[float, ...] | None, Arr] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -200,6 +201,19 @@ class OutOfViewStrategy:
         a[1:, MP_ABD] = np.asarray(abduction_deg, dtype=float)[1:]
         return self.limits.clamp(a)
 
+    def _straight_points(self, abduction_deg: Arr | None) -> Arr:
+        """(5, 4, 3) hand-frame joints of the straight fingers (lengths x ``reach_scale``); kept per abduction."""
+        key = None if abduction_deg is None else tuple(np.round(np.asarray(abduction_deg, dtype=float), 3).tolist())
+        got = self._straight_memo.get(key)
+        if got is None:
+            pts = self.fk.hand(self.straight(np.zeros(5) if abduction_deg is None else abduction_deg))
+            base = pts[:, :1]
+            got = base + (pts - base) * self.settings.reach_scale
+            if len(self._straight_memo) >= 64:
+                self._straight_memo.clear()
+            self._straight_memo[key] = got
+        return got
+
     def out_of_view(self, ctx: EstimationContext, abduction_deg: Arr | None = None) -> dict[int, Arr]:
         """The finger rows out of view in this frame, each with its border run's contact pixels (m, 2)
         nearest its exit point. ``abduction_deg`` (5,): the fingers' abductions (default 0)."""
@@ -209,11 +223,7 @@ class OutOfViewStrategy:
             return {}
         w, h = f.image_size
         s = self.settings
-        pose = self.straight(np.zeros(5) if abduction_deg is None else abduction_deg)
-        hand_pts = self.fk.hand(pose)  # (5, 4, 3)
-        base = hand_pts[:, :1]
-        hand_pts = base + (hand_pts - base) * s.reach_scale
-        pts = to_camera(hand_pts, f.marker.rotation, f.marker.position_mm)
+        pts = to_camera(self._straight_points(abduction_deg), f.marker.rotation, f.marker.position_mm)
         if (pts[..., 2] <= 1.0).any():
             return {}
         fx, fy, cx, cy = self._intrinsics(w)
@@ -239,19 +249,25 @@ class OutOfViewStrategy:
                 out[r] = own if len(own) else run
         return out
 
-    def border_reach_mm(self, ctx: EstimationContext, row: int, pixels: Arr) -> float:
-        """How far past long finger ``row``'s knuckle, along its strip on the back-of-hand plane, its border
-        contact ``pixels`` lie (the median; NaN for the thumb or when they do not meet the plane)."""
-        if row == 0:
-            return float("nan")
+    def border_reach_mm(self, ctx: EstimationContext, pixels: Mapping[int, Arr]) -> dict[int, float]:
+        """Per finger row, how far past its knuckle, along its strip on the back-of-hand plane, its border contact
+        ``pixels[row]`` lie (the median; NaN for the thumb or when they do not meet the plane)."""
+        out = {r: float("nan") for r in pixels}
+        rows = [r for r in pixels if r > 0]
+        if not rows:
+            return out
         f = ctx.features
         fx, fy, cx, cy = self._intrinsics(f.image_size[0])
-        xy = plane_points(pixels, f.marker.rotation, f.marker.position_mm, fx, fy, cx, cy)
-        xy = xy[np.isfinite(xy[:, 0])]
-        if not len(xy):
-            return float("nan")
-        along, _ = self.sectors.along_across(xy, row)
-        return float(np.median(along))
+        xy = plane_points(np.concatenate([pixels[r] for r in rows]), f.marker.rotation, f.marker.position_mm,
+                          fx, fy, cx, cy)
+        start = 0
+        for r in rows:
+            part = xy[start:start + len(pixels[r])]
+            start += len(pixels[r])
+            part = part[np.isfinite(part[:, 0])]
+            if len(part):
+                out[r] = float(np.median(self.sectors.along_across(part, r)[0]))
+        return out
 
     # ------------------------------------------------------------ answers
 
@@ -287,20 +303,16 @@ class OutOfViewStrategy:
         pred[cols] += self.settings.synergy_share * delta.sum(axis=0)[cols]
         return np.clip(pred, self.limits.lo[row], self.limits.hi[row])
 
-    def _follow(self, ctx: EstimationContext, row: int, ref: _Reference, pred: Arr,
-                target_mm: float) -> tuple[Arr, float]:
-        """The share of the move reference -> ``pred`` that keeps the finger reaching ``target_mm`` (shrunk
-        to nothing as the whole move falls short by ``off_synergy_short`` of it), and the pose there."""
-        path = self._path(row, ref.pose_deg, pred)
-        reach = self._reach(ctx, row, path)
+    def _share(self, reach: Arr, target_mm: float) -> float:
+        """The share of a move (its reach ``reach`` at :data:`_STEPS`) that keeps the finger reaching ``target_mm``,
+        shrunk to nothing as the whole move falls short by ``off_synergy_short`` of it."""
         if reach[-1] >= target_mm:
-            return path[-1], 1.0
+            return 1.0
         ok = np.flatnonzero(reach < target_mm)
         cap = float(_STEPS[max(int(ok[0]) - 1, 0)])
         lo, hi = self.settings.off_synergy_short
         short = (target_mm - float(reach[-1])) / max(target_mm, 1e-9)  # how far short, relative to the target
-        share = cap * min(1.0, max(0.0, (hi - short) / max(hi - lo, 1e-9)))
-        return self._path(row, ref.pose_deg, ref.pose_deg + share * (pred - ref.pose_deg))[-1], share
+        return cap * min(1.0, max(0.0, (hi - short) / max(hi - lo, 1e-9)))
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
         f = ctx.features
@@ -329,9 +341,9 @@ class OutOfViewStrategy:
             for r, ans in ctx.answers.items():
                 now[r] = ans.angles_deg
         tracked_all = [o for o in range(1, 5) if o not in flagged and (now is not None)]
-        out: dict[int, FingerAnswer] = {}
+        border = self.border_reach_mm(ctx, {r: found[r] for r in flagged})
+        refs: dict[int, _Reference] = {}
         for r in flagged:
-            target = self.border_reach_mm(ctx, r, found[r]) * (1.0 - s.reach_slack)
             ref = self._ref[r]
             if ref is None:
                 if prev_a is not None:
@@ -340,27 +352,42 @@ class OutOfViewStrategy:
                     base = prev_a[r].copy()
                 else:
                     c0, base = s.outstretched_confidence, self.outstretched[r].copy()
-                ref = self._ref[r] = _Reference(self._reaching(ctx, r, base, target), prev_a, c0, float(abd[r]))
+                base = self._reaching(ctx, r, base, border[r] * (1.0 - s.reach_slack))
+                ref = self._ref[r] = _Reference(base, prev_a, c0, float(abd[r]))
             elif ref.hand_deg is None and prev_a is not None:
                 ref.hand_deg = prev_a
-            angles, share = ref.pose_deg.copy(), 0.0
-            if s.synergy_share > 0 and r > 0 and now is not None and np.isfinite(target):
-                pred = self._synergy_move(r, ref, now, tracked_all)
-                if pred is not None:
-                    angles, share = self._follow(ctx, r, ref, pred, target)
+            refs[r] = ref
+        # each long finger's move toward where the others' motion carries it, its reach checked along it (one batch)
+        rows = [r for r in flagged if r > 0 and np.isfinite(border[r])]
+        paths = {}
+        for r in rows:
+            pred = self._synergy_move(r, refs[r], now, tracked_all) \
+                if s.synergy_share > 0 and now is not None else None
+            paths[r] = self._path(r, refs[r].pose_deg, refs[r].pose_deg if pred is None else pred)
+        m = f.marker
+        reach: dict[int, Arr] = {}
+        if rows:
+            got = self.outline.own_reach(rows, np.stack([paths[r] for r in rows]), m.rotation, m.position_mm)
+            reach = dict(zip(rows, got, strict=True))
+        px_per_mm = self._intrinsics(f.image_size[0])[0] / max(float(m.position_mm[2]), 1.0)
+        out: dict[int, FingerAnswer] = {}
+        for r in flagged:
+            ref = refs[r]
+            angles, share, beyond = ref.pose_deg.copy(), 0.0, 0.0
+            if r in reach:
+                path = paths[r]
+                moving = bool(np.any(path[-1] != path[0]))
+                share = self._share(reach[r], border[r] * (1.0 - s.reach_slack)) if moving else 0.0
+                angles = path[0] + share * (path[-1] - path[0])
+                at = float(np.interp(share, _STEPS, reach[r]))  # the reach there (smooth along the move)
+                beyond = max(0.0, at * s.reach_model_scale - border[r])
             n = self._frames_out[r] = self._frames_out[r] + 1
             conf = max(s.min_confidence, ref.confidence * s.decay_per_frame ** n)
-            border_mm = target / (1.0 - s.reach_slack)
-            beyond = 0.0
-            if r > 0 and np.isfinite(border_mm):
-                beyond = max(0.0, float(self._reach(ctx, r, angles[None])[0]) * s.reach_model_scale - border_mm)
-            px_per_mm = self._intrinsics(f.image_size[0])[0] / max(float(f.marker.position_mm[2]), 1.0)
             out[r] = FingerAnswer(angles, SOURCE, conf, {
-                "frames_out_of_view": n, "border_reach_mm": border_mm, "synergy_share": share,
+                "frames_out_of_view": n, "border_reach_mm": border[r], "synergy_share": share,
                 "beyond_border_mm": beyond, "beyond_area_mm2": 2.0 * float(self.finger_radius_mm[r]) * beyond,
                 "beyond_height_px": beyond * px_per_mm})
         return out
-
 
 def completed_features(features: Features, answers: Mapping[int, FingerAnswer]) -> Features:
     """``features`` with the silhouette grown by the parts of the out-of-view long fingers beyond the border
