@@ -15,9 +15,11 @@ a curling finger -- so such a finger is answered here instead.
 2. the hand mask runs off the image along it: where that straight finger's projected polyline leaves the
    image lies on a **run** of the mask's border contact (``Features.mask_border_px``: consecutive contact
    pixels along one side, split at gaps over ``run_gap_px``), to within ``run_tolerance_radii`` x the
-   finger's radius in pixels plus ``contact_px``. A run belongs to the fingers whose exit points lie on
-   it: a curled finger next to one still running off the image is not taken for out of view (its exit
-   point lies beside its neighbour's run, not on it).
+   finger's radius in pixels plus ``contact_px`` -- or within ``spread_tolerance_radii`` x that radius
+   plus ``contact_px`` when no other finger's exit point is nearer the run's middle (a spread finger whose
+   abduction was never measured). A run belongs to the fingers whose exit points lie on it, and to the
+   one nearest it: a curled finger next to one still running off the image is not taken for out of view
+   (its exit point lies beside its neighbour's run, and the neighbour's is nearer).
 
 Once the finger curls so far that its silhouette no longer reaches the border (the run it stood on ends,
 or it moves), it is no longer out of view and the hidden-finger strategies take it in that same frame.
@@ -88,6 +90,7 @@ class OutOfViewSettings:
     run_gap_px: float = 10.0  # border contact pixels farther apart than this along a side start a new run
     run_tolerance_radii: float = 0.3  # the exit point may lie this many finger radii ...
     contact_px: float = 3.0  # ... plus this many pixels beside a run
+    spread_tolerance_radii: float = 1.2  # ... or this many (+ contact_px) when no other finger's exit is nearer
     reach_model_scale: float = 1.0  # a finger's silhouette reaches this x the outline model's (silhouette completion)
     reach_slack: float = 0.1  # the finger must reach (1 - this) x the border's distance along its strip
     # a move whose reach falls short of the target by more than the first share of it is scaled down, by the
@@ -230,8 +233,7 @@ class OutOfViewStrategy:
         uv = project(pts, fx, fy, cx, cy)
         r_px = self.radius_mm * fx / np.maximum(pts[:, 3, 2], 1.0)  # (5,) the distal radius at the tip's depth
         m = s.border_margin_px
-        runs = contact_runs(border, w, h, s.run_gap_px)
-        out: dict[int, Arr] = {}
+        exits: dict[int, Arr] = {}
         for r in range(5):
             tip = uv[r, 3]
             if not (tip[0] < m or tip[1] < m or tip[0] > w - 1 - m or tip[1] > h - 1 - m):
@@ -240,12 +242,20 @@ class OutOfViewStrategy:
             if ext is None:  # within the margin but inside: the border point nearest the tip
                 ext = np.array([0.0 if tip[0] < m else (w - 1.0 if tip[0] > w - 1 - m else tip[0]),
                                 0.0 if tip[1] < m else (h - 1.0 if tip[1] > h - 1 - m else tip[1])])
-            tol = s.run_tolerance_radii * r_px[r] + s.contact_px
-            near = [run for run in runs if _distance_to_run(ext, run) <= tol]
-            if near:
-                run = min(near, key=lambda q: _distance_to_run(ext, q))
-                d = np.hypot(*(run - ext).T)
-                own = run[d <= max(r_px[r], tol)]  # the run's pixels of this finger (a run may hold two)
+            exits[r] = ext
+        out: dict[int, Arr] = {}
+        for run in contact_runs(border, w, h, s.run_gap_px) if exits else ():
+            mid = 0.5 * (run[0] + run[-1])
+            gap = {r: _distance_to_run(e, run) for r, e in exits.items()}
+            near = {r: g for r, g in gap.items() if g <= s.spread_tolerance_radii * r_px[r] + s.contact_px}
+            if not near:
+                continue
+            nearest = min(near, key=lambda r: float(np.hypot(*(exits[r] - mid))))
+            for r, g in near.items():  # the finger nearest the run's middle, and any whose exit lies on it
+                if r in out or (r != nearest and g > s.run_tolerance_radii * r_px[r] + s.contact_px):
+                    continue
+                d = np.hypot(*(run - exits[r]).T)
+                own = run[d <= r_px[r]]  # the run's pixels of this finger (a run may hold two)
                 out[r] = own if len(own) else run
         return out
 
