@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from glovedrv.errors import PluginError
+from glovedrv.estimation.handsize import HandSize
 from glovedrv.estimation.strategy import Combiner, EstimationContext, FingerAnswer, OcclusionStrategy, call_strategies
 from glovedrv.estimation.tables import TableSet, find_tables
 from glovedrv.hookspecs import ComponentContext
@@ -47,6 +48,7 @@ from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.temporal.cuts import CutDetector, CutSettings
 from glovedrv.temporal.hold import OutputStage
+from glovedrv.temporal.util import fast_replace
 from glovedrv.types import Estimate, Features, FingerState, Frame, MarkerPose
 
 log = logging.getLogger(__name__)
@@ -147,6 +149,7 @@ class EstimationPipeline:
                         ctx.hand.name, ctx.hand.name)
         self.geom = HandGeometry.from_profile(ctx.hand)
         self.limits = JointLimits.from_profile(ctx.hand)
+        self.size = online_size(ctx)  # the hand's learnt scale against the profile (None: off)
         self.history: deque[Estimate] = deque(maxlen=history_frames)
         self._after: dict[str, OcclusionStrategy] | None = None  # who gets after_frame (first call decides)
         self.output = OutputStage(ctx.hand, filtering=ctx.settings.filter)
@@ -203,7 +206,12 @@ class EstimationPipeline:
         the history. The estimation step of :meth:`process`, for callers that have features already."""
         t0 = time.perf_counter()
         m = features.marker
-        wrist = marker_wrist(m) if m is not None else None
+        wrist = seen = marker_wrist(m) if m is not None else None
+        if self.size is not None and m is not None:  # the strategies see the profile's hand (handsize.py)
+            self.size.observe(features)
+            features = self.size.apply(features)
+            if features.marker is not m:
+                wrist = marker_wrist(features.marker)  # type: ignore[arg-type]
         answers = self.combiner.combine(self.context(features, wrist), self.strategies)
         rows = []
         states: dict[str, FingerState] = {}
@@ -225,8 +233,8 @@ class EstimationPipeline:
                        angles_deg=angles, wrist=wrist, fingers=states,
                        hand_present=m is not None or bool(self.history),
                        timings_ms={"estimate": (time.perf_counter() - t0) * 1e3})
-        self.history.append(est)
-        return est
+        self.history.append(est)  # the strategies' past: in the scene they see
+        return est if wrist is seen else fast_replace(est, wrist=seen)
 
     def after_frame(self) -> None:
         """Work for the next frame that this frame's output does not wait for: every strategy's optional
@@ -278,6 +286,8 @@ class EstimationPipeline:
             except Exception as e:  # noqa: BLE001
                 log.error("reset of %s failed: %s", type(part).__name__, e)
         self._reset_strategies()
+        if self.size is not None:
+            self.size.reset()
 
     def close(self) -> None:
         """Release the front end and stop what the strategies still do in the background (a model build)."""
@@ -301,6 +311,15 @@ def marker_wrist(m: MarkerPose) -> WristPose:
                      (math.degrees(roll), math.degrees(pitch), math.degrees(yaw)))
 
 
+
+
+def online_size(ctx: ComponentContext) -> HandSize | None:
+    """The online hand-size estimator the ``online_size`` setting asks for (None, the default: every policy
+    but ``thesis``)."""
+    on = ctx.settings.online_size
+    if on is None:
+        on = ctx.settings.policy != "thesis"
+    return HandSize(ctx.hand, ctx.camera) if on else None
 
 
 def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | None = None) -> EstimationPipeline:

@@ -38,6 +38,9 @@ class Settings:
     - ``estimation``: options of the built-in strategies (``ik_solver``: ``analytic`` | ``ccd``;
       ``pip_from_tf``: ``synergy`` | ``thesis``; docs/estimation.md).
     - ``frontend``: options of the default front end (docs/frontend.md), a mapping.
+    - ``online_size``: learn the hand's scale against the profile from frames with visible tips and
+      estimate as for the profile's hand (:mod:`glovedrv.estimation.handsize`); None: on for every
+      policy but ``thesis`` (``estimate --online-size / --no-online-size``).
     - ``posture_model``: a loaded :class:`glovedrv.temporal.posture_model.PostureModel` for the
       ``posture`` strategy (tests, benchmarks); None: the cached one for the profile.
 
@@ -66,6 +69,7 @@ class Settings:
     estimation: Mapping[str, Any] = field(default_factory=lambda: _EMPTY)
     frontend: Mapping[str, Any] | None = None
     posture_model: Any = None
+    online_size: bool | None = None
     loop: bool = False
     realtime: bool = False
     render_process: bool = False
@@ -80,8 +84,10 @@ class Settings:
             v = getattr(self, name)
             if not isinstance(v, bool):
                 raise UsageError(f"setting {name!r} must be true or false, got {v!r}")
-        if self.filter is not None and not isinstance(self.filter, bool):
-            raise UsageError(f"setting 'filter' must be true, false or unset, got {self.filter!r}")
+        for name in ("filter", "online_size"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, bool):
+                raise UsageError(f"setting {name!r} must be true, false or unset, got {v!r}")
         for name in ("estimation", "capture"):
             if not isinstance(getattr(self, name), Mapping):
                 raise UsageError(f"setting {name!r} must be a mapping, got {type(getattr(self, name)).__name__}")
