@@ -22,8 +22,8 @@ finger reads smaller than it is (its tip is nearer the knuckle), never larger, s
 the *upper envelope* of these per-frame readings: each frame's reading is the median over its visible
 long fingers (at least :attr:`HandSizeSettings.min_fingers`), a short running median of those
 rejects single-frame outliers, and the estimate follows readings above it quickly (``attack``) and
-readings below it very slowly (``release``: a fist held with visible tips for minutes does not shrink
-the hand). The first readings (``init_frames``) start it; until then, and without evidence, it is 1
+readings a little below it slowly (``release``, within ``release_band``) and ignores readings far below
+(bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first readings (``init_frames``) start it; until then, and without evidence, it is 1
 (the profile). It is bounded to ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior
 worth ``prior_frames`` readings.
 
@@ -50,7 +50,7 @@ from glovedrv.types import Features
 log = logging.getLogger(__name__)
 
 # a relaxed open finger (mp_flex, mp_abd, pip, dip), degrees: the posture the evidence assumes
-OPEN_POSE_DEG = (5.0, 0.0, 5.0, 4.0)
+OPEN_POSE_DEG = (4.0, 0.0, 4.0, 3.0)
 
 
 @dataclass(frozen=True)
@@ -63,8 +63,9 @@ class HandSizeSettings:
     median_frames: int = 3  # running median over this many readings before the envelope
     init_frames: int = 3  # readings that start the estimate (their median)
     attack: float = 0.5  # share of a higher reading's excess taken per frame
-    release: float = 0.002  # share of a lower reading's shortfall taken per frame
-    prior_frames: float = 2.0  # weight of the prior (scale 1) in readings
+    release: float = 0.01  # share of a lower reading's shortfall taken per frame ...
+    release_band: float = 0.05  # ... when it is at most this much (relative) below: a bent finger's is not
+    prior_frames: float = 1.0  # weight of the prior (scale 1) in readings
 
 
 @dataclass(frozen=True)
@@ -194,7 +195,7 @@ class HandSize:
                 self._envelope = sorted(self._first)[len(self._first) // 2]
         elif smooth > self._envelope:
             self._envelope += st.attack * (smooth - self._envelope)
-        else:
+        elif smooth >= self._envelope * (1.0 - st.release_band):
             self._envelope -= st.release * (self._envelope - smooth)
         if self._envelope is not None:
             w = min(self.readings, 1_000_000)

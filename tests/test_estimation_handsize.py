@@ -1,0 +1,183 @@
+"""Online hand size (glovedrv.estimation.handsize): the hand's scale from open-hand fingertips, and the
+pipeline reading every frame as the profile's hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from glovedrv.errors import UsageError
+from glovedrv.estimation.handsize import OPEN_POSE_DEG, HandSize, HandSizeSettings, _finger_rays, finger_scales
+from glovedrv.features.frontend import FrontEnd
+from glovedrv.hookspecs import ComponentContext
+from glovedrv.kinematics import HandGeometry, forward
+from glovedrv.pipeline import build_pipeline
+from glovedrv.plugins import collect, get_plugin_manager
+from glovedrv.pose import Pose, WristPose
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.profile.scale import scaled
+from glovedrv.render import RenderOptions, SyntheticCamera
+from glovedrv.settings import Settings
+from glovedrv.types import Features, Frame, MarkerPose
+
+PROF = load_hand_profile("default_right")
+CAM = load_camera_profile("webcam_640x480")
+WRIST = WristPose((5.0, -5.0, 360.0), (4.0, -6.0, 3.0))
+
+
+def _hand(k: float, prof=PROF):
+    a = prof.anthropometry
+    return scaled(prof, a.hand_length_mm * k, a.hand_breadth_mm * k, name=f"k{k}")
+
+
+def _open(flex: float = 1.0) -> np.ndarray:
+    a = np.zeros((5, 4))
+    a[1:] = np.asarray(OPEN_POSE_DEG) * flex
+    a[1:, 1] = (4.0, 0.0, -3.0, -6.0)  # the fingers spread a little
+    a[0] = (10.0, 15.0, 5.0, 5.0)
+    return a
+
+
+def _features(hand, angles, wrist=WRIST, seq=0) -> Features:
+    """Exact features: the hand's FK tips projected through the camera (no image)."""
+    geom = HandGeometry.from_profile(hand)
+    r = wrist.rotation_matrix()
+    tips = forward(angles, geom)[:, 3] @ r.T + np.asarray(wrist.position_mm)
+    k = CAM.intrinsics
+    px = np.column_stack([k.fx * tips[:, 0] / tips[:, 2] + k.cx, k.fy * tips[:, 1] / tips[:, 2] + k.cy])
+    marker = MarkerPose(r, np.asarray(wrist.position_mm, float), np.zeros((4, 2)))
+    return Features(seq, seq * 33_333_333, (640, 480), marker, px, np.ones(5, bool), None)
+
+
+@pytest.mark.parametrize("k", [0.85, 1.0, 1.12])
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_an_open_finger_reads_its_hand_scale_exactly(k, side):
+    prof = PROF if side == "right" else load_hand_profile("default_left")
+    geom = HandGeometry.from_profile(prof)
+    got = finger_scales(_features(_hand(k, prof), _open()), _finger_rays(geom, OPEN_POSE_DEG), CAM, geom.mirror)
+    assert np.isnan(got[0])  # the thumb gives no reading
+    assert np.allclose(got[1:], k, atol=3e-4), got  # the profile rounds to 0.01 mm
+
+
+def test_a_bent_finger_reads_smaller_and_a_hidden_one_not_at_all():
+    geom = HandGeometry.from_profile(PROF)
+    rays = _finger_rays(geom, OPEN_POSE_DEG)
+    bent = finger_scales(_features(PROF, _open(6.0)), rays, CAM)
+    assert all(v < 0.97 for v in bent[1:]), bent
+    f = _features(PROF, _open())
+    f = Features(f.seq, f.timestamp_ns, f.image_size, f.marker, f.tips_px, np.array([1, 0, 1, 1, 1], bool), None)
+    assert np.isnan(finger_scales(f, rays, CAM)[1])
+
+
+def test_the_estimate_follows_open_frames_and_keeps_through_a_fist():
+    big = _hand(1.1)
+    hs = HandSize(PROF, CAM)
+    assert hs.scale == 1.0
+    for i in range(HandSizeSettings().init_frames - 1):
+        hs.observe(_features(big, _open(), seq=i))
+    assert hs.scale == 1.0  # too few readings: the profile's size
+    for i in range(10):
+        hs.observe(_features(big, _open(0.5 + 0.05 * i), seq=i))
+    assert hs.scale == pytest.approx(1.1, abs=0.015)
+    for i in range(200):  # a fist held with the tips in view barely moves it
+        hs.observe(_features(big, _open(8.0), seq=100 + i))
+    assert hs.scale > 1.07
+    hs.reset()
+    assert hs.scale == 1.0 and hs.readings == 0
+
+
+def test_one_wild_reading_does_not_move_the_estimate():
+    hs = HandSize(PROF, CAM)
+    for i in range(10):
+        hs.observe(_features(PROF, _open(), seq=i))
+    s0 = hs.scale
+    hs.observe(_features(_hand(1.18), _open(), seq=10))  # one frame of a far bigger hand (a mis-detection)
+    assert hs.scale == pytest.approx(s0, abs=1e-9)
+
+
+def test_readings_are_bounded():
+    hs = HandSize(PROF, CAM)
+    for i in range(20):
+        hs.observe(_features(_hand(1.4), _open(), seq=i))
+    assert HandSizeSettings().max_scale - 0.015 < hs.scale <= HandSizeSettings().max_scale
+
+
+def test_apply_makes_a_scaled_hand_read_as_the_profile_hand():
+    """Rescaled features of a hand s times the profile's are the profile hand's own features."""
+    hs = HandSize(PROF, CAM)
+    hs.scale = 1.1
+    big = _features(_hand(1.1), _open(3.0))
+    got = hs.apply(big)
+    assert np.allclose(got.marker.position_mm, np.asarray(WRIST.position_mm) / 1.1)
+    geom = HandGeometry.from_profile(PROF)
+    rays = _finger_rays(geom, OPEN_POSE_DEG)
+    # in the rescaled scene the fingers read the profile's size (bent 3x the open pose: a little under 1)
+    virtual = WristPose(tuple(np.asarray(WRIST.position_mm) / 1.1), WRIST.rotation_deg)
+    want = finger_scales(_features(PROF, _open(3.0), virtual), rays, CAM)[1:]
+    assert np.allclose(finger_scales(got, rays, CAM)[1:], want, atol=3e-4) and max(want) < 0.97
+    assert got.tips_px is big.tips_px and hs.apply(Features(0, 0, (640, 480), None, big.tips_px, big.tip_visible,
+                                                            None)).marker is None
+
+
+def _rendered(hand, n=8, seed=3):
+    cam = SyntheticCamera(hand, CAM, RenderOptions(seed=seed, noise_sigma=2.0, background="texture"))
+    fe = FrontEnd(PROF, CAM)
+    out = []
+    for i in range(n):
+        a = _open(0.7 + 0.1 * i)  # about the relaxed open hand the reading assumes
+        w = WristPose((5.0 + i, -5.0, 360.0 - 3 * i), (4.0, -6.0 + i, 3.0))
+        out.append(fe.extract(Frame(cam.render(Pose(a, w, hand.hand), seq=i).image, i, i * 33_333_333)))
+    return out
+
+
+@pytest.mark.parametrize("k", [0.9, 1.0, 1.1])
+def test_a_rendered_hand_of_another_size_is_recovered_from_its_open_hand(k):
+    """Through the front end (tip detection, marker pose): a few open-hand frames give the size within 3 %."""
+    hs = HandSize(PROF, CAM)
+    for f in _rendered(_hand(k)):
+        hs.observe(f)
+    assert hs.readings >= 5
+    assert hs.scale == pytest.approx(k, rel=0.03)
+
+
+def _pipe(**settings):
+    return build_pipeline(ComponentContext(PROF, CAM, settings), collect(get_plugin_manager(load_entrypoints=False)))
+
+
+def test_the_pipeline_learns_the_size_keeps_it_through_a_cut_and_reports_the_measured_wrist():
+    big = _hand(1.1)
+    pipe = _pipe(policy="tables")
+    assert pipe.size is not None
+    feats = _rendered(big)
+    ests = [pipe.estimate_features(f) for f in feats]
+    assert pipe.size.scale == pytest.approx(1.1, rel=0.03)
+    assert np.allclose(ests[-1].wrist.position_mm, feats[-1].marker.position_mm)  # the measured wrist
+    assert not np.allclose(pipe.history[-1].wrist.position_mm, feats[-1].marker.position_mm)  # strategies' scene
+    pipe.forget_motion("test")
+    assert pipe.size.scale == pytest.approx(1.1, rel=0.03)
+    pipe.reset()
+    assert pipe.size.scale == 1.0
+
+
+def test_a_larger_hand_is_read_as_flexed_as_it_is():
+    """A 10 % larger hand, fingers bent 25 deg PIP with their tips in view: IK reads less flexion without the
+    size than with it."""
+    big = _hand(1.1)
+    a = _open()
+    a[1:, 0], a[1:, 2], a[1:, 3] = 15.0, 25.0, 17.0
+    frames = [_features(big, _open(), seq=i) for i in range(5)] + [_features(big, a, seq=5)]
+    err = {}
+    for on in (True, False):
+        pipe = _pipe(policy="tables", online_size=on, filter=False)
+        for f in frames:
+            est = pipe.estimate_features(f)
+        err[on] = float(np.abs(est.angles_deg[1:, [0, 2]] - a[1:, [0, 2]]).mean())
+    assert err[True] < 2.0 and err[False] > 2 * err[True], err
+
+
+def test_off_in_the_thesis_policy_and_by_setting():
+    assert _pipe(policy="thesis").size is None
+    assert _pipe(policy="best", online_size=False).size is None
+    assert _pipe(policy="thesis", online_size=True).size is not None
+    with pytest.raises(UsageError, match="online_size"):
+        Settings(online_size="yes")  # type: ignore[arg-type]
