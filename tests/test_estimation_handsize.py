@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from glovedrv.errors import UsageError
-from glovedrv.estimation.handsize import OPEN_POSE_DEG, HandSize, HandSizeSettings, _finger_rays, finger_scales
+from glovedrv.estimation.handsize import OPEN_POSE_DEG, HandSize, HandSizeSettings, finger_rays, finger_scales
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.kinematics import HandGeometry, forward
@@ -54,14 +54,14 @@ def _features(hand, angles, wrist=WRIST, seq=0) -> Features:
 def test_an_open_finger_reads_its_hand_scale_exactly(k, side):
     prof = PROF if side == "right" else load_hand_profile("default_left")
     geom = HandGeometry.from_profile(prof)
-    got = finger_scales(_features(_hand(k, prof), _open()), _finger_rays(geom, OPEN_POSE_DEG), CAM, geom.mirror)
+    got = finger_scales(_features(_hand(k, prof), _open()), finger_rays(geom, OPEN_POSE_DEG), CAM, geom.mirror)
     assert np.isnan(got[0])  # the thumb gives no reading
     assert np.allclose(got[1:], k, atol=3e-4), got  # the profile rounds to 0.01 mm
 
 
 def test_a_bent_finger_reads_smaller_and_a_hidden_one_not_at_all():
     geom = HandGeometry.from_profile(PROF)
-    rays = _finger_rays(geom, OPEN_POSE_DEG)
+    rays = finger_rays(geom, OPEN_POSE_DEG)
     bent = finger_scales(_features(PROF, _open(6.0)), rays, CAM)
     assert all(v < 0.97 for v in bent[1:]), bent
     f = _features(PROF, _open())
@@ -110,7 +110,7 @@ def test_apply_makes_a_scaled_hand_read_as_the_profile_hand():
     got = hs.apply(big)
     assert np.allclose(got.marker.position_mm, np.asarray(WRIST.position_mm) / 1.1)
     geom = HandGeometry.from_profile(PROF)
-    rays = _finger_rays(geom, OPEN_POSE_DEG)
+    rays = finger_rays(geom, OPEN_POSE_DEG)
     # in the rescaled scene the fingers read the profile's size (bent 3x the open pose: a little under 1)
     virtual = WristPose(tuple(np.asarray(WRIST.position_mm) / 1.1), WRIST.rotation_deg)
     want = finger_scales(_features(PROF, _open(3.0), virtual), rays, CAM)[1:]

@@ -21,11 +21,11 @@ reaches it -- a quadratic in ``1 / s`` per visible long-finger tip (:func:`finge
 finger reads smaller than it is (its tip is nearer the knuckle), never larger, so the hand's scale is
 the *upper envelope* of these per-frame readings: each frame's reading is the median over its visible
 long fingers (at least :attr:`HandSizeSettings.min_fingers`), a short running median of those
-rejects single-frame outliers, and the estimate follows readings above it quickly (``attack``) and
-readings a little below it slowly (``release``, within ``release_band``) and ignores readings far below
-(bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first readings (``init_frames``) start it; until then, and without evidence, it is 1
-(the profile). It is bounded to ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior
-worth ``prior_frames`` readings.
+rejects single-frame outliers, and the estimate follows readings above it quickly (``attack``),
+readings a little below it slowly (``release``, within ``release_band``) and ignores readings far
+below (bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first
+readings (``init_frames``) start it; until then, and without evidence, it is 1 (the profile). It is bounded to
+``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames`` readings.
 
 Off in the thesis-faithful policy (setting ``online_size``); kept across cuts (the same hand), reset on
 a new sequence. Cost: a few microseconds of plain arithmetic per frame (no render, no table).
@@ -78,7 +78,7 @@ class _FingerRays:
     tip_z_mm: list[float]  # (5,) open-pose tip's depth below the base frame's x-y plane (toward the palm)
 
 
-def _finger_rays(geom: HandGeometry, open_pose_deg: tuple[float, float, float, float]) -> _FingerRays:
+def finger_rays(geom: HandGeometry, open_pose_deg: tuple[float, float, float, float]) -> _FingerRays:
     from glovedrv.ik.fingers import finger_tip_base
 
     tips = finger_tip_base(np.broadcast_to(np.asarray(open_pose_deg, float), (5, 4)), geom.lengths)
@@ -98,31 +98,29 @@ def _undistorted(pixels: npt.NDArray[np.float64], camera: CameraProfile) -> list
     return [(float(a), float(b)) for a, b in und.reshape(-1, 2).tolist()]
 
 
-def finger_scales(features: Features, rays: _FingerRays, camera: CameraProfile, mirror: bool = False,
-                  ) -> list[float]:
-    """(5,) per finger, the hand scale at which its visible tip's ray meets the open-pose finger (NaN: the
-    thumb, a hidden tip, no marker, no solution). The scale is about the hand-frame origin, for the whole
-    hand (knuckles and finger alike)."""
-    out = [math.nan] * 5
+def _plane_crossings(features: Features, rays: _FingerRays, camera: CameraProfile, mirror: bool,
+                     ) -> list[tuple[int, float, float, float, float, float, float]]:
+    """Per visible long-finger tip: (row, px, qx, py, qy, az / ez, (z0 + bz) / ez) -- where its ray meets the
+    open-pose tip plane of the finger's base frame at hand scale ``1 / u``: x = px u + qx, y = py u + qy, at
+    ray parameter lambda = (z0 + bz) / ez - u az / ez (rays that run parallel to the plane left out)."""
     m = features.marker
-    if m is None:
-        return out
     rows = [r for r in range(1, 5) if bool(features.tip_visible[r])]
-    if not rows:
-        return out
+    if m is None or not rows:
+        return []
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(m.rotation, dtype=float).tolist()
     p0, p1, p2 = np.asarray(m.position_mm, dtype=float).tolist()
     sgn = -1.0 if mirror else 1.0
     cx = -(r00 * p0 + r10 * p1 + r20 * p2) * sgn  # camera centre in the (canonical) hand frame, scale 1
     cy = -(r01 * p0 + r11 * p1 + r21 * p2)
     cz = -(r02 * p0 + r12 * p1 + r22 * p2)
+    out = []
     norm = _undistorted(np.asarray(features.tips_px, dtype=float)[rows], camera)
     for row, (a, b) in zip(rows, norm, strict=True):
         dx = (a * r00 + b * r10 + r20) * sgn  # ray direction in the hand frame (unnormalised)
         dy = a * r01 + b * r11 + r21
         dz = a * r02 + b * r12 + r22
         rb, bp = rays.base_rot[row], rays.base_pos[row]
-        # in the finger's base frame: camera centre c_b(u) = u * A - B (u = 1 / s), direction D
+        # in the finger's base frame: camera centre c_b(u) = u * A - B (u = 1 / s), direction E
         ax = cx * rb[0][0] + cy * rb[1][0] + cz * rb[2][0]
         ay = cx * rb[0][1] + cy * rb[1][1] + cz * rb[2][1]
         az = cx * rb[0][2] + cy * rb[1][2] + cz * rb[2][2]
@@ -134,11 +132,22 @@ def finger_scales(features: Features, rays: _FingerRays, camera: CameraProfile, 
         ez = dx * rb[0][2] + dy * rb[1][2] + dz * rb[2][2]
         if abs(ez) < 1e-9:
             continue
-        z0, y0 = rays.tip_z_mm[row], rays.tip_y_mm[row]
-        # the ray meets the plane z = z0 at lambda = (z0 - u az + bz) / ez; there x, y are linear in u:
-        # x = px u + qx, y = py u + qy; the finger reaches it when x^2 + y^2 = y0^2
-        px, qx = ax - az * ex / ez, -bx + (z0 + bz) * ex / ez
-        py, qy = ay - az * ey / ez, -by + (z0 + bz) * ey / ez
+        z0 = rays.tip_z_mm[row]
+        # the ray meets the plane z = z0 at lambda = (z0 - u az + bz) / ez, where x, y are linear in u
+        out.append((row, ax - az * ex / ez, -bx + (z0 + bz) * ex / ez, ay - az * ey / ez, -by + (z0 + bz) * ey / ez,
+                    az / ez, (z0 + bz) / ez))
+    return out
+
+
+def finger_scales(features: Features, rays: _FingerRays, camera: CameraProfile, mirror: bool = False,
+                  ) -> list[float]:
+    """(5,) per finger, the hand scale at which its visible tip's ray meets the open-pose finger (NaN: the
+    thumb, a hidden tip, no marker, no solution). The scale is about the hand-frame origin, for the whole
+    hand (knuckles and finger alike)."""
+    out = [math.nan] * 5
+    for row, px, qx, py, qy, k_lam, lam0 in _plane_crossings(features, rays, camera, mirror):
+        y0 = rays.tip_y_mm[row]
+        # the scaled finger reaches the crossing when x^2 + y^2 = y0^2: a quadratic in u
         qa, qb, qc = px * px + py * py, 2.0 * (px * qx + py * qy), qx * qx + qy * qy - y0 * y0
         disc = qb * qb - 4.0 * qa * qc
         if qa <= 0.0 or disc < 0.0:
@@ -146,10 +155,21 @@ def finger_scales(features: Features, rays: _FingerRays, camera: CameraProfile, 
         best = math.nan
         for sign in (1.0, -1.0):
             u = (-qb + sign * math.sqrt(disc)) / (2.0 * qa)
-            lam = (z0 - u * az + bz) / ez
-            if u > 0.0 and lam > 0.0 and (math.isnan(best) or abs(1.0 / u - 1.0) < abs(best - 1.0)):
+            if u > 0.0 and lam0 - u * k_lam > 0.0 and (math.isnan(best) or abs(1.0 / u - 1.0) < abs(best - 1.0)):
                 best = 1.0 / u
         out[row] = best
+    return out
+
+
+def finger_length_factors(features: Features, rays: _FingerRays, camera: CameraProfile, mirror: bool = False,
+                          ) -> list[float]:
+    """(5,) per finger, the factor on its length (knuckle where the profile has it) at which its visible tip's
+    ray meets the open-pose finger (NaN: thumb, hidden tip, no marker). Exact for a flat open pose (tip
+    plane z = 0); a bent open pose's tip depth is taken at the profile's length."""
+    out = [math.nan] * 5
+    for row, px, qx, py, qy, k_lam, lam0 in _plane_crossings(features, rays, camera, mirror):
+        if lam0 - k_lam > 0.0:
+            out[row] = math.hypot(px + qx, py + qy) / rays.tip_y_mm[row]
     return out
 
 
@@ -162,7 +182,7 @@ class HandSize:
         self.camera = camera
         geom = HandGeometry.from_profile(hand)
         self._mirror = bool(geom.mirror)
-        self._rays = _finger_rays(geom, open_pose_deg)
+        self._rays = finger_rays(geom, open_pose_deg)
         sectors = FingerSectors.from_profile(hand)
         with np.errstate(invalid="ignore"):
             self._reach_base = np.einsum("ij,ij->i", sectors.base_mm[:, :2], sectors.dir_xy)  # (5,) NaN thumb

@@ -13,8 +13,9 @@ flag left open, and only when stdin is a terminal):
    (:mod:`glovedrv.setup.handmeasure`), else the starting profile's geometry;
 5. calibrate -- on by default (``--no-calibrate-hand`` skips it): the built-in ``calibration`` motion
    captured (rendered for ``--synthetic-hand`` on the synthetic camera; :mod:`glovedrv.setup.calibrate_hand`);
-   after the tables, the posture prior is rebuilt for the final geometry and each finger's curl range
-   set from the capture's open hand and fist;
+   its open flat hand fits the hand's scale and finger lengths (:mod:`glovedrv.setup.calibrate_size`)
+   before the tables are built; after the tables, the posture prior is rebuilt for the final geometry and
+   each finger's curl range set from the capture's open hand and fist;
 6. tables  -- the table set rendered for the final hand (``glovedrv.estimation.tablegen``), stored in
    the profile store's ``tables/<NAME>/``, the profile's ``tables:`` key pointing at it;
 7. save    -- the profile written atomically into the store and made current (with the camera).
@@ -456,6 +457,11 @@ def run_setup(opts: SetupOptions, *, store: ProfileStore | None = None, say: Say
 
         calib = capture_calibration(opts.source, shown_hand(opts, _starting_profile(opts, store), store), hand,
                                     camera, seed=opts.seed + 1, fps=opts.calibration_fps, say=say)
+        from glovedrv.setup.calibrate_hand import phase_masks
+        from glovedrv.setup.calibrate_size import step_hand_size
+
+        hand, w = step_hand_size(calib, phase_masks([fr.timestamp_ns for fr in calib])[0], hand, camera, say)
+        notes += w
     hand, tables_dir = step_tables(opts, hand, camera, store, say)
     if calib is not None:
         from glovedrv.setup.calibrate_steps import rebuild_priors, step_curl_range
