@@ -181,3 +181,18 @@ def test_off_in_the_thesis_policy_and_by_setting():
     assert _pipe(policy="thesis", online_size=True).size is not None
     with pytest.raises(UsageError, match="online_size"):
         Settings(online_size="yes")  # type: ignore[arg-type]
+
+
+def test_estimate_takes_online_size_on_and_off(tmp_path, capsys, monkeypatch):
+    import glovedrv.pipeline as pl
+    from glovedrv.cli.main import main
+
+    assert main(["render", "--motion", "open_to_fist", "--out", str(tmp_path), "--frames", "2", "--fps", "10"]) == 0
+    capsys.readouterr()
+    seen = []
+    real = pl.online_size
+    monkeypatch.setattr(pl, "online_size", lambda ctx: seen.append(ctx.settings.online_size) or real(ctx))
+    for flag in ("--no-online-size", "--online-size"):
+        assert main(["estimate", str(tmp_path), flag]) == 0
+    assert seen == [False, True]
+    assert len(capsys.readouterr().out.strip().splitlines()) == 4

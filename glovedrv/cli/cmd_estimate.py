@@ -48,6 +48,9 @@ def register(sub: Any) -> None:
                    help="the frames are unrelated stills: estimate each on its own (no history, no filter). "
                         "Without it, jumps between frames are detected and restart the temporal state "
                         "(docs/temporal.md, cuts)")
+    p.add_argument("--online-size", action=argparse.BooleanOptionalAction, default=None,
+                   help="learn the hand's size against the profile from frames with visible fingertips "
+                        "(default: on, except with --policy thesis; docs/setup.md)")
     p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR")
     p.set_defaults(func=run)
 
@@ -133,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     # one image: refused (exit 2) before the estimator is built when it is not a readable frame of this camera
     single = read_image(files[0], (cam.width, cam.height)) if len(files) == 1 else None
     settings = Settings(policy=args.policy, tables=args.tables, filter=False if args.no_filter else None,
-                        independent=bool(args.independent))
+                        independent=bool(args.independent), online_size=args.online_size)
     ctx = ComponentContext(hand, cam, settings)
     registry = collect(get_plugin_manager(plugins_dir=args.plugins_dir))
     pipeline = build_pipeline(ctx, registry)
