@@ -196,3 +196,16 @@ def test_estimate_takes_online_size_on_and_off(tmp_path, capsys, monkeypatch):
         assert main(["estimate", str(tmp_path), flag]) == 0
     assert seen == [False, True]
     assert len(capsys.readouterr().out.strip().splitlines()) == 4
+
+
+def test_the_daemon_status_shows_the_learnt_hand_scale():
+    from test_daemon_doubles import PipelineDouble, SourceDouble, run_daemon
+
+    class Sized(PipelineDouble):
+        def __init__(self) -> None:
+            super().__init__()
+            self.size = HandSize(PROF, CAM)
+            self.size.scale = 1.0834567
+
+    d = run_daemon(SourceDouble(n=3, fps=200), [Sized(), PipelineDouble()], [])
+    assert d.status()["pipeline"]["hand_scale"] == [1.0835, None]

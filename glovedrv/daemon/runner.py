@@ -89,6 +89,13 @@ class DaemonConfig:
     sinks_failed_exit_s: float = 60.0  # every sink failing this long without one success -> stop (0 = never)
 
 
+def _hand_scale(pipeline: Any) -> float | None:
+    """The hand scale a pipeline has learnt (glovedrv.estimation.handsize), rounded; None without one."""
+    size = getattr(pipeline, "size", None)
+    scale = getattr(size, "scale", None)
+    return round(float(scale), 4) if isinstance(scale, (int, float)) else None
+
+
 def warm_pipeline(pipeline: Any) -> None:
     """``pipeline.warm_up()`` (if it has one), then ``prebuild()`` of every strategy that has one.
 
@@ -607,7 +614,8 @@ class Daemon:
                          "errors": self.pipeline_errors, "last_error": self.last_pipeline_error,
                          "ms": self.pipeline_ms.summary(), "cpu_ms": self.pipeline_cpu_ms.summary(),
                          "wait_ms": self.wait_ms.summary(),
-                         "stages_ms": {k: w.summary() for k, w in dict(self.stage_ms).items()}},
+                         "stages_ms": {k: w.summary() for k, w in dict(self.stage_ms).items()},
+                         "hand_scale": [_hand_scale(p) for p in self.pipelines]},
             "ready_latency_ms": self.ready_ms.summary(),
             "sinks": [w.status() for w in self.workers],
             "log": self.config.log_location,
