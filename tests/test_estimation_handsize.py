@@ -209,3 +209,27 @@ def test_the_daemon_status_shows_the_learnt_hand_scale():
 
     d = run_daemon(SourceDouble(n=3, fps=200), [Sized(), PipelineDouble()], [])
     assert d.status()["pipeline"]["hand_scale"] == [1.0835, None]
+
+
+def test_the_outline_reach_of_a_larger_hand_reads_as_the_profile_hands():
+    from glovedrv.features.outline import FingerSectors, finger_reach
+
+    sectors = FingerSectors.from_profile(PROF)
+
+    def reach(hand, angles, w):
+        sc = SyntheticCamera(hand, CAM, RenderOptions(markers=True))
+        lens = sc.lens_for((640, 480))
+        mask = sc.render_silhouette(angles, w, (640, 480))
+        return finger_reach(mask, sectors, w.rotation_matrix(), w.position_mm, lens.fx, lens.fy, lens.cx, lens.cy)
+
+    a = _open()
+    a[3, 0], a[3, 2] = 40.0, 60.0  # the ring finger bent
+    big = _features(_hand(1.1), a)
+    big = Features(0, 0, big.image_size, big.marker, big.tips_px, big.tip_visible, None,
+                   finger_reach_mm=reach(_hand(1.1), a, WRIST))
+    own = reach(PROF, a, WristPose(tuple(np.asarray(WRIST.position_mm) / 1.1), WRIST.rotation_deg))
+    hs = HandSize(PROF, CAM)
+    hs.scale = 1.1
+    got = hs.apply(big).finger_reach_mm
+    assert np.isnan(got[0]) and np.allclose(got[1:], own[1:], atol=3.0), (got, own)
+    assert np.all(np.abs(big.finger_reach_mm[1:] - own[1:]) > 6.0)  # as measured, the larger hand reaches farther
