@@ -233,3 +233,12 @@ def test_the_outline_reach_of_a_larger_hand_reads_as_the_profile_hands():
     got = hs.apply(big).finger_reach_mm
     assert np.isnan(got[0]) and np.allclose(got[1:], own[1:], atol=3.0), (got, own)
     assert np.all(np.abs(big.finger_reach_mm[1:] - own[1:]) > 6.0)  # as measured, the larger hand reaches farther
+
+
+def test_an_estimate_near_1_is_applied_as_1():
+    hs = HandSize(PROF, CAM)
+    for i in range(10):
+        hs.observe(_features(_hand(1.012), _open(), seq=i))
+    assert hs.estimate == pytest.approx(1.012, abs=0.004) and hs.scale == 1.0
+    f = _features(_hand(1.012), _open())
+    assert hs.apply(f) is f  # the profile's hand, read as it is

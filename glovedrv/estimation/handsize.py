@@ -25,7 +25,9 @@ rejects single-frame outliers, and the estimate follows readings above it quickl
 readings a little below it slowly (``release``, within ``release_band``) and ignores readings far
 below (bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first
 readings (``init_frames``) start it; until then, and without evidence, it is 1 (the profile). It is bounded to
-``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames`` readings.
+``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames`` readings. An
+estimate within ``dead_band`` (2 %) of 1 is applied as 1: the readings scatter about that much on the
+profile's own hand, and a well-fitted profile (``glovedrv setup``) then reads exactly as without it.
 
 Off in the thesis-faithful policy (setting ``online_size``); kept across cuts (the same hand), reset on
 a new sequence. Cost: a few microseconds of plain arithmetic per frame (no render, no table).
@@ -66,6 +68,9 @@ class HandSizeSettings:
     release: float = 0.01  # share of a lower reading's shortfall taken per frame ...
     release_band: float = 0.05  # ... when it is at most this much (relative) below: a bent finger's is not
     prior_frames: float = 1.0  # weight of the prior (scale 1) in readings
+    # an estimate within this (relative) of 1 is applied as 1: within the readings' own noise on the profile's
+    # own hand (about 2 %), where a correction would only add that noise
+    dead_band: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -194,7 +199,8 @@ class HandSize:
         self._first: list[float] = []
         self._envelope: float | None = None
         self.readings = 0  # frames that gave a reading
-        self.scale = 1.0
+        self.estimate = 1.0  # what the readings say
+        self.scale = 1.0  # what is applied (1 within the dead band)
 
     def observe(self, features: Features) -> float | None:
         """Take this frame's reading (when it has one) into the estimate; returns the reading."""
@@ -220,7 +226,8 @@ class HandSize:
         if self._envelope is not None:
             w = min(self.readings, 1_000_000)
             s = (w * self._envelope + st.prior_frames) / (w + st.prior_frames)
-            self.scale = min(max(s, st.min_scale), st.max_scale)
+            self.estimate = min(max(s, st.min_scale), st.max_scale)
+            self.scale = 1.0 if abs(self.estimate - 1.0) < st.dead_band else self.estimate
         return reading
 
     def apply(self, features: Features) -> Features:
