@@ -238,7 +238,7 @@ def test_the_outline_reach_of_a_larger_hand_reads_as_the_profile_hands():
 def test_an_estimate_near_1_is_applied_as_1():
     hs = HandSize(PROF, CAM)
     for i in range(10):
-        hs.observe(_features(_hand(1.012), _open(), seq=i))
-    assert hs.estimate == pytest.approx(1.012, abs=0.004) and hs.scale == 1.0
-    f = _features(_hand(1.012), _open())
+        hs.observe(_features(_hand(1.03), _open(), seq=i))
+    assert hs.estimate == pytest.approx(1.03, abs=0.006) and hs.scale == 1.0
+    f = _features(_hand(1.03), _open())
     assert hs.apply(f) is f  # the profile's hand, read as it is

@@ -26,8 +26,9 @@ readings a little below it slowly (``release``, within ``release_band``) and ign
 below (bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first
 readings (``init_frames``) start it; until then, and without evidence, it is 1 (the profile). It is bounded to
 ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames`` readings. An
-estimate within ``dead_band`` (2 %) of 1 is applied as 1: the readings scatter about that much on the
-profile's own hand, and a well-fitted profile (``glovedrv setup``) then reads exactly as without it.
+estimate within ``dead_band`` (4 %) of 1 is applied as 1: the profile's own hand reads within it (held
+flat it reads about 3.5 % large, relaxed it scatters by about 2 %), and a well-fitted profile
+(``glovedrv setup``) then reads exactly as without it.
 
 Off in the thesis-faithful policy (setting ``online_size``); kept across cuts (the same hand), reset on
 a new sequence. Cost: a few microseconds of plain arithmetic per frame (no render, no table).
@@ -51,7 +52,8 @@ from glovedrv.types import Features
 
 log = logging.getLogger(__name__)
 
-# a relaxed open finger (mp_flex, mp_abd, pip, dip), degrees: the posture the evidence assumes
+# a relaxed open finger (mp_flex, mp_abd, pip, dip), degrees: the posture the evidence assumes (a flat hand
+# reads about 3.5 % large, one with every joint bent up to 10 deg about right)
 OPEN_POSE_DEG = (4.0, 0.0, 4.0, 3.0)
 
 
@@ -68,9 +70,9 @@ class HandSizeSettings:
     release: float = 0.01  # share of a lower reading's shortfall taken per frame ...
     release_band: float = 0.05  # ... when it is at most this much (relative) below: a bent finger's is not
     prior_frames: float = 1.0  # weight of the prior (scale 1) in readings
-    # an estimate within this (relative) of 1 is applied as 1: within the readings' own noise on the profile's
-    # own hand (about 2 %), where a correction would only add that noise
-    dead_band: float = 0.02
+    # an estimate within this (relative) of 1 is applied as 1: the profile's own hand reads within it, flat
+    # (+3.5 %: the assumed open finger is bent) or relaxed (the readings' scatter, about 2 %)
+    dead_band: float = 0.04
 
 
 @dataclass(frozen=True)
