@@ -77,6 +77,18 @@ def read_image(path: str | Path, size: tuple[int, int] | None = None) -> np.ndar
     PNG / JPEG / BMP of at most :data:`MAX_IMAGE_BYTES`, when its header claims more than
     MAX_RESOLUTION_PX pixels a side, or -- ``size`` = the expected (width, height) -- another size.
     The header is checked before anything is decoded."""
+    img = decode_image_file(path, cv2.IMREAD_COLOR, size)
+    problem = frame_problem(img, size)
+    if problem:
+        raise CaptureError(f"{path}: {problem}")
+    return img
+
+
+def decode_image_file(path: str | Path, flags: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """``cv2.imdecode(..., flags)`` of the image file ``path`` (``cv2.IMREAD_COLOR`` / ``IMREAD_GRAYSCALE``),
+    read through :func:`glovedrv.bounded.read_bounded`: a regular file of at most :data:`MAX_IMAGE_BYTES`
+    whose PNG / JPEG / BMP header claims at most MAX_RESOLUTION_PX a side (and ``size`` when given),
+    checked before decoding. CaptureError naming the file otherwise."""
     p = Path(path)
     data = read_bounded(p, MAX_IMAGE_BYTES, lambda msg: CaptureError(f"{p}: {msg}"))
     claimed = header_size(data)
@@ -89,12 +101,11 @@ def read_image(path: str | Path, size: tuple[int, int] | None = None) -> np.ndar
         raise CaptureError(f"{p}: frame is {w}x{h}, the camera profile expects {size[0]}x{size[1]} "
                            "(use the camera profile the images were taken with)")
     try:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     except cv2.error as e:
         raise CaptureError(f"{p}: cannot be decoded ({str(e).strip().splitlines()[-1]})") from None
-    problem = "cannot be decoded" if img is None else frame_problem(img, size)
-    if problem:
-        raise CaptureError(f"{p}: {problem}")
+    if img is None:
+        raise CaptureError(f"{p}: cannot be decoded")
     return img
 
 

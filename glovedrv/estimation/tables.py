@@ -48,6 +48,7 @@ import numpy.typing as npt
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
+from glovedrv.bounded import read_bounded
 from glovedrv.errors import ProfileError, TableError
 from glovedrv.estimation.lookup import FILLED_QUALITY, FULL_COUNT, TableStack, fill_empty
 from glovedrv.profile.models import HandProfile
@@ -253,15 +254,9 @@ def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None =
     meta_p = d / META_FILE
     if not d.is_dir():
         raise TableError(f"{d}: not a table-set directory (build one: glovedrv tables build)")
-    if not meta_p.is_file():
+    if not meta_p.exists():
         raise TableError(f"{meta_p}: file not found (a table set needs {META_FILE} and its arrays file)")
-    if meta_p.stat().st_size > MAX_META_BYTES:
-        raise TableError(f"{meta_p}: over {MAX_META_BYTES} bytes; not a table-set metadata file")
-    try:
-        raw = yaml.safe_load(meta_p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, RecursionError) as e:
-        raise TableError(f"{meta_p}: unreadable YAML ({(str(e) or type(e).__name__).splitlines()[0]})") from None
-    meta = _validate_meta(raw, str(meta_p))
+    meta = _validate_meta(_read_meta(meta_p), str(meta_p))
     arr_p = d / (meta.arrays_file or ARRAYS_FILE)
     if not arr_p.is_file():
         raise TableError(f"{arr_p}: file not found ({META_FILE} names it; rebuild the table set)")
@@ -281,6 +276,17 @@ def load_tables(directory: str | os.PathLike[str], profile: HandProfile | None =
     if profile is not None:
         ts.check_profile(profile, strict=strict)
     return ts
+
+
+def _read_meta(meta_p: Path) -> Any:
+    """The parsed ``tables.yaml``: at most MAX_META_BYTES from a regular file (a FIFO, a device or
+    ``/dev/zero`` is refused without reading; :func:`glovedrv.bounded.read_bounded`)."""
+    data = read_bounded(meta_p, MAX_META_BYTES, lambda msg: TableError(f"{meta_p}: {msg} (not a table-set "
+                                                                        "metadata file)"))
+    try:
+        return yaml.safe_load(data.decode("utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError, RecursionError) as e:
+        raise TableError(f"{meta_p}: unreadable YAML ({(str(e) or type(e).__name__).splitlines()[0]})") from None
 
 
 def _validate_meta(raw: Any, path: str) -> TableMeta:
@@ -359,10 +365,7 @@ def _sha256_file(p: Path) -> str:
 def arrays_path(directory: str | os.PathLike[str]) -> Path:
     """The arrays file a table-set directory's metadata names (``tables.npz`` when it names none)."""
     d = Path(directory)
-    try:
-        raw = yaml.safe_load((d / META_FILE).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
-        raise TableError(f"{d / META_FILE}: unreadable ({e})") from None
+    raw = _read_meta(d / META_FILE)
     name = raw.get("arrays_file") if isinstance(raw, dict) else None
     return d / (name if isinstance(name, str) else ARRAYS_FILE)
 

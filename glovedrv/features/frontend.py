@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.capture.images import read_image
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.features.aruco import MarkerDetector, MarkerSettings, camera_matrix
 from glovedrv.features.denoise import Denoiser, DenoiseSettings, Prepared, Roi, RoiCanvas
@@ -136,10 +137,11 @@ class FrontEnd:
         self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None  # (frame width, camera matrix)
         self._quad_memo: tuple[MarkerPose, int, npt.NDArray[np.float64]] | None = None  # this frame's marker quad
         if s.background_image:
-            img = cv2.imread(str(Path(s.background_image).expanduser()), cv2.IMREAD_COLOR)
-            if img is None:
-                raise UsageError(f"front end setting background_image: cannot read {s.background_image!r} "
-                                 "(give a PNG/JPEG of the empty scene)")
+            try:  # bounded read, header checked before decoding
+                img = read_image(Path(s.background_image).expanduser())
+            except CaptureError as e:
+                raise UsageError(f"front end setting background_image: {e} (give a PNG/JPEG of the empty "
+                                 "scene)") from None
             self.learn_background(img)
 
     def reset(self) -> None:

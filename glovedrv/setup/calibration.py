@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.capture.images import decode_image_file
 from glovedrv.errors import CaptureError, UsageError
 from glovedrv.interfaces import CaptureSource, SourceState
 from glovedrv.profile.models import CameraProfile, Intrinsics
@@ -377,7 +378,8 @@ def _distortion_maps(k: npt.NDArray[np.float64], dist: npt.NDArray[np.float64],
 
 
 def load_images(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[str, npt.NDArray[np.uint8]]]:
-    """Images from files and directories (png/jpg/bmp, sorted), read as grayscale."""
+    """Images from files and directories (png/jpg/bmp, sorted), read as grayscale (regular files of
+    bounded size whose header is checked before decoding: :func:`glovedrv.capture.images.decode_image_file`)."""
     files: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -388,10 +390,7 @@ def load_images(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[str, npt.
             raise CaptureError(f"{p}: no such image file or directory")
     out = []
     for f in files:
-        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise CaptureError(f"{f}: cannot read as an image")
-        out.append((str(f), img))
+        out.append((str(f), decode_image_file(f, cv2.IMREAD_GRAYSCALE)))  # bounded, header checked first
     if not out:
         raise CaptureError("no board images given (png/jpg files or a directory of them)")
     return out
