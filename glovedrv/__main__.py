@@ -1,8 +1,8 @@
 import sys
 
 try:
-    from glovedrv.cli.main import main
+    from glovedrv.cli.main import console
 
-    sys.exit(main())
+    console()
 except KeyboardInterrupt:  # Ctrl-C while the commands are still being imported: no traceback
     sys.exit(130)

@@ -8,10 +8,9 @@ exit), never on a guessed sleep.
 from __future__ import annotations
 
 import gc
+import importlib.util
 import json
 import logging
-import os
-import signal
 import subprocess
 import sys
 import threading
@@ -19,8 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_daemon_doubles import FAST, ListSink, PipelineDouble, SourceDouble, UdpCollector
-from test_reliability_signals import DaemonLog
+from test_daemon_doubles import FAST, ListSink, PipelineDouble, SourceDouble
 
 from glovedrv.daemon import Daemon, DaemonConfig
 
@@ -138,75 +136,29 @@ def test_a_pipeline_close_cancels_its_strategies(hand, camera, tmp_path, monkeyp
 # ---------------------------------------------------------------- real daemons, SIGTERM at chosen moments
 
 
-def _daemon(tmp_path: Path, tag: str, port: int, *extra: str, cache: Path | None = None) -> subprocess.Popen:
-    env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(tmp_path / f"rt_{tag}"), "GLOVEDRV_HOME": str(tmp_path / "h")}
-    if cache is not None:
-        env["XDG_CACHE_HOME"] = str(cache)
-    argv = [sys.executable, "-m", "glovedrv", "-v", "run", "--source", "synthetic", "--stats-interval", "0",
-            "--instance", tag,
-            "--sink", f"udp://127.0.0.1:{port}", *extra]
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+def _stop_time_tool():
+    spec = importlib.util.spec_from_file_location("stop_time", ROOT / "tools" / "stop_time.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
-STOPPED = "stopped (signal SIGTERM)"
+STOP_TIME = _stop_time_tool()
 
 
-def _sigterm(proc: subprocess.Popen, log: DaemonLog) -> tuple[float, float]:
-    """SIGTERM, then (seconds until the daemon logs that it stopped, seconds until the process exited).
-
-    The first is the daemon's promise (within 3 s: every thread joined, sinks flushed, source and
-    control socket closed); the second adds the interpreter's own teardown of a large heap, which on
-    a heavily loaded machine can take seconds more."""
-    t0 = time.monotonic()
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    exit_s = time.monotonic() - t0
-    log.text()
-    return log.when.get(STOPPED, float("inf")) - t0, exit_s
-
-
-def test_sigterm_during_the_warm_up_model_build_ends_the_daemon_within_3_s(tmp_path):
-    with UdpCollector() as col:
-        proc = _daemon(tmp_path, "build", col.port, "--pipeline", "estimator", cache=tmp_path / "cache")
-        log = DaemonLog(proc, ("building the posture model", STOPPED))
-        try:
-            assert log.events["building the posture model"].wait(120), log.text()[-3000:]
-        finally:
-            stopped_s, exit_s = _sigterm(proc, log)
-    assert stopped_s < 3.0 and proc.returncode == 0, (stopped_s, exit_s)
-    assert not col.packets  # stopped before streaming: nothing was sent
-
-
-def test_sigterm_after_edited_reloads_ends_the_daemon_within_3_s(tmp_path):
-    """Each reload brings a new geometry, whose posture model build starts; the stop cancels it."""
-    import yaml
-
-    from glovedrv.daemon.control import request
-    from glovedrv.profile.io import builtin_profiles_dir
-
-    prof = yaml.safe_load((builtin_profiles_dir() / "default_right.yaml").read_text())
-    hand = tmp_path / "hand.yaml"
-    hand.write_text(yaml.safe_dump(prof))
-    with UdpCollector() as col:
-        proc = _daemon(tmp_path, "reload", col.port, "--pipeline", "estimator", "--profile", str(hand))
-        log = DaemonLog(proc, (STOPPED,))
-        try:
-            assert col.wait_for(3, timeout_s=120), "the daemon did not stream"
-            for i in range(3):
-                prof["fingers"]["index"]["lengths_mm"]["proximal"] = 46.0 + i
-                hand.write_text(yaml.safe_dump(prof))
-                answer = request({"cmd": "reload"}, path=tmp_path / "rt_reload" / "reload.sock", timeout_s=60)
-                assert answer["ok"] and not answer.get("unchanged"), answer
-            n = len(col.packets)
-            assert col.wait_for(n + 3, timeout_s=60), "no stream after the reloads"
-        finally:
-            stopped_s, exit_s = _sigterm(proc, log)
-    assert stopped_s < 3.0 and proc.returncode == 0, (stopped_s, exit_s)
+@pytest.mark.parametrize("phase", STOP_TIME.PHASES)
+def test_sigterm_ends_the_daemon_process_within_3_s_at_every_phase(phase):
+    """SIGTERM at a moment the daemon's log (or its stream) marks; the *process* must be gone within 3 s
+    (not only the "stopped" line: the exit skips the interpreter's teardown of the ~600 MiB heap), with
+    the phase's exit status and no child process (the renderer, multiprocessing's helpers) left."""
+    r = STOP_TIME.stop_at(phase)
+    assert r["exit_code"] == STOP_TIME.expected_code(phase), r
+    assert r["exit_s"] < 3.0 and r["children_left"] == 0, r
+    if phase in ("warm-up", "build"):
+        assert r["datagrams"] == 0 and r["stopped_s"] is not None, r  # stopped before anything streamed
+    if phase == "rebuild":
+        assert r["stopped_s"] is not None and r["stopped_s"] < 3.0, r
 
 
 def test_the_reload_soak_tool_shows_flat_memory_and_threads(tmp_path):
@@ -216,18 +168,4 @@ def test_the_reload_soak_tool_shows_flat_memory_and_threads(tmp_path):
     assert r["ok_answers"] == 12 and r["unchanged_answers"] == 12, r
     assert abs(r["rss_mib_last"] - r["rss_mib_first"]) <= 0.05 * r["rss_mib_first"], r
     assert r["threads_last"] <= r["threads_first"] and r["sigterm_stopped_s"] < 3.0 and r["exit_code"] == 0, r
-
-
-@pytest.mark.parametrize("moment", ["start-up", "reload"])
-def test_sigterm_at_start_up_and_right_after_a_reload_ends_within_3_s(tmp_path, moment):
-    with UdpCollector() as col:
-        proc = _daemon(tmp_path, f"m{moment[0]}", col.port, "--pipeline", "truth")
-        log = DaemonLog(proc, (STOPPED,))
-        try:
-            if moment == "reload":
-                assert col.wait_for(3, timeout_s=60)
-                proc.send_signal(signal.SIGHUP)
-        finally:
-            stopped_s, exit_s = _sigterm(proc, log)
-    # at start-up the signal may come before the daemon exists: Python's default then ends it at once
-    assert stopped_s < 3.0 or (moment == "start-up" and proc.returncode == -signal.SIGTERM), (stopped_s, exit_s)
+    assert r["sigterm_exit_s"] < 3.0, r  # the process, not only the "stopped" line

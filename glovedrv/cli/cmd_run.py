@@ -26,7 +26,8 @@ def register(sub: Any) -> None:
     p.add_argument("--preview", nargs="?", const=DEFAULT_PREVIEW_PORT, type=preview_port, metavar="PORT",
                    help=f"also serve the live view at http://127.0.0.1:PORT/ (default port {DEFAULT_PREVIEW_PORT}; "
                         "docs/preview.md)")
-    p.set_defaults(func=run)
+    # the console script ends this process without the heap teardown once everything is closed (glovedrv.exiting)
+    p.set_defaults(func=run, exit_without_teardown=True)
 
 
 def add_arguments(p: Any, *, sinks: bool = True) -> None:

@@ -14,6 +14,7 @@ import importlib
 import logging
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from glovedrv import __version__
 from glovedrv.errors import GlovedrvError, clip
@@ -59,6 +60,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command ``argv`` (default: the process's arguments); returns its exit status."""
+    return _main(argv)[0]
+
+
+def console(argv: Sequence[str] | None = None) -> NoReturn:
+    """The console script (``glovedrv``, ``python -m glovedrv``): :func:`main`, then the process ends. A
+    command that asks for it (``run``: a daemon holding a large heap, all of it closed by now) ends
+    without the interpreter's teardown (:func:`glovedrv.exiting.exit_without_teardown`)."""
+    status, args = _main(argv)
+    if getattr(args, "exit_without_teardown", False):
+        from glovedrv.exiting import exit_without_teardown
+
+        exit_without_teardown(status)
+    sys.exit(status)
+
+
+def _main(argv: Sequence[str] | None) -> tuple[int, argparse.Namespace | None]:
     # everything inside the try: a Ctrl-C while the parser (and the command modules) load ends quietly too
     args: argparse.Namespace | None = None
     try:
@@ -68,25 +86,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
         if not getattr(args, "func", None):
             parser.print_help()
-            return 2
-        return int(args.func(args) or 0)
+            return 2, args
+        return int(args.func(args) or 0), args
     except GlovedrvError as e:
         if args is None or args.debug:
             raise
         print(f"glovedrv {args.command}: {e}", file=sys.stderr)
-        return 2
+        return 2, args
     except KeyboardInterrupt:
         print(f"glovedrv {getattr(args, 'command', None) or ''}: interrupted".replace(" :", ":"), file=sys.stderr)
-        return 130
+        return 130, args
     except BrokenPipeError:
-        return 0
+        return 0, args
     except Exception as e:  # noqa: BLE001 - last-resort one-line report
         if args is None or args.debug:
             raise
         print(f"glovedrv {args.command}: internal error: {clip(f'{type(e).__name__}: {e}')} (rerun with --debug)",
               file=sys.stderr)
-        return 1
+        return 1, args
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

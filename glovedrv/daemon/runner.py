@@ -241,6 +241,7 @@ class Daemon:
         budget = self.config.warm_up_s
         t0 = time.monotonic()
         if budget > 0 and not self._stop_evt.is_set():
+            log.info("warming up the pipeline (at most %.0f s)", budget)
             done = threading.Event()
             pipelines = list(self.pipelines)
 
