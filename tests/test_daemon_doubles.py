@@ -16,6 +16,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,6 +27,7 @@ from glovedrv.joints import FINGERS
 from glovedrv.pose import WristPose
 from glovedrv.types import Estimate, FingerState, Frame
 
+LOCKSTEP_BOUND_S = 30.0  # only a failure bound
 FAST = SinkPolicy(max_failures=3, backoff_s=0.01, backoff_max_s=0.02, stop_timeout_s=0.5)  # quick retries
 
 
@@ -57,10 +59,12 @@ class PipelineDouble:
         self.release = threading.Event()  # a hung frame returns when this is set (or after 10 s)
         self.sleep_s = sleep_s
         self.processed: list[int] = []
+        self.taken = 0  # frames handed to process() so far (raising ones included)
         self.resets = 0
         self.closed = False
 
     def process(self, frame: Frame) -> Estimate:
+        self.taken += 1
         if frame.seq in self.raise_on:
             raise RuntimeError(f"double: planned failure on frame {frame.seq}")
         if self.sleep_s:
@@ -83,11 +87,19 @@ class PipelineDouble:
 
 
 class SourceDouble:
-    """CaptureSource double: ``n`` frames (None = endless) at ``fps`` (0 = as fast as asked)."""
+    """CaptureSource double: ``n`` frames (None = endless) at ``fps`` (0 = as fast as asked).
+
+    ``lockstep``: a PipelineDouble, each frame then delivered only once the pipeline has taken the one
+    before (latest-frame-wins never drops one, however loaded the machine); or ``ready(seq) -> bool``,
+    frame ``seq`` delivered once it says so (e.g. a sink has got every estimate before it). For tests
+    that count what happens to every frame rather than how the hand-offs cope with a slow consumer."""
 
     def __init__(self, n: int | None = 30, fps: float = 200.0, size: tuple[int, int] = (64, 48),
-                 name: str = "double") -> None:
+                 name: str = "double", lockstep: PipelineDouble | Callable[[int], bool] | None = None) -> None:
         self.name = name
+        pipe = lockstep
+        self.ready = (lambda seq: pipe.taken >= seq) if isinstance(pipe, PipelineDouble) else lockstep
+        self._waiting_since = 0.0
         self.n = n
         self.fps = fps
         self.size = size
@@ -111,6 +123,8 @@ class SourceDouble:
         if self.n is not None and self._seq >= self.n:
             self._state = SourceState.ENDED
             return None
+        if self.ready is not None and not self._wait_ready(timeout_s):
+            return None  # not yet: the capture thread asks again (and can be stopped meanwhile)
         if self.fps:
             delay = self._next - time.monotonic()
             if delay > 0:
@@ -119,6 +133,20 @@ class SourceDouble:
         seq = self._seq
         self._seq += 1
         return Frame(self._img, seq, time.monotonic_ns(), self.name, truth={"angles": angles_for(seq)})
+
+    def _wait_ready(self, timeout_s: float) -> bool:
+        """Whether frame ``_seq`` may be delivered, waiting at most ``timeout_s`` (as a read would)."""
+        end = time.monotonic() + timeout_s
+        while not self.ready(self._seq):  # e.g. the pipeline has not taken the previous frame yet
+            now = time.monotonic()
+            self._waiting_since = self._waiting_since or now
+            if now - self._waiting_since > LOCKSTEP_BOUND_S:
+                raise TimeoutError(f"frame {self._seq} not ready to deliver after {LOCKSTEP_BOUND_S} s")
+            if now >= end:
+                return False
+            time.sleep(0.001)
+        self._waiting_since = 0.0
+        return True
 
     def close(self) -> None:
         self.closed += 1
@@ -147,7 +175,8 @@ class UdpCollector:
                 return
             self.packets.append((time.monotonic_ns(), data))
 
-    def wait_for(self, n: int, timeout_s: float = 3.0) -> bool:
+    def wait_for(self, n: int, timeout_s: float = 30.0) -> bool:
+        """True once ``n`` datagrams have arrived; ``timeout_s`` only bounds a failure."""
         end = time.monotonic() + timeout_s
         while len(self.packets) < n and time.monotonic() < end:
             time.sleep(0.005)
@@ -200,9 +229,11 @@ class BlockingSink(ListSink):
     def __init__(self, name: str = "blocking") -> None:
         super().__init__(name)
         self.release = threading.Event()
+        self.returned = 0  # sends that have returned (released, or after 10 s)
 
     def send(self, estimate: Estimate) -> None:
         self.release.wait(10.0)
+        self.returned += 1
         super().send(estimate)
 
 

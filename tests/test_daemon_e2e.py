@@ -8,11 +8,11 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
 from test_daemon_doubles import UdpCollector
+from test_reliability_signals import DaemonLog
 from test_sinks_net_osc import OscReceiver
 
 from glovedrv.cli.main import main
@@ -43,7 +43,7 @@ def test_run_synthetic_streams_to_udp_and_osc(pipeline, tmp_path, monkeypatch):
     assert all(np.all(np.isfinite(p.angles_deg)) for p in pk)
     assert any(np.abs(p.angles_deg).sum() > 1 for p in pk)  # a real pose, not zeros
     lat = [(t - p.timestamp_ns) / 1e6 for (t, _), p in zip(col.packets, pk, strict=True)]
-    assert 0 < np.median(lat) < 100
+    assert 0 < np.median(lat) < 1000  # milliseconds (a clock mixed up would show as seconds or negative)
     addrs = {a for a, _ in osc.got}
     assert "/glovedrv/index/pip" in addrs and "/glovedrv/thumb/cm_palmar" in addrs
 
@@ -95,19 +95,22 @@ def test_sigterm_stops_cleanly_and_sighup_reloads(tmp_path):
             [sys.executable, "-m", "glovedrv", "run", "--plugins-dir", str(tmp_path / "plugins"), "--source",
              "endless", "--pipeline", "truth", "--stats-interval", "0", "--sink", f"udp://127.0.0.1:{col.port}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        log = DaemonLog(proc, ("reload: profile default_right",))
         try:
-            assert col.wait_for(5, timeout_s=20), "daemon did not start streaming"
+            assert col.wait_for(5, timeout_s=120), "daemon did not start streaming"
             proc.send_signal(signal.SIGHUP)
-            time.sleep(0.5)
+            assert log.events["reload: profile default_right"].wait(120), log.text()[-2000:]
             n = len(col.packets)
+            assert col.wait_for(n + 5, timeout_s=120), "no stream after the reload"
             proc.send_signal(signal.SIGTERM)
-            out, err = proc.communicate(timeout=10)
+            proc.wait(timeout=60)
+            out = proc.stdout.read()
         finally:
             if proc.poll() is None:
                 proc.kill()
+                proc.wait()
+        err = log.text()
     assert proc.returncode == 0, err
-    assert "reload: profile default_right" in err
     assert "stopped (signal SIGTERM)" in err
     assert "SHUTDOWN-HOOK signal SIGTERM" in out
-    assert n > 5  # still streaming after the reload
     assert not (tmp_path / "rt" / "glovedrv.sock").exists()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import gc
 import threading
-import time
 
 from test_daemon_doubles import ListSink, PipelineDouble, RaisingSink, SourceDouble, UdpCollector, run_daemon
 
@@ -30,16 +29,20 @@ class Wrapped:  # what glovedrv.pipeline.IsolatedStrategy looks like from outsid
 
 
 class WarmPipeline(PipelineDouble):
-    def __init__(self, warm_s=0.0, fail_prebuild=False, **kw):
+    def __init__(self, hold_warm_up=False, fail_prebuild=False, **kw):
         super().__init__(**kw)
         self.log: list[str] = []
-        self.warm_s = warm_s
+        self.warm_release = threading.Event()  # with hold_warm_up, the warm-up runs until this is set
+        if not hold_warm_up:
+            self.warm_release.set()
+        self.warm_done = threading.Event()
         self.strategies = {"p": Wrapped(Prebuilding(self.log, fail_prebuild)), "plain": object()}
         self.frozen_at_first_frame = None
 
     def warm_up(self):
         self.log.append("warm_up")
-        time.sleep(self.warm_s)
+        self.warm_release.wait(60.0)
+        self.warm_done.set()
 
     def process(self, frame):
         if not self.log or self.log[-1] != "frame":
@@ -53,7 +56,7 @@ class WarmPipeline(PipelineDouble):
 def test_warm_up_and_prebuild_run_before_the_first_frame_and_the_gc_is_frozen_meanwhile():
     before = gc.get_freeze_count()
     p = WarmPipeline()
-    d = run_daemon(SourceDouble(n=5, fps=50), p, [ListSink()])
+    d = run_daemon(SourceDouble(n=5, fps=50, lockstep=p), p, [ListSink()])
     assert d.processed >= 4  # (latest-frame-wins may drop one on a busy machine)
     assert p.log[:2] == ["warm_up", "prebuild"] and p.log[2:] == ["frame"] * d.processed
     assert p.frozen_at_first_frame > before  # start-up objects were out of the collector's sight while streaming
@@ -61,10 +64,12 @@ def test_warm_up_and_prebuild_run_before_the_first_frame_and_the_gc_is_frozen_me
 
 
 def test_warm_up_waits_at_most_its_budget(caplog):
-    p = WarmPipeline(warm_s=1.5)
-    t0 = time.monotonic()
-    d = run_daemon(SourceDouble(n=3, fps=50), p, [ListSink()], warm_up_s=0.1, freeze_gc=False)
-    assert d.processed >= 1 and time.monotonic() - t0 < 1.4
+    p = WarmPipeline(hold_warm_up=True)  # a warm-up that would not end by itself
+    try:
+        d = run_daemon(SourceDouble(n=3, fps=50), p, [ListSink()], warm_up_s=0.1, freeze_gc=False)
+        assert d.processed >= 1 and not p.warm_done.is_set()  # streamed while the warm-up still ran
+    finally:
+        p.warm_release.set()
     assert any("not ready" in r.getMessage() for r in caplog.records)
 
 
@@ -96,7 +101,8 @@ class ThreadSink(ListSink):
 
 def test_nonblocking_sinks_are_sent_on_the_pipeline_thread_others_on_their_worker():
     fast, slow = ThreadSink("fast", nonblocking=True), ThreadSink("slow")
-    d = run_daemon(SourceDouble(n=30, fps=100), PipelineDouble(), [fast, slow])
+    pipe = PipelineDouble()
+    d = run_daemon(SourceDouble(n=30, fps=100, lockstep=pipe), pipe, [fast, slow])
     assert d.processed >= 25 and len(fast.got) == d.processed
     w_fast, w_slow = d.workers
     assert w_fast.inline and not w_slow.inline
@@ -107,7 +113,8 @@ def test_nonblocking_sinks_are_sent_on_the_pipeline_thread_others_on_their_worke
 
 def test_a_failing_inline_sink_goes_back_to_its_worker_and_recovers():
     s = ThreadSink("flaky", nonblocking=True, fail_on={5})
-    d = run_daemon(SourceDouble(n=40, fps=100), PipelineDouble(), [s])
+    pipe = PipelineDouble()
+    d = run_daemon(SourceDouble(n=40, fps=100, lockstep=pipe), pipe, [s])
     w = d.workers[0]
     assert w.failures == 1 and w.state in ("ok", "closed")
     assert w.inline_sent > 10 and w.sent >= 25  # reopened on the worker, then inline again
@@ -118,7 +125,8 @@ def test_the_udp_sink_is_inline_and_streams():
     assert inline_ok(UdpSink("udp://127.0.0.1:9")) and not inline_ok(ListSink()) and not inline_ok(RaisingSink())
     assert not SinkWorker(UdpSink("udp://127.0.0.1:9"), inline=False).inline
     with UdpCollector() as col:
-        d = run_daemon(SourceDouble(n=20, fps=100), PipelineDouble(), [UdpSink(f"udp://127.0.0.1:{col.port}")])
+        pipe = PipelineDouble()
+        d = run_daemon(SourceDouble(n=20, fps=100, lockstep=pipe), pipe, [UdpSink(f"udp://127.0.0.1:{col.port}")])
         assert col.wait_for(d.processed) and d.processed >= 16
     assert d.workers[0].inline_sent >= d.processed - 3 and d.workers[0].status()["inline"] == d.workers[0].inline_sent
 
@@ -158,7 +166,7 @@ class LoggingSink(ListSink):
 def test_after_frame_runs_once_the_inline_datagram_is_out_and_its_failure_is_isolated(caplog):
     log: list = []
     pipe = AfterFramePipeline(log, fail_after_on={4})
-    d = run_daemon(SourceDouble(n=20, fps=100), pipe, [LoggingSink(log)])
+    d = run_daemon(SourceDouble(n=20, fps=100, lockstep=pipe), pipe, [LoggingSink(log)])
     assert d.processed == 20 and all(pipe.deferred)
     inline = [seq for kind, seq in log if kind == "send"][1:]  # frame 0's send ran on the worker (opening)
     for seq in inline:
@@ -171,7 +179,7 @@ def test_after_frame_runs_once_the_inline_datagram_is_out_and_its_failure_is_iso
 
 def test_a_pipeline_without_after_frame_is_called_as_before():
     pipe = PipelineDouble()  # process(frame) only: no keyword
-    d = run_daemon(SourceDouble(n=10, fps=100), pipe, [ListSink()])
+    d = run_daemon(SourceDouble(n=10, fps=100, lockstep=pipe), pipe, [ListSink()])
     assert d.processed == 10 and "after_frame" not in d.status()["pipeline"]["stages_ms"]
 
 

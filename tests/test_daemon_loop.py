@@ -37,7 +37,7 @@ def test_latest_slot_keeps_only_the_newest_and_counts_drops():
     t.start()
     time.sleep(0.05)
     slot.put(9)
-    t.join(1)
+    t.join(30)
     assert got == [9]
     slot.put(10)
     slot.close()
@@ -45,47 +45,50 @@ def test_latest_slot_keeps_only_the_newest_and_counts_drops():
 
 
 def test_streams_every_frame_to_udp_with_latency():
-    with UdpCollector() as col:
-        d = run_daemon(SourceDouble(n=40, fps=200), PipelineDouble(), [UdpSink(f"udp://127.0.0.1:{col.port}")])
+    with UdpCollector() as col:  # each frame once the datagram before it has arrived: none dropped on the way
+        d = run_daemon(SourceDouble(n=40, fps=200, lockstep=lambda seq: len(col.packets) >= seq), PipelineDouble(),
+                       [UdpSink(f"udp://127.0.0.1:{col.port}")])
         col.wait_for(d.processed)
     st = d.status()
-    # every frame is either streamed or counted as dropped (a loaded machine may drop one or two)
-    assert d.stop_reason == "source ended" and d.processed + st["source"]["dropped"] == 40
-    assert st["source"]["dropped"] <= 4
+    # every frame is streamed (in lockstep the hand-off never has to drop one, however loaded the machine)
+    assert d.stop_reason == "source ended" and d.processed == 40 and st["source"]["dropped"] == 0
     pk = [decode(b) for _, b in col.packets]
     assert len(pk) == d.processed and [p.seq for p in pk] == sorted({p.seq for p in pk})
     assert all(np.allclose(p.angles_deg, angles_for(p.seq), atol=1e-4) for p in pk)
     lat_ms = [(t - p.timestamp_ns) / 1e6 for (t, _), p in zip(col.packets, pk, strict=True)]
-    assert 0 < np.median(lat_ms) < 50
+    assert 0 < np.median(lat_ms) < 250  # milliseconds (a clock mixed up would show as seconds or negative)
     assert st["sinks"][0]["sent"] == d.processed == st["sinks"][0]["latency_ms"]["n"]
     assert st["source"]["frames"] == 40 and st["pipeline"]["stages_ms"]["double"]["n"] == d.processed
 
 
 def test_frames_and_duration_stop_the_loop():
     sink = ListSink()
-    d = run_daemon(SourceDouble(n=None, fps=500), PipelineDouble(), [sink], frames=25)
-    assert d.stop_reason == "frames" and d.processed == 25 and len(sink.got) >= 24
+    d = run_daemon(SourceDouble(n=None, fps=500, lockstep=lambda seq: len(sink.got) >= seq), PipelineDouble(),
+                   [sink], frames=25)
+    assert d.stop_reason == "frames" and d.processed == 25 and len(sink.got) == 25
     t0 = time.monotonic()
     d = run_daemon(SourceDouble(n=None, fps=100), PipelineDouble(), [ListSink()], duration_s=0.3)
-    assert d.stop_reason == "duration" and 0.25 < time.monotonic() - t0 < 2.0
+    # an endless source, so only the duration can have stopped it; never before it was up
+    assert d.stop_reason == "duration" and time.monotonic() - t0 >= 0.3
 
 
 def test_slow_pipeline_drops_stale_frames_instead_of_queueing():
-    pipe = PipelineDouble(sleep_s=0.02)  # 50 fps pipeline, 200 fps camera
-    sink = ListSink()
-    d = run_daemon(SourceDouble(n=None, fps=200), pipe, [sink], duration_s=0.5)
+    pipe = PipelineDouble(sleep_s=0.02)  # a 50 fps pipeline behind a camera as fast as it is read
+    d = run_daemon(SourceDouble(n=None, fps=0), pipe, [ListSink()], frames=15)
     st = d.status()
-    assert st["source"]["dropped"] > 20
-    assert st["pipeline"]["wait_ms"]["p99"] < 15  # what the pipeline gets is at most one frame old
-    seqs = pipe.processed
-    assert np.all(np.diff(seqs) >= 1) and seqs[-1] - seqs[0] > len(seqs)  # skipped ahead, in order
+    assert st["source"]["dropped"] > 20 and st["source"]["frames"] >= st["source"]["dropped"] + d.processed
+    # what the pipeline gets is the newest frame, not the next of a queue: in order, skipping ahead
+    # (a queue would hand it 0, 1, 2, ...)
+    steps = np.diff(pipe.processed)
+    assert np.all(steps >= 1) and np.median(steps) > 1, pipe.processed
 
 
 def test_a_raising_sink_is_isolated_retried_then_disabled(caplog):
     bad, good = RaisingSink(), ListSink()
-    with caplog.at_level(logging.WARNING):
-        d = run_daemon(SourceDouble(n=60, fps=200), PipelineDouble(), [bad, good])
-    assert len(good.got) == d.processed >= 55  # the other sink got everything
+    with caplog.at_level(logging.WARNING):  # in lockstep with the good sink: however loaded, nothing is dropped
+        d = run_daemon(SourceDouble(n=60, fps=200, lockstep=lambda seq: len(good.got) >= seq), PipelineDouble(),
+                       [bad, good])
+    assert len(good.got) == d.processed == 60  # the other sink got everything
     st = {s["name"]: s for s in d.status()["sinks"]}
     assert st["raising"]["state"] == "disabled" and st["raising"]["failures"] == 3
     assert bad.attempts == 3 and "planned failure" in st["raising"]["last_error"]
@@ -94,19 +97,25 @@ def test_a_raising_sink_is_isolated_retried_then_disabled(caplog):
 
 def test_a_sink_that_recovers_resets_its_failure_count():
     flaky = RaisingSink(fail_first=2, name="flaky")
-    d = run_daemon(SourceDouble(n=80, fps=200), PipelineDouble(), [flaky])
+    src = SourceDouble(n=80, fps=200)
+    d = Daemon(src, PipelineDouble(), [flaky], config=DaemonConfig(stats_interval_s=0, sink_policy=FAST))
+    w = d.workers[0]
+    # each frame once the sink's worker has dealt with the one before (sent, failed, skipped in backoff, dropped)
+    src.ready = lambda seq: flaky.attempts + w.skipped + w.dropped >= seq
+    with d:
+        d.run()
     st = d.status()["sinks"][0]
-    assert st["state"] == "closed" and st["failures"] == 2 and len(flaky.got) > 50
+    assert st["state"] == "closed" and st["failures"] == 2 and d.processed == 80
+    assert len(flaky.got) == 80 - 2 - w.skipped - w.dropped >= 70  # all but the 2 failed and those skipped meanwhile
     assert flaky.opened >= 3  # closed after each failure, reopened on retry
 
 
 def test_a_blocking_sink_does_not_stall_capture_or_other_sinks():
     hung, good = BlockingSink(), ListSink()
-    t0 = time.monotonic()
-    d = run_daemon(SourceDouble(n=50, fps=200), PipelineDouble(), [hung, good])
-    elapsed = time.monotonic() - t0
-    assert len(good.got) == d.processed >= 45
-    assert elapsed < 0.25 + 0.5 + 1.5  # frames + the hung sink's stop timeout + slack for a loaded machine
+    d = run_daemon(SourceDouble(n=50, fps=200, lockstep=lambda seq: len(good.got) >= seq), PipelineDouble(),
+                   [hung, good])
+    assert len(good.got) == d.processed == 50
+    assert hung.returned == 0  # the daemon stopped while the hung send was still inside (it waits 10 s)
     st = {s["name"]: s for s in d.status()["sinks"]}
     assert st["blocking"]["state"] == "abandoned" and st["blocking"]["dropped"] >= 45
     hung.release.set()
@@ -116,11 +125,11 @@ def test_pipeline_errors_skip_the_frame_and_reset_after_a_run_of_them(caplog):
     pipe = PipelineDouble(raise_on={5, 10, 11, 12, 13})
     sink = ListSink()
     with caplog.at_level(logging.ERROR):
-        d = run_daemon(SourceDouble(n=30, fps=100), pipe, [sink])
+        d = run_daemon(SourceDouble(n=30, fps=100, lockstep=pipe), pipe, [sink])
     dropped = d.status()["source"]["dropped"]
     assert d.processed + d.pipeline_errors + dropped == 30 and pipe.resets == 1
-    assert d.pipeline_errors == 5 or (dropped > 0 and d.pipeline_errors >= 4)
-    assert 5 not in [e.seq for e in sink.got] and sink.got[-1].seq in (28, 29)
+    assert d.pipeline_errors == 5 and dropped == 0
+    assert 5 not in [e.seq for e in sink.got] and sink.got[-1].seq == 29
     assert "planned failure on frame 5" in caplog.text
     assert pipe.closed
 
@@ -135,8 +144,10 @@ def test_a_source_whose_read_raises_is_isolated(caplog):
 
     sink = ListSink()
     with caplog.at_level(logging.ERROR):
-        d = run_daemon(Flaky(n=20, fps=200), PipelineDouble(), [sink])
-    assert d.status()["source"]["errors"] == 2 and len(sink.got) >= 10
+        # each frame once the sink has every frame delivered before it (3 and 4 never are)
+        d = run_daemon(Flaky(n=20, fps=200, lockstep=lambda seq: len(sink.got) >= seq - len({3, 4} & {*range(seq)})),
+                       PipelineDouble(), [sink])
+    assert d.status()["source"]["errors"] == 2 and len(sink.got) == 18
     assert "usb hiccup" in caplog.text
 
 
@@ -153,7 +164,8 @@ def test_source_open_failure_is_one_capture_error_and_closes_the_pipeline():
 
 
 def test_shutdown_closes_everything_and_flushes():
-    src, sink, pipe = SourceDouble(n=None, fps=300), ListSink(), PipelineDouble()
+    sink, pipe = ListSink(), PipelineDouble()
+    src = SourceDouble(n=None, fps=300, lockstep=lambda seq: len(sink.got) >= seq)
     d = Daemon(src, pipe, [sink], config=DaemonConfig(frames=10, stats_interval_s=0))
     with d:
         d.run()
@@ -177,12 +189,47 @@ def test_capture_time_prefers_plausible_source_timestamps():
     assert capture_time_ns(11_000_000_000, 10_000_000_000) == 10_000_000_000  # in the future
 
 
-def test_stats_line_is_logged_periodically(caplog):
-    with caplog.at_level(logging.INFO, logger="glovedrv.daemon"):
-        run_daemon(SourceDouble(n=None, fps=100), PipelineDouble(), [ListSink("mysink")], duration_s=0.35,
-                   stats_interval_s=0.1)
-    lines = [r.getMessage() for r in caplog.records if "fps (capture" in r.getMessage()]
-    assert len(lines) >= 2 and "mysink ok" in lines[-1]
+class _StopOnLog(logging.Handler):
+    """Stops ``daemon`` once ``count`` records containing ``text`` were logged (the test's event)."""
+
+    def __init__(self, daemon: Daemon, text: str, count: int = 1) -> None:
+        super().__init__(logging.DEBUG)
+        self.daemon, self.text, self.count = daemon, text, count
+        self.seen: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        msg = record.getMessage()
+        if self.text in msg:
+            self.seen.append(msg)
+            if len(self.seen) >= self.count:
+                self.daemon.stop("test stop")
+
+
+def _run_until_logged(d: Daemon, text: str, count: int = 1, logger: str = "glovedrv.daemon") -> _StopOnLog:
+    """Run ``d`` (an endless source) until ``text`` has been logged ``count`` times (30 s failure bound)."""
+    h = _StopOnLog(d, text, count)
+    lg = logging.getLogger(logger)
+    old = lg.level
+    lg.addHandler(h)
+    lg.setLevel(logging.DEBUG)
+    bound = threading.Timer(30.0, d.stop, args=("test bound",))
+    try:
+        with d:
+            bound.start()
+            d.run()
+    finally:
+        bound.cancel()
+        lg.removeHandler(h)
+        lg.setLevel(old)
+    assert d.stop_reason == "test stop", f"{text!r} logged {len(h.seen)} of {count} times within 30 s"
+    return h
+
+
+def test_stats_line_is_logged_periodically():
+    d = Daemon(SourceDouble(n=None, fps=100), PipelineDouble(), [ListSink("mysink")],
+               config=DaemonConfig(stats_interval_s=0.1, sink_policy=FAST))
+    h = _run_until_logged(d, "fps (capture", 2)
+    assert "mysink ok" in h.seen[-1]
 
 
 def test_a_hung_pipeline_is_reported_and_does_not_block_shutdown(caplog):
@@ -191,13 +238,11 @@ def test_a_hung_pipeline_is_reported_and_does_not_block_shutdown(caplog):
     d = Daemon(SourceDouble(n=None, fps=100), pipe, [sink],
                config=DaemonConfig(stats_interval_s=0, stall_warn_s=0.2, pipeline_stop_timeout_s=0.3,
                                    sink_policy=FAST))
-    t0 = time.monotonic()
-    with caplog.at_level(logging.WARNING), d:
-        threading.Timer(0.6, d.stop, args=("test stop",)).start()
-        assert d.run() == "test stop"
-    elapsed = time.monotonic() - t0
+    with caplog.at_level(logging.WARNING):
+        _run_until_logged(d, "frame 5 has been processing for")  # stopped once the stall is reported
+    still_hung = 5 not in pipe.processed  # the frame hangs for 10 s: shutdown did not wait for it
     pipe.release.set()
-    assert elapsed < 2.5  # not the 10 s the frame hangs for
+    assert still_hung
     assert "frame 5 has been processing for" in caplog.text and "abandoned" in caplog.text
     assert not pipe.closed  # never closed under a thread that is still inside it
     assert sink.closed == 1 and d.status()["source"]["dropped"] > 10

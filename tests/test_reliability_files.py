@@ -25,6 +25,7 @@ import pytest
 import yaml
 from test_daemon_doubles import UdpCollector
 from test_estimation_tables import make_set
+from test_reliability_signals import DaemonLog
 
 from glovedrv.daemon import request
 from glovedrv.errors import ProfileError, TableError
@@ -67,13 +68,13 @@ def _hostile_profiles(tmp_path: Path) -> dict[str, Path]:
 
 def test_hostile_hand_profiles_are_refused_with_a_profile_error(tmp_path):
     for name, path in _hostile_profiles(tmp_path).items():
-        t0 = time.monotonic()
+        t0 = time.thread_time()  # CPU time of this thread: what the refusal costs, whatever else loads the machine
         with pytest.raises(ProfileError) as e:
             load_hand_profile(path)
-        took = time.monotonic() - t0
+        took = time.thread_time() - t0
         msg = str(e.value)
         assert str(path) in msg and "\n" not in msg, (name, msg)
-        assert took < 2.0, f"{name}: took {took:.1f} s to refuse"
+        assert took < 2.0, f"{name}: took {took:.1f} s of CPU to refuse"
     assert not Path("/tmp/glovedrv-pwned").exists()
 
 
@@ -157,16 +158,16 @@ def _hostile_table_sets(tmp_path: Path, hand) -> dict[str, Path]:
 
 def test_hostile_table_sets_are_refused_whole_with_a_table_error(tmp_path, hand):
     for name, d in _hostile_table_sets(tmp_path, hand).items():
-        t0 = time.monotonic()
+        t0 = time.thread_time()  # CPU time, not wall-clock time (a loaded machine only stretches the latter)
         try:
             load_tables(d)
         except TableError as e:
             msg = str(e)
         else:
             raise AssertionError(f"{name}: a hostile table set was loaded")
-        took = time.monotonic() - t0
+        took = time.thread_time() - t0
         assert str(d) in msg, (name, msg)
-        assert took < 3.0, f"{name}: took {took:.1f} s to refuse"
+        assert took < 3.0, f"{name}: took {took:.1f} s of CPU to refuse"
     assert not Path("/tmp/glovedrv-pwned").exists()
 
 
@@ -233,6 +234,9 @@ def test_kill_9_during_a_table_set_save_never_leaves_a_partial_set(tmp_path, han
 
 # ------------------------------------------------------------------ reload keeps the old profile
 
+KEPT = "failed, keeping the current profile"
+
+
 def test_sighup_and_control_reload_with_a_broken_profile_keep_the_old_one(tmp_path):
     prof = tmp_path / "mine.yaml"
     prof.write_text(GOOD.replace("name: default_right", "name: mine"))
@@ -244,27 +248,29 @@ def test_sighup_and_control_reload_with_a_broken_profile_keep_the_old_one(tmp_pa
              "--pipeline", "truth",
              "--stats-interval", "0", "--sink", f"udp://127.0.0.1:{col.port}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        log = DaemonLog(proc, (KEPT,))
+        sock = rt / "glovedrv.sock"
         try:
-            assert col.wait_for(5, timeout_s=20), "daemon did not start streaming"
+            assert col.wait_for(5, timeout_s=120), "daemon did not start streaming"
             prof.write_text(GOOD[:300])  # truncated by an editor crash
             proc.send_signal(signal.SIGHUP)
-            time.sleep(0.5)
+            assert log.events[KEPT].wait(120), log.text()[-2000:]  # the SIGHUP reload was refused
             prof.write_text("!!python/object/apply:os.system ['touch /tmp/glovedrv-pwned']\n")
-            ans = request({"cmd": "reload"}, path=rt / "glovedrv.sock")
+            ans = request({"cmd": "reload"}, path=sock, timeout_s=60)
             assert ans["ok"] is False and str(prof) in ans["error"]
-            ans = request({"cmd": "switch", "profile": "../../etc/passwd"}, path=rt / "glovedrv.sock")
+            ans = request({"cmd": "switch", "profile": "../../etc/passwd"}, path=sock, timeout_s=60)
             assert ans["ok"] is False
-            st = request({"cmd": "status"}, path=rt / "glovedrv.sock")["status"]
+            st = request({"cmd": "status"}, path=sock, timeout_s=60)["status"]
             assert st["profile"] == "mine" and st["running"] and st["reloads"] == 0
-            n = len(col.packets)
-            time.sleep(0.3)
-            assert len(col.packets) > n  # still streaming
+            assert col.wait_for(len(col.packets) + 5, timeout_s=60)  # still streaming
             proc.send_signal(signal.SIGTERM)
-            _out, err = proc.communicate(timeout=10)
+            proc.wait(timeout=60)
         finally:
             if proc.poll() is None:
                 proc.kill()
+                proc.wait()
+        err = log.text()
     assert proc.returncode == 0, err
-    assert err.count("failed, keeping the current profile") >= 2, err
+    assert err.count(KEPT) >= 2, err
     assert "Traceback" not in err
     assert not Path("/tmp/glovedrv-pwned").exists()

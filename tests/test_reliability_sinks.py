@@ -62,7 +62,10 @@ class Receiver:
         self.sock.close()
 
 
-def wait(cond, timeout_s: float) -> bool:
+BOUND_S = 30.0  # every wait below ends when its condition holds; this only bounds a failure
+
+
+def wait(cond, timeout_s: float = BOUND_S) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if cond():
@@ -88,21 +91,33 @@ class Bench:
         return self.d.workers[i]
 
     def witness_is_gapless(self) -> None:
-        assert wait(lambda: len(self.witness.got) > 50, 3.0)
+        """The healthy sink goes on receiving (50 more estimates; one stalled by its neighbour would not get
+        them within the bound), and every estimate it missed is one the hand-offs counted as dropped
+        (the daemon's latest frame or the witness's own latest estimate, under CPU contention): none lost
+        unaccounted."""
+        goal = len(self.witness.got) + 50
+        assert wait(lambda: len(self.witness.got) >= goal), "the healthy sink stopped receiving"
         seqs = [e.seq for e in self.witness.got]
-        gaps = sum(b - a - 1 for a, b in zip(seqs, seqs[1:], strict=False))
-        # latest-wins may skip a few under CPU contention; a sink stalled by its neighbour would lose most
-        assert gaps <= max(3, len(seqs) // 10), f"the healthy sink lost {gaps} of {len(seqs)} estimates"
-        assert self.d.status()["running"]
+        st = self.d.status()  # after: the counters cover at least what the snapshot above missed
+        assert seqs == sorted(set(seqs)), "the healthy sink got estimates out of order or twice"
+        missed = seqs[-1] - seqs[0] + 1 - len(seqs)
+        counted = self.d.workers[-1].dropped + st["source"]["dropped"]
+        assert missed <= counted, f"the healthy sink missed {missed} estimates, {counted} counted as dropped"
+        assert st["running"]
 
     def __enter__(self) -> Bench:
         self.t.start()
-        assert wait(lambda: len(self.witness.got) >= 5, 5)
+        assert wait(lambda: len(self.witness.got) >= 5)
         return self
+
+    def frames_later(self, n: int) -> None:
+        """Wait until the daemon has processed ``n`` more frames (at 200 fps, n / 200 s on an idle machine)."""
+        goal = self.d.processed + n
+        assert wait(lambda: self.d.processed >= goal), f"the daemon did not process {n} more frames"
 
     def __exit__(self, *exc) -> None:
         self.d.stop("test end")
-        self.t.join(6)
+        self.t.join(BOUND_S)
         assert not self.t.is_alive(), "daemon did not shut down"
 
 
@@ -110,12 +125,12 @@ def test_udp_to_a_closed_port_is_not_an_error_and_delivers_once_a_listener_appea
     port = free_udp_port()
     udp = UdpSink(f"udp://127.0.0.1:{port}")
     with Bench(udp) as b:
-        time.sleep(0.5)  # ~100 datagrams into ICMP port-unreachable
         w = b.worker(0)
-        assert w.state == "ok" and w.failures == 0 and w.sent > 50, w.status()
+        assert wait(lambda: w.sent > 50), w.status()  # 50 datagrams into ICMP port-unreachable
+        assert w.state == "ok" and w.failures == 0, w.status()
         rx = Receiver(port)
         try:
-            assert wait(lambda: len(rx.got) >= 10, 2.0), "no datagram after the listener appeared"
+            assert wait(lambda: len(rx.got) >= 10), "no datagram after the listener appeared"
             pk = [decode(x) for x in rx.got]
             assert [p.counter for p in pk] == sorted(p.counter for p in pk)
         finally:
@@ -130,7 +145,7 @@ def test_udp_connected_refusal_from_a_peer_that_left_is_isolated():
     udp.open()
     udp._sock.connect(("127.0.0.1", port))  # connected UDP socket: refusals become ConnectionRefusedError
     with Bench(udp) as b:
-        time.sleep(0.4)
+        b.frames_later(80)  # each of them refused by the peer that left
         assert b.worker(0).state == "ok" and b.worker(0).failures == 0
         b.witness_is_gapless()
 
@@ -140,13 +155,15 @@ def test_osc_receiver_gone_and_back():
     osc = OscSink(f"osc://127.0.0.1:{port}?rate=0")
     rx = Receiver(port)
     with Bench(osc) as b:
-        assert wait(lambda: len(rx.got) >= 5, 2.0)
+        assert wait(lambda: len(rx.got) >= 5)
         rx.close()  # VRChat quits
-        time.sleep(0.5)
+        sent = b.worker(0).sent
+        b.frames_later(100)
+        assert wait(lambda: b.worker(0).sent >= sent + 50), b.worker(0).status()  # sent into the void
         assert b.worker(0).state == "ok" and b.worker(0).failures == 0
         rx = Receiver(port)  # ... and starts again on the same port
         try:
-            assert wait(lambda: len(rx.got) >= 5, 2.0), "the OSC sink did not reach the returning receiver"
+            assert wait(lambda: len(rx.got) >= 5), "the OSC sink did not reach the returning receiver"
             assert all(x.startswith(b"#bundle") for x in rx.got)
         finally:
             rx.close()
@@ -161,7 +178,7 @@ def test_hid_fifo_reader_gone_and_back(tmp_path):
     def read_some(n: int) -> list[bytes]:
         fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
         got, buf = [], b""
-        end = time.monotonic() + 3
+        end = time.monotonic() + BOUND_S
         try:
             while len(got) < n and time.monotonic() < end:
                 try:
@@ -180,8 +197,8 @@ def test_hid_fifo_reader_gone_and_back(tmp_path):
     with Bench(hid) as b:
         first = read_some(5)
         assert len(first) >= 5 and decode_report(first[0]) is not None
-        time.sleep(0.4)  # no reader: reports are dropped, the sink is not failed
-        assert b.worker(0).state == "ok" and b.worker(0).failures == 0
+        assert wait(lambda: hid.dropped > 0), b.worker(0).status()  # no reader: reports are dropped ...
+        assert b.worker(0).state == "ok" and b.worker(0).failures == 0  # ... and the sink is not failed
         again = read_some(5)  # a new reader: reports flow again (reopen every 0.5 s)
         assert len(again) >= 5
         assert hid.dropped > 0
@@ -209,12 +226,11 @@ def test_hid_character_device_removed_is_isolated_and_reported(tmp_path):
     t = threading.Thread(target=drain, daemon=True)
     t.start()
     with Bench(hid, policy=SinkPolicy(max_failures=3, backoff_s=0.05, backoff_max_s=0.1)) as b:
-        assert wait(lambda: b.worker(0).sent >= 5, 2.0)
+        assert wait(lambda: b.worker(0).sent >= 5)
         os.close(master)  # the device is gone
-        assert wait(lambda: b.worker(0).state in ("backoff", "disabled"), 2.0), b.worker(0).status()
-        assert wait(lambda: b.worker(0).state == "disabled", 3.0), b.worker(0).status()
+        assert wait(lambda: b.worker(0).state in ("backoff", "disabled")), b.worker(0).status()
+        assert wait(lambda: b.worker(0).state == "disabled"), b.worker(0).status()
         assert "hid:file:" in b.worker(0).last_error or b.worker(0).last_error
-        time.sleep(0.2)
         b.witness_is_gapless()
     t.join(1)
 
@@ -222,14 +238,14 @@ def test_hid_character_device_removed_is_isolated_and_reported(tmp_path):
 def test_a_blocked_sink_isolated_then_recovers_when_its_peer_returns():
     blocking = BlockingSink("stuck")
     with Bench(blocking) as b:
-        time.sleep(0.5)
         w = b.worker(0)
-        assert len(blocking.got) == 0 and w.dropped > 50  # latest-wins: nothing queues up
+        assert wait(lambda: w.dropped > 50), w.status()  # latest-wins: nothing queues up
+        assert len(blocking.got) == 0
         b.witness_is_gapless()
         cap = b.d.status()["source"]["frames"]
         assert cap > 80  # capture never waited for the stuck sink
         blocking.release.set()  # the device answers again
-        assert wait(lambda: len(blocking.got) >= 20, 2.0), "the released sink did not resume"
+        assert wait(lambda: len(blocking.got) >= 20), "the released sink did not resume"
         assert w.state == "ok"
 
 
@@ -241,7 +257,7 @@ def test_a_sink_whose_peer_returns_within_the_backoff_budget_recovers_by_itself(
 
     s = RaisingSink(fail_first=fail_for, name="flaky")
     with Bench(s, policy=SinkPolicy(max_failures=5, backoff_s=0.02, backoff_max_s=0.05)) as b:
-        assert wait(lambda: len(s.got) >= 10, 3.0), b.worker(0).status()
+        assert wait(lambda: len(s.got) >= 10), b.worker(0).status()
         assert b.worker(0).state == "ok" and b.worker(0).failures == fail_for
         b.witness_is_gapless()
 
@@ -254,8 +270,8 @@ def test_a_disabled_sink_is_retried_slowly_and_recovers_when_its_peer_returns(ca
     s = RaisingSink(fail_first=6, name="long-outage")
     policy = SinkPolicy(max_failures=2, backoff_s=0.01, backoff_max_s=0.02, disabled_retry_s=0.1)
     with caplog.at_level(logging.WARNING), Bench(s, policy=policy) as b:
-        assert wait(lambda: b.worker(0).state == "disabled", 2.0), b.worker(0).status()
-        assert wait(lambda: len(s.got) >= 5, 5.0), b.worker(0).status()
+        assert wait(lambda: b.worker(0).state == "disabled"), b.worker(0).status()
+        assert wait(lambda: len(s.got) >= 5), b.worker(0).status()
         assert b.worker(0).state == "ok" and b.worker(0).failures == 6
         b.witness_is_gapless()
     assert "disabled after 2 failures" in caplog.text and "working again" in caplog.text

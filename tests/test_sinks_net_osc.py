@@ -44,7 +44,8 @@ class OscReceiver:
     def values(self) -> dict[str, tuple]:
         return dict(self.got)
 
-    def wait_for(self, addr: str, timeout_s: float = 3.0) -> bool:
+    def wait_for(self, addr: str, timeout_s: float = 30.0) -> bool:
+        """True once a message to ``addr`` has arrived; ``timeout_s`` only bounds a failure."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             if any(a == addr for a, _ in self.got):

@@ -95,13 +95,23 @@ def free_udp_port():
 
 
 @pytest.mark.parametrize("fmt", ["binary", "json"])
-def test_listen_command_prints_records_and_reports(fmt, tmp_path, capsys):
+def test_listen_command_prints_records_and_reports(fmt, tmp_path, capsys, monkeypatch):
+    from glovedrv.client import Receiver
+
     port = free_udp_port()
     rec = tmp_path / "rec.jsonl"
     url = f"udp://127.0.0.1:{port}" + ("?format=json" if fmt == "json" else "")
+    bound = threading.Event()
+    real_open = Receiver.open
+
+    def open_then_say_so(self):  # the listener's socket is bound once open() returns
+        real_open(self)
+        bound.set()
+
+    monkeypatch.setattr(Receiver, "open", open_then_say_so)
 
     def sender():
-        time.sleep(0.3)
+        assert bound.wait(60), "listen never bound its port"
         with UdpSink(url) as sink:
             for s in range(8):
                 if s == 4:
@@ -112,7 +122,8 @@ def test_listen_command_prints_records_and_reports(fmt, tmp_path, capsys):
 
     t = threading.Thread(target=sender)
     t.start()
-    rc = main(["listen", "--port", str(port), "--count", "7", "--duration", "5", "--json", "--record", str(rec)])
+    # --count ends it; --duration only bounds a failure
+    rc = main(["listen", "--port", str(port), "--count", "7", "--duration", "60", "--json", "--record", str(rec)])
     t.join()
     assert rc == 0
     out, err = capsys.readouterr()

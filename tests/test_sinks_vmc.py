@@ -36,7 +36,7 @@ class VmcReceiver:
         if addr == "/VMC/Ext/T":  # the second message of every bundle
             self.bundles.release()
 
-    def wait_bundles(self, n: int, timeout_s: float = 3.0) -> bool:
+    def wait_bundles(self, n: int, timeout_s: float = 30.0) -> bool:  # a failure bound only
         return all(self.bundles.acquire(timeout=timeout_s) for _ in range(n))
 
     def bones(self) -> dict[str, tuple]:
