@@ -32,6 +32,19 @@ def ctx():
     return ComponentContext(load_hand_profile("default_right"), load_camera_profile("webcam_640x480"), {})
 
 
+BOUND_S = 30.0  # every wait ends when its condition holds; this only bounds a failure
+
+
+def until(cond, timeout_s: float = BOUND_S) -> bool:
+    """Whether ``cond()`` came true within ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 class Running:
     """A daemon running on a background thread (signals are main-thread only, so none are installed)."""
 
@@ -46,14 +59,12 @@ class Running:
 
     def __enter__(self):
         self.t.start()
-        end = time.monotonic() + 3
-        while self.d.processed < 3 and time.monotonic() < end:
-            time.sleep(0.01)
+        assert until(lambda: self.d.processed >= 3), "the daemon did not stream"
         return self.d
 
     def __exit__(self, *exc):
         self.d.stop("test end")
-        self.t.join(3)
+        self.t.join(BOUND_S)
 
 
 def test_socket_is_private_and_answers_status(rt, ctx):
@@ -83,7 +94,7 @@ def test_malformed_requests_get_an_error_not_a_crash(rt, ctx):
         f = s.makefile("rb")
         answers = [json.loads(f.readline()) for _ in range(3)]
         # this client stays connected: the daemon must still answer others and stop promptly
-        assert request({"cmd": "status"}, path=path, timeout_s=2)["ok"]
+        assert request({"cmd": "status"}, path=path, timeout_s=BOUND_S)["ok"]
         assert [a["ok"] for a in answers] == [False, False, True]
         assert "not JSON" in answers[0]["error"]
     f.close()
@@ -100,10 +111,7 @@ def test_status_command_prints_and_stops_the_daemon(rt, ctx, capsys):
         assert main(["status", "--json"]) == 0
         assert json.loads(capsys.readouterr().out)["source"]["name"] == "double"
         assert main(["status", "--stop"]) == 0
-        end = time.monotonic() + 3
-        while running.stop_reason != "control stop" and time.monotonic() < end:
-            time.sleep(0.01)
-        assert running.stop_reason == "control stop"
+        assert until(lambda: running.stop_reason == "control stop"), running.stop_reason
 
 
 def test_status_without_a_daemon_exits_1(rt, capsys):
@@ -146,8 +154,8 @@ def test_reload_and_switch_via_control(rt, ctx):
         assert d.pipeline is pipelines[0]  # the broken profile kept the old one
         ans = request({"cmd": "switch", "profile": "default_left", "camera": "webcam_640x480"}, path=path)
         assert ans == {"ok": True, "profile": "default_left", "camera": "webcam_640x480"}
-        time.sleep(0.1)
-        assert d.source.name == "newcam" and d.status()["source"]["frames"] > 0
+        assert d.source.name == "newcam"
+        assert until(lambda: d.status()["source"]["frames"] > 0), d.status()["source"]
         assert not request({"cmd": "switch"}, path=path)["ok"]
     assert calls == [(None, None), ("broken", None), ("default_left", "webcam_640x480")]
     assert loaded == [("default_right", "start"), ("default_right", "reload"), ("default_left", "switch")]
@@ -164,13 +172,9 @@ def test_reload_reenables_a_disabled_sink(rt, ctx):
                config=DaemonConfig(control_path=socket_path(), stats_interval_s=0,
                                    sink_policy=SinkPolicy(max_failures=2, backoff_s=0.01)))
     with Running(d):
-        end = time.monotonic() + 3
-        while d.workers[0].state != "disabled" and time.monotonic() < end:
-            time.sleep(0.01)
-        assert d.workers[0].state == "disabled"
+        assert until(lambda: d.workers[0].state == "disabled"), d.workers[0].status()
         assert request({"cmd": "reload"}, path=socket_path())["ok"]
-        time.sleep(0.2)
-        assert d.workers[0].state == "ok" and len(sink.got) > 0
+        assert until(lambda: d.workers[0].state == "ok" and len(sink.got) > 0), d.workers[0].status()
 
 
 def test_a_second_daemon_on_the_same_socket_is_refused_and_stale_sockets_are_replaced(rt):

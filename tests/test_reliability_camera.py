@@ -21,6 +21,10 @@ from glovedrv.daemon import Daemon, DaemonConfig
 from glovedrv.interfaces import SourceState
 
 W, H = 640, 480
+BOUND_S = 30.0  # every wait ends when its condition holds; this only bounds a failure
+# how late a sleeping thread may wake on a loaded 2-core machine: upper bounds on the wall clock get this much
+# more (a backoff that doubled past its 1 s cap, or no reopen at all, is still caught)
+LATE_S = 0.5
 
 
 class World:
@@ -37,6 +41,7 @@ class World:
         self.plugged = True
         self.stall_s = 3.0
         self.opens = 0
+        self.open_times: list[float] = []  # time.monotonic() of each open attempt
         self.releases = 0
         self.reads = 0
         self.lock = threading.Lock()
@@ -46,6 +51,7 @@ class World:
     def factory(self, device):
         with self.lock:
             self.opens += 1
+            self.open_times.append(time.monotonic())
         world = self
 
         class Cap:
@@ -112,8 +118,8 @@ class Running:
         with self.d:
             self.reason = self.d.run()
 
-    def wait(self, cond, timeout_s: float) -> float | None:
-        """Seconds until ``cond()`` held, or None on timeout."""
+    def wait(self, cond, timeout_s: float = BOUND_S) -> float | None:
+        """Seconds until ``cond()`` held, or None on timeout (``timeout_s`` only bounds a failure)."""
         t0 = time.monotonic()
         while time.monotonic() - t0 < timeout_s:
             if cond():
@@ -129,12 +135,12 @@ class Running:
 
     def __enter__(self) -> Running:
         self.t.start()
-        assert self.wait(lambda: self.n() >= 5, 5.0) is not None, "daemon did not start streaming"
+        assert self.wait(lambda: self.n() >= 5) is not None, "daemon did not start streaming"
         return self
 
     def __exit__(self, *exc) -> None:
         self.d.stop("test end")
-        self.t.join(5)
+        self.t.join(BOUND_S)
         assert not self.t.is_alive()
 
 
@@ -147,17 +153,24 @@ def _assert_alive(r: Running) -> None:
 
 def test_camera_dies_mid_stream_reconnects_with_backoff_and_recovers_within_a_second(camera):
     with Running(camera) as r:
+        before = r.world.opens  # the open at start
         r.world.plugged = False
-        assert r.wait(lambda: r.state() == "reconnecting", 3.0) is not None
-        opens_at_unplug = r.world.opens
-        time.sleep(1.6)
-        tries = r.world.opens - opens_at_unplug
-        assert 2 <= tries <= 5, f"reopen attempts in 1.6 s: {tries} (expected backoff 0.25, 0.5, 1 s)"
+        assert r.wait(lambda: r.state() == "reconnecting") is not None
+        assert r.wait(lambda: r.world.opens >= before + 4) is not None, "no reopen attempts"
+        gaps = np.diff(r.world.open_times[before:before + 4])
+        # after the first try (0.25 s after the loss) the backoff 0.5, 1, 1 s: never sooner (a sleep does not
+        # end early), never much later (capped at 1 s)
+        assert np.all(gaps >= 0.9 * np.array([0.5, 1.0, 1.0])), gaps
+        assert np.all(gaps <= 1.0 + LATE_S), gaps
         _assert_alive(r)
         n0 = r.n()
+        opens = r.world.opens
+        t_back = time.monotonic()
         r.world.plugged = True
-        took = r.wait(lambda: r.n() > n0 + 2, 3.0)
-        assert took is not None and took < 1.0, f"streaming resumed {took} s after the camera came back"
+        took = r.wait(lambda: r.n() > n0 + 2)
+        assert took is not None, "streaming did not resume after the camera came back"
+        reopened = r.world.open_times[opens] - t_back  # the first attempt after it came back succeeded
+        assert reopened < 1.0 + LATE_S, f"reopened {reopened:.2f} s after the camera came back (backoff cap 1 s)"
         assert r.state() == "streaming" and r.src.reconnects >= 1
         _assert_alive(r)
     assert r.reason == "test end"
@@ -198,19 +211,22 @@ def test_camera_fails_to_open_then_appears(camera):
 @pytest.mark.parametrize("mode", ["garbage", "empty", "none", "small", "gray", "float"])
 def test_bad_frames_never_reach_the_pipeline_and_streaming_resumes(camera, mode):
     with Running(camera) as r:
+        def noticed() -> int:  # the source's own evidence of bad frames: skipped, or taken as a lost device
+            return r.src.skipped + r.src.reconnects + (r.state() == "reconnecting")
+
         r.world.mode = mode
-        time.sleep(0.3)
         n0 = r.n()
         _assert_alive(r)
         if mode == "garbage":  # right size and type: a valid (if meaningless) frame -> it flows
-            assert r.wait(lambda: r.n() > n0 + 5, 2.0) is not None
+            assert r.wait(lambda: r.n() > n0 + 5) is not None
         else:
-            time.sleep(0.2)
-            assert r.n() <= n0 + 1, "a malformed frame was passed on"
-            assert r.src.skipped > 0 or r.src.reconnects > 0 or r.state() == "reconnecting"
+            assert r.wait(lambda: noticed() > 0) is not None, "the bad frames went unnoticed"
+            n0, reads = r.n(), r.world.reads
+            assert r.wait(lambda: r.world.reads >= reads + 10) is not None  # ten more bad reads ...
+            assert r.n() <= n0 + 1, "a malformed frame was passed on"  # ... and none passed on
         r.world.mode = "ok"
-        took = r.wait(lambda: r.n() > n0 + 3, 3.0)
-        assert took is not None and took < 1.0 + 0.5 * (mode != "garbage"), took
+        took = r.wait(lambda: r.n() > n0 + 3)
+        assert took is not None and took < 1.0 + 0.5 * (mode != "garbage") + LATE_S, took
         _assert_alive(r)
 
 
@@ -218,11 +234,11 @@ def test_camera_stalls_for_seconds_state_says_so_then_it_resumes(camera):
     with Running(camera) as r:
         r.world.stall_s = 2.6
         r.world.mode = "stall"
-        assert r.wait(lambda: r.state() == "reconnecting", 3.5) is not None  # stall_s = 2 s of no frames
+        assert r.wait(lambda: r.state() == "reconnecting") is not None  # stall_s = 2 s of no frames
         _assert_alive(r)
         n0 = r.n()
-        took = r.wait(lambda: r.n() > n0 + 2, 3.0)
-        assert took is not None and took < 1.5
+        took = r.wait(lambda: r.n() > n0 + 2)
+        assert took is not None and took < 1.5 + LATE_S, took
         assert r.state() == "streaming"
 
 

@@ -32,12 +32,19 @@ def _start(tmp_path: Path, tag: str, port: int, pipeline: str = "truth", extra=(
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env), rt
 
 
-def _finish(proc: subprocess.Popen, timeout: float = 15) -> tuple[int, str]:
+def _finish(proc: subprocess.Popen, log: DaemonLog | None = None, timeout: float = 60) -> tuple[int, str]:
+    """Wait for the daemon's exit (``timeout`` only bounds a failure); its status and stderr (from ``log``
+    when a DaemonLog reads it)."""
     try:
-        _out, err = proc.communicate(timeout=timeout)
+        if log is None:
+            _out, err = proc.communicate(timeout=timeout)
+        else:
+            proc.wait(timeout=timeout)
+            err = log.text()
     except subprocess.TimeoutExpired:
         proc.kill()
-        _out, err = proc.communicate()
+        proc.wait()
+        err = log.text() if log is not None else proc.communicate()[1]
         raise AssertionError(f"daemon did not exit after the signal:\n{err[-1500:]}") from None
     return proc.returncode, err
 
@@ -50,12 +57,14 @@ def _clean(tmp_path: Path, tag: str, rt: Path, err: str) -> None:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_while_streaming_during_a_reload_and_twice(tmp_path, sig):
-    with UdpCollector() as col:
-        runs = {}
+    runs, logs, cols = {}, {}, {}
+    try:
         for stage in ("streaming", "reload", "twice"):
-            runs[stage] = _start(tmp_path, f"{stage}{sig}", col.port)
-        assert col.wait_for(30, timeout_s=20), "daemons did not start streaming"
-        time.sleep(0.3)
+            cols[stage] = UdpCollector().__enter__()
+            runs[stage] = _start(tmp_path, f"{stage}{sig}", cols[stage].port)
+            logs[stage] = DaemonLog(runs[stage][0], ())
+        for stage, col in cols.items():
+            assert col.wait_for(5, timeout_s=120), f"daemon {stage} did not start streaming"
         for stage, (proc, _) in runs.items():
             if stage == "reload":
                 proc.send_signal(signal.SIGHUP)
@@ -65,10 +74,17 @@ def test_signal_while_streaming_during_a_reload_and_twice(tmp_path, sig):
                 time.sleep(0.01)
                 proc.send_signal(sig)
         for stage, (proc, rt) in runs.items():
-            rc, err = _finish(proc)
+            rc, err = _finish(proc, logs[stage])
             assert rc == 0, (stage, err[-1500:])
             assert f"stopped (signal {sig.name})" in err, (stage, err[-1500:])
             _clean(tmp_path, f"{stage}{sig}", rt, err)
+    finally:
+        for proc, _ in runs.values():  # whatever failed above: no daemon outlives the test
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for col in cols.values():
+            col.__exit__(None, None, None)
 
 
 class DaemonLog:
@@ -146,9 +162,14 @@ def test_signals_at_random_moments_of_start_up(tmp_path):
 def test_sigterm_with_the_real_estimator(tmp_path):
     with UdpCollector() as col:
         proc, rt = _start(tmp_path, "est", col.port, pipeline="estimator")
-        assert col.wait_for(5, timeout_s=30), "estimator daemon did not stream"
-        proc.send_signal(signal.SIGTERM)
-        rc, err = _finish(proc)
+        try:
+            assert col.wait_for(5, timeout_s=120), "estimator daemon did not stream"
+            proc.send_signal(signal.SIGTERM)
+            rc, err = _finish(proc)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert rc == 0, err[-1500:]
     _clean(tmp_path, "est", rt, err)
 
@@ -175,16 +196,22 @@ def test_in_process_no_orphan_threads_and_no_leftovers(tmp_path, hand, camera):
         sock = tmp_path / "rt" / "ctl.sock"
         d = Daemon(reg.source("synthetic:open_to_fist", ctx), TruthPipeline(), [reg.sink(u, ctx) for u in urls],
                    ctx=ctx, pm=pm, config=DaemonConfig(stats_interval_s=0, control_path=sock))
-        timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGTERM))
+        def sigterm_once_every_sink_sent() -> None:  # the FIFO (index 3) has no reader: it only drops
+            end = time.monotonic() + 60
+            while not all(w.sent > 0 for i, w in enumerate(d.workers) if i != 3) and time.monotonic() < end:
+                time.sleep(0.01)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        killer = threading.Thread(target=sigterm_once_every_sink_sent, daemon=True)
         with d, d.signal_handlers():
-            timer.start()
+            killer.start()
             reason = d.run()
-        timer.join()
+        killer.join(60)
         sent = [w.sent for w in d.workers]
     assert reason == "signal SIGTERM"
     assert all(n > 0 for i, n in enumerate(sent) if i != 3), sent  # the FIFO has no reader: it drops
     assert not sock.exists() and not (tmp_path / "og").exists()
-    end = time.monotonic() + 3
+    end = time.monotonic() + 30  # threads end as the daemon joins them; this only bounds a failure
     while time.monotonic() < end:
         left = [t for t in threading.enumerate() if t.ident not in before and t.is_alive()]
         if not left:

@@ -66,8 +66,9 @@ def test_python_osc_server_receives_glovedrv_and_vrchat_addresses():
     e = est()
     with OscReceiver() as rx, OscSink(f"osc://127.0.0.1:{rx.port}?rate=0") as sink:
         sink.send(e)
-        assert rx.wait_for("/avatar/parameters/LeftLittleSplay")
-        time.sleep(0.05)
+        for addr in ("/avatar/parameters/LeftLittleSplay", "/glovedrv/wrist/position_mm", "/glovedrv/seq",
+                     "/glovedrv/thumb/source", "/glovedrv/little/dip"):  # one bundle, dispatched message by message
+            assert rx.wait_for(addr), addr
     v = rx.values()
     for i, f in enumerate(FINGERS):
         for k, j in enumerate(JOINTS[f]):
@@ -87,14 +88,15 @@ def test_python_osc_server_receives_glovedrv_and_vrchat_addresses():
 def test_one_bundle_per_frame_with_the_capture_time_as_timetag():
     e = est()
     with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=0&map=vrchat") as sink:
-        t_wall = time.time()
+        mono_ns, t_wall = time.monotonic_ns(), time.time()  # one instant on both clocks
         sink.send(e)
         sink.send(est(seq=2))
         assert col.wait_for(2)
     assert len(col.packets) == 2
     b = OscBundle(col.packets[0][1])
     assert b.num_contents == 11  # curl + splay per finger, hand present
-    assert b.timestamp == pytest.approx(t_wall - 0.002, abs=0.05)
+    # the capture time on the wall clock, however long ago the estimate was made (a loaded machine)
+    assert b.timestamp == pytest.approx(t_wall - (mono_ns - e.timestamp_ns) / 1e9, abs=0.05)
 
 
 def test_map_and_prefix_options():
@@ -110,15 +112,16 @@ def test_map_and_prefix_options():
 
 
 def test_rate_cap_skips_frames_between_bundles():
+    """The cap runs on the frames' capture times: 200 estimates/s of capture time for 0.5 s, offered as
+    fast as the machine goes (a loaded machine changes nothing)."""
+    from dataclasses import replace
+
+    n = 100
+    t0 = time.monotonic_ns() - 600_000_000
     with UdpCollector() as col, OscSink(f"osc://127.0.0.1:{col.port}?rate=20&map=vrchat") as sink:
-        t_end = time.monotonic() + 0.5
-        n = 0
-        while time.monotonic() < t_end:  # ~200 estimates/s offered for 0.5 s
-            sink.send(est(seq=n))
-            n += 1
-            time.sleep(0.005)
-        time.sleep(0.05)
-    assert n > 60
+        for i in range(n):
+            sink.send(replace(est(seq=i), timestamp_ns=t0 + i * 5_000_000))
+        assert col.wait_for(sink.sent)
     assert 8 <= len(col.packets) <= 12, len(col.packets)  # 20 Hz for 0.5 s
     assert sink.skipped == n - sink.sent
 
@@ -210,7 +213,7 @@ def test_hand_lost_and_back_pass_the_rate_cap_at_once():
         assert sink.send(replace(est(seq=2, hand="right"), hand_present=False))  # lost: sent although rate-capped
         assert not sink.send(replace(est(seq=3, hand="right"), hand_present=False))
         assert sink.send(est(seq=4, hand="right"))  # back
-        end = time.monotonic() + 3.0
+        end = time.monotonic() + 30.0  # a failure bound only
         while sum(a == "/avatar/parameters/RightHandPresent" for a, _ in rx.got) < 3 and time.monotonic() < end:
             time.sleep(0.01)
     seen = [args[0] for a, args in rx.got if a == "/avatar/parameters/RightHandPresent"]

@@ -29,14 +29,23 @@ def estimate(frac: float, hand_prof=None, seq: int = 0) -> Estimate:
                     fingers={f: FingerState(True, "ik", 1.0) for f in FINGERS})
 
 
-def read_lines(fd: int, n: int, timeout_s: float = 2.0) -> list[str]:
+def read_lines(fd: int, n: int, timeout_s: float = 30.0, until=None) -> list[str]:
+    """Lines read from ``fd`` until ``n`` have arrived (or, with ``until``, until ``until(bytes so far)``);
+    ``timeout_s`` only bounds a failure."""
     buf = b""
     end = time.monotonic() + timeout_s
-    while buf.count(b"\n") < n and time.monotonic() < end:
+    done = until or (lambda b: b.count(b"\n") >= n)
+    while not done(buf) and time.monotonic() < end:
         r, _, _ = select.select([fd], [], [], 0.05)
         if r:
             buf += os.read(fd, 65536)
     return buf.decode("ascii").splitlines(keepends=True)
+
+
+def _ends_with_curl_1(buf: bytes) -> bool:
+    """Whether the last complete line read is the fully curled hand's."""
+    lines = buf.decode("ascii", "replace").splitlines()
+    return buf.endswith(b"\n") and bool(lines) and decode_alpha(lines[-1]).get("curl") == [1.0] * 5
 
 
 @pytest.fixture
@@ -121,10 +130,10 @@ def test_created_pty_link_serves_a_late_reader(tmp_path):
         rfd = os.open(link, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
         try:
             sink.send(estimate(1.0))
-            lines = read_lines(rfd, 4, timeout_s=0.3)  # the whole window: up to STALE_LINES old lines + the new one
+            lines = read_lines(rfd, 4, until=_ends_with_curl_1)  # the newest line came last
         finally:
             os.close(rfd)
-    assert 1 <= len(lines) <= 3  # no backlog of the 3000 unread lines
+    assert 1 <= len(lines) <= 3, lines  # the whole window: up to STALE_LINES old lines + the new one, no backlog
     assert decode_alpha(lines[-1])["curl"] == [1.0] * 5
     assert not os.path.lexists(link)  # removed on close
 
