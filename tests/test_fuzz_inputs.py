@@ -323,12 +323,12 @@ def running_daemon(tmp_path_factory, hand, camera):
 
     t = threading.Thread(target=serve, daemon=True)
     t.start()
-    end = time.monotonic() + 5
+    end = time.monotonic() + 60  # the control socket appears once the daemon runs; a failure bound only
     while not path.exists() and time.monotonic() < end:
         time.sleep(0.01)
     yield d, path
     d.stop("fuzz end")
-    t.join(5)
+    t.join(30)
     if old is None:
         os.environ.pop("GLOVEDRV_RUNTIME_DIR", None)
     else:

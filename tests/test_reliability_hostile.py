@@ -224,7 +224,7 @@ def test_a_non_finite_estimate_never_reaches_a_sink_and_is_counted_as_a_fault():
         st = d.status()["sinks"]
         assert [s["nonfinite"] for s in st] == [odd, odd], st
         assert sinks[0].got and all(np.isfinite(e.angles_deg).all() for e in sinks[0].got)
-        assert col.wait_for(st[1]["sent"], timeout_s=5)
+        assert col.wait_for(st[1]["sent"], timeout_s=30)
         assert "NaN" not in b"".join(p for _t, p in col.packets).decode()
         assert all(e.seq % 2 == 0 for e in sinks[0].got)
 

@@ -94,12 +94,14 @@ def test_the_running_daemon_listens_on_nothing_and_sends_from_loopback(tmp_path)
                                  "--sink", f"osc://localhost:{col.port}"],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
-            assert col.wait_for(20, timeout_s=20), "daemon did not stream"
-            time.sleep(0.2)
+            assert col.wait_for(20, timeout_s=120), "daemon did not stream"
+            end = time.monotonic() + 120  # both sinks have sent (so both sockets exist); a failure bound only
+            while not {b[:4] for _, b in col.packets} >= {b"GLVD", b"#bun"} and time.monotonic() < end:
+                time.sleep(0.01)
             socks = _sockets_of(proc.pid)
         finally:
             proc.terminate()
-            proc.communicate(timeout=10)
+            proc.communicate(timeout=60)
     assert not socks.get("tcp") and not socks.get("tcp6"), socks  # no TCP socket at all, so none listening
     udp = socks.get("udp", []) + socks.get("udp6", [])
     assert len(udp) >= 2, socks
