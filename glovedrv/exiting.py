@@ -30,6 +30,35 @@ log = logging.getLogger(__name__)
 
 THREAD_JOIN_S = 2.0  # how long non-daemon threads still running get, in all, to end
 
+_state = {"console": False, "ending": False}
+_kept: list[object] = []
+
+
+def running_as_console_script() -> None:
+    """Said by the console script before it runs the command (a command called in-process is not)."""
+    _state["console"] = True
+
+
+def end_without_teardown_after_this_command() -> None:
+    """Said by a command that ends with :func:`exit_without_teardown` (``glovedrv run``); only takes
+    effect in the console script."""
+    if _state["console"]:
+        _state["ending"] = True
+
+
+def ending_without_teardown() -> bool:
+    """Whether this process ends with ``os._exit`` after its command (an exit handler need not wait for
+    daemon threads then: no interpreter finalisation follows that they could crash in)."""
+    return _state["ending"]
+
+
+def keep_until_exit(*objects: object) -> None:
+    """Keep ``objects`` referenced until the process ends, when it ends without teardown: a command's
+    last references to a large heap (a daemon's models, trees, tables) would otherwise be dropped when it
+    returns, and freeing them object by object costs what the exit saves. Otherwise nothing is kept."""
+    if _state["ending"]:
+        _kept.extend(objects)
+
 
 def exit_without_teardown(status: int) -> NoReturn:
     """Run the exit handlers, flush the standard streams and end the process with ``status`` (0-255)."""

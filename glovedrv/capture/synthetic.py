@@ -68,9 +68,11 @@ OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "sc
 
 
 def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
-                   options: RenderOptions, motion: Motion | HandsMotion | None = None) -> None:
+                   options: RenderOptions, motion: Motion | HandsMotion | None = None,
+                   end_process: bool = False) -> None:
     """Child process: render ``(seq, pose or motion time s, shm name or None)`` requests until ``None``
-    or the parent goes away (a motion time is turned into a pose here, with ``motion``).
+    or the parent goes away (a motion time is turned into a pose here, with ``motion``); then, with
+    ``end_process``, the process ends at once (``os._exit``).
 
     With a shared-memory block named in the request (and big enough), the image goes there and
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
@@ -107,6 +109,17 @@ def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
     finally:
         for block in blocks.values():
             block.close()
+        if end_process and sys.exc_info()[0] is None:  # asked to stop, not failing (that is reported as usual)
+            _end_process()
+
+
+def _end_process() -> None:
+    """End the render process now that its blocks are closed, without the interpreter's teardown: for this
+    niced process on a loaded machine that took seconds, and the daemon's stop waited for it."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 def _attach(blocks: dict[str, shared_memory.SharedMemory], name: str) -> shared_memory.SharedMemory | None:
@@ -154,6 +167,9 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+CLOSE_WAIT_S = 0.5  # how long a closing source waits for its render process before terminating it
+
+
 class _RenderProcess:
     """A render worker process (spawned, daemonic) and the pipe to it.
 
@@ -169,7 +185,7 @@ class _RenderProcess:
         self.conn, child = mp.Pipe()
         self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
                                args=(child, dump_hands(hand), camera.model_dump(mode="json"), options,
-                                     motion))
+                                     motion, True))
         with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
             self.proc.start()
         child.close()
@@ -218,9 +234,9 @@ class _RenderProcess:
             self.conn.send(None)
         except (OSError, ValueError):
             pass
-        self.proc.join(2.0)
+        self.proc.join(CLOSE_WAIT_S)  # it ends at once unless mid-render (niced: slow on a loaded machine)
         if self.proc.is_alive():
-            self.proc.terminate()
+            self.proc.terminate()  # a frame nobody will read: not worth waiting for
             self.proc.join(1.0)
         self.conn.close()
         if self.shm is not None:

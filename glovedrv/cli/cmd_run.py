@@ -26,8 +26,7 @@ def register(sub: Any) -> None:
     p.add_argument("--preview", nargs="?", const=DEFAULT_PREVIEW_PORT, type=preview_port, metavar="PORT",
                    help=f"also serve the live view at http://127.0.0.1:PORT/ (default port {DEFAULT_PREVIEW_PORT}; "
                         "docs/preview.md)")
-    # the console script ends this process without the heap teardown once everything is closed (glovedrv.exiting)
-    p.set_defaults(func=run, exit_without_teardown=True)
+    p.set_defaults(func=run)
 
 
 def add_arguments(p: Any, *, sinks: bool = True) -> None:
@@ -182,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, log_location: str) -> int:
+    from glovedrv import exiting
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
     from glovedrv.daemon.control import ensure_not_running
     from glovedrv.daemon.hands import build_sink, check_hands
@@ -254,6 +254,10 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
                           control_path=control_path,
                           warm_up_s=args.warm_up, log_location=log_location, sinks_failed_exit_s=args.sinks_failed_exit)
     daemon = Daemon(source, pipelines, sinks, ctx=ctx, config=config, pm=pm, reloader=reloader)
+    # the console script ends the process once the daemon has stopped and everything is closed, without
+    # freeing its heap (models, trees, tables) object by object: seconds on a loaded machine
+    exiting.end_without_teardown_after_this_command()
+    exiting.keep_until_exit(daemon, current, registry)
     preview = start_preview(daemon, getattr(args, "preview", None))  # an ExitStack, empty without --preview
     with preview, daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled
         log.info("running: source %s, sinks %s, profile %s, camera %s; log: %s", args.source,

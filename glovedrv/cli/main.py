@@ -67,12 +67,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 def console(argv: Sequence[str] | None = None) -> NoReturn:
     """The console script (``glovedrv``, ``python -m glovedrv``): :func:`main`, then the process ends. A
     command that asks for it (``run``: a daemon holding a large heap, all of it closed by now) ends
-    without the interpreter's teardown (:func:`glovedrv.exiting.exit_without_teardown`)."""
-    status, args = _main(argv)
-    if getattr(args, "exit_without_teardown", False):
-        from glovedrv.exiting import exit_without_teardown
+    without the interpreter's teardown (:mod:`glovedrv.exiting`)."""
+    from glovedrv import exiting
 
-        exit_without_teardown(status)
+    exiting.running_as_console_script()
+    status, _args = _main(argv)
+    if exiting.ending_without_teardown():
+        exiting.exit_without_teardown(status)
     sys.exit(status)
 
 
