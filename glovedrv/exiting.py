@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 THREAD_JOIN_S = 2.0  # how long non-daemon threads still running get, in all, to end
 
-_state = {"console": False, "ending": False}
+_state = {"console": False, "ending": False, "now": False}
 _kept: list[object] = []
 
 
@@ -47,9 +47,14 @@ def end_without_teardown_after_this_command() -> None:
 
 
 def ending_without_teardown() -> bool:
-    """Whether this process ends with ``os._exit`` after its command (an exit handler need not wait for
-    daemon threads then: no interpreter finalisation follows that they could crash in)."""
+    """Whether this process is to end with :func:`exit_without_teardown` once its command returns."""
     return _state["ending"]
+
+
+def exiting_without_teardown() -> bool:
+    """Whether the exit handlers are being run by :func:`exit_without_teardown` (one need not wait for
+    daemon threads then: ``os._exit`` follows, no interpreter finalisation they could crash in)."""
+    return _state["now"]
 
 
 def keep_until_exit(*objects: object) -> None:
@@ -63,6 +68,7 @@ def keep_until_exit(*objects: object) -> None:
 def exit_without_teardown(status: int) -> NoReturn:
     """Run the exit handlers, flush the standard streams and end the process with ``status`` (0-255)."""
     gc.disable()  # no collection walks the big heap from here on (it is handed back whole)
+    _state["now"] = True
     _join_threads(THREAD_JOIN_S)
     try:
         run_exit_handlers()

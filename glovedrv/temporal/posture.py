@@ -478,9 +478,9 @@ def _stop_loads_at_exit() -> None:
     live = list(_LIVE)
     for strat in live:
         strat._stop.set()
-    from glovedrv.exiting import ending_without_teardown
+    from glovedrv.exiting import exiting_without_teardown
 
-    if ending_without_teardown():  # os._exit follows: no finalisation for a running load to crash in
+    if exiting_without_teardown():  # os._exit follows: no finalisation for a running load to crash in
         return
     end = time.monotonic() + SHUTDOWN_WAIT_S
     for strat in live:
