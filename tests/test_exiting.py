@@ -43,10 +43,15 @@ def test_exit_runs_the_atexit_handlers_joins_threads_flushes_and_keeps_the_statu
 def test_only_the_console_script_ends_this_way(tmp_path, monkeypatch):
     """main() called as a function returns (the in-process tests and embedders rely on it); the console
     entry point ends the process for the commands that ask for it, with their status."""
+    from glovedrv import exiting
     from glovedrv.cli import main as cli
 
     monkeypatch.setenv("GLOVEDRV_RUNTIME_DIR", str(tmp_path / "rt"))
+    monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
     assert cli.main(["run", "--pipeline", "truth", "--warm-up", "-1"]) == 2  # returned, not exited
+    assert cli.main(["run", "--source", "synthetic", "--pipeline", "truth", "--frames", "3", "--stats-interval", "0",
+                     "--sink", "none", "--no-control"]) == 0
+    assert not exiting.ending_without_teardown() and exiting._kept == []  # in-process: the daemon is freed
     r = subprocess.run([sys.executable, "-m", "glovedrv", "run", "--pipeline", "truth", "--warm-up", "-1"],
                        capture_output=True, text=True, timeout=120,
                        env={**os.environ, "GLOVEDRV_RUNTIME_DIR": str(tmp_path / "rt2")})
