@@ -167,7 +167,7 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
-CLOSE_WAIT_S = 0.5  # how long a closing source waits for its render process before terminating it
+CLOSE_WAIT_S = 0.1  # how long a closing source waits for its render process before terminating it
 
 
 class _RenderProcess:

@@ -257,7 +257,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     # the console script ends the process once the daemon has stopped and everything is closed, without
     # freeing its heap (models, trees, tables) object by object: seconds on a loaded machine
     exiting.end_without_teardown_after_this_command()
-    exiting.keep_until_exit(daemon, current, registry)
+    exiting.keep_until_exit(daemon, current, registry, pipelines)  # (the first pipelines, replaced at a reload)
     preview = start_preview(daemon, getattr(args, "preview", None))  # an ExitStack, empty without --preview
     with preview, daemon.signal_handlers(), daemon:  # handlers first: a signal during start-up or shutdown is handled
         log.info("running: source %s, sinks %s, profile %s, camera %s; log: %s", args.source,
