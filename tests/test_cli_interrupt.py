@@ -29,7 +29,7 @@ def _start(argv: list[str], tmp_path) -> subprocess.Popen:
 def _ctrl_c(proc: subprocess.Popen) -> tuple[int, str, str]:
     os.killpg(proc.pid, signal.SIGINT)
     try:
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=120)  # a failure bound only
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         out, err = proc.communicate()
@@ -42,7 +42,7 @@ def test_ctrl_c_in_run_with_the_renderer_child(tmp_path):
         proc = _start(["run", "--source", "synthetic", "--pipeline", "truth", "--stats-interval", "0",
                        "--sink", f"udp://127.0.0.1:{col.port}"], tmp_path)
         try:
-            assert col.wait_for(5, timeout_s=30), "the daemon did not stream"
+            assert col.wait_for(5, timeout_s=120), "the daemon did not stream"
         finally:
             rc, _out, err = _ctrl_c(proc)
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
@@ -88,7 +88,7 @@ def test_ctrl_c_in_tables_build_with_workers(tmp_path):
         seen = _read_pty(master, r"\| *[1-9][0-9]*/20000")  # poses done: the workers are rendering
         os.killpg(proc.pid, signal.SIGINT)
         err = (seen + _read_pty(master)).decode(errors="replace")
-        rc = proc.wait(timeout=30)
+        rc = proc.wait(timeout=120)
     finally:
         os.close(master)
         if proc.poll() is None:

@@ -62,7 +62,7 @@ def test_status_points_at_the_log(tmp_path, _isolated_store, monkeypatch, capsys
                                  "truth", "--stats-interval", "0", "--sink", f"udp://127.0.0.1:{col.port}"],
                                 env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
-            assert col.wait_for(3, timeout_s=30), "the daemon did not stream"
+            assert col.wait_for(3, timeout_s=120), "the daemon did not stream"
             assert main(["status", "--json"]) == 0
             st = json.loads(capsys.readouterr().out)
             assert st["log"] == str(_isolated_store / "glovedrv.log")
@@ -70,7 +70,7 @@ def test_status_points_at_the_log(tmp_path, _isolated_store, monkeypatch, capsys
             assert f"log      {_isolated_store / 'glovedrv.log'}" in capsys.readouterr().out
         finally:
             main(["status", "--stop"])
-            proc.wait(timeout=30)
+            proc.wait(timeout=120)
     assert main(["status"]) == 1
     err = capsys.readouterr().err
     assert str(_isolated_store / "glovedrv.log") in err and "journalctl --user -u glovedrv.service" in err

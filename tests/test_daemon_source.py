@@ -6,10 +6,10 @@ Camera and "already running" errors are one line, exit 2, and come before the pi
 from __future__ import annotations
 
 import os
+import resource
 import shlex
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -49,11 +49,12 @@ def alice(tmp_path, capsys):
                     reason="needs Linux and no /dev/video63")
 def test_run_profile_after_setup_opens_the_profile_camera_and_fails_in_one_line(alice):
     env = dict(os.environ)
-    t0 = time.monotonic()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     res = subprocess.run([sys.executable, "-m", "glovedrv", "run", "--profile", alice], capture_output=True,
-                         text=True, env=env, timeout=60)
-    took = time.monotonic() - t0
-    print(f"run --profile {alice} -> exit {res.returncode} in {took:.2f} s")
+                         text=True, env=env, timeout=300)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    took = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)  # its CPU time, whatever the load
+    print(f"run --profile {alice} -> exit {res.returncode} after {took:.2f} s of CPU")
     err = res.stderr.strip().splitlines()
     assert res.returncode == 2, res.stderr
     assert len(err) == 1, res.stderr  # no OpenCV warning, no traceback, no "synthetic" line

@@ -185,7 +185,10 @@ class LeftDouble(PipelineDouble):
 
 def test_each_hands_pipeline_runs_per_frame_and_one_raising_does_not_stop_the_other():
     right, left, sink = PipelineDouble(raise_on={3, 4, 5}), LeftDouble(), ListSink()
-    d = run_daemon(SourceDouble(n=12, fps=100), [right, left], [sink], pipeline_reset_after=3)
+    # each frame once the sink has both hands' estimates of every frame before it (the right one has none for
+    # 3, 4, 5): nothing is dropped on the way, however loaded the machine
+    src = SourceDouble(n=12, fps=100, lockstep=lambda seq: len(sink.got) >= 2 * seq - len({3, 4, 5} & {*range(seq)}))
+    d = run_daemon(src, [right, left], [sink], pipeline_reset_after=3)
     seqs = {h: {e.seq for e in sink.got if e.hand == h} for h in ("right", "left")}
     # every frame processed went through both pipelines (the right one raising on 3, 4, 5)
     assert len(left.processed) == d.processed and set(right.processed) == set(left.processed) - {3, 4, 5}
