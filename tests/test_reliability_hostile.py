@@ -218,7 +218,9 @@ def test_a_non_finite_estimate_never_reaches_a_sink_and_is_counted_as_a_fault():
     with UdpCollector() as col:
         sinks = [ListSink(), UdpSink(f"udp://127.0.0.1:{col.port}?format=json")]
         pipe = _NanOnOddFrames()
-        d = run_daemon(SourceDouble(n=20, fps=400.0), pipe, sinks)
+        # each frame once the list sink has every finite (even) estimate before it: none lost to a slow worker
+        d = run_daemon(SourceDouble(n=20, fps=400.0, lockstep=lambda seq: len(sinks[0].got) >= (seq + 1) // 2),
+                       pipe, sinks)
         odd = sum(1 for s in pipe.processed if s % 2)
         assert odd > 0
         st = d.status()["sinks"]
