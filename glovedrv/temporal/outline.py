@@ -42,10 +42,11 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.hookspecs import Register, hookimpl
-from glovedrv.joints import MP_ABD
+from glovedrv.joints import FINGERS, MP_ABD
 from glovedrv.kinematics import HandFk, HandGeometry
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
+from glovedrv.synergy import dip_ratios
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -57,12 +58,20 @@ Arr = npt.NDArray[np.float64]
 @dataclass(frozen=True)
 class OutlineSettings:
     sigma_mm: float = 3.0  # the reading's scatter (segmentation, blur, model error)
-    sigma_mp_deg: float = 15.0  # how far the prior's MP flexion may move ...
-    sigma_pip_deg: float = 15.0  # ... and its PIP (DIP moving with it by dip_per_pip_step)
-    range_deg: float = 60.0
-    coarse_steps: int = 5  # per joint over -range..range, then ...
-    fine_step_deg: float = 7.5  # ... a 5 x 5 grid this fine around the best coarse move
-    dip_per_pip_step: float = 0.7
+    grid_steps: int = 13  # candidate postures: MP over its range times PIP over its range, this many steps each ...
+    dip_ratios: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0)  # ... times DIP / PIP over real hands' range
+    # the prior's first component: the stale group's answer (MP, PIP), this wide; DIP / PIP uniform over
+    # dip_ratios, or about the finger's own calibrated coupling (profile ``coupling``) this wide
+    sigma_prior_mp_deg: float = 40.0
+    sigma_prior_pip_deg: float = 10.0
+    sigma_coupling: float = 0.1
+    # the second component, this share: a clenched finger (real hands' tight fist: MP 60-90, PIP 95-110,
+    # DIP 40-75) -- a finger curled so far that its reading is its knuckle is often clenched
+    clench_share: float = 0.3
+    clench_deg: tuple[float, float, float] = (75.0, 100.0, 57.5)  # MP, PIP, DIP centre ...
+    clench_sigma_deg: tuple[float, float, float] = (9.0, 6.0, 10.0)  # ... and spread
+    # a hidden thumb's answer is a guess: a strip it would reach into may be explained by it or not
+    uncertain_thumb: bool = True
     max_ratio: float = 1.25  # a calibration ratio beyond 1/this .. this is not recorded
     window: int = 15
     min_samples: int = 3
@@ -171,35 +180,61 @@ class OutlineStrategy:
         self.settings = s = settings or OutlineSettings()
         self.model = OutlineModel(hand)
         self.limits = JointLimits.from_profile(hand)
-        g = np.linspace(-s.range_deg, s.range_deg, s.coarse_steps)
-        self.coarse = self._grid(g, g)
-        f = np.arange(-2, 3) * s.fine_step_deg
-        self.fine = self._grid(f, f)
+        self.postures = self._postures()
+        self._fixed_prior = self._ratio_prior(hand)
+        c, sd = np.asarray(s.clench_deg), np.asarray(s.clench_sigma_deg)
+        self._clench = _normalised(-0.5 * (((self.postures[..., [0, 2, 3]] - c) / sd) ** 2).sum(axis=-1))
         self.reset()
 
-    def _grid(self, dmp: Arr, dpip: Arr) -> Arr:
-        """(n, 4) moves of (mp_flex, mp_abd, pip, dip) over the grid dmp x dpip (DIP with PIP)."""
-        dm, dp = np.meshgrid(dmp, dpip, indexing="ij")
-        steps = np.zeros((dm.size, 4))
-        steps[:, 0], steps[:, 2], steps[:, 3] = dm.ravel(), dp.ravel(), self.settings.dip_per_pip_step * dp.ravel()
-        return steps
+    def _postures(self) -> Arr:
+        """(4, n, 4) the candidate postures of each long finger (abduction 0; the answer's, per frame)."""
+        s = self.settings
+        lo, hi = self.limits.lo[1:], self.limits.hi[1:]
+        out = []
+        for r in range(4):
+            mp, pip, k = np.meshgrid(np.linspace(lo[r, 0], hi[r, 0], s.grid_steps),
+                                     np.linspace(lo[r, 2], hi[r, 2], s.grid_steps), np.asarray(s.dip_ratios),
+                                     indexing="ij")
+            c = np.zeros((mp.size, 4))
+            c[:, 0], c[:, 2] = mp.ravel(), pip.ravel()
+            c[:, 3] = np.clip(k.ravel() * pip.ravel(), lo[r, 3], hi[r, 3])
+            out.append(c)
+        return np.stack(out)
 
-    def _search(self, rows: list[int], start: Arr, steps: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr,
-                pos: Arr) -> tuple[Arr, Arr]:
-        """Candidates (R, n, 4) of fingers ``rows`` moved from ``start`` (R, 4) by ``steps`` (R, n, 4), and the
-        index (R,) of the cheapest of each. Where ``cut`` (R,) the reading is a lower bound only (the strip
-        runs into the image border: the hand reaches at least that far)."""
+    def _ratio_prior(self, hand: HandProfile) -> Arr:
+        """(4, n) log prior of each candidate's DIP / PIP: flat over ``dip_ratios``, or, for a finger with its
+        own coupling in the profile (calibrated in setup), a Gaussian about its ``dip_from_pip``."""
+        s = self.settings
+        k = np.repeat(np.asarray(s.dip_ratios, dtype=float)[None], s.grid_steps * s.grid_steps, axis=0).ravel()
+        out = np.zeros((4, k.size))
+        own = dip_ratios(hand)
+        for j, f in enumerate(FINGERS[1:]):
+            if getattr(hand.coupling, f) is not None:
+                out[j] = -0.5 * ((k - own[j]) / s.sigma_coupling) ** 2
+        return out
+
+    def _posterior(self, rows: list[int], start: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr, pos: Arr,
+                   other_sure: Arr | None) -> Arr:
+        """(R, 4) posterior-mean postures of fingers ``rows`` from ``start`` (R, 4): the reading's likelihood over
+        the candidate postures times the prior (module docstring). Where ``cut`` (R,) the reading is a lower
+        bound only (the strip runs into the image border: the hand reaches at least that far)."""
         s = self.settings
         r_a = np.asarray(rows)
-        cand = np.clip(start[:, None, :] + steps, self.limits.lo[r_a][:, None, :], self.limits.hi[r_a][:, None, :])
+        cand = self.postures[r_a - 1].copy()
         cand[..., MP_ABD] = start[:, None, MP_ABD]
-        pred = np.maximum(self.model.own_reach(rows, cand, rot, pos), other[:, None])
-        miss = pred - target[:, None]
+        own = self.model.own_reach(rows, cand, rot, pos)
+        miss = np.maximum(own, other[:, None]) - target[:, None]
         miss = np.where(cut[:, None], np.minimum(miss, 0.0), miss)
-        moved = cand - start[:, None, :]
-        cost = (miss / s.sigma_mm) ** 2 + (moved[..., 0] / s.sigma_mp_deg) ** 2 \
-            + (moved[..., 2] / s.sigma_pip_deg) ** 2
-        return cand, np.argmin(cost, axis=1)
+        if other_sure is not None:  # either hypothesis: the uncertain finger reaches into the strip, or not
+            m2 = np.maximum(own, other_sure[:, None]) - target[:, None]
+            m2 = np.where(cut[:, None], np.minimum(m2, 0.0), m2)
+            miss = np.where(np.abs(m2) < np.abs(miss), m2, miss)
+        q = ((cand[..., 0] - start[:, None, 0]) / s.sigma_prior_mp_deg) ** 2 \
+            + ((cand[..., 2] - start[:, None, 2]) / s.sigma_prior_pip_deg) ** 2
+        prior = (1 - s.clench_share) * _normalised(self._fixed_prior[r_a - 1] - 0.5 * q) \
+            + s.clench_share * self._clench[r_a - 1]
+        w = prior * np.exp(-0.5 * (miss / s.sigma_mm) ** 2)
+        return (w[..., None] * cand).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)[:, None]
 
     def _near_border(self, border: Arr | None, tip_px: Arr) -> bool:
         """The finger's outline may be cut by the image border (a reading that says nothing of its length)."""
@@ -282,12 +317,10 @@ class OutlineStrategy:
         target = np.array([reach[r] / self.ratio(r) for r in rows])
         other = others[r_a]
         start = cur[r_a]
-        n = len(rows)
-        cand, k = self._search(rows, start, np.broadcast_to(self.coarse, (n, *self.coarse.shape)), target, other,
-                               cut, rot, pos)
-        steps = (cand[np.arange(n), k] - start)[:, None, :] + self.fine[None]
-        cand, k = self._search(rows, start, steps, target, other, cut, rot, pos)
-        moves = cand[np.arange(n), k] - start
+        sure = None
+        if s.uncertain_thumb and not vis[0]:
+            sure = np.where(np.eye(5, dtype=bool) | (np.arange(5) == 0)[:, None], -np.inf, contrib).max(axis=0)[r_a]
+        moves = self._posterior(rows, start, target, other, cut, rot, pos, sure) - start
         self._memo = (tuple(rows), cur, reach.copy(), np.asarray(pos, dtype=float).copy(),
                       np.asarray(rot, dtype=float).copy(), tuple(self.ratio(r) for r in rows), moves)
         return self._answers(answers, rows, cur, moves)
@@ -311,9 +344,15 @@ class OutlineStrategy:
                 continue
             best = np.clip(cur[r] + moves[i], self.limits.lo[r], self.limits.hi[r])
             a = answers[r]
-            move = (float(moves[i, 0]), float(moves[i, 2]))
+            move = (float(moves[i, 0]), float(moves[i, 2]), float(moves[i, 3]))
             out[r] = fast_replace(a, angles_deg=best, extra={**a.extra, "outline_move_deg": move})
         return out
+
+
+def _normalised(log_w: Arr) -> Arr:
+    """Weights from log-weights (..., n), summing to 1 over the last axis."""
+    w = np.exp(log_w - log_w.max(axis=-1, keepdims=True))
+    return w / w.sum(axis=-1, keepdims=True)
 
 
 @hookimpl
