@@ -100,3 +100,31 @@ def test_no_marker_or_reading_means_no_answer(hand, camera):
     assert strat.estimate(_context(hand, replace(f, finger_reach_mm=None), _pose(80, 90, 60), ["table"] * 5),
                           [1, 2]) == {}
     assert strat.estimate(_context(hand, replace(f, marker=None), _pose(80, 90, 60), ["table"] * 5), [1, 2]) == {}
+
+
+def _refine_one(hand, camera, truth, prior_row, row=2):
+    f, _ = _features(hand, camera, truth)
+    prior = truth.copy()
+    prior[row] = prior_row
+    return OutlineStrategy(hand, camera).estimate(_context(hand, f, prior, ["ik"] * 5), [row])[row].angles_deg
+
+
+def test_a_finger_curled_to_its_knuckle_leans_to_a_clenched_pip(hand, camera):
+    """A reading at the knuckle says nothing of PIP past ~80 deg; the clenched component of the prior lifts an
+    answer the stale group left half-clenched, and the outline keeps MP."""
+    got = _refine_one(hand, camera, _pose(75.0, 100.0, 60.0), [75.0, 0.0, 80.0, 50.0])
+    assert got[2] > 85.0
+    assert abs(got[0] - 75.0) < 12.0
+
+
+def test_a_calibrated_coupling_sets_the_dip_of_an_unseen_distal_segment(hand, camera):
+    """With the finger's own DIP / PIP in the profile (setup's calibration), a clenched finger's DIP -- under
+    the palm, no evidence -- follows it rather than the real-hand range's middle."""
+    data = hand.model_dump(mode="python")
+    data["coupling"]["middle"] = {"dip_from_pip": 0.3, "mp_from_pip": 0.8}
+    coupled = type(hand).model_validate(data)
+    truth = _pose(75.0, 100.0, 30.0)
+    plain = _refine_one(hand, camera, truth, [75.0, 0.0, 100.0, 60.0])
+    own = _refine_one(coupled, camera, truth, [75.0, 0.0, 100.0, 60.0])
+    assert own[3] < plain[3] - 10.0
+    assert abs(own[3] - 30.0) < 10.0

@@ -177,13 +177,12 @@ class OutlineStrategy:
     def __init__(self, hand: HandProfile, camera: CameraProfile, settings: OutlineSettings | None = None) -> None:
         self.hand, self.camera = hand, camera
         self._k: dict[int, Arr] = {}
-        self.settings = s = settings or OutlineSettings()
+        self.settings = settings or OutlineSettings()
         self.model = OutlineModel(hand)
         self.limits = JointLimits.from_profile(hand)
         self.postures = self._postures()
         self._fixed_prior = self._ratio_prior(hand)
-        c, sd = np.asarray(s.clench_deg), np.asarray(s.clench_sigma_deg)
-        self._clench = _normalised(-0.5 * (((self.postures[..., [0, 2, 3]] - c) / sd) ** 2).sum(axis=-1))
+        self._clench = self._clench_prior(hand)
         self.reset()
 
     def _postures(self) -> Arr:
@@ -212,6 +211,17 @@ class OutlineStrategy:
             if getattr(hand.coupling, f) is not None:
                 out[j] = -0.5 * ((k - own[j]) / s.sigma_coupling) ** 2
         return out
+
+    def _clench_prior(self, hand: HandProfile) -> Arr:
+        """(4, n) the clenched component's weights; a finger with its own coupling clenches with its DIP / PIP."""
+        s = self.settings
+        c = np.repeat(np.asarray(s.clench_deg, dtype=float)[None], 4, axis=0)
+        own = dip_ratios(hand)
+        for j, f in enumerate(FINGERS[1:]):
+            if getattr(hand.coupling, f) is not None:
+                c[j, 2] = own[j] * c[j, 1]
+        q = (((self.postures[..., [0, 2, 3]] - c[:, None, :]) / np.asarray(s.clench_sigma_deg)) ** 2).sum(axis=-1)
+        return _normalised(-0.5 * q)
 
     def _posterior(self, rows: list[int], start: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr, pos: Arr,
                    other_sure: Arr | None) -> Arr:
