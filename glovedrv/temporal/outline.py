@@ -20,11 +20,14 @@ profile reads larger at every pose, so dividing by that ratio keeps a larger han
 more open. Without any sample the ratio is 1.
 
 **Refinement.** For each hidden long finger the stale group answered (posture prior / tables), the
-answer is moved along a curl direction (MP, PIP, DIP together, ``curl_direction``) by tau degrees,
-tau on a grid, minimising ``((predicted - measured / ratio) / sigma_mm)^2 + (tau / sigma_tau_deg)^2``
-with the other fingers at their answers. The answer keeps its strategy's ``source``;
-``extra["outline_tau_deg"]`` says how far it moved. DIP and MP move with the reading, not as fixed
-ratios of PIP: the prior's own per-finger joints are the starting point.
+answer becomes the posterior mean over a fixed set of whole-finger candidates (MP x PIP over their
+ranges x DIP / PIP over real hands' 0.2-1.0): likelihood ``exp(-((predicted - measured / ratio) /
+sigma_mm)^2 / 2)`` with the other fingers at their answers (a hidden thumb's reach into a strip may
+or may not be there: the closer prediction counts), prior a mixture of a Gaussian about the answer
+in MP and PIP and a clenched finger (real hands' tight fist). DIP / PIP is flat over the candidates
+or, for a finger whose coupling the profile holds (calibrated in setup), about that ratio. The answer
+keeps its strategy's ``source``; ``extra["outline_move_deg"]`` says how far it moved (MP, PIP, DIP).
+Each hidden finger gets its own flexion; DIP and MP are not fixed ratios of PIP.
 """
 
 from __future__ import annotations
