@@ -128,3 +128,19 @@ def test_a_calibrated_coupling_sets_the_dip_of_an_unseen_distal_segment(hand, ca
     own = _refine_one(coupled, camera, truth, [75.0, 0.0, 100.0, 60.0])
     assert own[3] < plain[3] - 10.0
     assert abs(own[3] - 30.0) < 10.0
+
+
+@pytest.mark.parametrize("name", ["default_right", "default_left"])
+def test_batched_own_reach_equals_the_whole_hand_prediction(name, camera):
+    """The candidates' fast path (points in each finger's flexion plane, turned by its abduction) reads what
+    the whole-hand prediction reads for each finger in its own strip."""
+    from glovedrv.profile.io import load_hand_profile
+
+    model = OutlineModel(load_hand_profile(name))
+    rng = np.random.default_rng(2)
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, 0.98, -0.2], [0.0, 0.2, 0.98]])
+    pos = np.array([5.0, -10.0, 350.0])
+    hands = rng.uniform([0, -20, 0, 0], [90, 20, 100, 80], (6, 5, 4))
+    own = model.own_reach([1, 2, 3, 4], hands[:, 1:].transpose(1, 0, 2), rot, pos)  # (4, 6)
+    ref = np.stack([np.diag(model.hand_reach(h, rot, pos))[1:] for h in hands], axis=1)
+    np.testing.assert_allclose(own, ref, atol=1e-9)

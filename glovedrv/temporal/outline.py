@@ -56,12 +56,16 @@ log = logging.getLogger(__name__)
 
 Arr = npt.NDArray[np.float64]
 
+# OutlineModel's 7 points of a finger (base, PIP, DIP, tip, then the segments' midpoints): those DIP moves
+_PROXIMAL = (0, 1, 2, 4, 5)
+_DISTAL = (3, 6)
+
 
 
 @dataclass(frozen=True)
 class OutlineSettings:
     sigma_mm: float = 3.0  # the reading's scatter (segmentation, blur, model error)
-    grid_steps: int = 13  # candidate postures: MP over its range times PIP over its range, this many steps each ...
+    grid_steps: int = 9  # candidate postures: MP over its range times PIP over its range, this many steps each ...
     dip_ratios: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0)  # ... times DIP / PIP over real hands' range
     # the prior's first component: the stale group's answer (MP, PIP), this wide; DIP / PIP uniform over
     # dip_ratios, or about the finger's own calibrated coupling (profile ``coupling``) this wide
@@ -117,29 +121,61 @@ class OutlineModel:
     def long_finger_joints(self, rows: Sequence[int], angles_deg: Arr) -> Arr:
         """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip);
         :func:`glovedrv.temporal.util.finger_points` for several fingers at once."""
-        rows_a = np.asarray(rows)
-        t = np.radians(np.asarray(angles_deg, dtype=float))
-        ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (R, n, 3) mp, mp+pip, mp+pip+dip
-        lf = self._len[rows_a][:, None, :]
-        u = np.cumsum(lf * np.cos(ang), axis=-1)
-        v = np.cumsum(lf * np.sin(ang), axis=-1)
-        rb = self._rb[rows_a]  # (R, 3, 3)
-        ab = t[..., 1:2]  # (R, n, 1)
-        du = np.sin(ab) * rb[:, None, :, 0] + np.cos(ab) * rb[:, None, :, 1]  # (R, n, 3)
-        dv = rb[:, None, :, 2]
-        base = self._base[rows_a][:, None, None, :]
+        t = np.asarray(angles_deg, dtype=float)
+        u, v = self.flexion_plane(rows, t)
+        du, dv = self._plane_axes(rows, t[..., 1])
+        base = self._base[np.asarray(rows)][:, None, None, :]
         pts = np.empty((*t.shape[:2], 4, 3))
         pts[:, :, 0] = base[:, :, 0]
         pts[:, :, 1:] = base + u[..., None] * du[:, :, None, :] + v[..., None] * dv[:, :, None, :]
         return pts * self._sign
 
+    def flexion_plane(self, rows: Sequence[int], angles_deg: Arr, midpoints: bool = False) -> tuple[Arr, Arr]:
+        """(R, n, 4) angles -> (u, v), each (R, n, 3): the PIP, DIP and tip in the finger's flexion plane, mm
+        along the finger's rest direction and toward the palm (abduction turns that plane about the base).
+        ``midpoints``: (R, n, 7) -- every joint from the base, then the segments' midpoints (:meth:`_points`)."""
+        t = np.radians(np.asarray(angles_deg, dtype=float))
+        ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (R, n, 3) mp, mp+pip, mp+pip+dip
+        lf = self._len[np.asarray(rows)][:, None, :]
+        u, v = np.cumsum(lf * np.cos(ang), axis=-1), np.cumsum(lf * np.sin(ang), axis=-1)
+        if not midpoints:
+            return u, v
+        z = np.zeros((*u.shape[:-1], 1))
+        u, v = np.concatenate([z, u], axis=-1), np.concatenate([z, v], axis=-1)
+        return (np.concatenate([u, 0.5 * (u[..., :3] + u[..., 1:])], axis=-1),
+                np.concatenate([v, 0.5 * (v[..., :3] + v[..., 1:])], axis=-1))
+
+    def _plane_axes(self, rows: Sequence[int], abd_deg: Arr) -> tuple[Arr, Arr]:
+        """Abduction (R, n) -> the flexion plane's axes in the hand frame (before mirroring), each (R, n, 3)."""
+        ab = np.radians(np.asarray(abd_deg, dtype=float))[..., None]
+        rb = self._rb[np.asarray(rows)]  # (R, 3, 3)
+        du = np.sin(ab) * rb[:, None, :, 0] + np.cos(ab) * rb[:, None, :, 1]
+        return du, np.broadcast_to(rb[:, None, :, 2], du.shape)
+
+    def reach_in_plane(self, rows: Sequence[int], u: Arr, v: Arr, abd_deg: Arr, rotation: Arr,
+                       position_mm: Arr, points: Sequence[int] = tuple(range(7))) -> Arr:
+        """:meth:`flexion_plane` points with midpoints, (R, n, 7) each, and abduction (R, n) or (R, 1) -> (R, n)
+        each candidate's reach into its own strip (the per-frame work of a fixed candidate set). ``points``:
+        which of the 7 the arrays hold (their last axis), in that order."""
+        rows_a = np.asarray(rows)
+        du, dv = self._plane_axes(rows, abd_deg)
+        b = self._base[rows_a]
+        xyz = [self._sign[k] * (b[:, None, None, k] + u * du[..., k:k + 1] + v * dv[..., k:k + 1]) for k in range(3)]
+        x, y, s = self._plane_xyz(*xyz, rotation, position_mm)
+        return self._top(x, y, s * self.radii[rows_a][:, None, list(points)], rows_a[:, None, None])
+
     def _plane(self, pts: Arr, rotation: Arr, position_mm: Arr) -> tuple[Arr, Arr, Arr]:
         """(..., 3) hand-frame points -> their (x, y) on the back-of-hand plane seen from the camera, and the
         scale s (plane / point distance from the camera) of each."""
+        return self._plane_xyz(pts[..., 0], pts[..., 1], pts[..., 2], rotation, position_mm)
+
+    @staticmethod
+    def _plane_xyz(px: Arr, py: Arr, pz: Arr, rotation: Arr, position_mm: Arr) -> tuple[Arr, Arr, Arr]:
+        """:meth:`_plane` of points given as their x, y, z arrays."""
         c = -(np.asarray(rotation).T @ np.asarray(position_mm))
-        dz = c[2] - pts[..., 2]
+        dz = c[2] - pz
         s = np.where(dz > 1e-6, c[2] / np.where(dz > 1e-6, dz, 1.0), np.nan)
-        return c[0] + s * (pts[..., 0] - c[0]), c[1] + s * (pts[..., 1] - c[1]), s
+        return c[0] + s * (px - c[0]), c[1] + s * (py - c[1]), s
 
     def _top(self, x: Arr, y: Arr, rho: Arr, row: Arr) -> Arr:
         """Spheres at plane points (x, y) with plane radii ``rho`` -> the farthest reach into the strips of
@@ -165,11 +201,9 @@ class OutlineModel:
 
     def own_reach(self, rows: Sequence[int], angles_deg: Arr, rotation: Arr, position_mm: Arr) -> Arr:
         """(R, n, 4) candidate angles of long fingers ``rows`` -> (R, n) each one's reach into its own strip."""
-        rows_a = np.asarray(rows)
-        pts = self._points(self.long_finger_joints(rows, angles_deg))  # (R, n, 7, 3)
-        x, y, s = self._plane(pts, rotation, position_mm)
-        rho = s * self.radii[rows_a][:, None, :]
-        return self._top(x, y, rho, rows_a[:, None, None])
+        t = np.asarray(angles_deg, dtype=float)
+        return self.reach_in_plane(rows, *self.flexion_plane(rows, t, midpoints=True), t[..., 1], rotation,
+                                   position_mm)
 
 
 class OutlineStrategy:
@@ -184,6 +218,11 @@ class OutlineStrategy:
         self.model = OutlineModel(hand)
         self.limits = JointLimits.from_profile(hand)
         self.postures = self._postures()
+        # the candidates' points in their flexion planes: fixed, only the abduction (the plane) changes per frame
+        u, v = self.model.flexion_plane([1, 2, 3, 4], self.postures, midpoints=True)
+        k = len(self.settings.dip_ratios)  # candidates differing only in DIP are neighbours: share the rest
+        self._near = (u[:, ::k][..., _PROXIMAL], v[:, ::k][..., _PROXIMAL])
+        self._far = (u[..., _DISTAL], v[..., _DISTAL])
         self._fixed_prior = self._ratio_prior(hand)
         self._clench = self._clench_prior(hand)
         self.reset()
@@ -235,7 +274,10 @@ class OutlineStrategy:
         r_a = np.asarray(rows)
         cand = self.postures[r_a - 1].copy()
         cand[..., MP_ABD] = start[:, None, MP_ABD]
-        own = self.model.own_reach(rows, cand, rot, pos)
+        abd, i = start[:, None, MP_ABD], r_a - 1
+        near = self.model.reach_in_plane(rows, self._near[0][i], self._near[1][i], abd, rot, pos, _PROXIMAL)
+        own = np.maximum(np.repeat(near, len(s.dip_ratios), axis=1),
+                         self.model.reach_in_plane(rows, self._far[0][i], self._far[1][i], abd, rot, pos, _DISTAL))
         miss = np.maximum(own, other[:, None]) - target[:, None]
         miss = np.where(cut[:, None], np.minimum(miss, 0.0), miss)
         if other_sure is not None:  # either hypothesis: the uncertain finger reaches into the strip, or not
