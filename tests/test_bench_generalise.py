@@ -67,3 +67,33 @@ def test_a_motion_is_open_then_held(hand):
     m = motion_from_dict(spec, hand=hand)
     assert m.pose_at(0.0).angles_deg[1, 2] < 12
     assert abs(m.pose_at(g.HOLD_FROM_S).angles_deg[1, 2] - held["index"]["pip"]) < 1e-6
+
+
+def test_score_reads_the_hidden_error_per_joint():
+    """``--joints``: each flexion joint's own error, long fingers apart from the thumb, hidden fingers only."""
+    from types import SimpleNamespace
+
+    from glovedrv.types import Features
+
+    n = 60
+    vis = np.array([False, True, True, False, True])  # thumb and ring hidden
+    feats = [Features(i, int(i / g.FPS * 1e9), (640, 480), None, np.full((5, 2), np.nan), vis, None)
+             for i in range(n)]
+    off = np.zeros((5, 4))
+    off[1:] = [1.0, 50.0, 2.0, 3.0]  # abduction is no flexion joint: not scored
+    off[0] = [4.0, 50.0, 5.0, 6.0]  # nor the thumb's CM radial
+    off[2] = [30.0, 0.0, 30.0, 30.0]  # a visible finger's error is not a hidden one's
+
+    class Pipe:
+        extractor = SimpleNamespace(features=[])
+
+        def reset(self):
+            pass
+
+        def process(self, frame):
+            return SimpleNamespace(angles_deg=off, hand_present=True, fingers={})
+
+    seq = g.RenderedMotion(feats, np.zeros((n, 5, 4)), np.arange(n) / g.FPS)
+    s = g.score(Pipe(), seq)
+    np.testing.assert_allclose(s.hidden_joints_deg, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert s.hidden_deg == pytest.approx((2.0 + 5.0) / 2)

@@ -29,11 +29,13 @@ finger's source was ``none`` or the hand was reported lost while the marker was 
     python -m glovedrv.bench.generalise --seeds dev          # development seeds (tune on these only)
     python -m glovedrv.bench.generalise --categories off10 --poses fist --paths best --seeds 101,102
     python -m glovedrv.bench.generalise --quick              # one pose per category, two seeds
+    python -m glovedrv.bench.generalise --seeds dev --joints # and the hidden MAE per joint under each row
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import time
@@ -225,6 +227,8 @@ class Score:
     all_deg: float
     none_frames: int
     ms: list[float]
+    # hidden MAE per flexion joint: long fingers MP, PIP, DIP, then the thumb's CM palmar, MP, IP (NaN: none hidden)
+    hidden_joints_deg: tuple[float, ...] = (math.nan,) * 6
 
 
 def score(pipe: Any, seq: RenderedMotion) -> Score:
@@ -245,7 +249,10 @@ def score(pipe: Any, seq: RenderedMotion) -> Score:
     hid = np.array([~np.asarray(f.tip_visible, bool) for f in seq.features])[held]  # (H, 5)
     eh = err[held][:, :, FLEX].mean(axis=2)  # (H, 5)
     hidden = float(eh[hid].mean()) if hid.any() else float("nan")
-    return Score(hidden, float(err.mean()), none, ms)
+    ej = err[held][:, :, FLEX]  # (H, 5, 3)
+    joints = [float(ej[:, 1:][hid[:, 1:]][:, j].mean()) if hid[:, 1:].any() else math.nan for j in range(3)]
+    joints += [float(ej[:, 0][hid[:, 0]][:, j].mean()) if hid[:, 0].any() else math.nan for j in range(3)]
+    return Score(hidden, float(err.mean()), none, ms, tuple(joints))
 
 
 def _med(xs: list[float]) -> float:
@@ -264,6 +271,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default=str(CACHE), help="where the front end's features are cached")
     ap.add_argument("--rerender", action="store_true")
     ap.add_argument("--quick", action="store_true", help="one pose per category (fist), development seeds 101, 102")
+    ap.add_argument("--joints", action="store_true",
+                    help="under each row, per path: the hidden MAE per joint (long fingers MP / PIP / DIP, "
+                         "thumb CM palmar / MP / IP), median over seeds")
     args = ap.parse_args(argv)
     if args.quick:
         args.poses, args.seeds = "fist", "101,102"
@@ -287,14 +297,19 @@ def main(argv: list[str] | None = None) -> int:
     for c in cats:
         for pz in poses:
             seqs = [render_sequence(c, pz, s, prof, cam, Path(args.cache), args.rerender) for s in seeds]
-            cells, none = [], 0
+            cells, none, joints = [], 0, []
             for p in paths:
                 sc = [score(pipes[p], q) for q in seqs]
                 for s in sc:
                     timing[p].extend(s.ms)
                 none += sum(s.none_frames for s in sc)
                 cells.append(f"{_med([s.hidden_deg for s in sc]):11.2f} {_med([s.all_deg for s in sc]):11.2f}")
+                per = [_med([s.hidden_joints_deg[j] for s in sc]) for j in range(6)]
+                joints.append(f"{'':11s} {'':9s} {p}: long MP / PIP / DIP {per[0]:.1f} / {per[1]:.1f} / "
+                              f"{per[2]:.1f}, thumb CM / MP / IP {per[3]:.1f} / {per[4]:.1f} / {per[5]:.1f}")
             print(f"{c:11s} {pz:9s} {' '.join(cells)} {none:5d}", flush=True)
+            if args.joints:
+                print("\n".join(joints), flush=True)
     for p in paths:
         ms = sorted(timing[p])
         print(f"{p}: estimate per frame (after the front end) median {statistics.median(ms):.3f} ms, "
