@@ -144,3 +144,28 @@ def test_batched_own_reach_equals_the_whole_hand_prediction(name, camera):
     own = model.own_reach([1, 2, 3, 4], hands[:, 1:].transpose(1, 0, 2), rot, pos)  # (4, 6)
     ref = np.stack([np.diag(model.hand_reach(h, rot, pos))[1:] for h in hands], axis=1)
     np.testing.assert_allclose(own, ref, atol=1e-9)
+
+
+def test_a_hidden_thumbs_guess_does_not_hide_a_curled_finger(hand, camera):
+    """A hidden thumb answered as lying across the ring finger's strip, farther than the outline there: the
+    thumb's answer is a guess, so the ring finger's own reading still counts (with it taken as certain,
+    every ring posture misses alike and the reading says nothing)."""
+    from dataclasses import replace
+
+    from glovedrv.temporal.outline import OutlineSettings
+
+    truth = np.array([[20.0, 20.0, 10.0, 10.0], [5, 0, 5, 3], [5, 0, 5, 3], [75, 0, 95, 55], [80, 0, 95, 60]])
+    f, _ = _features(hand, camera, truth)
+    f = replace(f, tip_visible=np.array([False, True, True, False, False]))
+    answers = truth.copy()
+    answers[0] = [50.0, 40.0, 40.0, 20.0]  # the thumb's guess
+    answers[3] = [40.0, 0.0, 90.0, 55.0]  # the ring finger read half open
+    model = OutlineModel(hand)
+    assert model.hand_reach(answers, f.marker.rotation, f.marker.position_mm)[0, 3] > f.finger_reach_mm[3] + 10
+    got = {}
+    for uncertain in (True, False):
+        strat = OutlineStrategy(hand, camera, OutlineSettings(uncertain_thumb=uncertain))
+        ctx = _context(hand, f, answers, ["table", "ik", "ik", "table", "table"])
+        got[uncertain] = strat.estimate(ctx, [3])[3].angles_deg[0]
+    assert abs(got[True] - 75.0) < 6.0
+    assert abs(got[True] - 75.0) < abs(got[False] - 75.0) - 3.0
