@@ -76,9 +76,17 @@ def test_a_stop_during_the_warm_up_ends_within_a_second_and_opens_nothing():
     assert pipe.closed and pipe.cancelled.is_set()  # closing the pipeline is what cancels the build
 
 
+def _new_hand(hand):
+    """A hand of its own proportions: no model ships for it, so its first use builds one."""
+    from glovedrv.profile.scale import scaled
+
+    return scaled(hand, 201.0, 91.0, name="newhand")
+
+
 def test_a_posture_model_build_is_cancelled_by_closing_its_strategy(hand, camera, tmp_path, monkeypatch):
     from glovedrv.temporal.posture import PostureStrategy
 
+    hand = _new_hand(hand)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # nothing cached: warm_up must build
     seen = _LogEvent("building the posture model")
     logger = logging.getLogger("glovedrv.temporal.posture_model")
@@ -111,6 +119,7 @@ def test_a_model_no_strategy_uses_is_freed_with_its_trees(hand, camera, tmp_path
     key = id(model)
     strat = PostureStrategy(hand, model)
     strat.prebuild()
+    assert strat.wait_trees(60)
     assert key in pm._TREES and pm._TREES[key]
     paths = [p for p, m in pm._MODELS.items() if m is model]
     assert paths

@@ -9,7 +9,7 @@ from __future__ import annotations
 import ast
 import pkgutil
 
-__all__ = ["available", "summary", "takes_quick"]
+__all__ = ["available", "summary", "takes_option", "takes_quick"]
 
 
 def available() -> list[str]:
@@ -31,4 +31,9 @@ def summary(name: str) -> str:
 
 def takes_quick(name: str) -> bool:
     """Whether the benchmark accepts ``--quick``."""
-    return '"--quick"' in _source(name)
+    return takes_option(name, "--quick")
+
+
+def takes_option(name: str, option: str) -> bool:
+    """Whether the benchmark declares the command-line option ``option`` (read without importing it)."""
+    return f'"{option}"' in _source(name)

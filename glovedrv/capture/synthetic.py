@@ -291,10 +291,17 @@ class SyntheticSource:
         """Frames this source delivers (None when looping)."""
         return None if self.loop else self.motion.frame_count
 
+    def prestart(self) -> None:
+        """Start the render process now (it takes ~1 s to import and render its first frame), so that happens
+        while the daemon warms its pipeline up instead of after; :meth:`open` then only waits for it."""
+        if self._process and self._worker is None:
+            self._worker = _RenderProcess(self.hand, self.camera, self.options, self.motion)
+
     def open(self) -> None:
         self._state = SourceState.OPENING
         if self._process:
-            self._worker = _RenderProcess(self.hand, self.camera, self.options, self.motion)
+            self.prestart()
+            assert self._worker is not None
             # the clock starts once the child renders (its start-up takes ~1 s): a paced source
             # would otherwise begin a second behind and deliver a burst of late frames
             self._worker.request(0, float(self.time_of(0)))

@@ -23,6 +23,10 @@ def register(sub: Any) -> None:
                                    "With no NAME, list them.")
     p.add_argument("names", nargs="*", metavar="NAME", help="benchmarks to run ('all' for every one)")
     p.add_argument("--quick", action="store_true", help="pass --quick to benchmarks that support it")
+    p.add_argument("--against", metavar="REV_OR_PYTHON",
+                   help="pass --against to benchmarks that support it (perf: side by side with a git revision or "
+                        "another checkout's python)")
+    p.add_argument("--repeats", type=int, metavar="N", help="pass --repeats N to benchmarks that support it")
     p.set_defaults(func=run)
 
 
@@ -41,5 +45,9 @@ def run(args: argparse.Namespace) -> int:
         module = f"{bench.__name__}.{n}"
         print(f"== {n} (python -m {module})", flush=True)
         extra = ["--quick"] if args.quick and bench.takes_quick(n) else []
+        if args.against and bench.takes_option(n, "--against"):
+            extra += ["--against", args.against]
+        if args.repeats is not None and bench.takes_option(n, "--repeats"):
+            extra += ["--repeats", str(args.repeats)]
         status |= subprocess.call([sys.executable, "-m", module, *extra])
     return 1 if status else 0

@@ -185,6 +185,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
     from glovedrv.daemon.control import ensure_not_running
     from glovedrv.daemon.hands import build_sink, check_hands
+    from glovedrv.daemon.runner import map_large_allocations
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.plugins import collect, get_plugin_manager
     from glovedrv.profile.io import load_camera_profile, load_hand_profile
@@ -206,6 +207,7 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     urls = [u for u in urls if u != "none"]
 
     announce_source(args.source)
+    map_large_allocations()
     control_path = None if args.no_control else socket_path(args.instance)
     if control_path is not None:
         ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
@@ -232,6 +234,9 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     source = registry.source(args.source, ctx)
     sinks = [build_sink(u, ctxs, registry.sink) for u in urls]
     probe_source(source)
+    prestart = getattr(source, "prestart", None)
+    if callable(prestart):  # a render process starts while the pipeline is built and warmed up
+        prestart()
     pipelines = [make_pipeline(args.pipeline, c, registry) for c in ctxs]
 
     def reloader(profile: str | None, camera: str | None) -> Components:

@@ -41,6 +41,10 @@ def format_status(st: dict[str, Any]) -> str:
     ]
     for k, v in pipe.get("stages_ms", {}).items():
         lines.append(f"  stage {k:<16} {_ms(v)}")
+    for b in st.get("model_builds", []):
+        lines.append(f"model    posture model for {b['profile']}: building, {b['percent']:.0f} % "
+                     f"({b['done']} of {b['total']} postures, {b['elapsed_s']:.0f} s); hidden fingers use the "
+                     "tables' estimate until it is ready")
     if st.get("log"):
         lines.append(f"log      {st['log']}")
     for s in st["sinks"]:

@@ -18,6 +18,7 @@ import gc
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -111,6 +112,30 @@ def warm_pipeline(pipeline: Any) -> None:
         call_strategies(strategies, "prebuild")
 
 
+def model_builds() -> list[dict[str, Any]]:
+    """The posture-model builds in progress in this process (none when the estimator was never imported)."""
+    mod = sys.modules.get("glovedrv.temporal.posture_model")
+    return mod.builds_in_progress() if mod is not None else []
+
+
+M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
+MMAP_THRESHOLD_BYTES = 1 << 20
+
+
+def map_large_allocations() -> None:
+    """glibc: serve every allocation of 1 MiB or more by its own mapping, returned to the system when freed.
+
+    glibc raises that threshold by itself after a large block is freed (up to 32 MiB), so the k-d trees and the
+    columns the posture prior builds while streaming (~10 MiB each) then stay in the heap as holes after they are
+    replaced: ~35 MiB more RSS on the demo. Per-frame allocations are far smaller. No-op elsewhere."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):  # not glibc
+        pass
+
+
 def release_memory() -> None:
     """Collect the old pipeline's cycles and hand freed heap pages back to the system (glibc ``malloc_trim``),
     so RSS stays flat over many reloads instead of keeping each old model's pages."""
@@ -193,14 +218,23 @@ class Daemon:
     # ---------------------------------------------------------------- lifecycle
 
     def __enter__(self) -> Daemon:
+        prestart = getattr(self.source, "prestart", None)  # a source slow to start (a render process) starts now
         try:
+            if callable(prestart):
+                prestart()
             # before the source opens: a camera would queue stale frames meanwhile, and a paced
             # source would fall behind its clock and then deliver a burst
             self.warm_up()
         except BaseException:
             self._close_pipelines()
+            if callable(prestart):
+                with contextlib.suppress(Exception):
+                    self.source.close()
             raise
         if self._stop_evt.is_set():  # stopped during the warm-up: open nothing, run() returns at once
+            if callable(prestart):
+                with contextlib.suppress(Exception):
+                    self.source.close()
             self._entered = True
             return self
         try:
@@ -256,13 +290,21 @@ class Daemon:
 
             threading.Thread(target=work, name="glovedrv-warm-up", daemon=True).start()
             end = t0 + budget
-            # a stop (a signal, the control socket) ends the wait at once; closing the pipeline then stops the build
+            # a stop (a signal, the control socket) ends the wait at once; closing the pipeline then stops the build;
+            # a model being built (a new profile: ~30 s) is not waited for either
+            building: list[dict[str, Any]] = []
             while not done.wait(0.05) and not self._stop_evt.is_set() and time.monotonic() < end:
-                pass
+                building = model_builds()
+                if building:
+                    break
             if self._stop_evt.is_set() and not done.is_set():
                 log.info("stopped during the warm-up")
                 return time.monotonic() - t0
-            if not done.is_set():
+            if building and not done.is_set():
+                log.warning("streaming now while the posture model for %s is built in the background (progress in "
+                            "`glovedrv status` and this log); hidden fingers use the tables' estimate until it is "
+                            "ready", ", ".join(str(b["profile"]) for b in building))
+            elif not done.is_set():
                 log.warning("the pipeline is not ready after %.0f s (building a model?): streaming now; "
                             "hidden fingers use fallbacks until it is", budget)
         took = time.monotonic() - t0
@@ -620,6 +662,7 @@ class Daemon:
             "ready_latency_ms": self.ready_ms.summary(),
             "sinks": [w.status() for w in self.workers],
             "log": self.config.log_location,
+            "model_builds": model_builds(),
         }
 
     def stats_line(self) -> str:

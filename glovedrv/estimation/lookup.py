@@ -44,14 +44,20 @@ class TableStack:
     def __post_init__(self) -> None:
         shape = tuple(len(g) for g in self.key_grid)
         strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]
-        # plain-Python copies for the per-frame scalar path (list indexing beats numpy scalars)
-        na, np_ = self.values.shape[1:]
-        tabs = [(float(a[0]), 1.0 / float(a[1] - a[0]), float(na - 1), na - 2, float(p[0]), 1.0 / float(p[1] - p[0]),
-                 float(np_ - 1), np_ - 2, v, q)
-                for a, p, v, q in zip(self.area, self.perimeter, self.values.tolist(), _quality(self.counts).tolist(),
-                                      strict=True)]
+        # plain-Python copies for the per-frame scalar path (list indexing beats numpy scalars), made per table
+        # when first looked up: all of them at once cost ~30 MiB of Python floats and ~0.2 s at every start
+        tabs: list[tuple[object, ...] | None] = [None] * self.values.shape[0]
         axes = [(g.tolist(), len(g) - 2, stride) for g, stride in zip(self.key_grid, strides, strict=True)]
         object.__setattr__(self, "_fast", (axes, tabs))
+
+    def _fast_row(self, k: int) -> tuple[object, ...]:
+        """Table ``k`` as :meth:`lookup1` reads it (made once, kept)."""
+        na, np_ = self.values.shape[1:]
+        a, p = self.area[k], self.perimeter[k]
+        row = (float(a[0]), 1.0 / float(a[1] - a[0]), float(na - 1), na - 2, float(p[0]), 1.0 / float(p[1] - p[0]),
+               float(np_ - 1), np_ - 2, self.values[k].tolist(), _quality(self.counts[k]).tolist())
+        self._fast[1][k] = row  # type: ignore[attr-defined]
+        return row
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -154,7 +160,8 @@ class TableStack:
         for k, w in terms:
             if w <= 0.0:
                 continue
-            a0, ia, amax, imax, p0, ip, pmax, jmax, tk, qk = tabs[base + k]
+            row = tabs[base + k]
+            a0, ia, amax, imax, p0, ip, pmax, jmax, tk, qk = row if row is not None else self._fast_row(base + k)
             fa_raw, fp_raw = (area - a0) * ia, (perimeter - p0) * ip
             fa = amax if fa_raw > amax else (0.0 if fa_raw < 0.0 else fa_raw)
             fp = pmax if fp_raw > pmax else (0.0 if fp_raw < 0.0 else fp_raw)

@@ -84,12 +84,12 @@ from glovedrv.temporal.posture_model import (
     BuildCancelled,
     PostureModel,
     build_posture_model,
-    check_cancelled,
     default_cache_dir,
     geometry_key,
     posture_model_for,
     trees_for,
 )
+from glovedrv.temporal.posture_trees import TreeSet
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -125,10 +125,6 @@ __all__ = [
 
 Arr = npt.NDArray[np.float64]
 
-# k-d tree leaf size: exact k-NN answers do not depend on it; 64 neighbours of 100 000 postures in 5-15
-# dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
-# under load)
-LEAF_SIZE = 64
 # query tolerances: relative for area / perimeter (log scale), absolute for the rest
 TOL = {"log_area": 0.04, "log_perimeter": 0.03, "aspect": 0.08, "roll_deg": 8.0, "pitch_deg": 8.0,
        "finger_flex_pct": 6.0, "finger_abd_deg": 5.0, "thumb_total_deg": 15.0, "thumb_radial_deg": 10.0,
@@ -141,6 +137,8 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
+# the trees a live stream builds first (prebuild), in the background: every tip seen, none seen
+PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), ())
 
 
 def _weighted_median(values: Arr, w: Arr) -> Arr:
@@ -188,7 +186,8 @@ class PostureStrategy:
         # the rule for fingers seen since the last cut (defer_saturated) and for those never seen (defer_unseen)
         self.defer_saturated, self.defer_unseen = defer_saturated, defer_unseen
         self.model: PostureModel | None = None
-        self._trees: dict[tuple[int, ...], object] = {}
+        self._trees: TreeSet | None = None
+        self._live = False  # prebuild() was called: trees are built in the background from then on
         self._loader: threading.Thread | None = None
         self._stop = threading.Event()  # close(): ends a load / build / tree prebuild at its next check
         _LIVE.add(self)
@@ -223,17 +222,9 @@ class PostureStrategy:
                    / TOL["hidden_p"] for r in range(5)]
         # one set of trees per model and process (the query space depends only on the model)
         trees = trees_for(model)
-        if prebuild:  # every subset of seen fingers, so no frame ever waits for a tree build
-            from itertools import combinations
-
-            from scipy.spatial import cKDTree
-
-            for n in range(6):
-                for answered in combinations(range(5), n):
-                    check_cancelled(self._stop)
-                    if answered not in trees:
-                        trees[answered] = cKDTree(_columns(base, per, hid, answered), leafsize=LEAF_SIZE)
         self._base, self._per_finger, self._hidden, self._trees = base, per, hid, trees
+        if prebuild or self._live:
+            self._go_live(trees)
         self._tf = np.asarray(total_flexion_pt(a, self.prof), dtype=float)
         self.model = model  # last: a background build publishes the model only when all is ready
 
@@ -242,6 +233,7 @@ class PostureStrategy:
         if self._loader is not None or self._stop.is_set():
             return
         assert self.camera is not None
+        self._live = True  # a stream is waiting: no frame builds a tree on its own thread
 
         def work() -> None:
             try:
@@ -277,12 +269,25 @@ class PostureStrategy:
             t.join(timeout_s)
 
     def prebuild(self) -> None:
-        """Build every k-d tree now (what the background load does), so no frame waits for one."""
-        if self.model is not None:
-            try:
-                self._use(self.model, prebuild=True)
-            except BuildCancelled:
-                log.info("k-d tree prebuild stopped (its pipeline closed)")
+        """Get ready for a live stream (the daemon, before its first frame): from now on a k-d tree a frame needs is
+        built on a background thread (exact brute force answers meanwhile, :mod:`glovedrv.temporal.posture_trees`),
+        and the trees of :data:`PREFETCH` are queued for building now; returns at once. :meth:`wait_trees` waits
+        for those builds."""
+        self._live = True
+        if self.model is not None and self._trees is not None:
+            self._go_live(self._trees)
+
+    def _go_live(self, trees: TreeSet) -> None:
+        self._live = True
+        if not self._stop.is_set():
+            trees.prefetch(PREFETCH, self._columns_for)
+
+    def wait_trees(self, timeout_s: float | None = None) -> bool:
+        """Block until the trees queued by :meth:`prebuild` (or a frame) are built; False on timeout."""
+        return self._trees.wait_idle(timeout_s) if self._trees is not None else True
+
+    def _columns_for(self, answered: tuple[int, ...]) -> Arr:
+        return _columns(self._base, self._per_finger, self._hidden, answered)
 
     def reset(self) -> None:
         self._knn.reset()
@@ -323,13 +328,8 @@ class PostureStrategy:
         return out
 
     def _tree(self, answered: tuple[int, ...]):  # type: ignore[no-untyped-def]
-        from scipy.spatial import cKDTree
-
-        t = self._trees.get(answered)
-        if t is None:
-            data = _columns(self._base, self._per_finger, self._hidden, answered)
-            t = self._trees[answered] = cKDTree(data, leafsize=LEAF_SIZE)
-        return t
+        assert self._trees is not None
+        return self._trees.get(answered, lambda: self._columns_for(answered), self._live)
 
     def query_vector(self, ctx: EstimationContext, answered: tuple[int, ...]) -> Arr | None:
         """The frame's query in tolerance units: (log A, log P, aspect, roll, pitch), then per answered
@@ -473,11 +473,16 @@ SHUTDOWN_WAIT_S = 2.0  # at interpreter exit, how long all loads together get to
 
 @atexit.register
 def _stop_loads_at_exit() -> None:
-    """At interpreter exit: stop every load in progress, never mid-render (a daemon thread inside OpenCV
+    """At interpreter exit: stop every load and tree build in progress, never mid-render (a daemon thread inside OpenCV
     while the interpreter finalises can crash it); at most :data:`SHUTDOWN_WAIT_S` in all."""
     live = list(_LIVE)
     for strat in live:
         strat._stop.set()
+    from glovedrv.temporal.posture_model import _TREES, wait_builds
+
+    trees = list(_TREES.values())
+    for ts in trees:
+        ts.stop()
     from glovedrv.exiting import exiting_without_teardown
 
     if exiting_without_teardown():  # os._exit follows: no finalisation for a running load to crash in
@@ -487,6 +492,9 @@ def _stop_loads_at_exit() -> None:
         t = strat._loader
         if t is not None:
             t.join(max(0.0, end - time.monotonic()))
+    for ts in trees:
+        ts.join(max(0.0, end - time.monotonic()))
+    wait_builds(max(0.0, end - time.monotonic()))  # a build on another thread (the daemon's warm-up) stops too
 
 
 def make_posture_strategy(ctx: Any) -> PostureStrategy:

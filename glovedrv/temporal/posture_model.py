@@ -13,9 +13,10 @@ import json
 import logging
 import os
 import threading
+import time
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ from glovedrv.temporal.posture_library import (
     hidden_curve,
     tip_visibility,
 )
+from glovedrv.temporal.posture_trees import TreeSet
 
 log = logging.getLogger(__name__)
 
@@ -179,39 +181,103 @@ def posture_model_for(prof: HandProfile, camera: CameraProfile, *, n: int = LIBR
     return model
 
 
-def trees_for(model: PostureModel) -> dict[tuple[int, ...], object]:
+def trees_for(model: PostureModel) -> TreeSet:
     """The k-d trees of ``model`` (filled by the strategies), one set per model and process, freed with it."""
     with _BUILD_LOCK:
         trees = _TREES.get(id(model))
         if trees is None:
-            trees = _TREES[id(model)] = {}
-            weakref.finalize(model, _TREES.pop, id(model), None)
+            trees = _TREES[id(model)] = TreeSet()
+            weakref.finalize(model, _drop_trees, id(model))
     return trees
+
+
+def _drop_trees(key: int) -> None:
+    trees = _TREES.pop(key, None)
+    if trees is not None:
+        trees.stop()
 
 
 _BUILD_LOCK = threading.Lock()
 _MODELS: weakref.WeakValueDictionary[Path, PostureModel] = weakref.WeakValueDictionary()
-_TREES: dict[int, dict[tuple[int, ...], object]] = {}  # id(model) -> k-d trees by answered fingers
+_TREES: dict[int, TreeSet] = {}  # id(model) -> k-d trees by answered fingers
 
 
 def is_cached(prof: HandProfile, *, n: int = LIBRARY_SIZE, seed: int = LIBRARY_SEED,
               cache_dir: str | os.PathLike[str] | None = None) -> bool:
-    """Whether :func:`posture_model_for` would load (not build) the model: in memory or in the cache."""
-    path = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / \
-        f"{prof.name}-{geometry_key(prof, n, seed)}.npz"
-    return path in _MODELS or path.is_file()
+    """Whether :func:`posture_model_for` would load (not build) the model: in memory, shipped with the package
+    (fingerprint matching this code) or in the cache."""
+    key = geometry_key(prof, n, seed)
+    path = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"{prof.name}-{key}.npz"
+    if path in _MODELS or path.is_file():
+        return True
+    from glovedrv.temporal.posture_shipped import find_shipped_meta
+
+    return find_shipped_meta(prof, key) is not None
+
+
+@dataclass
+class BuildProgress:
+    """A posture-model build in progress (``glovedrv status`` shows it; the log gets a line every tenth)."""
+
+    profile: str
+    total: int
+    done: int = 0
+    started_s: float = 0.0
+    ended: threading.Event = field(default_factory=threading.Event)  # set when the build returns or raises
+
+    def as_dict(self) -> dict[str, object]:
+        pct = 100.0 * self.done / self.total if self.total else 0.0
+        return {"profile": self.profile, "done": self.done, "total": self.total, "percent": round(pct, 1),
+                "elapsed_s": round(time.monotonic() - self.started_s, 1)}
+
+
+_BUILDS: dict[str, BuildProgress] = {}  # profile name -> its build in progress
+
+
+def builds_in_progress() -> list[dict[str, object]]:
+    """The posture-model builds running in this process, with their progress."""
+    return [b.as_dict() for b in list(_BUILDS.values())]
+
+
+def wait_builds(timeout_s: float) -> bool:
+    """Wait at most ``timeout_s`` for the builds in progress to end (after their ``stop`` was set); False if one
+    is still running."""
+    end = time.monotonic() + timeout_s
+    return all(b.ended.wait(max(0.0, end - time.monotonic())) for b in list(_BUILDS.values()))
 
 
 def _load_or_build(prof: HandProfile, camera: CameraProfile, path: Path, n: int, seed: int,
                    stop: threading.Event | None, progress: Callable[[int], None] | None = None) -> PostureModel:
+    from glovedrv.temporal.posture_shipped import find_shipped
+
+    shipped = find_shipped(prof, geometry_key(prof, n, seed))
+    if shipped is not None:
+        return shipped
     if path.is_file():
         try:
             return PostureModel.load(path)
         except (OSError, ValueError, KeyError) as e:
             log.warning("%s: unreadable posture model (%s); rebuilding", path, e)
     log.info("building the posture model for %s once (%d postures, about 30 s on 2 cores; later runs load it "
-             "from %s)", prof.name, n, path)
-    model = build_posture_model(prof, camera, n, seed, stop=stop, progress=progress)
+             "from %s); hidden fingers use the tables' estimate until it is ready", prof.name, n, path)
+    state = _BUILDS[prof.name] = BuildProgress(prof.name, n, 0, time.monotonic())
+    tenth = max(n // 10, 1)
+
+    def step(k: int) -> None:
+        before = state.done
+        state.done += k
+        if state.done // tenth > before // tenth and state.done < n:
+            log.info("posture model for %s: %d %% (%d of %d postures, %.0f s)", prof.name, 100 * state.done // n,
+                     state.done, n, time.monotonic() - state.started_s)
+        if progress is not None:
+            progress(k)
+
+    try:
+        model = build_posture_model(prof, camera, n, seed, stop=stop, progress=step)
+    finally:
+        _BUILDS.pop(prof.name, None)
+        state.ended.set()
+    log.info("posture model for %s ready after %.0f s", prof.name, time.monotonic() - state.started_s)
     try:
         model.save(path)
     except OSError as e:
