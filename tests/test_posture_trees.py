@@ -1,0 +1,101 @@
+"""The posture prior's k-d trees: brute force answers as the tree does, live trees are built off the frame thread,
+within a memory budget; and the daemon streams while a posture model is still being built."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from scipy.spatial import cKDTree
+from test_daemon_doubles import FAST, ListSink, PipelineDouble, SourceDouble
+
+from glovedrv.cli.cmd_status import format_status
+from glovedrv.daemon import Daemon, DaemonConfig
+from glovedrv.temporal import posture_model as pm
+from glovedrv.temporal.posture_trees import BUILD_AFTER, BruteKnn, TreeSet, tree_bytes
+
+
+def _data(n=3000, d=7, seed=0):
+    return np.random.default_rng(seed).normal(size=(n, d))
+
+
+def test_brute_force_finds_the_trees_neighbours_in_the_trees_order():
+    data = _data()
+    tree, brute = cKDTree(data, leafsize=64), BruteKnn(data)
+    for q in np.random.default_rng(1).normal(size=(20, data.shape[1])):
+        d_t, i_t = tree.query(q, k=64)
+        d_b, i_b = brute.query(q, k=64)
+        np.testing.assert_array_equal(i_b, i_t)
+        np.testing.assert_allclose(d_b, d_t, rtol=1e-12)
+        r = 0.5 * float(d_t[40] + d_t[41])  # between two distances: no point on the boundary
+        assert sorted(brute.query_ball_point(q, r)) == sorted(tree.query_ball_point(q, r))
+
+
+def test_batch_use_builds_on_the_callers_thread():
+    ts = TreeSet()
+    t = ts.get((0,), lambda: _data())
+    assert isinstance(t, cKDTree) and (0,) in ts and ts.get((0,), lambda: 1 / 0) is t
+
+
+def test_live_use_answers_by_brute_force_until_the_background_tree_is_ready():
+    ts = TreeSet()
+    data = _data()
+    asks = [ts.get((1, 2), lambda: data, live=True) for _ in range(BUILD_AFTER)]
+    assert all(isinstance(a, BruteKnn) for a in asks)  # never a build on the asking thread
+    assert ts.wait_idle(60)
+    t = ts.get((1, 2), lambda: data, live=True)
+    assert isinstance(t, cKDTree) and t.data is data or np.shares_memory(t.data, data)  # no second copy
+
+
+def test_live_trees_keep_to_the_budget_least_recently_used_first():
+    one = tree_bytes(cKDTree(_data()))
+    ts = TreeSet(budget_bytes=int(2.5 * one))
+    for key in [(0,), (1,), (0,), (2,)]:  # (1,) is the least recently used when (2,) comes
+        for _ in range(BUILD_AFTER):
+            ts.get(key, lambda: _data(), live=True)
+        assert ts.wait_idle(60)
+    assert sorted(ts.keys()) == [(0,), (2,)] and ts.evicted == 1 and ts.nbytes() <= ts.budget_bytes
+
+
+class _BuildingWarmUp(PipelineDouble):
+    """A pipeline whose warm-up is a posture-model build in progress until released."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.release = threading.Event()
+
+    def warm_up(self) -> None:
+        pm._BUILDS["newhand"] = pm.BuildProgress("newhand", 1000, 250, 0.0)
+        try:
+            self.release.wait(60)
+        finally:
+            pm._BUILDS.pop("newhand", None)
+
+
+class _CountingSink(ListSink):
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n, self.enough = n, threading.Event()
+
+    def send(self, estimate) -> None:
+        super().send(estimate)
+        if len(self.got) >= self.n:
+            self.enough.set()
+
+
+def test_the_daemon_streams_while_a_posture_model_is_built_and_status_shows_its_progress():
+    pipe, sink = _BuildingWarmUp(), _CountingSink(5)
+    d = Daemon(SourceDouble(n=None), pipe, [sink], config=DaemonConfig(stats_interval_s=0, sink_policy=FAST,
+                                                                       warm_up_s=60.0))
+    try:
+        with d:
+            th = threading.Thread(target=d.run)
+            th.start()
+            assert sink.enough.wait(30)  # frames flow although the warm-up has not returned
+            st = d.status()
+            d.stop("test")
+            th.join(10)
+    finally:
+        pipe.release.set()
+    assert st["model_builds"][0]["profile"] == "newhand" and st["model_builds"][0]["percent"] == 25.0
+    assert "posture model for newhand: building, 25 %" in format_status(st)
