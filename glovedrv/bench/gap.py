@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     from glovedrv.pipeline import call_strategies
 
     call_strategies(pipe.strategies, "prebuild")
+    call_strategies(pipe.strategies, "wait_trees")  # the trees a stream builds first, built before timing
     for f in frames[:50]:
         pipe.process(f)
     gc.collect()

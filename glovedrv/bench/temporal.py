@@ -145,6 +145,7 @@ def build_path(name: str, prof: HandProfile, cam, tables, posture_model: str | N
     pipe = build_pipeline(ComponentContext(prof, cam, settings), collect(pm), tables=tables)
     if "posture" in pipe.strategies and name != "tables":  # steady state, as in the daemon's background load
         call_strategies({"posture": pipe.strategies["posture"]}, "prebuild")
+        call_strategies({"posture": pipe.strategies["posture"]}, "wait_trees")
     return pipe
 
 

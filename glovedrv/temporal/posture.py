@@ -137,8 +137,10 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
-# the trees a live stream builds first (prebuild), in the background: every tip seen, none seen
-PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), ())
+# the trees a live stream builds first (prebuild), in the background, as many as the memory budget holds: every
+# tip seen, none seen, then the long fingers' tips seen and the thumb's hidden, and so on (the budget then stays
+# full: a tree built later replaces the least recently used, so memory stays flat while streaming)
+PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), (), (1, 2, 3, 4), (0,), (1, 2), (0, 1, 2))
 
 
 def _weighted_median(values: Arr, w: Arr) -> Arr:
@@ -203,7 +205,7 @@ class PostureStrategy:
             self._use(model)
 
     def _use(self, model: PostureModel, *, prebuild: bool = False) -> None:
-        """Publish ``model`` (its query columns; with ``prebuild`` every k-d tree first, cancellable)."""
+        """Publish ``model`` (its query columns; with ``prebuild``, or once live, trees are built in the background)."""
         a, f = model.angles_deg, model.features
         base = np.column_stack([np.log(f[:, 0]) / TOL["log_area"], np.log(f[:, 1]) / TOL["log_perimeter"],
                                 f[:, 2] / TOL["aspect"], f[:, 3] / TOL["roll_deg"], f[:, 4] / TOL["pitch_deg"]])
@@ -406,7 +408,7 @@ class PostureStrategy:
         cols = self._columns.get(key := tuple(hidden))
         if cols is None:
             cols = self._columns[key] = np.concatenate([np.arange(4 * r, 4 * r + 4) for r in hidden])
-        nb = model.angles_deg.reshape(-1, 20)[idx[:, None], cols]  # (k, C), C = 4 * len(hidden)
+        nb = model.angle_rows(idx, cols)  # (k, C), C = 4 * len(hidden)
         data = tree.data
         # the P(hidden) columns (last) only select neighbours: the query sits at their cap, so a regression
         # on them would extrapolate every hidden finger toward a fist

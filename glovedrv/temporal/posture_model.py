@@ -50,12 +50,31 @@ class PostureModel:
 
     ``hidden_p``: (5, len(:data:`HIDDEN_GRID_PCT`)) probability that a finger's tip is hidden in the
     rendered view at each grid flexion (None in models saved before it existed: no hidden conditioning).
+    ``angles``: the angles as stored: degrees (float64), or with ``angle_step_deg`` > 0 int16 steps of that
+    size (a shipped model, :mod:`glovedrv.temporal.posture_shipped`: a quarter of the memory);
+    :attr:`angles_deg` and :meth:`angle_rows` give degrees either way.
     """
 
-    angles_deg: Arr
+    angles: npt.NDArray[np.float64] | npt.NDArray[np.int16]
     features: Arr
     geometry: str = ""
     hidden_p: Arr | None = None
+    angle_step_deg: float = 0.0
+
+    @property
+    def angles_deg(self) -> Arr:
+        """(N, 5, 4) degrees (decoded into a new array when stored as steps)."""
+        if self.angle_step_deg:
+            return self.angles.astype(np.float64) * self.angle_step_deg
+        return self.angles  # type: ignore[return-value]
+
+    def angle_rows(self, idx: npt.NDArray[np.intp], cols: npt.NDArray[np.intp]) -> Arr:
+        """(len(idx), len(cols)) degrees: postures ``idx``, flat joint columns ``cols`` (finger row * 4 + joint)."""
+        got = self.angles.reshape(-1, 20)[idx[:, None], cols]
+        return got.astype(np.float64) * self.angle_step_deg if self.angle_step_deg else got
+
+    def __len__(self) -> int:
+        return int(self.angles.shape[0])
 
     def save(self, path: str | os.PathLike[str]) -> None:
         p = Path(path)

@@ -11,9 +11,10 @@ built-in profiles' models are built once by ``python tools/build_models.py`` and
 - ``model.json``: the profile geometry key the model answers for and the **fingerprint** of its build inputs
   (:func:`fingerprint`): that key plus the source of every module the build runs.
 
-The arrays are plain ``.npy`` files, opened memory-mapped and decoded once (a few milliseconds). A model whose
-fingerprint does not match the running code is not used: the caller builds the model as for any other profile
-and logs why (tests/test_shipped_models.py fails on such a model, so a release rebuilds them).
+The arrays are plain ``.npy`` files, read in a few milliseconds; the angles stay int16 steps in memory (4 MB
+instead of 16: :meth:`~glovedrv.temporal.posture_model.PostureModel.angle_rows` decodes the rows a frame needs).
+A model whose fingerprint does not match the running code is not used: the caller builds the model as for any
+other profile and logs why (tests/test_shipped_models.py fails on such a model, so a release rebuilds them).
 """
 
 from __future__ import annotations
@@ -116,7 +117,7 @@ def read_meta(directory: Path) -> dict[str, Any] | None:
 
 
 def load_shipped_dir(directory: Path) -> PostureModel:
-    """The model stored in ``directory`` (memory-mapped, decoded to float64)."""
+    """The model stored in ``directory`` (its angles kept as int16 steps, its features decoded to float64)."""
     meta = read_meta(directory)
     if meta is None or meta.get("format") != FORMAT:
         raise ValueError(f"{directory}: no shipped posture model of format {FORMAT}")
@@ -127,7 +128,7 @@ def load_shipped_dir(directory: Path) -> PostureModel:
     hp = np.load(hp_path, allow_pickle=False).astype(float) if hp_path.is_file() else None
     if angles.ndim != 3 or angles.shape[1:] != (5, 4) or feats.shape != (angles.shape[0], 5):
         raise ValueError(f"{directory}: posture arrays of shapes {angles.shape}, {feats.shape}")
-    return PostureModel(angles.astype(np.float64) * step, feats.astype(np.float64), str(meta["geometry"]), hp)
+    return PostureModel(np.array(angles, dtype=np.int16), feats.astype(np.float64), str(meta["geometry"]), hp, step)
 
 
 def find_shipped_meta(prof: HandProfile, key: str, *, root: Path | None = None) -> Path | None:

@@ -29,8 +29,8 @@ Key = tuple[int, ...]
 # dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
 # under load)
 LEAF_SIZE = 64
-# live: trees kept per model, about four of 100 000 postures (10-15 columns each)
-TREE_BUDGET_BYTES = 48 * 2 ** 20
+# live: trees kept per model, about three of 100 000 postures (10-15 columns each)
+TREE_BUDGET_BYTES = 32 * 2 ** 20
 BRUTE_CHUNK = 4096  # rows per block of a brute-force distance pass (bounds its temporary memory)
 BUILD_AFTER = 2  # live: a missing tree is built once this many frames asked for it (brute force until then)
 
@@ -172,11 +172,12 @@ class TreeSet:
                     return
                 key, columns = self._queue.pop(0)
                 brute = self._pending.get(key)
-                full = sum(tree_bytes(t) for t in self._trees.values()) >= self.budget_bytes
-            if brute is None and full:  # a prefetch past the budget: left for when a frame needs it
-                continue
+                used = sum(tree_bytes(t) for t in self._trees.values())
             try:
-                tree = _build(brute.data if brute is not None else columns())
+                data = brute.data if brute is not None else columns()
+                if brute is None and used + data.nbytes + 8 * len(data) > self.budget_bytes:
+                    continue  # a prefetch that would not fit: left for when a frame needs it
+                tree = _build(data)
             except Exception:  # noqa: BLE001 - the brute force keeps answering; try again on next need
                 log.exception("building a posture k-d tree failed")
                 with self._lock:
