@@ -10,7 +10,9 @@ Figures (each run in a child process of the interpreter under test, so both side
 
 - ``start``: ``glovedrv run --source synthetic:demo`` to its first UDP datagram, caches warm (one untimed run
   first), seconds;
-- ``fresh``: the same with a fresh ``HOME`` and XDG folders (a first run on a new machine), seconds;
+- ``start_inproc``: the same with ``--render-in-process`` (no render process to wait for: the daemon's own
+  start-up, as with a camera that opens at once);
+- ``fresh``: the same (render process) with a fresh ``HOME`` and XDG folders (a first run on a new machine), seconds;
 - ``rss``: the daemon's resident memory (``VmRSS``, MiB) after ``--seconds`` of streaming the demo, and its peak;
 - ``daemon``: ``python -m glovedrv.bench.daemon --pipeline estimator --repeats 1`` -- capture -> datagram
   latency p50 / p99 (ms) and CPU % of one core at 30 fps;
@@ -41,10 +43,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-FIGURES = ("start", "fresh", "rss", "daemon", "estimate")
+FIGURES = ("start", "start_inproc", "fresh", "rss", "daemon", "estimate")
 # (figure key, label, unit, target) in table order
 ROWS = (
     ("start_s", "run -> first datagram, caches warm", "s", "<= 1.0"),
+    ("start_inproc_s", "  the same, rendering in the daemon", "s", "-"),
     ("fresh_s", "run -> first datagram, fresh HOME", "s", "<= 2.0"),
     ("rss_mib", "daemon RSS while streaming", "MiB", "<= 200"),
     ("hwm_mib", "daemon peak RSS (VmHWM)", "MiB", "-"),
@@ -75,15 +78,16 @@ class Side:
         return env
 
 
-def first_datagram(side: Side, env: dict[str, str], frames: int = 3) -> float:
-    """Seconds from starting ``glovedrv run`` to its first datagram (the run then ends after ``frames``)."""
+def first_datagram(side: Side, env: dict[str, str], frames: int = 3, *extra: str) -> float:
+    """Seconds from starting ``glovedrv run`` (with ``extra`` options) to its first datagram (the run then ends
+    after ``frames``)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(TIMEOUT_S)
         port = sock.getsockname()[1]
         t0 = time.perf_counter()
         proc = subprocess.Popen(side.cmd("run", "--source", "synthetic:demo", "--sink", f"udp://127.0.0.1:{port}",
-                                         "--frames", str(frames), "--no-control", "--log-file", "none"),
+                                         "--frames", str(frames), "--no-control", "--log-file", "none", *extra),
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
             sock.recv(65536)
@@ -225,6 +229,8 @@ def where_from(side: Side) -> str:
 def measure(fig: str, side: Side, args: argparse.Namespace, frames: tuple[Path, Path] | None) -> dict[str, float]:
     if fig == "start":
         return {"start_s": first_datagram(side, side.environ())}
+    if fig == "start_inproc":
+        return {"start_inproc_s": first_datagram(side, side.environ(), 3, "--render-in-process")}
     if fig == "fresh":
         with fresh_home() as env:
             return {"fresh_s": first_datagram(side, side.environ(**env))}
@@ -272,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         frames = None
         if "estimate" in figs:
             frames = render_frames(Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="glovedrv-perf-"))))
-        if "start" in figs:  # warm the caches: one untimed run each
+        if "start" in figs or "start_inproc" in figs:  # warm the caches: one untimed run each
             for s in sides:
                 first_datagram(s, s.environ())
         results: dict[str, dict[str, list[float]]] = {s.name: {} for s in sides}

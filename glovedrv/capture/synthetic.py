@@ -78,8 +78,8 @@ def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
-    with contextlib.suppress(OSError):  # the stand-in camera yields the CPU to the daemon it feeds
-        os.nice(RENDER_NICE)
+    niced = False  # the stand-in camera yields the CPU to the daemon it feeds -- once its first frame is out,
+    # so that on a busy machine the daemon's start-up does not wait seconds for a low-priority first render
     camera = CameraProfile.model_validate(camera_data)
     cam = make_camera(load_hands(hand_data), camera, options)
     blocks: dict[str, shared_memory.SharedMemory] = {}
@@ -104,6 +104,10 @@ def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
                     np.ndarray(image.shape, image.dtype, buffer=shm.buf)[...] = image
                     image = ("shm", image.shape, image.dtype.str)
                 conn.send((seq, image, res.truth, None, time.perf_counter() - t0))
+                if not niced:
+                    niced = True
+                    with contextlib.suppress(OSError):
+                        os.nice(RENDER_NICE)
             except Exception as e:  # noqa: BLE001 - reported to the parent, which stops the source
                 conn.send((seq, None, None, f"{type(e).__name__}: {e}"))
     finally:
