@@ -12,16 +12,24 @@ from test_daemon_doubles import FAST, ListSink, PipelineDouble, SourceDouble
 from glovedrv.cli.cmd_status import format_status
 from glovedrv.daemon import Daemon, DaemonConfig
 from glovedrv.temporal import posture_model as pm
-from glovedrv.temporal.posture_trees import BUILD_AFTER, BruteKnn, TreeSet, tree_bytes
+from glovedrv.temporal.posture_trees import BUILD_AFTER, BruteKnn, ColumnBlocks, TreeSet, tree_bytes
 
 
 def _data(n=3000, d=7, seed=0):
     return np.random.default_rng(seed).normal(size=(n, d))
 
 
+def _blocks(data, widths=(3, 2, 1, 1)):
+    """``data`` as column blocks of these widths (side by side)."""
+    at = np.cumsum((0, *widths))
+    return ColumnBlocks([np.ascontiguousarray(data[:, a:b]) for a, b in zip(at[:-1], at[1:], strict=True)])
+
+
 def test_brute_force_finds_the_trees_neighbours_in_the_trees_order():
     data = _data()
-    tree, brute = cKDTree(data, leafsize=64), BruteKnn(data)
+    tree, brute = cKDTree(data, leafsize=64), BruteKnn(_blocks(data))
+    np.testing.assert_array_equal(brute.data.dense(), data)
+    np.testing.assert_array_equal(brute.data[np.array([5, 2]), :4], data[[5, 2], :4])
     for q in np.random.default_rng(1).normal(size=(20, data.shape[1])):
         d_t, i_t = tree.query(q, k=64)
         d_b, i_b = brute.query(q, k=64)
@@ -33,18 +41,19 @@ def test_brute_force_finds_the_trees_neighbours_in_the_trees_order():
 
 def test_batch_use_builds_on_the_callers_thread():
     ts = TreeSet()
-    t = ts.get((0,), lambda: _data())
+    t = ts.get((0,), lambda: _blocks(_data()))
     assert isinstance(t, cKDTree) and (0,) in ts and ts.get((0,), lambda: 1 / 0) is t
 
 
 def test_live_use_answers_by_brute_force_until_the_background_tree_is_ready():
     ts = TreeSet()
     data = _data()
-    asks = [ts.get((1, 2), lambda: data, live=True) for _ in range(BUILD_AFTER)]
-    assert all(isinstance(a, BruteKnn) for a in asks)  # never a build on the asking thread
+    asks = [ts.get((1, 2), lambda: _blocks(data), live=True) for _ in range(BUILD_AFTER)]
+    assert all(isinstance(a, BruteKnn) for a in asks) and len({id(a) for a in asks}) == 1  # one, reused
     assert ts.wait_idle(60)
-    t = ts.get((1, 2), lambda: data, live=True)
-    assert isinstance(t, cKDTree) and t.data is data or np.shares_memory(t.data, data)  # no second copy
+    t = ts.get((1, 2), lambda: 1 / 0, live=True)
+    assert isinstance(t, cKDTree)
+    np.testing.assert_array_equal(t.data, data)
 
 
 def test_live_trees_keep_to_the_budget_least_recently_used_first():
@@ -52,7 +61,7 @@ def test_live_trees_keep_to_the_budget_least_recently_used_first():
     ts = TreeSet(budget_bytes=int(2.5 * one))
     for key in [(0,), (1,), (0,), (2,)]:  # (1,) is the least recently used when (2,) comes
         for _ in range(BUILD_AFTER):
-            ts.get(key, lambda: _data(), live=True)
+            ts.get(key, lambda: _blocks(_data()), live=True)
         assert ts.wait_idle(60)
     assert sorted(ts.keys()) == [(0,), (2,)] and ts.evicted == 1 and ts.nbytes() <= ts.budget_bytes
 
@@ -99,3 +108,15 @@ def test_the_daemon_streams_while_a_posture_model_is_built_and_status_shows_its_
         pipe.release.set()
     assert st["model_builds"][0]["profile"] == "newhand" and st["model_builds"][0]["percent"] == 25.0
     assert "posture model for newhand: building, 25 %" in format_status(st)
+
+
+def test_brute_force_ranks_every_row_exactly_when_the_quick_ranking_could_miss_one(monkeypatch):
+    from glovedrv.temporal import posture_trees
+
+    monkeypatch.setattr(posture_trees, "BRUTE_SPARE", 0)  # no spare candidates: the check must fall back
+    data = _data(seed=4)
+    q = np.random.default_rng(5).normal(size=data.shape[1])
+    d_t, i_t = cKDTree(data).query(q, k=32)
+    d_b, i_b = BruteKnn(_blocks(data)).query(q, k=32)
+    np.testing.assert_array_equal(i_b, i_t)
+    np.testing.assert_allclose(d_b, d_t, rtol=1e-12)

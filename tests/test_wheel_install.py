@@ -85,6 +85,14 @@ def test_the_installed_wheel_works_from_an_empty_folder(installed, user_env, han
     where = subprocess.run([str(installed / "python"), "-c", "import glovedrv; print(glovedrv.__file__)"],
                            cwd=cwd, env=env, capture_output=True, text=True, check=True, timeout=COMMAND_S)
     assert Path(where.stdout.strip()).is_relative_to(installed.parent)
+    # the built-in profiles' posture models ship in the wheel: nothing to build with an empty cache
+    fresh = {**env, "XDG_CACHE_HOME": str(cwd / "empty-cache")}
+    shipped = subprocess.run([str(installed / "python"), "-c",
+                              "from glovedrv.profile.io import load_hand_profile as p\n"
+                              "from glovedrv.temporal.posture_model import is_cached\n"
+                              "print(is_cached(p('default_right')), is_cached(p('default_left')))"],
+                             cwd=cwd, env=fresh, capture_output=True, text=True, check=True, timeout=COMMAND_S)
+    assert shipped.stdout.split() == ["True", "True"], shipped.stderr[-2000:]
 
     assert glovedrv(installed, user_env, "--version").stdout.strip() == f"glovedrv {VERSION}"
     plugins = glovedrv(installed, user_env, "plugins").stdout

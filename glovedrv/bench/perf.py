@@ -16,8 +16,8 @@ Figures (each run in a child process of the interpreter under test, so both side
 - ``rss``: the daemon's resident memory (``VmRSS``, MiB) after ``--seconds`` of streaming the demo, and its peak;
 - ``daemon``: ``python -m glovedrv.bench.daemon --pipeline estimator --repeats 1`` -- capture -> datagram
   latency p50 / p99 (ms) and CPU % of one core at 30 fps;
-- ``estimate``: ``glovedrv estimate`` on frames of the ``hidden_motion`` motion (hidden fingers), PNG decode
-  included: the marginal time per frame, (t(120 frames) - t(30 frames)) / 90, ms.
+- ``estimate``: ``glovedrv estimate --json`` on 120 frames of the ``hidden_motion`` motion (hidden fingers), PNG
+  decode included: the time per frame once it runs (between the output lines of frame 20 and the last), ms.
 
 ``--against REV`` checks REV out into a temporary git worktree and runs it with this interpreter and REV's source
 first on ``PYTHONPATH`` (so the same dependencies); ``--against PATH`` takes another checkout's Python instead.
@@ -56,7 +56,7 @@ ROWS = (
     ("cpu_pct", "daemon CPU at 30 fps", "% core", "<= 10"),
     ("estimate_ms", "estimate per frame, hidden fingers", "ms", "<= 3"),
 )
-FRAMES_SMALL, FRAMES_BIG = 30, 120
+FRAMES, SKIP_FRAMES = 120, 20  # estimate: frames rendered, and the first ones left out (history filling)
 TIMEOUT_S = 300.0
 
 
@@ -169,32 +169,27 @@ def daemon_latency(side: Side, seconds: float) -> dict[str, float]:
     return {"lat_p50": float(m[1]), "lat_p99": float(m[2]), "cpu_pct": float(m[3])}
 
 
-def render_frames(root: Path) -> tuple[Path, Path]:
-    """Folders of the first :data:`FRAMES_SMALL` and :data:`FRAMES_BIG` frames of ``hidden_motion`` (rendered once,
-    by this checkout, for both sides)."""
-    big, small = root / "big", root / "small"
+def render_frames(root: Path) -> Path:
+    """A folder of :data:`FRAMES` frames of ``hidden_motion`` (rendered once, by this checkout, for both sides)."""
+    out = root / "frames"
     subprocess.run([sys.executable, "-m", "glovedrv.cli.main", "render", "--motion", "hidden_motion", "--out",
-                    str(big), "--frames", str(FRAMES_BIG), "--no-mask", "--noise", "2"], check=True,
+                    str(out), "--frames", str(FRAMES), "--no-mask", "--noise", "2"], check=True,
                    stdout=subprocess.DEVNULL)
-    small.mkdir()
-    frames = sorted(p for p in big.iterdir() if p.suffix == ".png")
-    if len(frames) < FRAMES_BIG:
-        raise RuntimeError(f"rendered {len(frames)} frames, wanted {FRAMES_BIG}")
-    for p in frames[:FRAMES_SMALL]:
-        (small / p.name).symlink_to(p)
-    return small, big
+    if len(list(out.glob("*.png"))) < FRAMES:
+        raise RuntimeError(f"rendered fewer than {FRAMES} frames into {out}")
+    return out
 
 
-def estimate_marginal(side: Side, small: Path, big: Path) -> dict[str, float]:
-    """Marginal ms per frame of ``glovedrv estimate --json`` (start-up and model load cancel out)."""
-    def timed(d: Path) -> float:
-        t0 = time.perf_counter()
-        subprocess.run(side.cmd("estimate", str(d), "--json"), env=side.environ(), check=True,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=TIMEOUT_S)
-        return time.perf_counter() - t0
-
-    t_small, t_big = timed(small), timed(big)
-    return {"estimate_ms": 1e3 * (t_big - t_small) / (FRAMES_BIG - FRAMES_SMALL)}
+def estimate_marginal(side: Side, frames: Path) -> dict[str, float]:
+    """Time per frame of ``glovedrv estimate --json`` once it runs (start-up and model load left out): the time
+    between the output lines of frames :data:`SKIP_FRAMES` and the last, over the frames between."""
+    proc = subprocess.Popen(side.cmd("estimate", str(frames), "--json"), env=side.environ(PYTHONUNBUFFERED="1"),
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    assert proc.stdout is not None
+    stamps = [time.perf_counter() for _ in iter(proc.stdout.readline, b"")]
+    if proc.wait(TIMEOUT_S) != 0 or len(stamps) != FRAMES:
+        raise RuntimeError(f"{side.name}: glovedrv estimate exited {proc.returncode} after {len(stamps)} frames")
+    return {"estimate_ms": 1e3 * (stamps[-1] - stamps[SKIP_FRAMES]) / (FRAMES - 1 - SKIP_FRAMES)}
 
 
 @contextlib.contextmanager
@@ -226,7 +221,7 @@ def where_from(side: Side) -> str:
     return out.stdout.strip()
 
 
-def measure(fig: str, side: Side, args: argparse.Namespace, frames: tuple[Path, Path] | None) -> dict[str, float]:
+def measure(fig: str, side: Side, args: argparse.Namespace, frames: Path | None) -> dict[str, float]:
     if fig == "start":
         return {"start_s": first_datagram(side, side.environ())}
     if fig == "start_inproc":
@@ -239,7 +234,7 @@ def measure(fig: str, side: Side, args: argparse.Namespace, frames: tuple[Path, 
     if fig == "daemon":
         return daemon_latency(side, args.seconds)
     assert frames is not None
-    return estimate_marginal(side, *frames)
+    return estimate_marginal(side, frames)
 
 
 def table(sides: list[Side], results: dict[str, dict[str, list[float]]]) -> str:

@@ -89,7 +89,7 @@ from glovedrv.temporal.posture_model import (
     posture_model_for,
     trees_for,
 )
-from glovedrv.temporal.posture_trees import TreeSet
+from glovedrv.temporal.posture_trees import ColumnBlocks, TreeSet
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -152,13 +152,13 @@ def _weighted_median(values: Arr, w: Arr) -> Arr:
     return values[order[pick, cols], cols]
 
 
-def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...]) -> Arr:
+def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...]) -> ColumnBlocks:
     """The k-d tree's data for a set of answered fingers: base features, the answered fingers' columns,
     then (when the model has a visibility curve) the other fingers' P(hidden) columns."""
     cols = [base, *(per[r] for r in answered)]
     if hidden is not None:
         cols += [hidden[r] for r in range(5) if r not in answered]
-    return np.column_stack(cols)
+    return ColumnBlocks(cols)
 
 
 class PostureStrategy:
@@ -288,7 +288,7 @@ class PostureStrategy:
         """Block until the trees queued by :meth:`prebuild` (or a frame) are built; False on timeout."""
         return self._trees.wait_idle(timeout_s) if self._trees is not None else True
 
-    def _columns_for(self, answered: tuple[int, ...]) -> Arr:
+    def _columns_for(self, answered: tuple[int, ...]) -> ColumnBlocks:
         return _columns(self._base, self._per_finger, self._hidden, answered)
 
     def reset(self) -> None:

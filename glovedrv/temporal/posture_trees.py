@@ -29,39 +29,92 @@ Key = tuple[int, ...]
 # dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
 # under load)
 LEAF_SIZE = 64
-# live: trees kept per model, about three of 100 000 postures (10-15 columns each)
-TREE_BUDGET_BYTES = 32 * 2 ** 20
-BRUTE_CHUNK = 4096  # rows per block of a brute-force distance pass (bounds its temporary memory)
-BUILD_AFTER = 2  # live: a missing tree is built once this many frames asked for it (brute force until then)
+# live: trees kept per model, about four of 100 000 postures (10-15 columns each)
+TREE_BUDGET_BYTES = 40 * 2 ** 20
+BRUTE_SPARE = 64  # brute force: candidates ranked exactly beyond the k asked for
+BUILD_AFTER = 3  # live: a missing tree is built once this many frames asked for it (brute force until then)
+BRUTE_KEEP = 2  # live: brute-force columns kept for sets of fingers asked for but not built
+
+
+class ColumnBlocks:
+    """The (N, D) query columns of one tree as the blocks they are made of (each (N, d_i), side by side): brute
+    force reads them in place, :meth:`dense` stacks them for a tree."""
+
+    def __init__(self, blocks: list[Arr]) -> None:
+        self.blocks = blocks
+        self.n = int(blocks[0].shape[0])
+        self.width = sum(int(b.shape[1]) for b in blocks)
+        self.nbytes = 8 * self.n * self.width
+
+    def dense(self) -> Arr:
+        return np.column_stack(self.blocks)
+
+    def rows(self, idx: npt.NDArray[np.intp]) -> Arr:
+        """(len(idx), D) the rows ``idx``, as :meth:`dense` would give them."""
+        return np.concatenate([b[idx] for b in self.blocks], axis=1)
+
+    def __getitem__(self, key: Any) -> Arr:  # data[idx] and data[idx, :d], as the callers of tree.data index it
+        if isinstance(key, tuple):
+            return self.rows(key[0])[(slice(None), *key[1:])]
+        return self.rows(key)
+
+
+def row_norms(block: Arr) -> Arr:
+    """(N,) squared norms of the rows of ``block`` (N, d)."""
+    return np.einsum("ij,ij->i", block, block)
 
 
 class BruteKnn:
-    """Exact nearest neighbours over ``data`` (N, D) by brute force, with the part of cKDTree's interface that
-    :class:`~glovedrv.temporal.knn_cache.CoherentKnn` uses (``n``, ``data``, ``query``, ``query_ball_point``).
+    """Exact nearest neighbours over ``data`` (:class:`ColumnBlocks`) by brute force, with the part of cKDTree's
+    interface that :class:`~glovedrv.temporal.knn_cache.CoherentKnn` and the posture prior use (``n``, ``data``,
+    ``query``, ``query_ball_point``).
 
-    The neighbours and their order are the tree's; distances may differ from the tree's in the last bits."""
+    Every row is ranked by ``|x|^2 - 2 x.q`` (one product per column block, no copy of the columns); the
+    distances of the leading candidates are then computed exactly from ``x - q``, and when rounding could have
+    left a nearer row out, every row is (never in practice). The neighbours and their order are the tree's;
+    distances may differ from the tree's in the last bits."""
 
-    def __init__(self, data: Arr) -> None:
+    def __init__(self, data: ColumnBlocks) -> None:
         self.data = data
-        self.n = int(data.shape[0])
+        self.n = data.n
+        self._sq = sum((row_norms(b) for b in data.blocks[1:]), row_norms(data.blocks[0]))  # (N,) |x|^2
+        self._sq_max = float(self._sq.max(initial=0.0))
 
-    def distances(self, q: Arr) -> Arr:
-        """(N,) Euclidean distances of every row to ``q`` (D,)."""
-        out = np.empty(self.n)
-        for s in range(0, self.n, BRUTE_CHUNK):
-            diff = self.data[s:s + BRUTE_CHUNK] - q
-            out[s:s + len(diff)] = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        return out
+    def _exact(self, rows: npt.NDArray[np.intp], q: Arr) -> Arr:
+        diff = self.data.rows(rows) - q
+        return np.sqrt(np.einsum("ij,ij->i", diff, diff))
+
+    def _ranking(self, q: Arr) -> tuple[Arr, float]:
+        """(N,) |x - q|^2 up to rounding (within ``tol``), and ``tol``."""
+        dot = np.zeros(self.n)
+        at = 0
+        for b in self.data.blocks:  # einsum, not BLAS: a threaded product on a busy 2-core machine was ~4x slower
+            w = b.shape[1]
+            dot += np.einsum("ij,j->i", b, q[at:at + w])
+            at += w
+        qq = float(q @ q)
+        # |x|^2 - 2 x.q + |q|^2 is off by a few ulps of its largest term (~1e-16 relative): 1e-12 is a wide margin
+        return self._sq - 2.0 * dot + qq, 1e-12 * (self._sq_max + qq + 1.0)
 
     def query(self, q: Arr, k: int = 1) -> tuple[Arr, npt.NDArray[np.intp]]:
-        d = self.distances(np.asarray(q, dtype=np.float64))
+        q = np.asarray(q, dtype=np.float64)
         k = min(int(k), self.n)
-        part = np.argpartition(d, k - 1)[:k] if self.n > k else np.arange(self.n)
-        order = part[np.argsort(d[part], kind="stable")]
-        return d[order], order
+        approx, tol = self._ranking(q)
+        m = min(self.n, k + BRUTE_SPARE)
+        rows = np.argpartition(approx, m - 1)[:m] if self.n > m else np.arange(self.n)
+        d = self._exact(rows, q)
+        order = np.argsort(d, kind="stable")[:k]
+        if m < self.n and float(d[order[-1]]) ** 2 + 2.0 * tol >= float(approx[rows].max()):
+            rows = np.arange(self.n)  # a row left out might be as near: rank them all exactly
+            d = self._exact(rows, q)
+            order = np.argsort(d, kind="stable")[:k]
+        return d[order], rows[order]
 
     def query_ball_point(self, q: Arr, r: float) -> npt.NDArray[np.intp]:
-        return np.flatnonzero(self.distances(np.asarray(q, dtype=np.float64)) <= r)
+        q = np.asarray(q, dtype=np.float64)
+        approx, tol = self._ranking(q)
+        rows = np.flatnonzero(approx <= r * r + 2.0 * tol)
+        return rows[self._exact(rows, q) <= r]
 
 
 def tree_bytes(tree: Any) -> int:
@@ -75,17 +128,18 @@ class TreeSet:
     """The k-d trees of one model by answered-finger set; live, least recently used first out past ``budget_bytes``.
 
     ``get(key, columns, live)`` returns the tree for ``key``, building it from ``columns()`` (the (N, D) query
-    columns) when missing: on the caller's thread, or with ``live`` on a background thread, returning a
-    :class:`BruteKnn` over the same columns until it is ready. Once used live, the set keeps to its budget
-    (a batch caller then rebuilds a dropped tree: the same tree, the same answers). Thread-safe.
+    columns, :class:`ColumnBlocks`) when missing: on the caller's thread, or with ``live`` on a background
+    thread, returning a :class:`BruteKnn` over the same columns until it is ready. Once used live, the set keeps
+    to its budget (a batch caller then rebuilds a dropped tree: the same tree, the same answers). Thread-safe.
     """
 
     def __init__(self, budget_bytes: int = TREE_BUDGET_BYTES) -> None:
         self.budget_bytes = int(budget_bytes)
         self._trees: OrderedDict[Key, Any] = OrderedDict()
         self._asked: dict[Key, int] = {}  # live: how many frames asked for each missing tree
+        self._brutes: OrderedDict[Key, BruteKnn] = OrderedDict()  # live: the last few asked, not (yet) built
         self._pending: dict[Key, BruteKnn] = {}  # being built in the background: answered by brute force
-        self._queue: list[tuple[Key, Callable[[], Arr]]] = []
+        self._queue: list[tuple[Key, Callable[[], ColumnBlocks]]] = []
         self._lock = threading.Lock()
         self._idle = threading.Event()
         self._idle.set()
@@ -123,7 +177,7 @@ class TreeSet:
         """Block until no background build is queued or running; False on timeout."""
         return self._idle.wait(timeout_s)
 
-    def get(self, key: Key, columns: Callable[[], Arr], live: bool = False) -> Any:
+    def get(self, key: Key, columns: Callable[[], ColumnBlocks], live: bool = False) -> Any:
         with self._lock:
             t = self._trees.get(key)
             if t is not None:
@@ -132,25 +186,32 @@ class TreeSet:
             brute = self._pending.get(key)
             if brute is not None:
                 return brute
-        data = columns()
-        if not live:
-            return self._insert(key, _build(data))
-        brute = BruteKnn(data)
+            brute = self._brutes.get(key) if live else None
+        if brute is None:
+            data = columns()
+            if not live:
+                return self._insert(key, _build(data.dense()))
+            brute = BruteKnn(data)
         with self._lock:
             self._asked[key] = n = self._asked.get(key, 0) + 1
-            if n < BUILD_AFTER:  # a set of fingers seen once in a while: brute force, no tree
+            if n < BUILD_AFTER:  # a set of fingers seen once in a while: brute force, no tree (yet)
+                self._brutes[key] = brute
+                self._brutes.move_to_end(key)
+                while len(self._brutes) > BRUTE_KEEP:
+                    self._brutes.popitem(last=False)
                 return brute
+            self._brutes.pop(key, None)
             brute = self._pending.setdefault(key, brute)
-        self._enqueue(key, lambda: data)
+        self._enqueue(key, lambda: brute.data)
         return brute
 
-    def prefetch(self, keys: Iterable[Key], columns: Callable[[Key], Arr]) -> None:
+    def prefetch(self, keys: Iterable[Key], columns: Callable[[Key], ColumnBlocks]) -> None:
         """Queue background builds of ``keys`` (those not built yet), in order, as many as fit the budget; the
         columns are computed on the builder's thread too."""
         for key in keys:
             self._enqueue(key, lambda key=key: columns(key))
 
-    def _enqueue(self, key: Key, columns: Callable[[], Arr]) -> None:
+    def _enqueue(self, key: Key, columns: Callable[[], ColumnBlocks]) -> None:
         with self._lock:
             self.live = True
             if key in self._trees or any(k == key for k, _ in self._queue):
@@ -174,10 +235,10 @@ class TreeSet:
                 brute = self._pending.get(key)
                 used = sum(tree_bytes(t) for t in self._trees.values())
             try:
-                data = brute.data if brute is not None else columns()
-                if brute is None and used + data.nbytes + 8 * len(data) > self.budget_bytes:
+                blocks = brute.data if brute is not None else columns()
+                if brute is None and used + blocks.nbytes + 8 * blocks.n > self.budget_bytes:
                     continue  # a prefetch that would not fit: left for when a frame needs it
-                tree = _build(data)
+                tree = _build(blocks.dense())
             except Exception:  # noqa: BLE001 - the brute force keeps answering; try again on next need
                 log.exception("building a posture k-d tree failed")
                 with self._lock:
