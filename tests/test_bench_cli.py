@@ -58,3 +58,27 @@ def test_the_frame_cache_round_trips_features_without_pickle(tmp_path, hand, cam
     assert _cache.load(tmp_path / "p.npz") is None
     assert _cache.load(tmp_path / "missing.npz") is None
     assert "_cache" not in bench.available()
+
+
+def test_the_perf_bench_compares_two_sides_in_one_table():
+    import pytest
+
+    from glovedrv.bench import perf
+
+    assert bench.takes_option("perf", "--against") and bench.takes_option("perf", "--repeats")
+    assert not bench.takes_option("fk", "--against")
+    with pytest.raises(SystemExit) as e:
+        perf.main(["--figures", "start,nope"])
+    assert e.value.code == 2
+    with perf.against(sys.executable) as old:  # another checkout's python: used as it is
+        assert old.python == sys.executable and old.env == {}
+    new = perf.Side("new", sys.executable)
+    out = perf.table([old, new], {old.name: {"rss_mib": [500.0, 560.0, 570.0]}, new.name: {"rss_mib": [190.0, 180.0,
+                                                                                                         200.0]}})
+    row = next(line for line in out.splitlines() if line.startswith("daemon RSS"))
+    assert row.split()[-4:] == ["190.00", "0.34", "<=", "200"] and "560.00" in row  # medians and their ratio
+    # the daemon bench's realtime line, as it prints it
+    line = ("  realtime #1: 29.9 fps, latency p50 4.13 ms p99 7.25 ms (capture->sendto p50 3.90 ms, of which "
+            "pipeline 3.50 ms, 3.20 ms CPU), CPU 18.9 % of one core (0.5 % reading frames, 18.4 % counted)")
+    m = perf.DAEMON_LINE.search(line)
+    assert m is not None and (m[1], m[2], m[3]) == ("4.13", "7.25", "18.9")

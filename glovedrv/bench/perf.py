@@ -239,14 +239,14 @@ def measure(fig: str, side: Side, args: argparse.Namespace, frames: Path | None)
 
 def table(sides: list[Side], results: dict[str, dict[str, list[float]]]) -> str:
     names = [s.name for s in sides]
-    head = f"{'figure':<38} {'unit':<7}" + "".join(f" {n[:18]:>18}" for n in names)
+    head = f"{'figure':<38} {'unit':<7}" + "".join(f" {n[:20]:>20}" for n in names)
     head += (" new/old" if len(sides) == 2 else "") + "   target"
     lines = [head, "-" * len(head)]
     for key, label, unit, target in ROWS:
         if not any(results[n].get(key) for n in names):
             continue
         med = [statistics.median(results[n][key]) if results[n].get(key) else float("nan") for n in names]
-        row = f"{label:<38} {unit:<7}" + "".join(f" {m:>18.2f}" for m in med)
+        row = f"{label:<38} {unit:<7}" + "".join(f" {m:>20.2f}" for m in med)
         if len(sides) == 2:
             row += f" {med[1] / med[0]:>7.2f}" if med[0] else "       -"
         lines.append(row + f"   {target}")
