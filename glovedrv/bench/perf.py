@@ -85,10 +85,10 @@ def first_datagram(side: Side, env: dict[str, str], frames: int = 3, *extra: str
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(TIMEOUT_S)
         port = sock.getsockname()[1]
+        argv = side.cmd("run", "--source", "synthetic:demo", "--sink", f"udp://127.0.0.1:{port}", "--frames",
+                        str(frames), "--no-control", "--log-file", "none", *extra)
         t0 = time.perf_counter()
-        proc = subprocess.Popen(side.cmd("run", "--source", "synthetic:demo", "--sink", f"udp://127.0.0.1:{port}",
-                                         "--frames", str(frames), "--no-control", "--log-file", "none", *extra),
-                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
             sock.recv(65536)
             took = time.perf_counter() - t0
@@ -138,9 +138,9 @@ def daemon_rss(side: Side, seconds: float) -> dict[str, float]:
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(TIMEOUT_S)
         port = sock.getsockname()[1]
-        proc = subprocess.Popen(side.cmd("run", "--source", "synthetic:demo", "--sink", f"udp://127.0.0.1:{port}",
-                                         "--no-control", "--log-file", "none"),
-                                env=side.environ(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        argv = side.cmd("run", "--source", "synthetic:demo", "--sink", f"udp://127.0.0.1:{port}", "--no-control",
+                        "--log-file", "none")
+        proc = subprocess.Popen(argv, env=side.environ(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             sock.recv(65536)
             end = time.monotonic() + seconds
@@ -183,8 +183,9 @@ def render_frames(root: Path) -> Path:
 def estimate_marginal(side: Side, frames: Path) -> dict[str, float]:
     """Time per frame of ``glovedrv estimate --json`` once it runs (start-up and model load left out): the time
     between the output lines of frames :data:`SKIP_FRAMES` and the last, over the frames between."""
-    proc = subprocess.Popen(side.cmd("estimate", str(frames), "--json"), env=side.environ(PYTHONUNBUFFERED="1"),
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    argv = side.cmd("estimate", str(frames), "--json")
+    proc = subprocess.Popen(argv, env=side.environ(PYTHONUNBUFFERED="1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL)
     assert proc.stdout is not None
     stamps = [time.perf_counter() for _ in iter(proc.stdout.readline, b"")]
     if proc.wait(TIMEOUT_S) != 0 or len(stamps) != FRAMES:
