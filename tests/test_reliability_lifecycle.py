@@ -164,8 +164,10 @@ def test_sigterm_ends_the_daemon_process_within_3_s_at_every_phase(phase):
     r = STOP_TIME.stop_at(phase)
     assert r["exit_code"] == STOP_TIME.expected_code(phase), r
     assert r["exit_s"] < 3.0 and r["children_left"] == 0, r
-    if phase in ("warm-up", "build"):
+    if phase == "warm-up":
         assert r["datagrams"] == 0 and r["stopped_s"] is not None, r  # stopped before anything streamed
+    if phase == "build":  # (the daemon streams while a new hand's model is built: datagrams may have gone out)
+        assert r["stopped_s"] is not None, r
     if phase == "rebuild":
         assert r["stopped_s"] is not None and r["stopped_s"] < 3.0, r
 

@@ -156,8 +156,10 @@ def _stop_at(phase: str, full_teardown: bool, tmp: Path) -> dict:
     hand.write_text(yaml.safe_dump(prof, sort_keys=False))
     rt = tmp / "run"
     env = {**os.environ, "GLOVEDRV_RUNTIME_DIR": str(rt), "GLOVEDRV_HOME": str(tmp / "home")}
-    if phase == "build":
-        env["XDG_CACHE_HOME"] = str(tmp / "cache")  # no model yet: the warm-up builds one
+    if phase == "build":  # a geometry with no shipped model and an empty cache: the model is built
+        env["XDG_CACHE_HOME"] = str(tmp / "cache")
+        prof["fingers"]["index"]["lengths_mm"]["proximal"] = round(45.81 + (os.getpid() % 97 + 1) * 0.011, 3)
+        hand.write_text(yaml.safe_dump(prof, sort_keys=False))
     head = [sys.executable, "-c", FULL_TEARDOWN] if full_teardown else [sys.executable, "-m", "glovedrv"]
     argv = [*head, "run", "--source", "synthetic", "--pipeline", "estimator", "--profile", str(hand),
             "--stats-interval", "0", "--instance", "stop"]
