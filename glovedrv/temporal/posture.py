@@ -138,9 +138,9 @@ HIDDEN_SATURATION = 0.25
 # "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
 # the trees a live stream builds first (prebuild), in the background, as many as the memory budget holds: every
-# tip seen, none seen, only the thumb's, only the index and middle tips (39.7 of the 40 MiB: the budget then stays
-# full, a tree built later replaces the least recently used, so memory stays flat while streaming)
-PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), (), (0,), (1, 2))
+# tip seen, none seen, only the index and middle tips (30.5 of the 32 MiB: the budget then stays full, a tree built
+# later replaces the least recently used, so memory stays flat while streaming)
+PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), (), (1, 2))
 
 
 def _weighted_median(values: Arr, w: Arr) -> Arr:

@@ -29,8 +29,8 @@ Key = tuple[int, ...]
 # dimensions were queried 10-35 % faster than with scipy's default 16 on a quiet machine (within the noise
 # under load)
 LEAF_SIZE = 64
-# live: trees kept per model, about four of 100 000 postures (10-15 columns each)
-TREE_BUDGET_BYTES = 40 * 2 ** 20
+# live: trees kept per model, about three of 100 000 postures (10-15 columns each)
+TREE_BUDGET_BYTES = 32 * 2 ** 20
 BRUTE_SPARE = 64  # brute force: candidates ranked exactly beyond the k asked for
 BUILD_AFTER = 3  # live: a missing tree is built once this many frames asked for it (brute force until then)
 BRUTE_KEEP = 2  # live: brute-force columns kept for sets of fingers asked for but not built
