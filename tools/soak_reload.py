@@ -25,6 +25,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -118,6 +119,11 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
         "reloads": reloads, "edit": edit, "ok_answers": sum(1 for a in answers if a.get("ok")),
         "unchanged_answers": sum(1 for a in answers if a.get("unchanged")),
         "rss_mib_first": round(rss[0], 1) if rss else None, "rss_mib_last": round(rss[-1], 1) if rss else None,
+        # the posture prior's k-d trees are built and dropped within their memory budget as new sets of
+        # visible tips appear, so single samples swing by a few percent: "flat" compares the medians of
+        # the first and the last third of the samples
+        "rss_mib_first_third": round(statistics.median(rss[:max(1, len(rss) // 3)]), 1) if rss else None,
+        "rss_mib_last_third": round(statistics.median(rss[-max(1, len(rss) // 3):]), 1) if rss else None,
         "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
         "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
         "threads_max": max(threads) if threads else None,
@@ -142,7 +148,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object only")
     args = ap.parse_args()
     r = soak(args.reloads, args.edit)
-    rss_growth = (r["rss_mib_last"] - r["rss_mib_first"]) / r["rss_mib_first"]
+    rss_growth = (r["rss_mib_last_third"] - r["rss_mib_first_third"]) / r["rss_mib_first_third"]
     ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["sigterm_stopped_s"] <= 3.0 \
         and r["exit_code"] == 0 and r["ok_answers"] == r["reloads"]
     if args.json:
@@ -150,8 +156,8 @@ def main() -> int:
     else:
         print(f"{r['reloads']} reloads ({'edited' if r['edit'] else 'unchanged'} profile), "
               f"{r['ok_answers']} answered ok ({r['unchanged_answers']} unchanged)")
-        print(f"  RSS MiB after reload 1 -> {r['reloads']}: {r['rss_mib_first']} -> {r['rss_mib_last']} "
-              f"({rss_growth * 100:+.1f} %; range {r['rss_mib_min']}..{r['rss_mib_max']})")
+        print(f"  RSS MiB, median of the first -> the last third of the reloads: {r['rss_mib_first_third']} -> "
+              f"{r['rss_mib_last_third']} ({rss_growth * 100:+.1f} %; range {r['rss_mib_min']}..{r['rss_mib_max']})")
         print(f"  threads: {r['threads_first']} -> {r['threads_last']} (max {r['threads_max']})")
         print(f"  SIGTERM -> 'stopped' logged after {r['sigterm_stopped_s']} s, process exit {r['exit_code']} after "
               f"{r['sigterm_exit_s']} s")
