@@ -269,8 +269,14 @@ def main(argv: list[str] | None = None) -> int:
     new = Side("new (this checkout)", sys.executable)
     with contextlib.ExitStack() as stack:
         sides = [stack.enter_context(against(args.against)), new] if args.against else [new]
-        for s in sides:
-            print(f"{s.name}: {s.python}, glovedrv from {where_from(s)}", flush=True)
+        # children start in an empty directory: a checkout's own folder on sys.path ('-m' puts the working
+        # directory first) would otherwise shadow the revision on PYTHONPATH
+        stack.enter_context(contextlib.chdir(stack.enter_context(tempfile.TemporaryDirectory(prefix="glovedrv-perf-"))))
+        origins = [where_from(s) for s in sides]
+        for s, origin in zip(sides, origins, strict=True):
+            print(f"{s.name}: {s.python}, glovedrv from {origin}", flush=True)
+        if len(set(origins)) < len(origins):
+            raise SystemExit(f"--against {args.against}: both sides import glovedrv from {origins[0]}")
         frames = None
         if "estimate" in figs:
             frames = render_frames(Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="glovedrv-perf-"))))
