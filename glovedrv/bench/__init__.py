@@ -9,7 +9,12 @@ from __future__ import annotations
 import ast
 import pkgutil
 
-__all__ = ["available", "summary", "takes_option", "takes_quick"]
+__all__ = ["available", "p90", "summary", "takes_option", "takes_quick"]
+
+
+def p90(values: list[float]) -> float:
+    """The benches' 90th percentile: the sorted value at index int(0.9 * (n - 1)) (no interpolation)."""
+    return sorted(values)[int(0.9 * (len(values) - 1))]
 
 
 def available() -> list[str]:

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from glovedrv.bench import p90
 from glovedrv.bench._cache import cache_dir, load, save
 from glovedrv.features.frontend import FrontEnd
 from glovedrv.joints import FINGERS
@@ -311,9 +312,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.joints:
                 print("\n".join(joints), flush=True)
     for p in paths:
-        ms = sorted(timing[p])
+        ms = timing[p]
         print(f"{p}: estimate per frame (after the front end) median {statistics.median(ms):.3f} ms, "
-              f"p90 {ms[int(0.9 * (len(ms) - 1))]:.3f} ms")
+              f"p90 {p90(ms):.3f} ms")
     return 0
 
 

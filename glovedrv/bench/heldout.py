@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from glovedrv.bench import p90
 from glovedrv.bench._cache import cache_dir, load, save
 from glovedrv.estimation.tables import find_tables
 from glovedrv.features.frontend import FrontEnd
@@ -231,9 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     for p in paths:
         e_all = np.concatenate([e for e, _ in pooled[p]])
         h_all = np.concatenate([h for _, h in pooled[p]])
-        ms = sorted(timing[p])
+        ms = timing[p]
         print(f"{'OVERALL':14s} {p:11s} {e_all[h_all].mean():7.2f} {e_all.mean():6.2f} {int(h_all.sum()):6d}   "
-              f"estimate median {statistics.median(ms):.3f} ms, p90 {ms[int(0.9 * (len(ms) - 1))]:.3f} ms")
+              f"estimate median {statistics.median(ms):.3f} ms, p90 {p90(ms):.3f} ms")
     return 0
 
 

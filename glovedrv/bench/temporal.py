@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from glovedrv.bench import p90
 from glovedrv.bench._cache import cache_dir, load, save
 from glovedrv.estimation.strategy import call_strategies
 from glovedrv.estimation.tables import load_tables, save_tables
@@ -216,8 +217,8 @@ def accuracy(args, prof, cam, truth, tables) -> dict[str, list[float]]:
     print("\nper-frame time of estimate_features + OutputStage.process (whole hand, features given), ms: "
           "median / p90")
     for p in args.paths:
-        ms = sorted(timing[p])
-        print(f"  {p:7s} {statistics.median(ms):6.3f} / {ms[int(0.9 * (len(ms) - 1))]:6.3f}  ({len(ms)} frames)")
+        ms = timing[p]
+        print(f"  {p:7s} {statistics.median(ms):6.3f} / {p90(ms):6.3f}  ({len(ms)} frames)")
     return timing
 
 
