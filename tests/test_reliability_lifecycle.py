@@ -178,5 +178,6 @@ def test_the_reload_soak_tool_shows_flat_memory_and_threads(tmp_path):
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r["ok_answers"] == 12 and r["unchanged_answers"] == 12, r
     assert abs(r["rss_mib_last_third"] - r["rss_mib_first_third"]) <= 0.05 * r["rss_mib_first_third"], r
-    assert r["threads_last"] <= r["threads_first"] and r["sigterm_stopped_s"] < 3.0 and r["exit_code"] == 0, r
+    assert r["threads_last"] <= r["threads_first"] and r["one_shot_threads_ok"], r
+    assert r["sigterm_stopped_s"] < 3.0 and r["exit_code"] == 0, r
     assert r["sigterm_exit_s"] < 3.0, r  # the process, not only the "stopped" line

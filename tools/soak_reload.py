@@ -13,8 +13,10 @@ unchanged (the reload must cost nothing). At the end SIGTERM is sent and the tim
 
 Prints RSS (MiB) and threads after the first reload and after the last (and their ranges), the exit
 time ("stopped" in the daemon's log: every thread joined, sinks flushed, source closed; then the process's
-exit, which adds the interpreter's teardown) and status. Exit status 1 when RSS grew more than 5 %, threads
-grew, or the daemon took over 3 s to stop.
+exit, which adds the interpreter's teardown) and status. Threads are the daemon's own census (`threads` in
+`glovedrv status --json`): the long-lived ones must not grow, and of the one-shot workers (a control request,
+a model load, tree builds) no more than two of a kind may be alive at once. Exit status 1 when RSS grew more
+than 5 %, threads grew or piled up, or the daemon took over 3 s to stop.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from pathlib import Path
 import yaml
 
 from glovedrv.daemon.control import request
+from glovedrv.daemon.stats import ONE_SHOT_THREADS
 from glovedrv.profile.io import builtin_profiles_dir
 
 
@@ -97,7 +100,12 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
             answers.append(request({"cmd": "reload"}, path=rt / "soak.sock", timeout_s=timeout_s))
             if not wait_datagrams(sock, 3, timeout_s):
                 raise RuntimeError(f"no datagrams after reload {i + 1}")
-            samples.append(proc_status(proc.pid))
+            sample = proc_status(proc.pid)
+            st = request({"cmd": "status"}, path=rt / "soak.sock", timeout_s=timeout_s)["status"]
+            census = st["threads"]
+            samples.append({**sample, "long_lived": census["long_lived"], "one_shot": {
+                n: census["by_name"].get(n, 0) for n in ONE_SHOT_THREADS},
+                "trees_mib": (st.get("posture_trees") or {}).get("mib", 0.0)})
         t0 = time.monotonic()
         sigterm_wall = time.time()
         proc.send_signal(signal.SIGTERM)
@@ -113,20 +121,34 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
         sock.close()
         log.close()
     stopped_s = _stopped_after(tmp / "daemon.log", sigterm_wall)
-    rss = [s["VmRSS"] / 1024 for s in samples]
-    threads = [s["Threads"] for s in samples]
+    raw = [s["VmRSS"] / 1024 for s in samples]
+    # the posture prior's k-d trees are a cache that fills up to its memory budget while the stream shows new
+    # sets of visible tips, reload or not: "flat" is judged on the RSS beside them
+    rss = [r - s["trees_mib"] for r, s in zip(raw, samples, strict=True)]
+    threads = [s["long_lived"] for s in samples]
+    os_threads = [s["Threads"] for s in samples]
+    # one-shot workers (a control request, a model load, tree builds) come and go; more than two of a kind at
+    # once is a pile-up (two: the status request's connection beside the reload's closing one; a cancelled
+    # model load ending beside the new geometry's)
+    one_shot_max = {n: max(s["one_shot"][n] for s in samples) for n in ONE_SHOT_THREADS} if samples else {}
+    one_shot_ok = all(v <= 2 for v in one_shot_max.values())
     return {
         "reloads": reloads, "edit": edit, "ok_answers": sum(1 for a in answers if a.get("ok")),
         "unchanged_answers": sum(1 for a in answers if a.get("unchanged")),
-        "rss_mib_first": round(rss[0], 1) if rss else None, "rss_mib_last": round(rss[-1], 1) if rss else None,
-        # the posture prior's k-d trees are built and dropped within their memory budget as new sets of
-        # visible tips appear, so single samples swing by a few percent: "flat" compares the medians of
-        # the first and the last third of the samples
+        "rss_mib_first": round(raw[0], 1) if raw else None, "rss_mib_last": round(raw[-1], 1) if raw else None,
+        "trees_mib_max": max(s["trees_mib"] for s in samples) if samples else None,
+        # RSS beside the trees: single samples still swing by a few MiB (the brute-force columns of sets of
+        # fingers not built yet, allocator pages): "flat" compares the medians of the first and the last third
         "rss_mib_first_third": round(statistics.median(rss[:max(1, len(rss) // 3)]), 1) if rss else None,
         "rss_mib_last_third": round(statistics.median(rss[-max(1, len(rss) // 3):]), 1) if rss else None,
+        "raw_rss_mib_first_third": round(statistics.median(raw[:max(1, len(raw) // 3)]), 1) if raw else None,
+        "raw_rss_mib_last_third": round(statistics.median(raw[-max(1, len(raw) // 3):]), 1) if raw else None,
         "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
         "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
-        "threads_max": max(threads) if threads else None,
+        "threads_max": max(threads) if threads else None, "one_shot_threads_max": one_shot_max,
+        "one_shot_threads_ok": one_shot_ok,
+        "os_threads_min": min(os_threads) if os_threads else None,
+        "os_threads_max": max(os_threads) if os_threads else None,
         "sigterm_stopped_s": round(stopped_s, 2), "sigterm_exit_s": round(exit_s, 2), "exit_code": code,
         "log": str(tmp / "daemon.log"),
     }
@@ -149,16 +171,21 @@ def main() -> int:
     args = ap.parse_args()
     r = soak(args.reloads, args.edit)
     rss_growth = (r["rss_mib_last_third"] - r["rss_mib_first_third"]) / r["rss_mib_first_third"]
-    ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["sigterm_stopped_s"] <= 3.0 \
+    ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["one_shot_threads_ok"] \
+        and r["sigterm_stopped_s"] <= 3.0 \
         and r["exit_code"] == 0 and r["ok_answers"] == r["reloads"]
     if args.json:
         print(json.dumps(r))
     else:
         print(f"{r['reloads']} reloads ({'edited' if r['edit'] else 'unchanged'} profile), "
               f"{r['ok_answers']} answered ok ({r['unchanged_answers']} unchanged)")
-        print(f"  RSS MiB, median of the first -> the last third of the reloads: {r['rss_mib_first_third']} -> "
-              f"{r['rss_mib_last_third']} ({rss_growth * 100:+.1f} %; range {r['rss_mib_min']}..{r['rss_mib_max']})")
-        print(f"  threads: {r['threads_first']} -> {r['threads_last']} (max {r['threads_max']})")
+        print(f"  RSS MiB beside the posture k-d trees, median of the first -> the last third of the reloads: "
+              f"{r['rss_mib_first_third']} -> {r['rss_mib_last_third']} ({rss_growth * 100:+.1f} %; range "
+              f"{r['rss_mib_min']}..{r['rss_mib_max']}); with them {r['raw_rss_mib_first_third']} -> "
+              f"{r['raw_rss_mib_last_third']} (trees at most {r['trees_mib_max']} MiB)")
+        print(f"  long-lived Python threads: {r['threads_first']} -> {r['threads_last']} (max {r['threads_max']}); "
+              f"one-shot workers at once, most seen: {r['one_shot_threads_max']}; "
+              f"OS threads {r['os_threads_min']}..{r['os_threads_max']}")
         print(f"  SIGTERM -> 'stopped' logged after {r['sigterm_stopped_s']} s, process exit {r['exit_code']} after "
               f"{r['sigterm_exit_s']} s")
     return 0 if ok else 1

@@ -32,7 +32,7 @@ from glovedrv.daemon.capture import CapturedFrame, CaptureThread
 from glovedrv.daemon.control import ControlServer
 from glovedrv.daemon.sinkworker import SinkPolicy, SinkWorker
 from glovedrv.daemon.slot import LatestSlot
-from glovedrv.daemon.stats import RateMeter, Window
+from glovedrv.daemon.stats import RateMeter, Window, thread_census
 from glovedrv.errors import CaptureError, GlovedrvError, clip
 from glovedrv.hookspecs import ComponentContext
 from glovedrv.interfaces import CaptureSource, Sink
@@ -116,6 +116,12 @@ def model_builds() -> list[dict[str, Any]]:
     """The posture-model builds in progress in this process (none when the estimator was never imported)."""
     mod = sys.modules.get("glovedrv.temporal.posture_model")
     return mod.builds_in_progress() if mod is not None else []
+
+
+def posture_trees() -> dict[str, float | int] | None:
+    """The posture k-d trees in memory (None when the estimator was never imported)."""
+    mod = sys.modules.get("glovedrv.temporal.posture_model")
+    return mod.trees_in_memory() if mod is not None else None
 
 
 M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
@@ -663,6 +669,8 @@ class Daemon:
             "sinks": [w.status() for w in self.workers],
             "log": self.config.log_location,
             "model_builds": model_builds(),
+            "posture_trees": posture_trees(),
+            "threads": thread_census(),
         }
 
     def stats_line(self) -> str:

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import re
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 
@@ -63,3 +64,19 @@ class RateMeter:
                 return 0.0
             span = (self._t[-1] - self._t[0]) / 1e9
             return (n - 1) / span if span > 0 else 0.0
+
+
+ONE_SHOT_THREADS = ("glovedrv-control-conn", "glovedrv-posture-model", "glovedrv-posture-trees", "glovedrv-warm-up")
+"""Threads that end when their job does (a control request, a model load, tree builds, the warm-up): alive or
+not at a given moment depending on timing, so a leak check counts them apart from the long-lived ones."""
+
+_SUFFIX = re.compile(r"-\d+( \(.*\))?$")
+
+
+def thread_census() -> dict[str, object]:
+    """This process's Python threads: ``{"total": n, "long_lived": n, "by_name": {name: count}}`` (a default
+    name's ``-N`` suffix dropped), ``long_lived`` leaving out :data:`ONE_SHOT_THREADS`."""
+    names = Counter(_SUFFIX.sub("", t.name) for t in threading.enumerate())
+    total = sum(names.values())
+    one_shot = sum(names[n] for n in ONE_SHOT_THREADS)
+    return {"total": total, "long_lived": total - one_shot, "by_name": dict(sorted(names.items()))}

@@ -210,6 +210,15 @@ def trees_for(model: PostureModel) -> TreeSet:
     return trees
 
 
+def trees_in_memory() -> dict[str, float | int]:
+    """The posture k-d trees this process holds (``glovedrv status``): how many, their MiB, and the MiB budget they
+    keep to (per model: a reload to a new geometry frees the old model's set). Never waits for a build (which
+    holds the build lock for its whole run): the set of models is copied as it stands."""
+    sets = list(_TREES.copy().values())
+    return {"trees": sum(len(t) for t in sets), "mib": round(sum(t.nbytes() for t in sets) / 2 ** 20, 1),
+            "budget_mib": round(sum(t.budget_bytes for t in sets) / 2 ** 20, 1)}
+
+
 def _drop_trees(key: int) -> None:
     trees = _TREES.pop(key, None)
     if trees is not None:
