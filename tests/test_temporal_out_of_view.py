@@ -171,3 +171,17 @@ def test_completed_features_grow_the_silhouette_by_what_lies_beyond_the_border()
     assert got.perimeter_mm == pytest.approx(360.0)  # one finger: both sides of its part beyond the border
     assert got.aspect > sil.aspect and got.height_px > sil.height_px
     assert completed_features(feats, {3: answers[3]}) is feats  # nothing out of view: unchanged
+
+
+def test_finger_out_of_view_from_the_first_frame_answers_a_relaxed_open_finger(hand, camera, registry):
+    """With no previous answer a finger beyond the border is a relaxed open finger (the settings' pose), not one
+    held at its lower limits."""
+    from glovedrv.temporal.out_of_view import OutOfViewSettings
+
+    relaxed = np.asarray(OutOfViewSettings().relaxed_pose_deg)
+    assert relaxed[[0, 2, 3]].min() > 0.0  # the test tells it from the lower limits (0)
+    (e, feats, _), = _run(hand, camera, registry, [Pose(_open(), WristPose((0.0, -60.0, 300.0), (0.0, 0.0, 0.0)))])
+    out = [j for j, f in enumerate(FINGERS[1:], start=1) if e.fingers[f].source == SOURCE]
+    assert len(out) >= 2
+    for j in out:
+        np.testing.assert_allclose(e.angles_deg[j, [0, 2, 3]], relaxed[[0, 2, 3]], atol=0.5)

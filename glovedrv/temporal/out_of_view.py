@@ -25,7 +25,8 @@ Once the finger curls so far that its silhouette no longer reaches the border (t
 or it moves), it is no longer out of view and the hidden-finger strategies take it in that same frame.
 
 **The answer.** On the frame a finger goes out of view its *reference* is recorded: its previous answer
-(the outstretched pose -- the profile's lower limits, abduction 0 -- when it has none), moved toward
+(when it has none, ``relaxed_pose_deg``: a relaxed open finger, the pose the online hand size assumes --
+a hand at rest is not held at its lower limits), moved toward
 the outstretched pose as far as needed for its silhouette to reach the border (a finger read curled
 whose mask runs off the image is straighter than read), and the whole hand's previous answer. Each
 frame out of view the finger then:
@@ -45,7 +46,7 @@ frame out of view the finger then:
 
 Source ``out_of_view``; confidence falling by ``decay_per_frame`` per frame out of view (from the
 reference answer's confidence, at least ``min_confidence``; ``outstretched_confidence`` for the
-outstretched pose). ``extra``: ``frames_out_of_view``, ``border_reach_mm`` (the border's distance
+relaxed pose). ``extra``: ``frames_out_of_view``, ``border_reach_mm`` (the border's distance
 along the strip), ``synergy_share`` (0 = the reference kept, 1 = the full move of the other fingers).
 """
 
@@ -59,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.estimation.handsize import OPEN_POSE_DEG
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
@@ -98,6 +100,9 @@ class OutOfViewSettings:
     off_synergy_short: tuple[float, float] = (0.0, 0.15)
     synergy_share: float = 1.0  # how much of the other long fingers' move a finger out of view follows (0: none)
     outstretched_confidence: float = 0.3
+    # (mp_flex, mp_abd, pip, dip) of a long finger out of view before any answer: a relaxed open finger (the pose
+    # the online hand size assumes), not the outstretched limits -- a hand at rest is not held straight
+    relaxed_pose_deg: tuple[float, float, float, float] = OPEN_POSE_DEG
     decay_per_frame: float = 0.97  # confidence x this per frame out of view
     min_confidence: float = 0.05
 
@@ -180,6 +185,9 @@ class OutOfViewStrategy:
         self.finger_radius_mm = np.asarray(geom.radii, dtype=float)[:, 1:].mean(axis=1)  # (5,) middle, distal
         self.outstretched = rest_pose(hand)
         self.limits = JointLimits.from_profile(hand)
+        relaxed = self.outstretched.copy()  # (5, 4) the answer of a long finger out of view with no previous one
+        relaxed[1:] = self.settings.relaxed_pose_deg
+        self.relaxed = self.limits.clamp(relaxed)
         self.sectors = FingerSectors.from_profile(hand)
         self.outline = OutlineModel(hand)
         self._k: dict[int, Arr] = {}
@@ -361,7 +369,7 @@ class OutOfViewStrategy:
                     c0 = float(state.confidence) if state is not None else s.outstretched_confidence
                     base = prev_a[r].copy()
                 else:
-                    c0, base = s.outstretched_confidence, self.outstretched[r].copy()
+                    c0, base = s.outstretched_confidence, self.relaxed[r].copy()
                 base = self._reaching(ctx, r, base, border[r] * (1.0 - s.reach_slack))
                 ref = self._ref[r] = _Reference(base, prev_a, c0, float(abd[r]))
             elif ref.hand_deg is None and prev_a is not None:
