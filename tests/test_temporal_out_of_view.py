@@ -185,3 +185,13 @@ def test_finger_out_of_view_from_the_first_frame_answers_a_relaxed_open_finger(h
     assert len(out) >= 2
     for j in out:
         np.testing.assert_allclose(e.angles_deg[j, [0, 2, 3]], relaxed[[0, 2, 3]], atol=0.5)
+
+
+def test_a_finger_held_out_holds_its_out_of_view_neighbours_out():
+    from glovedrv.temporal.out_of_view import held_with_neighbours
+
+    # index cannot follow the others (0), middle would follow half, little (no moving neighbour) fully
+    assert held_with_neighbours({1: 0.0, 2: 0.5, 4: 1.0}) == {1: 0.0, 2: 0.0, 4: 1.0}
+    # the hold passes along a chain of out-of-view neighbours, never raises a share
+    assert held_with_neighbours({1: 0.2, 2: 1.0, 3: 0.8}) == {1: 0.2, 2: 0.2, 3: 0.2}
+    assert held_with_neighbours({2: 0.7}) == {2: 0.7} and held_with_neighbours({}) == {}

@@ -42,7 +42,10 @@ frame out of view the finger then:
   plane). The move is cut where the reach would fall short; and the further the full move falls short
   (relative to that target, ``off_synergy_short``: from 0 to 15 % the share taken falls from the cut to
   nothing), the less the finger is taken to move with the others (it stays out while they curl: a
-  gesture, not a grasp); at 15 % or more it keeps the reference.
+  gesture, not a grasp); at 15 % or more it keeps the reference;
+- **is held out with its neighbours**: it takes at most the share of an out-of-view neighbour (row +- 1)
+  that is moving too (:func:`held_with_neighbours`): the middle finger beside an index that must stay out
+  stays out with it, though it is long enough to reach the border curled.
 
 Source ``out_of_view``; confidence falling by ``decay_per_frame`` per frame out of view (from the
 reference answer's confidence, at least ``min_confidence``; ``outstretched_confidence`` for the
@@ -388,14 +391,16 @@ class OutOfViewStrategy:
             got = self.outline.own_reach(rows, np.stack([paths[r] for r in rows]), m.rotation, m.position_mm)
             reach = dict(zip(rows, got, strict=True))
         px_per_mm = self._intrinsics(f.image_size[0])[0] / max(float(m.position_mm[2]), 1.0)
+        shares = {r: self._share(reach[r], border[r] * (1.0 - s.reach_slack)) for r in reach
+                  if np.any(paths[r][-1] != paths[r][0])}
+        shares = held_with_neighbours(shares)
         out: dict[int, FingerAnswer] = {}
         for r in flagged:
             ref = refs[r]
             angles, share, beyond = ref.pose_deg.copy(), 0.0, 0.0
             if r in reach:
                 path = paths[r]
-                moving = bool(np.any(path[-1] != path[0]))
-                share = self._share(reach[r], border[r] * (1.0 - s.reach_slack)) if moving else 0.0
+                share = shares.get(r, 0.0)
                 angles = path[0] + share * (path[-1] - path[0])
                 at = float(np.interp(share, _STEPS, reach[r]))  # the reach there (smooth along the move)
                 beyond = max(0.0, at * s.reach_model_scale - border[r])
@@ -406,6 +411,23 @@ class OutOfViewStrategy:
                 "beyond_border_mm": beyond, "beyond_area_mm2": 2.0 * float(self.finger_radius_mm[r]) * beyond,
                 "beyond_height_px": beyond * px_per_mm})
         return out
+
+def held_with_neighbours(shares: Mapping[int, float]) -> dict[int, float]:
+    """Per moving out-of-view finger row, the share of the others' move it takes (``shares``), at most that of an
+    out-of-view neighbour (row +- 1) that is moving too: a finger held out beyond the border while the others
+    curl holds its out-of-view neighbours out with it (index and middle out of the top while ring and little
+    curl are one gesture)."""
+    out = dict(shares)
+    for _ in range(len(out)):
+        changed = False
+        for r, v in out.items():
+            lo = min([out[n] for n in (r - 1, r + 1) if n in out], default=v)
+            if lo < v:
+                out[r], changed = lo, True
+        if not changed:
+            break
+    return out
+
 
 def completed_features(features: Features, answers: Mapping[int, FingerAnswer]) -> Features:
     """``features`` with the silhouette grown by the parts of the out-of-view long fingers beyond the border
