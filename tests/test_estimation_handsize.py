@@ -73,16 +73,22 @@ def test_the_estimate_follows_open_frames_and_keeps_through_a_fist():
     big = _hand(1.1)
     hs = HandSize(PROF, CAM)
     assert hs.scale == 1.0
-    for i in range(HandSizeSettings().init_frames - 1):
-        hs.observe(_features(big, _open(), seq=i))
-    assert hs.scale == 1.0  # too few readings: the profile's size
+    one = _features(big, _open(), seq=0)
+    hs.observe(Features(one.seq, one.timestamp_ns, one.image_size, one.marker, one.tips_px,
+                        np.array([1, 1, 0, 0, 0], bool), None))
+    assert hs.scale == 1.0 and hs.readings == 0  # one long finger in view: no reading, the profile's size
     for i in range(10):
         hs.observe(_features(big, _open(0.5 + 0.05 * i), seq=i))
-    assert hs.scale == pytest.approx(1.1, abs=0.015)
+    # flatter than the open pose the readings assume: a little large, never small
+    assert 1.1 <= hs.scale <= 1.1 * 1.02
     for i in range(200):  # a fist held with the tips in view barely moves it
         hs.observe(_features(big, _open(8.0), seq=100 + i))
     assert hs.scale > 1.07
     hs.reset()
+    assert hs.scale == 1.0 and hs.readings == 0
+    f = _features(big, _open(), seq=0)  # after a reset nothing of the old hand is left: one finger gives nothing
+    hs.observe(Features(f.seq, f.timestamp_ns, f.image_size, f.marker, f.tips_px, np.array([1, 0, 1, 0, 0], bool),
+                        None))
     assert hs.scale == 1.0 and hs.readings == 0
 
 
@@ -242,3 +248,20 @@ def test_an_estimate_near_1_is_applied_as_1():
     assert hs.estimate == pytest.approx(1.03, abs=0.006) and hs.scale == 1.0
     f = _features(_hand(1.03), _open())
     assert hs.apply(f) is f  # the profile's hand, read as it is
+
+
+def test_a_finger_seen_open_before_it_curled_still_counts():
+    """Ring and little seen open, then curled out of sight while index and middle stay in view a little bent
+    (reading some 3 % low, within the release band): the scale keeps what the open ring and little showed
+    (each finger's own envelope) instead of sinking to the bent two's readings."""
+    big = _hand(1.1)
+    hs = HandSize(PROF, CAM)
+    for i in range(12):
+        hs.observe(_features(big, _open(), seq=i))
+    rays = finger_rays(HandGeometry.from_profile(PROF), OPEN_POSE_DEG)
+    for i in range(200):
+        f = _features(big, _open(1.7), seq=12 + i)
+        f = Features(f.seq, f.timestamp_ns, f.image_size, f.marker, f.tips_px, np.array([1, 1, 1, 0, 0], bool), None)
+        hs.observe(f)
+    bent = max(finger_scales(f, rays, CAM)[1:3])
+    assert bent < 1.06 and hs.scale > 0.5 * (bent + 1.1) - 0.003

@@ -19,13 +19,16 @@ measured one. Tip pixels, the marker's rotation and the aspect ratio do not chan
 distance from its knuckle, and the tip's camera ray crosses that plane where the scaled finger
 reaches it -- a quadratic in ``1 / s`` per visible long-finger tip (:func:`finger_scales`). A bent
 finger reads smaller than it is (its tip is nearer the knuckle), never larger, so the hand's scale is
-the *upper envelope* of these per-frame readings: each frame's reading is the median over its visible
-long fingers (at least :attr:`HandSizeSettings.min_fingers`), a short running median of those
-rejects single-frame outliers, and the estimate follows readings above it quickly (``attack``),
-readings a little below it slowly (``release``, within ``release_band``) and ignores readings far
-below (bent fingers: a fist held with visible tips for minutes does not shrink the hand). The first
-readings (``init_frames``) start it; until then, and without evidence, it is 1 (the profile). It is bounded to
-``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames`` readings. An
+taken from the *upper envelope* of each finger's readings: per long finger, a short running median of
+its readings rejects single-frame outliers, and the finger's envelope follows readings above it
+quickly (``attack``), readings a little below it slowly (``release``, within ``release_band``) and
+ignores readings far below (bent fingers: a fist held with visible tips for minutes does not shrink the
+hand). A finger's envelope starts from its first readings (``init_frames``) and is kept while its tip
+is hidden, so a finger seen open before it curled still counts when only the others are left in view.
+The hand's reading is the median of the fingers' envelopes, once at least
+:attr:`HandSizeSettings.min_fingers` fingers have one; until then, and without evidence, the scale is 1
+(the profile). It is bounded to ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth
+``prior_frames`` readings (frames with at least ``min_fingers`` long-finger tips in view). An
 estimate within ``dead_band`` (4 %) of 1 is applied as 1: the profile's own hand reads within it (held
 flat it reads about 3.5 % large, relaxed it scatters by about 2 %), and a well-fitted profile
 (``glovedrv setup``) then reads exactly as without it.
@@ -63,9 +66,9 @@ class HandSizeSettings:
 
     min_scale: float = 0.8
     max_scale: float = 1.2
-    min_fingers: int = 2  # visible long-finger tips a frame needs to give a reading
-    median_frames: int = 3  # running median over this many readings before the envelope
-    init_frames: int = 3  # readings that start the estimate (their median)
+    min_fingers: int = 2  # fingers with an envelope the hand's reading needs (and visible tips a frame needs to count)
+    median_frames: int = 3  # per finger, running median over this many readings before its envelope
+    init_frames: int = 1  # per finger, readings that start its envelope (their median)
     attack: float = 0.5  # share of a higher reading's excess taken per frame
     release: float = 0.01  # share of a lower reading's shortfall taken per frame ...
     release_band: float = 0.05  # ... when it is at most this much (relative) below: a bent finger's is not
@@ -197,39 +200,52 @@ class HandSize:
 
     def reset(self) -> None:
         """A new sequence (maybe another hand): back to the profile's size."""
-        self._recent: deque[float] = deque(maxlen=max(1, self.settings.median_frames))
-        self._first: list[float] = []
-        self._envelope: float | None = None
+        n = max(1, self.settings.median_frames)
+        self._recent: list[deque[float]] = [deque(maxlen=n) for _ in range(5)]  # per finger, its last readings
+        self._first: list[list[float]] = [[] for _ in range(5)]  # per finger, the readings that start its envelope
+        self._envelope: list[float | None] = [None] * 5  # per finger (the thumb's stays None)
         self.readings = 0  # frames that gave a reading
         self.estimate = 1.0  # what the readings say
         self.scale = 1.0  # what is applied (1 within the dead band)
 
-    def observe(self, features: Features) -> float | None:
-        """Take this frame's reading (when it has one) into the estimate; returns the reading."""
+    def _follow(self, row: int, value: float) -> None:
+        """Finger ``row``'s reading ``value`` into its running median and envelope."""
         st = self.settings
-        vals = [v for v in finger_scales(features, self._rays, self.camera, self._mirror) if v == v]
-        if len(vals) < st.min_fingers:
+        recent = self._recent[row]
+        recent.append(value)
+        smooth = sorted(recent)[len(recent) // 2]
+        env = self._envelope[row]
+        if env is None:
+            first = self._first[row]
+            first.append(smooth)
+            if len(first) >= st.init_frames:
+                self._envelope[row] = sorted(first)[len(first) // 2]
+        elif smooth > env:
+            self._envelope[row] = env + st.attack * (smooth - env)
+        elif smooth >= env * (1.0 - st.release_band):
+            self._envelope[row] = env - st.release * (env - smooth)
+
+    def observe(self, features: Features) -> float | None:
+        """Take this frame's readings (when it has any) into the estimate; returns the hand's reading (the
+        median of the fingers' envelopes) when the frame gave one."""
+        st = self.settings
+        vals = finger_scales(features, self._rays, self.camera, self._mirror)
+        rows = [r for r in range(1, 5) if vals[r] == vals[r]]
+        if not rows:
             return None
-        vals.sort()
-        n = len(vals)
-        reading = vals[n // 2] if n % 2 else 0.5 * (vals[n // 2 - 1] + vals[n // 2])
-        reading = min(max(reading, st.min_scale), st.max_scale)
-        self.readings += 1
-        self._recent.append(reading)
-        smooth = sorted(self._recent)[len(self._recent) // 2]
-        if self._envelope is None:
-            self._first.append(smooth)
-            if len(self._first) >= st.init_frames:
-                self._envelope = sorted(self._first)[len(self._first) // 2]
-        elif smooth > self._envelope:
-            self._envelope += st.attack * (smooth - self._envelope)
-        elif smooth >= self._envelope * (1.0 - st.release_band):
-            self._envelope -= st.release * (self._envelope - smooth)
-        if self._envelope is not None:
-            w = min(self.readings, 1_000_000)
-            s = (w * self._envelope + st.prior_frames) / (w + st.prior_frames)
-            self.estimate = min(max(s, st.min_scale), st.max_scale)
-            self.scale = 1.0 if abs(self.estimate - 1.0) < st.dead_band else self.estimate
+        for r in rows:
+            self._follow(r, min(max(vals[r], st.min_scale), st.max_scale))
+        if len(rows) >= st.min_fingers:
+            self.readings += 1
+        envs = sorted(e for e in self._envelope if e is not None)
+        n = len(envs)
+        if n < max(1, st.min_fingers) or self.readings == 0:
+            return None
+        reading = envs[n // 2] if n % 2 else 0.5 * (envs[n // 2 - 1] + envs[n // 2])
+        w = min(self.readings, 1_000_000)
+        s = (w * reading + st.prior_frames) / (w + st.prior_frames)
+        self.estimate = min(max(s, st.min_scale), st.max_scale)
+        self.scale = 1.0 if abs(self.estimate - 1.0) < st.dead_band else self.estimate
         return reading
 
     def apply(self, features: Features) -> Features:
