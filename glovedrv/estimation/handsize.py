@@ -23,15 +23,15 @@ taken from the *upper envelope* of each finger's readings: per long finger, a sh
 its readings rejects single-frame outliers, and the finger's envelope follows readings above it
 quickly (``attack``), readings a little below it slowly (``release``, within ``release_band``) and
 ignores readings far below (bent fingers: a fist held with visible tips for minutes does not shrink the
-hand). A finger's envelope starts from its first readings (``init_frames``) and is kept while its tip
-is hidden, so a finger seen open before it curled still counts when only the others are left in view.
-The hand's reading is the median of the fingers' envelopes, once at least
-:attr:`HandSizeSettings.min_fingers` fingers have one; until then, and without evidence, the scale is 1
-(the profile). It is bounded to ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth
-``prior_frames`` readings (frames with at least ``min_fingers`` long-finger tips in view). An
-estimate within ``dead_band`` (4 %) of 1 is applied as 1: the profile's own hand reads within it (held
-flat it reads about 3.5 % large, relaxed it scatters by about 2 %), and a well-fitted profile
-(``glovedrv setup``) then reads exactly as without it.
+hand). A finger's envelope starts from its first reading and is kept while its tip is hidden, so a
+finger seen open before it curled still counts when only the others are left in view. The hand's
+reading is the median of the fingers' envelopes, once at least :attr:`HandSizeSettings.min_fingers`
+fingers have one and ``init_frames`` frames gave a reading (frames with at least ``min_fingers``
+long-finger tips in view); until then, and without evidence, the scale is 1 (the profile). It is
+bounded to ``[min_scale, max_scale]`` (+-20 %) and pulled toward 1 by a prior worth ``prior_frames``
+readings. An estimate within ``dead_band`` (4 %) of 1 is applied as 1: the profile's own hand reads
+within it (held flat it reads about 3.5 % large, relaxed it scatters by about 2 %), and a well-fitted
+profile (``glovedrv setup``) then reads exactly as without it.
 
 Off in the thesis-faithful policy (setting ``online_size``); kept across cuts (the same hand), reset on
 a new sequence. Cost: a few microseconds of plain arithmetic per frame (no render, no table).
@@ -68,7 +68,7 @@ class HandSizeSettings:
     max_scale: float = 1.2
     min_fingers: int = 2  # fingers with an envelope the hand's reading needs (and visible tips a frame needs to count)
     median_frames: int = 3  # per finger, running median over this many readings before its envelope
-    init_frames: int = 1  # per finger, readings that start its envelope (their median)
+    init_frames: int = 3  # readings (frames) before the estimate leaves 1
     attack: float = 0.5  # share of a higher reading's excess taken per frame
     release: float = 0.01  # share of a lower reading's shortfall taken per frame ...
     release_band: float = 0.05  # ... when it is at most this much (relative) below: a bent finger's is not
@@ -202,7 +202,6 @@ class HandSize:
         """A new sequence (maybe another hand): back to the profile's size."""
         n = max(1, self.settings.median_frames)
         self._recent: list[deque[float]] = [deque(maxlen=n) for _ in range(5)]  # per finger, its last readings
-        self._first: list[list[float]] = [[] for _ in range(5)]  # per finger, the readings that start its envelope
         self._envelope: list[float | None] = [None] * 5  # per finger (the thumb's stays None)
         self.readings = 0  # frames that gave a reading
         self.estimate = 1.0  # what the readings say
@@ -216,10 +215,7 @@ class HandSize:
         smooth = sorted(recent)[len(recent) // 2]
         env = self._envelope[row]
         if env is None:
-            first = self._first[row]
-            first.append(smooth)
-            if len(first) >= st.init_frames:
-                self._envelope[row] = sorted(first)[len(first) // 2]
+            self._envelope[row] = smooth
         elif smooth > env:
             self._envelope[row] = env + st.attack * (smooth - env)
         elif smooth >= env * (1.0 - st.release_band):
@@ -239,7 +235,7 @@ class HandSize:
             self.readings += 1
         envs = sorted(e for e in self._envelope if e is not None)
         n = len(envs)
-        if n < max(1, st.min_fingers) or self.readings == 0:
+        if n < max(1, st.min_fingers) or self.readings < max(1, st.init_frames):
             return None
         reading = envs[n // 2] if n % 2 else 0.5 * (envs[n // 2 - 1] + envs[n // 2])
         w = min(self.readings, 1_000_000)
