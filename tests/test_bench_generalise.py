@@ -97,3 +97,10 @@ def test_score_reads_the_hidden_error_per_joint():
     s = g.score(Pipe(), seq)
     np.testing.assert_allclose(s.hidden_joints_deg, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     assert s.hidden_deg == pytest.approx((2.0 + 5.0) / 2)
+
+
+def test_no_online_size_builds_the_pipeline_without_it(hand, camera):
+    from glovedrv.bench.generalise import build
+
+    assert build("best", hand, camera).size is not None
+    assert build("best", hand, camera, online_size=False).size is None

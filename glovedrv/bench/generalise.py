@@ -30,6 +30,7 @@ finger's source was ``none`` or the hand was reported lost while the marker was 
     python -m glovedrv.bench.generalise --categories off10 --poses fist --paths best --seeds 101,102
     python -m glovedrv.bench.generalise --quick              # one pose per category, two seeds
     python -m glovedrv.bench.generalise --seeds dev --joints # and the hidden MAE per joint under each row
+    python -m glovedrv.bench.generalise --no-online-size     # without the online hand size
 """
 
 from __future__ import annotations
@@ -210,13 +211,15 @@ class Replay:
         pass
 
 
-def build(policy: str, prof: HandProfile, cam: CameraProfile) -> Any:
-    """``glovedrv estimate``'s pipeline for ``policy``, fed from a :class:`Replay`."""
+def build(policy: str, prof: HandProfile, cam: CameraProfile, online_size: bool | None = None) -> Any:
+    """``glovedrv estimate``'s pipeline for ``policy``, fed from a :class:`Replay` (``online_size``: the setting,
+    None its default)."""
     from glovedrv.hookspecs import ComponentContext
     from glovedrv.pipeline import build_pipeline
     from glovedrv.plugins import collect, get_plugin_manager
 
-    pipe = build_pipeline(ComponentContext(prof, cam, {"policy": policy}), collect(get_plugin_manager()))
+    pipe = build_pipeline(ComponentContext(prof, cam, {"policy": policy, "online_size": online_size}),
+                          collect(get_plugin_manager()))
     pipe.extractor = Replay()
     pipe.warm_up()
     return pipe
@@ -275,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--joints", action="store_true",
                     help="under each row, per path: the hidden MAE per joint (long fingers MP / PIP / DIP, "
                          "thumb CM palmar / MP / IP), median over seeds")
+    ap.add_argument("--no-online-size", action="store_true",
+                    help="estimate without the online hand size (the setting online_size: false)")
     args = ap.parse_args(argv)
     if args.quick:
         args.poses, args.seeds = "fist", "101,102"
@@ -288,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = {"report": REPORT_SEEDS, "dev": DEV_SEEDS}.get(args.seeds) or tuple(int(s) for s in args.seeds.split(","))
     prof = load_hand_profile(args.profile)
     cam = load_camera_profile(args.camera)
-    pipes = {p: build(p, prof, cam) for p in paths}
+    pipes = {p: build(p, prof, cam, False if args.no_online_size else None) for p in paths}
     timing: dict[str, list[float]] = {p: [] for p in paths}
     print(f"generalise: seeds {list(seeds)}; degrees, median over seeds; hidden = flexion joints of undetected "
           f"tips at the held pose; all = 20 joints over the motion; none = frames with a finger 'none' / no hand "
