@@ -245,4 +245,6 @@ def test_a_hung_pipeline_is_reported_and_does_not_block_shutdown(caplog):
     assert still_hung
     assert "frame 5 has been processing for" in caplog.text and "abandoned" in caplog.text
     assert not pipe.closed  # never closed under a thread that is still inside it
-    assert sink.closed == 1 and d.status()["source"]["dropped"] > 10
+    # the capture went on beside the hung frame: frames replaced each other in the slot (at least one arrived
+    # after the slot had filled; how many depends on how long the machine took to report the stall)
+    assert sink.closed == 1 and d.status()["source"]["dropped"] >= 1
