@@ -168,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
                 continue
             frame = Frame(image=image, seq=seq, timestamp_ns=int(round(seq / fps * 1e9)), source="images",
                           name=path.name)
-            est = pipeline.process(frame)
+            # stored frames come one after the other, with no idle time between them for the work the daemon does
+            # after a frame's datagrams are out (caches for the next frame): left out, the next frame does what it
+            # needs itself, with the same answers (EstimationPipeline.after_frame)
+            est = pipeline.process(frame, defer_after_frame=True)
             obj = est.to_json_dict()
             obj["frame"] = path.name
             out.write(json.dumps(obj, separators=(",", ":")) + "\n")
