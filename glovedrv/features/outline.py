@@ -105,9 +105,14 @@ def finger_reach(mask: MaskBuffer, sectors: FingerSectors, rotation: npt.ArrayLi
     pts = contours[0] if len(contours) == 1 else np.concatenate(contours)
     xy = plane_points(pts.reshape(-1, 2).astype(np.float64), rotation, position_mm, fx, fy, cx, cy)
     xy = xy[np.isfinite(xy[:, 0])]
-    for r in range(1, 5):
-        along, across = sectors.along_across(xy, r)
-        sel = np.abs(across) < sectors.half_width_mm[r]
-        if sel.any():
-            out[r] = float(along[sel].max())
+    # the four long fingers at once: (k, 4) along / across, element by element as FingerSectors.along_across
+    d = sectors.dir_xy[1:]
+    rx = xy[:, :1] - sectors.base_mm[1:, 0]
+    ry = xy[:, 1:] - sectors.base_mm[1:, 1]
+    along = rx * d[:, 0] + ry * d[:, 1]
+    sel = np.abs(rx * d[:, 1] - ry * d[:, 0]) < sectors.half_width_mm[1:]
+    hit = sel.any(axis=0)
+    if hit.any():
+        best = np.where(sel, along, -np.inf).max(axis=0)
+        out[1:][hit] = best[hit]
     return out
