@@ -50,6 +50,44 @@ def test_without_prepare_every_query_walks_the_tree(tree):
     assert knn.hits == 0 and knn.misses == 30
 
 
+class CountingTree(cKDTree):
+    """A cKDTree that records the distance bound of each query."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.bounds = []
+
+    def query(self, x, k=1, **kwargs):
+        self.bounds.append(kwargs.get("distance_upper_bound", np.inf))
+        return super().query(x, k=k, **kwargs)
+
+
+def test_a_walk_without_blocks_is_bounded_by_the_last_answer_and_answers_as_the_tree():
+    rng = np.random.default_rng(7)
+    data = rng.normal(size=(20000, 8))
+    counting, plain = CountingTree(data, leafsize=64), cKDTree(data, leafsize=64)
+    knn = CoherentKnn(32)
+    for q in walk(np.random.default_rng(3), np.zeros(8), 120, 0.05):
+        dist, idx = knn.query(counting, "a", q)
+        want_d, want_i = plain.query(q, k=32)
+        assert np.array_equal(idx, want_i) and np.array_equal(dist, want_d)  # the same walk, pruned: bit-equal
+        assert np.isfinite(dist).all()
+    bounds = np.array(counting.bounds)
+    assert np.isinf(bounds[0]) and np.isfinite(bounds[1:]).all()  # after the first query every walk is bounded
+    assert knn.hits == 0
+
+
+def test_a_tree_without_a_bounded_query_is_asked_plainly():
+    from glovedrv.temporal.posture_trees import BruteKnn, ColumnBlocks
+
+    rng = np.random.default_rng(8)
+    data = rng.normal(size=(3000, 6))
+    brute, kd = BruteKnn(ColumnBlocks([data[:, :4], data[:, 4:]])), cKDTree(data)
+    knn = CoherentKnn(16)
+    for q in walk(np.random.default_rng(9), np.zeros(6), 20, 0.05):
+        assert np.array_equal(knn.query(brute, "a", q)[1], kd.query(q, k=16)[1])
+
+
 def test_a_block_is_not_used_for_another_key_or_tree(tree):
     knn = CoherentKnn(16)
     q = np.full(8, 0.1)

@@ -11,7 +11,10 @@ gap"). :class:`CoherentKnn` moves the tree walk off the latency path without cha
 - the next query ``q`` with ``|q - q0| <= m`` is answered by brute force over that block. It is exact:
   the k neighbours of ``q0`` lie within ``d_k + |q - q0|`` of ``q``, so ``q``'s own k-th distance is at
   most that, and every point that close to ``q`` is within ``d_k + 2 |q - q0| <= R`` of ``q0``;
-- any other query (moved further, another tree, no block yet) goes to the tree as before.
+- any other query (moved further, another tree, no block yet) walks the tree; after a query to the same
+  tree, bounded by ``d_k + |q - q0|`` (``q``'s k-th neighbour is at most that far, by the same argument), so
+  the walk skips the branches beyond it: the same answer, fewer nodes visited (batch use, where no block is
+  cut between frames, asks this way every frame).
 
 Distances come out of a different summation order than the tree's, so they may differ in the last
 bits; neighbour sets and order are the same except for exact distance ties at the k-th place.
@@ -19,6 +22,7 @@ bits; neighbour sets and order are the same except for exact distance ties at th
 
 from __future__ import annotations
 
+import sys
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +31,13 @@ import numpy as np
 import numpy.typing as npt
 
 Arr = npt.NDArray[np.float64]
+
+
+def _is_kd_tree(tree: Any) -> bool:
+    """A scipy cKDTree (its query takes ``distance_upper_bound``; other trees, e.g. the brute force stand-in of
+    :mod:`glovedrv.temporal.posture_trees`, are asked plainly). No tree was built when scipy.spatial is not loaded."""
+    spatial = sys.modules.get("scipy.spatial")
+    return spatial is not None and isinstance(tree, spatial.cKDTree)
 
 
 @dataclass(frozen=True)
@@ -82,7 +93,16 @@ class CoherentKnn:
                 got = d[order], b.idx[order]
                 self.hits += 1
         if got is None:
-            dist, idx = tree.query(q, k=k)
+            dist = None
+            if last is not None and last[0] is tree and last[1] == key and _is_kd_tree(tree):
+                # the last query's k neighbours lie within its k-th distance + this step of q: a walk bounded
+                # by that prunes more of the tree and finds the same k neighbours
+                bound = (last[3] + self._steps[-1]) * (1.0 + 1e-9) + 1e-12
+                dist, idx = tree.query(q, k=k, distance_upper_bound=bound)
+                if not np.isfinite(np.atleast_1d(dist)[-1]):  # rounding left one out (never seen): unbounded
+                    dist = None
+            if dist is None:
+                dist, idx = tree.query(q, k=k)
             got = np.atleast_1d(dist), np.atleast_1d(idx)
             self.misses += 1
         self._last = (tree, key, np.array(q, dtype=np.float64), float(got[0][-1]))
