@@ -43,11 +43,22 @@ def test_answers_equal_the_tree_and_mostly_come_from_the_block(tree):
     assert knn.hits > 100 and knn.misses >= 8  # the block answered most frames; every jump walked the tree
 
 
-def test_without_prepare_every_query_walks_the_tree(tree):
+def test_with_prepare_a_query_without_a_block_walks_the_tree(tree):
     knn = CoherentKnn(16)
-    for q in walk(np.random.default_rng(2), np.zeros(8), 30, 0.05):
+    knn.prepare()  # a caller that cuts blocks between frames: walks fetch k
+    for q in walk(np.random.default_rng(2), np.zeros(8), 30, 0.5):
         assert np.array_equal(knn.query(tree, (), q)[1], tree.query(q, k=16)[1])
     assert knn.hits == 0 and knn.misses == 30
+
+
+def test_without_prepare_a_walk_keeps_more_neighbours_as_the_block(tree):
+    knn = CoherentKnn(32)  # batch use: never prepared
+    for q in walk(np.random.default_rng(6), np.zeros(8), 200, 0.02):
+        dist, idx = knn.query(tree, "a", q)
+        want_d, want_i = tree.query(q, k=32)
+        assert np.array_equal(idx, want_i)
+        assert np.allclose(dist, want_d, rtol=0, atol=1e-12)
+    assert knn.hits > 100 and knn.misses >= 8  # most from the walks' blocks; every jump walked the tree
 
 
 class CountingTree(cKDTree):
@@ -66,7 +77,7 @@ def test_a_walk_without_blocks_is_bounded_by_the_last_answer_and_answers_as_the_
     rng = np.random.default_rng(7)
     data = rng.normal(size=(20000, 8))
     counting, plain = CountingTree(data, leafsize=64), cKDTree(data, leafsize=64)
-    knn = CoherentKnn(32)
+    knn = CoherentKnn(32, batch_factor=1)  # no blocks: every query walks
     for q in walk(np.random.default_rng(3), np.zeros(8), 120, 0.05):
         dist, idx = knn.query(counting, "a", q)
         want_d, want_i = plain.query(q, k=32)
@@ -119,16 +130,19 @@ def test_a_query_beyond_the_margin_walks_the_tree(tree):
 def test_posture_answers_are_the_same_with_and_without_after_frame():
     model = build_posture_model(PROF, CAM, n=600, seed=11)
     plain = PostureStrategy(PROF, model, k=16)
-    cached = PostureStrategy(PROF, model, k=16)
+    plain._knn.batch_factor = 1  # every query walks the tree for k
+    cached = PostureStrategy(PROF, model, k=16)  # blocks cut between frames
+    batch = PostureStrategy(PROF, model, k=16)  # no after_frame: blocks kept from the walks
     rng = np.random.default_rng(4)
     base = 10
     vis = [True, True, False, True, False]
     for i in range(60):
         j = base if i % 20 else int(rng.integers(len(model.angles_deg)))  # mostly one posture, sometimes another
         ctx = ctx_for(model, j, vis, {})
-        a, b = plain.estimate(ctx, [2, 4]), cached.estimate(ctx, [2, 4])
+        a, b, c = plain.estimate(ctx, [2, 4]), cached.estimate(ctx, [2, 4]), batch.estimate(ctx, [2, 4])
         cached.after_frame(())
-        assert a.keys() == b.keys() == {2, 4}
+        assert a.keys() == b.keys() == c.keys() == {2, 4}
         for r in a:
             assert np.allclose(a[r].angles_deg, b[r].angles_deg, rtol=0, atol=1e-9)
-    assert cached._knn.hits > 30 and plain._knn.hits == 0
+            assert np.allclose(a[r].angles_deg, c[r].angles_deg, rtol=0, atol=1e-9)
+    assert cached._knn.hits > 30 and batch._knn.hits > 30 and plain._knn.hits == 0
