@@ -9,18 +9,27 @@ unbuffered; each JSON line is timed as it arrives. After the first ``--skip`` li
 first frames' one-off work), the marginal time per frame is the median interval between lines (wall
 time, p90 beside it) and the child's CPU time (user + system, from /proc) over those frames divided by
 their number. Medians over ``--repeats`` runs.
+
+``--stages``: instead, the same frames through the same pipeline in this process (decoded beforehand, so
+no decode), and where the pipeline thread's CPU time goes per frame: the front end's stages (its own
+timings), each occlusion strategy the combiner asked, the rest of the estimate step and the JSON line.
+Per frame the least over ``--repeats`` passes (the least disturbed by other processes), then the mean
+over the frames after ``--skip``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import cv2
 
@@ -84,6 +93,71 @@ def timed_estimate(files: list[Path], profile: str, camera: str, policy: str,
     return gaps, t[-1] - t[skip - 1], arrivals[-1][1] - arrivals[skip - 1][1]
 
 
+class _Timed:
+    """Wraps ``inner``: calls of its method ``method`` add their thread CPU time to ``spent[name]`` (ms)."""
+
+    def __init__(self, inner: Any, method: str, name: str, spent: dict[str, float]) -> None:
+        self._inner, self._name, self._spent = inner, name, spent
+        self._call = getattr(inner, method)
+        setattr(self, method, self._timed)
+
+    def _timed(self, *args: Any, **kwargs: Any) -> Any:
+        t = time.thread_time()
+        try:
+            return self._call(*args, **kwargs)
+        finally:
+            self._spent[self._name] += (time.thread_time() - t) * 1e3
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+def stage_times(files: list[Path], profile: str, camera: str, policy: str, skip: int,
+                repeats: int) -> dict[str, float]:
+    """Thread CPU ms per frame by stage of ``glovedrv estimate``'s pipeline on ``files`` (see ``--stages``)."""
+    from glovedrv.capture.images import read_image
+    from glovedrv.cli.cmd_run import load_profiles
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.pipeline import build_pipeline
+    from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.settings import Settings
+    from glovedrv.types import Frame
+
+    hand, cam = load_profiles(profile, camera)
+    pipe = build_pipeline(ComponentContext(hand, cam, Settings(policy=policy)), collect(get_plugin_manager()))
+    pipe.warm_up()
+    spent: dict[str, float] = defaultdict(float)
+    pipe.strategies = {n: _Timed(s, "estimate", f"strategy {n}", spent)  # type: ignore[misc]
+                       for n, s in pipe.strategies.items()}
+    pipe.extractor = _Timed(pipe.extractor, "extract", "front end", spent)  # type: ignore[assignment]
+    pipe.output = _Timed(pipe.output, "process", "output stage", spent)  # type: ignore[assignment]
+    images = [read_image(p, (cam.width, cam.height)) for p in files]
+    best: list[dict[str, float]] = [{} for _ in images]
+    try:
+        for _ in range(repeats + 1):  # the first pass builds what the frames need once (k-d trees): not counted
+            pipe.reset()
+            for seq, image in enumerate(images):
+                spent.clear()
+                t0 = time.thread_time()
+                est = pipe.process(Frame(image=image, seq=seq, timestamp_ns=int(round(seq / cam.fps * 1e9)),
+                                         source="images"), defer_after_frame=True)
+                t1 = time.thread_time()
+                json.dumps(est.to_json_dict(), separators=(",", ":"))
+                t2 = time.thread_time()
+                got = dict(spent)
+                got.update({f"  front end {k} (wall)": v for k, v in est.timings_ms.items()
+                            if k in ("denoise", "marker", "tips", "silhouette")})
+                got["json line"] = (t2 - t1) * 1e3
+                got["total"] = (t2 - t0) * 1e3
+                got["the rest (combiner, cuts, clamp)"] = got["total"] - sum(spent.values()) - got["json line"]
+                for k, v in got.items():
+                    best[seq][k] = min(v, best[seq].get(k, float("inf")))
+    finally:
+        pipe.close()
+    kept = best[skip:]
+    return {k: sum(b.get(k, 0.0) for b in kept) / len(kept) for k in {k for b in kept for k in b}}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=120, help="frames with a hidden tip to estimate per run")
@@ -93,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", default="default_right")
     ap.add_argument("--camera", default="webcam_640x480")
     ap.add_argument("--policy", default="best")
+    ap.add_argument("--stages", action="store_true",
+                    help="where the pipeline's CPU time goes per frame, in this process (no decode)")
     args = ap.parse_args(argv)
     if args.repeats < 1 or not 1 <= args.skip < args.frames - 1:
         ap.error("--repeats must be at least 1 and --skip between 1 and --frames - 2")
@@ -101,6 +177,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(files)} PNG frames of {args.motion} with a hidden tip ({hidden:.2f} hidden tips per frame); "
               f"policy {args.policy}; first {args.skip} left out; load average {os.getloadavg()[0]:.2f} "
               f"on {os.cpu_count()} CPUs", flush=True)
+        if args.stages:
+            got = stage_times(files, args.profile, args.camera, args.policy, args.skip, args.repeats)
+            print(f"pipeline thread CPU per frame (ms; per frame the least of {args.repeats} passes, mean over "
+                  "frames):")
+            front = [k for k in got if k.startswith("  front end")]
+            rest = sorted((k for k in got if k not in front and k not in ("total", "front end")),
+                          key=lambda k: -got[k])
+            for k in ("total", "front end", *front, *rest):
+                print(f"  {k:36s} {got[k]:7.3f}")
+            return 0
         p50, p90, cpu = [], [], []
         for i in range(args.repeats):
             gaps, wall, cpu_s = timed_estimate(files, args.profile, args.camera, args.policy, args.skip)
