@@ -74,7 +74,7 @@ def test_estimate_cli_warms_the_pipeline_before_the_first_frame(tmp_path, monkey
     real_warm, real_process = EstimationPipeline.warm_up, EstimationPipeline.process
     monkeypatch.setattr(EstimationPipeline, "warm_up", lambda self: (order.append("warm"), real_warm(self))[1])
     monkeypatch.setattr(EstimationPipeline, "process",
-                        lambda self, frame: (order.append("frame"), real_process(self, frame))[1])
+                        lambda self, frame, **kw: (order.append("frame"), real_process(self, frame, **kw))[1])
     assert main(["estimate", str(out), "--json"]) == 0
     assert order == ["warm", "frame", "frame"]
 
