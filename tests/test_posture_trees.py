@@ -120,3 +120,44 @@ def test_brute_force_ranks_every_row_exactly_when_the_quick_ranking_could_miss_o
     d_b, i_b = BruteKnn(_blocks(data)).query(q, k=32)
     np.testing.assert_array_equal(i_b, i_t)
     np.testing.assert_allclose(d_b, d_t, rtol=1e-12)
+
+
+def test_prebuild_builds_in_order_what_fits_the_budget_and_skips_the_rest():
+    one = tree_bytes(cKDTree(_data()))
+    ts = TreeSet(budget_bytes=int(2.5 * one))
+    asked = []
+
+    def columns(key):
+        asked.append(key)
+        return _blocks(_data(seed=len(key)))
+
+    got = ts.prebuild([(0,), (1,), (2,)], columns)
+    assert got == [(0,), (1,)] and sorted(ts.keys()) == [(0,), (1,)] and ts.evicted == 0 and ts.live
+    assert isinstance(ts.get((1,), lambda: 1 / 0, live=True), cKDTree)  # built: no brute force, no rebuild
+    stop = threading.Event()
+    stop.set()
+    assert ts.prebuild([(3,)], columns, stop) == [] and (3,) not in asked
+
+
+class _PosturePipeline(PipelineDouble):
+    """A pipeline double whose one strategy is a real posture prior (its warm-up as the estimator's)."""
+
+    def __init__(self, strat) -> None:
+        super().__init__()
+        self.strategies = {"posture": strat}
+
+
+def test_the_daemon_warm_up_builds_the_first_trees_before_streaming(hand, camera, tmp_path):
+    from glovedrv.temporal.posture import PREFETCH, PostureStrategy
+
+    model = pm.posture_model_for(hand, camera, n=150, cache_dir=tmp_path)
+    strat = PostureStrategy(hand, model)
+    assert not strat.trees_ready.is_set() and not any(k in strat._trees for k in PREFETCH)
+    d = Daemon(SourceDouble(n=1), _PosturePipeline(strat), [ListSink()],
+               config=DaemonConfig(stats_interval_s=0, sink_policy=FAST, warm_up_s=60.0, freeze_gc=False))
+    d.warm_up()  # returns when the warm-up is done: the trees must be there, not queued
+    assert strat.trees_ready.is_set()
+    assert all(k in strat._trees for k in PREFETCH) and strat._trees.live
+    for key in PREFETCH:  # a frame with one of these sets of tips seen walks a tree from the first frame on
+        assert isinstance(strat._tree(key), cKDTree)
+    assert (0, 1, 2, 3, 4) not in PREFETCH  # every tip seen leaves no finger to the prior: no tree needed

@@ -137,10 +137,12 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
-# the trees a live stream builds first (prebuild), in the background, as many as the memory budget holds: every
-# tip seen, none seen, only the index and middle tips (30.5 of the 32 MiB: the budget then stays full, a tree built
-# later replaces the least recently used, so memory stays flat while streaming)
-PREFETCH: tuple[tuple[int, ...], ...] = ((0, 1, 2, 3, 4), (), (1, 2))
+# the trees a live stream has built before its first frame (prebuild), in this order, as many as the memory budget
+# holds: the four fingers' tips hidden and the thumb's seen (a fist), no tip seen, only the index and middle tips seen
+# (27.5 of the 32 MiB). Every tip seen needs no tree: no finger is left for the prior. A set of tips met later
+# is answered by brute force for a few frames, then gets its tree in the background in place of the least
+# recently used one, so memory stays flat while streaming
+PREFETCH: tuple[tuple[int, ...], ...] = ((0,), (), (1, 2))
 
 
 def _weighted_median(values: Arr, w: Arr) -> Arr:
@@ -192,6 +194,9 @@ class PostureStrategy:
         self._live = False  # prebuild() was called: trees are built in the background from then on
         self._loader: threading.Thread | None = None
         self._stop = threading.Event()  # close(): ends a load / build / tree prebuild at its next check
+        # set once the trees of PREFETCH (those the budget holds) are built, by prebuild() or, when the model was
+        # still loading, by the loader thread before the model is published
+        self.trees_ready = threading.Event()
         _LIVE.add(self)
         hi = self.limits.hi
         self._full = [float(hi[r, DIP] + hi[r, PIP] + hi[r, MP_FLEX]) for r in range(1, 5)]  # flexion 100 %
@@ -271,10 +276,11 @@ class PostureStrategy:
             t.join(timeout_s)
 
     def prebuild(self) -> None:
-        """Get ready for a live stream (the daemon, before its first frame): from now on a k-d tree a frame needs is
-        built on a background thread (exact brute force answers meanwhile, :mod:`glovedrv.temporal.posture_trees`),
-        and the trees of :data:`PREFETCH` are queued for building now; returns at once. :meth:`wait_trees` waits
-        for those builds."""
+        """Get ready for a live stream (the daemon's warm-up, before its first frame): the trees of :data:`PREFETCH`
+        are built now, on the caller's thread (~0.1 s each on a quiet machine; :attr:`trees_ready` is set when
+        done), and from now on a k-d tree a frame needs is built on a background thread (exact brute force answers
+        meanwhile, :mod:`glovedrv.temporal.posture_trees`). Without a model yet (it is loading in the background),
+        returns at once: the loader builds the trees before it publishes the model."""
         self._live = True
         if self.model is not None and self._trees is not None:
             self._go_live(self._trees)
@@ -282,10 +288,12 @@ class PostureStrategy:
     def _go_live(self, trees: TreeSet) -> None:
         self._live = True
         if not self._stop.is_set():
-            trees.prefetch(PREFETCH, self._columns_for)
+            got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
+            log.debug("posture k-d trees ready before streaming: %s", got)
+            self.trees_ready.set()
 
     def wait_trees(self, timeout_s: float | None = None) -> bool:
-        """Block until the trees queued by :meth:`prebuild` (or a frame) are built; False on timeout."""
+        """Block until the trees queued for the background by a frame are built; False on timeout."""
         return self._trees.wait_idle(timeout_s) if self._trees is not None else True
 
     def _columns_for(self, answered: tuple[int, ...]) -> ColumnBlocks:

@@ -3,10 +3,11 @@
 A tree over the model's 100 000 postures holds its own (N, D) float64 copy of the query columns (10-15 of
 them): all 32 sets of answered fingers together are ~330 MB, most of the daemon's memory when they were all
 built before streaming. :class:`TreeSet` keeps at most :data:`TREE_BUDGET_BYTES` of trees (least recently used
-dropped first) and, for a live stream (the daemon), builds a missing tree on a background thread while
-:class:`BruteKnn` answers the same exact k-nearest query by brute force over the same columns, so no frame
-waits for a build. Batch use (``glovedrv estimate``, the benches, tests) builds a missing tree on the caller's
-thread, as before.
+dropped first). A live stream (the daemon) has the trees it is likely to need first built before its first
+frame (:meth:`TreeSet.prebuild`, from the daemon's warm-up); a tree it needs later is built on a background
+thread while :class:`BruteKnn` answers the same exact k-nearest query by brute force over the same columns, so
+no frame waits for a build. Batch use (``glovedrv estimate``, the benches, tests) builds a missing tree on the
+caller's thread.
 """
 
 from __future__ import annotations
@@ -161,7 +162,7 @@ class TreeSet:
 
     def nbytes(self) -> int:
         with self._lock:
-            return sum(tree_bytes(t) for t in self._trees.values())
+            return self._used()
 
     def stop(self) -> None:
         """End background building at the next tree (its model is being let go)."""
@@ -205,11 +206,31 @@ class TreeSet:
         self._enqueue(key, lambda: brute.data)
         return brute
 
-    def prefetch(self, keys: Iterable[Key], columns: Callable[[Key], ColumnBlocks]) -> None:
-        """Queue background builds of ``keys`` (those not built yet), in order, as many as fit the budget; the
-        columns are computed on the builder's thread too."""
+    def prebuild(self, keys: Iterable[Key], columns: Callable[[Key], ColumnBlocks],
+                 stop: threading.Event | None = None) -> list[Key]:
+        """Build the trees of ``keys`` now, on the caller's thread, in order, as many as fit the budget beside the
+        trees already built (a key that does not fit is skipped: a later frame that needs it builds it in the
+        background). From then on the set keeps to its budget (live). ``stop`` set ends it before the next tree.
+        Returns the keys of ``keys`` that are built."""
+        with self._lock:
+            self.live = True
         for key in keys:
-            self._enqueue(key, lambda key=key: columns(key))
+            if (stop is not None and stop.is_set()) or self._stop.is_set():
+                break
+            with self._lock:
+                if key in self._trees:
+                    continue
+                used = self._used()
+            blocks = columns(key)
+            if used + blocks.nbytes + 8 * blocks.n > self.budget_bytes:
+                continue
+            self._insert(key, _build(blocks.dense()))
+        with self._lock:
+            return [k for k in keys if k in self._trees]
+
+    def _used(self) -> int:
+        """Bytes the trees hold (called with the lock held)."""
+        return sum(tree_bytes(t) for t in self._trees.values())
 
     def _enqueue(self, key: Key, columns: Callable[[], ColumnBlocks]) -> None:
         with self._lock:
@@ -233,11 +254,8 @@ class TreeSet:
                     return
                 key, columns = self._queue.pop(0)
                 brute = self._pending.get(key)
-                used = sum(tree_bytes(t) for t in self._trees.values())
             try:
                 blocks = brute.data if brute is not None else columns()
-                if brute is None and used + blocks.nbytes + 8 * blocks.n > self.budget_bytes:
-                    continue  # a prefetch that would not fit: left for when a frame needs it
                 tree = _build(blocks.dense())
             except Exception:  # noqa: BLE001 - the brute force keeps answering; try again on next need
                 log.exception("building a posture k-d tree failed")
@@ -253,8 +271,7 @@ class TreeSet:
             self._trees[key] = tree
             self._trees.move_to_end(key)
             self.built += 1
-            while self.live and len(self._trees) > 1 \
-                    and sum(tree_bytes(t) for t in self._trees.values()) > self.budget_bytes:
+            while self.live and len(self._trees) > 1 and self._used() > self.budget_bytes:
                 old, _ = self._trees.popitem(last=False)
                 self.evicted += 1
                 log.debug("posture k-d tree %s dropped (memory budget %d MiB)", old, self.budget_bytes >> 20)
