@@ -36,7 +36,9 @@ def test_brute_force_finds_the_trees_neighbours_in_the_trees_order():
         np.testing.assert_array_equal(i_b, i_t)
         np.testing.assert_allclose(d_b, d_t, rtol=1e-12)
         r = 0.5 * float(d_t[40] + d_t[41])  # between two distances: no point on the boundary
+        ranked = brute._last[1]
         assert sorted(brute.query_ball_point(q, r)) == sorted(tree.query_ball_point(q, r))
+        assert brute._last[1] is ranked  # the ball around the last query reuses its ranking: no second pass
 
 
 def test_batch_use_builds_on_the_callers_thread():

@@ -73,13 +73,15 @@ class BruteKnn:
     Every row is ranked by ``|x|^2 - 2 x.q`` (one product per column block, no copy of the columns); the
     distances of the leading candidates are then computed exactly from ``x - q``, and when rounding could have
     left a nearer row out, every row is (never in practice). The neighbours and their order are the tree's;
-    distances may differ from the tree's in the last bits."""
+    distances may differ from the tree's in the last bits. The last query's ranking is kept, so the ball around
+    it that :meth:`~glovedrv.temporal.knn_cache.CoherentKnn.prepare` cuts between frames costs no second pass."""
 
     def __init__(self, data: ColumnBlocks) -> None:
         self.data = data
         self.n = data.n
         self._sq = sum((row_norms(b) for b in data.blocks[1:]), row_norms(data.blocks[0]))  # (N,) |x|^2
         self._sq_max = float(self._sq.max(initial=0.0))
+        self._last: tuple[Arr, Arr, float] | None = None  # (query, its ranking, tol): replaced whole, never edited
 
     def _exact(self, rows: npt.NDArray[np.intp], q: Arr) -> Arr:
         diff = self.data.rows(rows) - q
@@ -87,6 +89,9 @@ class BruteKnn:
 
     def _ranking(self, q: Arr) -> tuple[Arr, float]:
         """(N,) |x - q|^2 up to rounding (within ``tol``), and ``tol``."""
+        last = self._last
+        if last is not None and np.array_equal(last[0], q):
+            return last[1], last[2]
         dot = np.zeros(self.n)
         at = 0
         for b in self.data.blocks:  # einsum, not BLAS: a threaded product on a busy 2-core machine was ~4x slower
@@ -95,7 +100,9 @@ class BruteKnn:
             at += w
         qq = float(q @ q)
         # |x|^2 - 2 x.q + |q|^2 is off by a few ulps of its largest term (~1e-16 relative): 1e-12 is a wide margin
-        return self._sq - 2.0 * dot + qq, 1e-12 * (self._sq_max + qq + 1.0)
+        approx, tol = self._sq - 2.0 * dot + qq, 1e-12 * (self._sq_max + qq + 1.0)
+        self._last = (q.copy(), approx, tol)
+        return approx, tol
 
     def query(self, q: Arr, k: int = 1) -> tuple[Arr, npt.NDArray[np.intp]]:
         q = np.asarray(q, dtype=np.float64)
