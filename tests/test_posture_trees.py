@@ -163,3 +163,16 @@ def test_the_daemon_warm_up_builds_the_first_trees_before_streaming(hand, camera
     for key in PREFETCH:  # a frame with one of these sets of tips seen walks a tree from the first frame on
         assert isinstance(strat._tree(key), cKDTree)
     assert (0, 1, 2, 3, 4) not in PREFETCH  # every tip seen leaves no finger to the prior: no tree needed
+
+
+def test_a_set_of_tips_seen_only_in_passing_gets_no_tree():
+    from glovedrv.temporal.posture_trees import RECENT_ASKS
+
+    ts = TreeSet()
+    data = _data()
+    for _ in range(RECENT_ASKS):  # the stream's own set, and now and then a set seen for a frame or two
+        for key in [(0,)] * (RECENT_ASKS - 2) + [(1, 2)] * 2:
+            assert isinstance(ts.get(key, lambda: _blocks(data), live=True), BruteKnn) or key == (0,)
+    assert ts.wait_idle(60)
+    assert ts.keys() == [(0,)] and ts.built == 1  # (1, 2): 24 asks in all, never BUILD_AFTER of the last RECENT_ASKS
+    assert isinstance(ts.get((1, 2), lambda: _blocks(data), live=True), BruteKnn)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -33,7 +33,13 @@ LEAF_SIZE = 64
 # live: trees kept per model, about three of 100 000 postures (10-15 columns each)
 TREE_BUDGET_BYTES = 32 * 2 ** 20
 BRUTE_SPARE = 64  # brute force: candidates ranked exactly beyond the k asked for
-BUILD_AFTER = 3  # live: a missing tree is built once this many frames asked for it (brute force until then)
+# live: a missing tree is built once BUILD_AFTER of the last RECENT_ASKS frames asked for it (brute force until then),
+# so a set of tips that lasts a few frames, as fingers pass in front of one another, gets none: its tree would replace
+# one the stream keeps coming back to. On the demo motion's sets of seen tips at 30 fps, with the 32 MiB budget and
+# the trees of PREFETCH (glovedrv/temporal/posture.py) built at start: 2 trees built (and 2 dropped) per 24 s loop
+# and 28 of its 720 frames answered by brute force; counting every ask since the start instead, 8-9 and 32
+BUILD_AFTER = 6
+RECENT_ASKS = 12
 BRUTE_KEEP = 2  # live: brute-force columns kept for sets of fingers asked for but not built
 
 
@@ -144,7 +150,7 @@ class TreeSet:
     def __init__(self, budget_bytes: int = TREE_BUDGET_BYTES) -> None:
         self.budget_bytes = int(budget_bytes)
         self._trees: OrderedDict[Key, Any] = OrderedDict()
-        self._asked: dict[Key, int] = {}  # live: how many frames asked for each missing tree
+        self._recent: deque[Key] = deque(maxlen=RECENT_ASKS)  # live: the sets of fingers the last frames asked for
         self._brutes: OrderedDict[Key, BruteKnn] = OrderedDict()  # live: the last few asked, not (yet) built
         self._pending: dict[Key, BruteKnn] = {}  # being built in the background: answered by brute force
         self._queue: list[tuple[Key, Callable[[], ColumnBlocks]]] = []
@@ -187,6 +193,8 @@ class TreeSet:
 
     def get(self, key: Key, columns: Callable[[], ColumnBlocks], live: bool = False) -> Any:
         with self._lock:
+            if live:
+                self._recent.append(key)
             t = self._trees.get(key)
             if t is not None:
                 self._trees.move_to_end(key)
@@ -201,8 +209,7 @@ class TreeSet:
                 return self._insert(key, _build(data.dense()))
             brute = BruteKnn(data)
         with self._lock:
-            self._asked[key] = n = self._asked.get(key, 0) + 1
-            if n < BUILD_AFTER:  # a set of fingers seen once in a while: brute force, no tree (yet)
+            if self._recent.count(key) < BUILD_AFTER:  # a set of fingers seen in passing: brute force, no tree (yet)
                 self._brutes[key] = brute
                 self._brutes.move_to_end(key)
                 while len(self._brutes) > BRUTE_KEEP:
