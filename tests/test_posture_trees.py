@@ -149,7 +149,7 @@ class _PosturePipeline(PipelineDouble):
         self.strategies = {"posture": strat}
 
 
-def test_the_daemon_warm_up_builds_the_first_trees_before_streaming(hand, camera, tmp_path):
+def test_the_daemon_warm_up_starts_the_first_trees_and_says_when_they_are_built(hand, camera, tmp_path):
     from glovedrv.temporal.posture import PREFETCH, PostureStrategy
 
     model = pm.posture_model_for(hand, camera, n=150, cache_dir=tmp_path)
@@ -157,10 +157,10 @@ def test_the_daemon_warm_up_builds_the_first_trees_before_streaming(hand, camera
     assert not strat.trees_ready.is_set() and not any(k in strat._trees for k in PREFETCH)
     d = Daemon(SourceDouble(n=1), _PosturePipeline(strat), [ListSink()],
                config=DaemonConfig(stats_interval_s=0, sink_policy=FAST, warm_up_s=60.0, freeze_gc=False))
-    d.warm_up()  # returns when the warm-up is done: the trees must be there, not queued
-    assert strat.trees_ready.is_set()
+    d.warm_up()  # the trees are built on a background thread from here on, while the source opens
+    assert strat.trees_ready.wait(60)
     assert all(k in strat._trees for k in PREFETCH) and strat._trees.live
-    for key in PREFETCH:  # a frame with one of these sets of tips seen walks a tree from the first frame on
+    for key in PREFETCH:  # a frame with one of these sets of tips seen walks a tree, no brute force
         assert isinstance(strat._tree(key), cKDTree)
     assert (0, 1, 2, 3, 4) not in PREFETCH  # every tip seen leaves no finger to the prior: no tree needed
 

@@ -137,11 +137,11 @@ HIDDEN_SATURATION = 0.25
 # "both" (default) the table's reading and the prior's own answer are past the tables' saturation point,
 # "table" the table's reading alone, "off" never (ablations)
 SATURATION_RULES = ("both", "table", "off")
-# the trees a live stream has built before its first frame (prebuild), in this order, as many as the memory budget
-# holds: the four fingers' tips hidden and the thumb's seen (a fist), no tip seen, only the index and middle tips seen
-# (27.5 of the 32 MiB). Every tip seen needs no tree: no finger is left for the prior. A set of tips met later
-# is answered by brute force for a few frames, then gets its tree in the background in place of the least
-# recently used one, so memory stays flat while streaming
+# the trees a live stream builds first (prebuild: from the daemon's warm-up on, while its source opens), in this
+# order, as many as the memory budget holds: the four fingers' tips hidden and the thumb's seen (a fist), no tip
+# seen, only the index and middle tips seen (27.5 of the 32 MiB). Every tip seen needs no tree: no finger is left
+# for the prior. A set of tips met later is answered by brute force for a few frames, then gets its tree in the
+# background in place of the least recently used one, so memory stays flat while streaming
 PREFETCH: tuple[tuple[int, ...], ...] = ((0,), (), (1, 2))
 
 
@@ -193,9 +193,10 @@ class PostureStrategy:
         self._trees: TreeSet | None = None
         self._live = False  # prebuild() was called: trees are built in the background from then on
         self._loader: threading.Thread | None = None
+        self._prebuilder: threading.Thread | None = None  # prebuild()'s thread
         self._stop = threading.Event()  # close(): ends a load / build / tree prebuild at its next check
-        # set once the trees of PREFETCH (those the budget holds) are built, by prebuild() or, when the model was
-        # still loading, by the loader thread before the model is published
+        # set once the trees of PREFETCH (those the budget holds) are built, by prebuild()'s thread or, when the
+        # model was still loading, by the loader thread before the model is published
         self.trees_ready = threading.Event()
         _LIVE.add(self)
         hi = self.limits.hi
@@ -276,25 +277,37 @@ class PostureStrategy:
             t.join(timeout_s)
 
     def prebuild(self) -> None:
-        """Get ready for a live stream (the daemon's warm-up, before its first frame): the trees of :data:`PREFETCH`
-        are built now, on the caller's thread (~0.1 s each on a quiet machine; :attr:`trees_ready` is set when
-        done), and from now on a k-d tree a frame needs is built on a background thread (exact brute force answers
-        meanwhile, :mod:`glovedrv.temporal.posture_trees`). Without a model yet (it is loading in the background),
-        returns at once: the loader builds the trees before it publishes the model."""
+        """Get ready for a live stream (the daemon's warm-up, before it opens its source): the trees of
+        :data:`PREFETCH` are built now on a background thread, while the source opens (about 0.05 s each and the
+        import of ``scipy.spatial`` on a quiet machine; :attr:`trees_ready` is set when done); returns at once.
+        From now on a k-d tree a frame needs is built on a background thread, exact brute force answering
+        meanwhile (:mod:`glovedrv.temporal.posture_trees`). Without a model yet (it is loading in the background),
+        the loader builds the trees before it publishes the model."""
         self._live = True
-        if self.model is not None and self._trees is not None:
-            self._go_live(self._trees)
+        trees = self._trees
+        if self.model is not None and trees is not None:
+            t = threading.Thread(target=self._go_live, args=(trees,), name="glovedrv-posture-trees", daemon=True)
+            self._prebuilder = t
+            t.start()
 
     def _go_live(self, trees: TreeSet) -> None:
+        """Build the trees of :data:`PREFETCH` that fit the budget, on the caller's thread; then :attr:`trees_ready`."""
         self._live = True
         if not self._stop.is_set():
             got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
-            log.debug("posture k-d trees ready before streaming: %s", got)
+            log.debug("posture k-d trees built for a live stream: %s", got)
             self.trees_ready.set()
 
     def wait_trees(self, timeout_s: float | None = None) -> bool:
-        """Block until the trees queued for the background by a frame are built; False on timeout."""
-        return self._trees.wait_idle(timeout_s) if self._trees is not None else True
+        """Block until the trees of :meth:`prebuild` and those a frame queued are built; False on timeout."""
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        t = self._prebuilder
+        if t is not None:
+            t.join(timeout_s)
+            if t.is_alive():
+                return False
+        left = None if end is None else max(0.0, end - time.monotonic())
+        return self._trees.wait_idle(left) if self._trees is not None else True
 
     def _columns_for(self, answered: tuple[int, ...]) -> ColumnBlocks:
         return _columns(self._base, self._per_finger, self._hidden, answered)
@@ -499,9 +512,9 @@ def _stop_loads_at_exit() -> None:
         return
     end = time.monotonic() + SHUTDOWN_WAIT_S
     for strat in live:
-        t = strat._loader
-        if t is not None:
-            t.join(max(0.0, end - time.monotonic()))
+        for t in (strat._loader, strat._prebuilder):
+            if t is not None:
+                t.join(max(0.0, end - time.monotonic()))
     for ts in trees:
         ts.join(max(0.0, end - time.monotonic()))
     wait_builds(max(0.0, end - time.monotonic()))  # a build on another thread (the daemon's warm-up) stops too
