@@ -3,11 +3,11 @@
 A tree over the model's 100 000 postures holds its own (N, D) float64 copy of the query columns (10-15 of
 them): all 32 sets of answered fingers together are ~330 MB, most of the daemon's memory when they were all
 built before streaming. :class:`TreeSet` keeps at most :data:`TREE_BUDGET_BYTES` of trees (least recently used
-dropped first). A live stream (the daemon) has the trees it is likely to need first built before its first
-frame (:meth:`TreeSet.prebuild`, from the daemon's warm-up); a tree it needs later is built on a background
-thread while :class:`BruteKnn` answers the same exact k-nearest query by brute force over the same columns, so
-no frame waits for a build. Batch use (``glovedrv estimate``, the benches, tests) builds a missing tree on the
-caller's thread.
+dropped first). A live stream (the daemon) has the trees it is likely to need first built from its warm-up on,
+on a background thread while its source opens (:meth:`TreeSet.prebuild`); a tree it needs later is built on a
+background thread once frames keep asking for it, while :class:`BruteKnn` answers the same exact k-nearest
+query by brute force over the same columns, so no frame waits for a build. Batch use (``glovedrv estimate``,
+the benches, tests) builds a missing tree on the caller's thread.
 """
 
 from __future__ import annotations
