@@ -102,7 +102,9 @@ class ThreadSink(ListSink):
 def test_nonblocking_sinks_are_sent_on_the_pipeline_thread_others_on_their_worker():
     fast, slow = ThreadSink("fast", nonblocking=True), ThreadSink("slow")
     pipe = PipelineDouble()
-    d = run_daemon(SourceDouble(n=30, fps=100, lockstep=pipe), pipe, [fast, slow])
+    # frame 1 on only once the worker has opened the sink and sent frame 0 (from then on sends go inline)
+    d = run_daemon(SourceDouble(n=30, fps=100, lockstep=lambda seq: pipe.taken >= seq and (seq < 1 or fast.got)),
+                   pipe, [fast, slow])
     assert d.processed >= 25 and len(fast.got) == d.processed
     w_fast, w_slow = d.workers
     assert w_fast.inline and not w_slow.inline
@@ -126,7 +128,8 @@ def test_the_udp_sink_is_inline_and_streams():
     assert not SinkWorker(UdpSink("udp://127.0.0.1:9"), inline=False).inline
     with UdpCollector() as col:
         pipe = PipelineDouble()
-        d = run_daemon(SourceDouble(n=20, fps=100, lockstep=pipe), pipe, [UdpSink(f"udp://127.0.0.1:{col.port}")])
+        ready = lambda seq: pipe.taken >= seq and (seq < 1 or col.packets)  # noqa: E731 - frame 1 once 0 is out
+        d = run_daemon(SourceDouble(n=20, fps=100, lockstep=ready), pipe, [UdpSink(f"udp://127.0.0.1:{col.port}")])
         assert col.wait_for(d.processed) and d.processed >= 16
     assert d.workers[0].inline_sent >= d.processed - 3 and d.workers[0].status()["inline"] == d.workers[0].inline_sent
 
