@@ -224,7 +224,7 @@ def test_ctrl_c_while_the_command_line_is_being_built_exits_130_without_a_traceb
     """The console script's first moments: the parser (and every command module) is built inside main's try."""
     from glovedrv.cli import main as cli
 
-    def interrupted() -> None:
+    def interrupted(*_commands: object) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "build_parser", interrupted)

@@ -36,10 +36,25 @@ COMMANDS: tuple[str, ...] = (
     "print",
 )
 
+# commands whose module adds to another command's parser: loaded with it (cmd_setup adds ``profile setup``)
+EXTENDED_BY: dict[str, tuple[str, ...]] = {"profile": ("setup",)}
+
 log = logging.getLogger("glovedrv")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_modules(argv: Sequence[str]) -> tuple[str, ...]:
+    """The command modules to load for ``argv``: the named command's (and those extending it), else all of them
+    (no command, ``--help``, a misspelt one: the usage lists every command). A command module imports what
+    its command needs, so ``glovedrv run`` does not import the estimator's batch tools, the setup wizard, ..."""
+    name = next((a for a in argv if not a.startswith("-")), None)  # the top-level options take no value
+    if name not in COMMANDS:
+        return COMMANDS
+    wanted = {name, *EXTENDED_BY.get(name, ())}
+    return tuple(c for c in COMMANDS if c in wanted)
+
+
+def build_parser(commands: Sequence[str] = COMMANDS) -> argparse.ArgumentParser:
+    """The command line with the subcommands of ``commands`` (default: every command)."""
     parser = argparse.ArgumentParser(
         prog="glovedrv",
         description="One webcam as a data glove: finger joint angles from the back of the hand.",
@@ -48,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    for name in commands:
         try:
             mod = importlib.import_module(f"glovedrv.cli.cmd_{name}")
         except ModuleNotFoundError as e:
@@ -81,7 +96,8 @@ def _main(argv: Sequence[str] | None) -> tuple[int, argparse.Namespace | None]:
     # everything inside the try: a Ctrl-C while the parser (and the command modules) load ends quietly too
     args: argparse.Namespace | None = None
     try:
-        parser = build_parser()
+        argv = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(command_modules(argv))
         args = parser.parse_args(argv)
         level = logging.WARNING - 10 * min(args.verbose, 2)
         logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
