@@ -283,8 +283,10 @@ def _read_meta(meta_p: Path) -> Any:
     ``/dev/zero`` is refused without reading; :func:`glovedrv.bounded.read_bounded`)."""
     data = read_bounded(meta_p, MAX_META_BYTES, lambda msg: TableError(f"{meta_p}: {msg} (not a table-set "
                                                                         "metadata file)"))
+    from glovedrv.profile.io import safe_load
+
     try:
-        return yaml.safe_load(data.decode("utf-8"))
+        return safe_load(data.decode("utf-8"))
     except (UnicodeDecodeError, yaml.YAMLError, RecursionError) as e:
         raise TableError(f"{meta_p}: unreadable YAML ({(str(e) or type(e).__name__).splitlines()[0]})") from None
 

@@ -2,7 +2,7 @@
 
 Every failure becomes one :class:`~glovedrv.errors.ProfileError` whose message
 names the file and the key: ``x.yaml: fingers.index.lengths_mm.proximal:
-must be > 0 (got -3.0)``. YAML is read with ``yaml.safe_load`` only.
+must be > 0 (got -3.0)``. YAML is read with PyYAML's safe loader only (:func:`safe_load`).
 """
 
 from __future__ import annotations
@@ -29,6 +29,16 @@ M = TypeVar("M", bound=BaseModel)
 # refuse absurd files before parsing them: a hand profile is about 4 KB, and pure-Python YAML parses only
 # a few hundred KB per second on a busy machine
 MAX_PROFILE_BYTES = 256 * 1024
+
+
+# PyYAML's safe loader with libyaml's parser where PyYAML has it: the same safe constructor and results, parsed
+# ~10x faster than in pure Python (a profile, the demo motion and a table set's metadata: ~0.1 s less at start-up)
+SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def safe_load(text: str) -> Any:
+    """``yaml.safe_load(text)``, with libyaml's parser when PyYAML was built with it."""
+    return yaml.load(text, Loader=SAFE_LOADER)  # noqa: S506 - a safe loader
 
 
 PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")  # a plain profile name, no path
@@ -71,7 +81,7 @@ def read_yaml(path: str | os.PathLike[str], limit_bytes: int = MAX_PROFILE_BYTES
     except UnicodeDecodeError as e:
         raise ProfileError(f"cannot read as UTF-8 text ({e})", path=str(p)) from None
     try:
-        return yaml.safe_load(text)
+        return safe_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "YAML"

@@ -1,0 +1,72 @@
+"""`glovedrv run`'s start-up does only what the first datagram needs: the modules it imports, the YAML parser
+it uses, the synthetic camera's first frame asked for before the source opens."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from glovedrv.cli.main import COMMANDS, command_modules
+from glovedrv.profile import io as profile_io
+from glovedrv.resources import data_path
+
+# loaded by ``glovedrv run`` only when asked for (another command, --preview, a camera, ...)
+NOT_AT_START = (
+    "glovedrv.cli.cmd_estimate", "glovedrv.cli.cmd_setup", "glovedrv.cli.cmd_tables", "glovedrv.cli.cmd_bench",
+    "glovedrv.cli.cmd_render", "glovedrv.cli.cmd_profile", "glovedrv.setup", "glovedrv.preview", "glovedrv.bench",
+)
+
+
+def _modules_after(code: str, tmp_path: Path) -> set[str]:
+    """``sys.modules`` of a fresh interpreter after running ``code`` (a daemon's state in a clean process)."""
+    env = {**os.environ, "GLOVEDRV_HOME": str(tmp_path / "home"), "GLOVEDRV_RUNTIME_DIR": str(tmp_path / "rt")}
+    out = subprocess.run([sys.executable, "-c", code + "\nimport sys, json; print(json.dumps(sorted(sys.modules)))"],
+                         capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path, check=True)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def test_a_command_loads_its_own_module_and_those_extending_it():
+    assert command_modules(["run", "--source", "synthetic:demo"]) == ("run",)
+    assert command_modules(["-v", "--debug", "status"]) == ("status",)
+    assert command_modules(["profile", "setup", "me"]) == ("profile", "setup")  # `profile setup` comes from setup
+    for argv in ([], ["--help"], ["--version"], ["no-such-command"]):  # the usage lists every command
+        assert command_modules(argv) == COMMANDS
+
+
+def test_the_daemon_starts_without_the_other_commands_modules(tmp_path):
+    mods = _modules_after(
+        "from glovedrv.cli.main import main\n"
+        "assert main(['run', '--pipeline', 'truth', '--source', 'synthetic:demo', '--render-in-process', "
+        "'--frames', '1', '--no-realtime', '--sink', 'none', '--no-control', '--log-file', 'none', "
+        "'--stats-interval', '0']) == 0", tmp_path)
+    assert "glovedrv.daemon.runner" in mods and "glovedrv.cli.cmd_run" in mods  # it did run
+    loaded = sorted(m for m in mods if any(m == n or m.startswith(n + ".") for n in NOT_AT_START))
+    assert not loaded, f"imported by `glovedrv run` although the run does not use them: {loaded}"
+
+
+def test_the_fast_yaml_parser_is_used_when_pyyaml_has_it():
+    if not getattr(yaml, "__with_libyaml__", False):
+        pytest.skip("this PyYAML was built without libyaml: the pure-Python safe loader is used")
+    assert profile_io.SAFE_LOADER is yaml.CSafeLoader
+
+
+def test_every_shipped_yaml_file_parses_the_same_with_either_parser():
+    files = sorted(data_path().rglob("*.yaml"))
+    assert len(files) >= 10  # profiles, motions, the table sets' metadata, the thesis reference
+    for f in files:
+        text = f.read_text(encoding="utf-8")
+        assert profile_io.safe_load(text) == yaml.load(text, Loader=yaml.SafeLoader), f  # noqa: S506
+
+
+@pytest.mark.parametrize("text", ["a: [1, 2\n", "a: 1\n  b: 2\n", "!!python/object/apply:os.system ['true']\n"])
+def test_bad_yaml_is_refused_as_by_the_pure_python_parser(text):
+    with pytest.raises(yaml.YAMLError):
+        yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506
+    with pytest.raises(yaml.YAMLError):
+        profile_io.safe_load(text)
