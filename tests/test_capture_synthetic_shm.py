@@ -94,3 +94,22 @@ def test_a_paced_frame_is_received_before_it_is_due_and_kept_across_a_timeout(ha
         f = src.read(0.05)
         assert f is not None and f.seq == 1 and src._ready is None
         assert f.timestamp_ns == round(1 / motion.fps * 1e9)
+
+
+def test_prestart_asks_for_frame_0_and_open_waits_for_that_answer(hand, camera):
+    motion = load_motion("grasp_ball", hand)
+    src = SyntheticSource(hand, camera, motion, realtime=True, process=True)
+    try:
+        src.prestart()
+        w = src._worker
+        assert w is not None and w.pending == 0  # rendered while the daemon loads, before open()
+        assert w.wait_ready(60.0)  # the answer came without anything else being asked
+        src.open()
+        assert src._worker is w
+        f = src.read(5.0)
+        with SyntheticSource(hand, camera, motion) as ref:
+            r = ref.read()
+        assert f is not None and f.seq == 0 and f.timestamp_ns == r.timestamp_ns
+        np.testing.assert_array_equal(f.image, r.image)
+    finally:
+        src.close()

@@ -296,19 +296,20 @@ class SyntheticSource:
         return None if self.loop else self.motion.frame_count
 
     def prestart(self) -> None:
-        """Start the render process now (it takes ~1 s to import and render its first frame), so that happens
-        while the daemon warms its pipeline up instead of after; :meth:`open` then only waits for it."""
+        """Start the render process now and ask it for frame 0 (it takes ~1 s to import and render that frame),
+        so that happens while the daemon warms its pipeline up instead of after; :meth:`open` then only waits
+        for it. (Frame 0 shows motion time 0 whenever it is rendered; the clock starts at :meth:`open`.)"""
         if self._process and self._worker is None:
             self._worker = _RenderProcess(self.hand, self.camera, self.options, self.motion)
+            self._worker.request(0, float(self.time_of(0)))
 
     def open(self) -> None:
         self._state = SourceState.OPENING
         if self._process:
             self.prestart()
             assert self._worker is not None
-            # the clock starts once the child renders (its start-up takes ~1 s): a paced source
-            # would otherwise begin a second behind and deliver a burst of late frames
-            self._worker.request(0, float(self.time_of(0)))
+            # the clock starts once the child has rendered frame 0 (asked for by prestart; its start-up takes
+            # ~1 s): a paced source would otherwise begin a second behind and deliver a burst of late frames
             self._worker.wait_ready(START_TIMEOUT_S)
         else:
             self._cam = make_camera(self.hand, self.camera, self.options)
