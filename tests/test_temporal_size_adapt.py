@@ -85,6 +85,14 @@ def test_only_all_visible_ik_frames_are_samples():
     assert max(abs(la), abs(lp), abs(lx)) < 0.03  # the profile's own hand: ratio ~1
 
 
+def test_its_camera_is_made_at_the_first_sample_not_with_the_pipeline():
+    s = SilhouetteScale(PROF, CAM)  # built by the combiner on the stream's first frame, before its estimate is out
+    feat = frame_of(PROF, OPEN, WRIST)
+    assert s.correct(feat) is feat and "_cam" not in vars(s)
+    s.observe(ctx_of(feat, ik_answers(OPEN)))  # after the frame's output (the combiner's after_frame)
+    assert s.samples == 1 and "_cam" in vars(s)
+
+
 class Echo:
     """A strategy recording the area it was given."""
 

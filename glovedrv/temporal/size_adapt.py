@@ -24,10 +24,12 @@ and is off in the thesis-faithful policy.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections import deque
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,6 +37,10 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.temporal.util import fast_replace
 from glovedrv.types import Features, SilhouetteFeatures
+
+if TYPE_CHECKING:
+    from glovedrv.render import SyntheticCamera
+    from glovedrv.render.scene import Lens
 
 log = logging.getLogger(__name__)
 
@@ -47,16 +53,24 @@ class SilhouetteScale:
     def __init__(self, prof: HandProfile, camera: CameraProfile, *, window: int = 15, every: int = 3,
                  min_samples: int = 3, max_log: float = 0.35, size: tuple[int, int] = RENDER_SIZE,
                  aspect: bool = True) -> None:
-        from glovedrv.render import RenderOptions, SyntheticCamera
-
-        self.prof = prof
+        self.prof, self.camera = prof, camera
         self.window, self.every, self.min_samples, self.max_log = int(window), int(every), int(min_samples), max_log
         self.size = size
         self.aspect = bool(aspect)
-        self._cam = SyntheticCamera(prof, camera, RenderOptions(markers=True))
-        self._lens = self._cam.lens_for(size)
         self._centre = np.asarray(prof.markers.aruco.center_mm, dtype=float)
         self.reset()
+
+    @functools.cached_property
+    def _cam(self) -> SyntheticCamera:
+        """The profile's hand through ``camera``: made at the first sample (in ``observe``, after a frame's output;
+        a full synthetic camera's background and textures take ~30 ms), not before the first estimate."""
+        from glovedrv.render import RenderOptions, SyntheticCamera
+
+        return SyntheticCamera(self.prof, self.camera, RenderOptions(markers=True))
+
+    @functools.cached_property
+    def _lens(self) -> Lens:
+        return self._cam.lens_for(self.size)
 
     def reset(self) -> None:
         self._logs: deque[tuple[float, float, float]] = deque(maxlen=self.window)
