@@ -322,9 +322,11 @@ def online_size(ctx: ComponentContext) -> HandSize | None:
     return HandSize(ctx.hand, ctx.camera) if on else None
 
 
-def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | None = None) -> EstimationPipeline:
+def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | None = None,
+                   find: bool = True) -> EstimationPipeline:
     """The pipeline for ``ctx`` from the plugins in ``registry`` (a :class:`glovedrv.plugins.Registry`);
-    ``tables``: a loaded table set (default: the one :func:`find_tables` finds for the profile).
+    ``tables``: a loaded table set (default: the one :func:`find_tables` finds for the profile; with
+    ``find=False``, none: the caller has looked already).
 
     Sets OpenCV's thread count for the process (setting ``opencv_threads``, default 1):
     with the default pool (one thread per core) a 640x480 frame took the same time but twice the
@@ -343,4 +345,4 @@ def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | N
     strategies = build_strategies(ctx, registry)
     if not strategies:
         raise PluginError("no occlusion strategy is registered: every finger would be held")
-    return EstimationPipeline(ctx, extractor, strategies, combiner, tables=tables)
+    return EstimationPipeline(ctx, extractor, strategies, combiner, tables=tables, find=find)

@@ -70,3 +70,30 @@ def test_bad_yaml_is_refused_as_by_the_pure_python_parser(text):
         yaml.load(text, Loader=yaml.SafeLoader)  # noqa: S506
     with pytest.raises(yaml.YAMLError):
         profile_io.safe_load(text)
+
+
+def test_the_pipeline_takes_the_table_set_loaded_beside_the_plugins(monkeypatch, hand, camera):
+    import glovedrv.pipeline as pipeline_mod
+    from glovedrv.cli import cmd_run
+    from glovedrv.estimation import tables as tables_mod
+    from glovedrv.hookspecs import ComponentContext
+    from glovedrv.plugins import collect, get_plugin_manager
+    from glovedrv.settings import Settings
+
+    calls: list[object] = []
+
+    def counted(*a, **k):
+        calls.append(a)
+        return tables_mod.load_tables(tables_mod.data_path("tables", hand.name), hand)
+
+    monkeypatch.setattr(tables_mod, "find_tables", counted)
+    monkeypatch.setattr(pipeline_mod, "find_tables", counted)
+    ctx = ComponentContext(hand, camera, Settings())
+    loading = cmd_run.in_background(cmd_run.find_tables, hand, None)
+    registry = collect(get_plugin_manager())
+    pipe = cmd_run.make_pipeline("estimator", ctx, registry, loading)
+    assert pipe.tables is loading.result() and pipe.tables is not None
+    assert len(calls) == 1  # looked for once, on the loading thread
+    failing = cmd_run.in_background(tables_mod.load_tables, "/nonexistent/tables", hand)
+    with pytest.raises(tables_mod.TableError, match="/nonexistent/tables"):  # an error reaches the caller
+        cmd_run.make_pipeline("estimator", ctx, registry, failing)

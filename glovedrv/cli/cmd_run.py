@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-from typing import Any
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any, TypeVar
 
 from glovedrv.errors import GlovedrvError, UsageError
 
@@ -14,6 +17,8 @@ log = logging.getLogger("glovedrv.daemon")  # the daemon's logger: INFO is shown
 DEFAULT_SINK = "udp://127.0.0.1:9301"
 DEFAULT_PREVIEW_PORT = 8765  # glovedrv.preview.server.DEFAULT_PORT (not imported: `run` without --preview skips it)
 DEFAULT_SOURCE = "camera"
+
+T = TypeVar("T")
 
 
 def register(sub: Any) -> None:
@@ -158,7 +163,30 @@ def load_profiles(profile: str, camera: str) -> tuple[Any, Any]:
     return load_hand_profile(profile), load_camera_profile(camera)
 
 
-def make_pipeline(kind: str, ctx: Any, registry: Any) -> Any:
+def in_background(fn: Callable[..., T], *args: Any) -> Future[T]:
+    """``fn(*args)`` started now on a daemon thread; the Future gives its result (or raises what it raised)."""
+    fut: Future[T] = Future()
+
+    def work() -> None:
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as e:  # noqa: BLE001 - handed to whoever waits for the result
+            fut.set_exception(e)
+
+    threading.Thread(target=work, name=f"glovedrv-load[{getattr(fn, '__name__', '?')}]", daemon=True).start()
+    return fut
+
+
+def find_tables(hand: Any, explicit: Any) -> Any:
+    """The hand's table set (:func:`glovedrv.estimation.tables.find_tables`), or None when it has none."""
+    from glovedrv.estimation.tables import find_tables as find
+
+    return find(hand, explicit)
+
+
+def make_pipeline(kind: str, ctx: Any, registry: Any, tables: Future[Any] | None = None) -> Any:
+    """The ``kind`` pipeline for ``ctx``; ``tables``: the hand's table set being loaded (:func:`find_tables`;
+    None: the pipeline looks for it)."""
     if kind == "truth":
         from glovedrv.daemon.truth import TruthPipeline
 
@@ -170,7 +198,9 @@ def make_pipeline(kind: str, ctx: Any, registry: Any) -> Any:
             raise UsageError("the estimation pipeline (glovedrv.pipeline) is not part of this checkout; "
                              "use --pipeline truth with the synthetic source") from None
         raise
-    return build_pipeline(ctx, registry)
+    if tables is None:
+        return build_pipeline(ctx, registry)
+    return build_pipeline(ctx, registry, tables=tables.result(), find=False)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,8 +241,6 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     control_path = None if args.no_control else socket_path(args.instance)
     if control_path is not None:
         ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
-    pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
-    registry = collect(pm)
     first, *others = args.profile or [None]
     hand_name, camera_name = resolve_profiles(first, args.camera)
     current: dict[str, Any] = {"profiles": [hand_name, *others], "camera": camera_name}
@@ -228,6 +256,11 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
         return [ComponentContext(h, cm, s) for h in hands]
 
     ctxs = contexts(current["profiles"], current["camera"])
+    # the table sets load (mostly decompressing, which runs beside other threads) while the plugins import
+    tables = [in_background(find_tables, c.hand, c.settings.tables) for c in ctxs] \
+        if args.pipeline == "estimator" else None
+    pm = get_plugin_manager(plugins_dir=args.plugins_dir, blocked=args.block_plugin)
+    registry = collect(pm)
     current["ctxs"] = ctxs
     ctx = ctxs[0]
     cam = ctx.camera
@@ -237,7 +270,8 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     prestart = getattr(source, "prestart", None)
     if callable(prestart):  # a render process starts while the pipeline is built and warmed up
         prestart()
-    pipelines = [make_pipeline(args.pipeline, c, registry) for c in ctxs]
+    pipelines = [make_pipeline(args.pipeline, c, registry, tables[i] if tables else None)
+                 for i, c in enumerate(ctxs)]
 
     def reloader(profile: str | None, camera: str | None) -> Components:
         ps, c = list(current["profiles"]), camera or current["camera"]
