@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from glovedrv import __version__
+import glovedrv
 from glovedrv.errors import GlovedrvError, clip
 
 COMMANDS: tuple[str, ...] = (
@@ -59,7 +59,7 @@ def build_parser(commands: Sequence[str] = COMMANDS) -> argparse.ArgumentParser:
         prog="glovedrv",
         description="One webcam as a data glove: finger joint angles from the back of the hand.",
     )
-    parser.add_argument("--version", action="version", version=f"glovedrv {__version__}")
+    parser.add_argument("--version", action="version", version=f"glovedrv {glovedrv.__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from glovedrv import __version__
+import glovedrv
 from glovedrv.daemon.capture import CapturedFrame, CaptureThread
 from glovedrv.daemon.control import ControlServer
 from glovedrv.daemon.sinkworker import SinkPolicy, SinkWorker
@@ -652,7 +652,7 @@ class Daemon:
                        read_ms=cap.read_ms.summary())
         ctx = self.ctx
         return {
-            "version": __version__, "pid": os.getpid(),
+            "version": glovedrv.__version__, "pid": os.getpid(),
             "uptime_s": round((now - self._started_ns) / 1e9, 3) if self._started_ns else 0.0,
             "running": not self._stop_evt.is_set(), "stop_reason": self.stop_reason,
             "profile": ctx.hand.name if ctx is not None else None,
