@@ -113,3 +113,44 @@ def test_prestart_asks_for_frame_0_and_open_waits_for_that_answer(hand, camera):
         np.testing.assert_array_equal(f.image, r.image)
     finally:
         src.close()
+
+
+def test_a_render_process_started_before_the_source_is_the_one_it_uses(hand, camera):
+    import glovedrv.capture.synthetic as syn
+
+    syn.start_render_process()
+    syn.start_render_process()  # one is waiting already: no second
+    assert len(syn._SPARE) == 1
+    spare = syn._SPARE[0][0]
+    motion = load_motion("grasp_ball", hand)
+    with SyntheticSource(hand, camera, motion, process=True) as b, SyntheticSource(hand, camera, motion) as a:
+        assert b._worker.proc is spare and not syn._SPARE  # taken and set up for this source
+        for _ in range(2):
+            fa, fb = a.read(), b.read(5.0)
+            assert fb is not None and fb.seq == fa.seq
+            np.testing.assert_array_equal(fa.image, fb.image)
+    spare.join(5.0)
+    assert spare.exitcode == 0
+
+
+def test_a_render_process_never_set_up_ends_when_told(hand, camera):
+    import glovedrv.capture.synthetic as syn
+
+    syn.start_render_process()
+    proc, conn = syn._SPARE.pop()
+    conn.send(None)  # what closing does
+    proc.join(60.0)
+    assert proc.exitcode == 0
+    conn.close()
+
+
+def test_a_render_process_that_died_before_use_is_replaced(hand, camera):
+    import glovedrv.capture.synthetic as syn
+
+    syn.start_render_process()
+    dead = syn._SPARE[0][0]
+    dead.kill()
+    dead.join(10.0)
+    with SyntheticSource(hand, camera, load_motion("grasp_ball", hand), process=True) as b:
+        assert b._worker.proc is not dead and not syn._SPARE
+        assert b.read(5.0) is not None

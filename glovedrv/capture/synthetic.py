@@ -67,17 +67,25 @@ RENDER_NICE = 10  # the render process's niceness increment: a real camera costs
 OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "scale", "markers", "aruco", "sleeve")
 
 
-def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
-                   options: RenderOptions, motion: Motion | HandsMotion | None = None,
-                   end_process: bool = False) -> None:
-    """Child process: render ``(seq, pose or motion time s, shm name or None)`` requests until ``None``
-    or the parent goes away (a motion time is turned into a pose here, with ``motion``); then, with
-    ``end_process``, the process ends at once (``os._exit``).
+def _render_worker(conn: Any, end_process: bool = False) -> None:
+    """Child process: wait for the set-up ``(hand data, camera data, RenderOptions, motion or None)``, then
+    render ``(seq, pose or motion time s, shm name or None)`` requests until ``None`` or the parent goes
+    away (a motion time is turned into a pose here, with ``motion``); then, with ``end_process``, the
+    process ends at once (``os._exit``).
 
     With a shared-memory block named in the request (and big enough), the image goes there and
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
+    try:
+        setup = conn.recv()  # (started before the daemon knew what to render: start_render_process)
+    except (EOFError, OSError):
+        setup = None
+    if setup is None:
+        if end_process:
+            _end_process()
+        return
+    hand_data, camera_data, options, motion = setup
     niced = False  # the stand-in camera yields the CPU to the daemon it feeds -- once its first frame is out,
     # so that on a busy machine the daemon's start-up does not wait seconds for a low-priority first render
     camera = CameraProfile.model_validate(camera_data)
@@ -171,6 +179,28 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+def _spawn() -> tuple[Any, Any]:
+    """A new render process (spawned, daemonic) waiting for its set-up, and the parent's end of its pipe."""
+    mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
+    conn, child = mp.Pipe()
+    proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True, args=(child, True))
+    with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
+        proc.start()
+    child.close()
+    return proc, conn
+
+
+_SPARE: list[tuple[Any, Any]] = []  # a render process started by start_render_process, not yet set up
+
+
+def start_render_process() -> None:
+    """Start a render process now, before the source exists: its interpreter and imports (most of its ~1 s start-up)
+    then run while the daemon loads its plugins and profiles. The next source rendering in a process takes it
+    (:meth:`SyntheticSource.prestart`); one not taken ends with this process. No-op when one is waiting."""
+    if not _SPARE:
+        _SPARE.append(_spawn())
+
+
 CLOSE_WAIT_S = 0.1  # how long a closing source waits for its render process before terminating it
 
 
@@ -185,14 +215,12 @@ class _RenderProcess:
 
     def __init__(self, hand: Hands, camera: CameraProfile, options: RenderOptions,
                  motion: Motion | HandsMotion | None = None, use_shm: bool = True) -> None:
-        mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
-        self.conn, child = mp.Pipe()
-        self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
-                               args=(child, dump_hands(hand), camera.model_dump(mode="json"), options,
-                                     motion, True))
-        with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
-            self.proc.start()
-        child.close()
+        spare = _SPARE.pop() if _SPARE else None
+        if spare is not None and not spare[0].is_alive():
+            spare[1].close()
+            spare = None
+        self.proc, self.conn = spare or _spawn()
+        self.conn.send((dump_hands(hand), camera.model_dump(mode="json"), options, motion))
         self.pending: int | None = None
         self.use_shm = use_shm
         self.shm: shared_memory.SharedMemory | None = None

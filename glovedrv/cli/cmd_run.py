@@ -241,6 +241,10 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     control_path = None if args.no_control else socket_path(args.instance)
     if control_path is not None:
         ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
+    if args.source.partition(":")[0] == "synthetic" and not args.render_in_process:
+        from glovedrv.capture.synthetic import start_render_process
+
+        start_render_process()  # the stand-in camera's process imports while the plugins and profiles load
     first, *others = args.profile or [None]
     hand_name, camera_name = resolve_profiles(first, args.camera)
     current: dict[str, Any] = {"profiles": [hand_name, *others], "camera": camera_name}
