@@ -116,7 +116,7 @@ def test_prestart_asks_for_frame_0_and_open_waits_for_that_answer(hand, camera):
 
 
 def test_a_render_process_started_before_the_source_is_the_one_it_uses(hand, camera):
-    import glovedrv.capture.synthetic as syn
+    from glovedrv.capture import render_spawn as syn
 
     syn.start_render_process()
     syn.start_render_process()  # one is waiting already: no second
@@ -134,7 +134,7 @@ def test_a_render_process_started_before_the_source_is_the_one_it_uses(hand, cam
 
 
 def test_a_render_process_never_set_up_ends_when_told(hand, camera):
-    import glovedrv.capture.synthetic as syn
+    from glovedrv.capture import render_spawn as syn
 
     syn.start_render_process()
     proc, conn = syn._SPARE.pop()
@@ -145,7 +145,7 @@ def test_a_render_process_never_set_up_ends_when_told(hand, camera):
 
 
 def test_a_render_process_that_died_before_use_is_replaced(hand, camera):
-    import glovedrv.capture.synthetic as syn
+    from glovedrv.capture import render_spawn as syn
 
     syn.start_render_process()
     dead = syn._SPARE[0][0]

@@ -97,3 +97,9 @@ def test_the_pipeline_takes_the_table_set_loaded_beside_the_plugins(monkeypatch,
     failing = cmd_run.in_background(tables_mod.load_tables, "/nonexistent/tables", hand)
     with pytest.raises(tables_mod.TableError, match="/nonexistent/tables"):  # an error reaches the caller
         cmd_run.make_pipeline("estimator", ctx, registry, failing)
+
+
+def test_the_render_process_can_start_before_anything_heavy_is_imported(tmp_path):
+    mods = _modules_after("import glovedrv.capture.render_spawn", tmp_path)
+    heavy = sorted(m for m in mods if m.split(".")[0] in ("numpy", "cv2", "pydantic", "scipy", "yaml", "pluggy"))
+    assert not heavy, f"glovedrv.capture.render_spawn imports {heavy}"

@@ -24,20 +24,19 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
-import multiprocessing
 import os
-import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.capture import render_spawn
 from glovedrv.capture.two_hands import (
     TWO_HAND_MOTIONS,
     Hands,
@@ -76,9 +75,8 @@ def _render_worker(conn: Any, end_process: bool = False) -> None:
     With a shared-memory block named in the request (and big enough), the image goes there and
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
     try:
-        setup = conn.recv()  # (started before the daemon knew what to render: start_render_process)
+        setup = conn.recv()  # (started before the daemon knew what to render: glovedrv.capture.render_spawn)
     except (EOFError, OSError):
         setup = None
     if setup is None:
@@ -161,46 +159,6 @@ def _tight_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1000, 0, 0, 0)
 
 
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored inside the block (main thread only; elsewhere a no-op).
-
-    A child process started meanwhile keeps that disposition across exec, so a Ctrl-C in the
-    terminal (sent to the whole process group) does not print a KeyboardInterrupt traceback from
-    the child, even while it is still importing.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
-def _spawn() -> tuple[Any, Any]:
-    """A new render process (spawned, daemonic) waiting for its set-up, and the parent's end of its pipe."""
-    mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
-    conn, child = mp.Pipe()
-    proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True, args=(child, True))
-    with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
-        proc.start()
-    child.close()
-    return proc, conn
-
-
-_SPARE: list[tuple[Any, Any]] = []  # a render process started by start_render_process, not yet set up
-
-
-def start_render_process() -> None:
-    """Start a render process now, before the source exists: its interpreter and imports (most of its ~1 s start-up)
-    then run while the daemon loads its plugins and profiles. The next source rendering in a process takes it
-    (:meth:`SyntheticSource.prestart`); one not taken ends with this process. No-op when one is waiting."""
-    if not _SPARE:
-        _SPARE.append(_spawn())
-
-
 CLOSE_WAIT_S = 0.1  # how long a closing source waits for its render process before terminating it
 
 
@@ -215,11 +173,7 @@ class _RenderProcess:
 
     def __init__(self, hand: Hands, camera: CameraProfile, options: RenderOptions,
                  motion: Motion | HandsMotion | None = None, use_shm: bool = True) -> None:
-        spare = _SPARE.pop() if _SPARE else None
-        if spare is not None and not spare[0].is_alive():
-            spare[1].close()
-            spare = None
-        self.proc, self.conn = spare or _spawn()
+        self.proc, self.conn = render_spawn.take()  # started first thing by `glovedrv run`, else now
         self.conn.send((dump_hands(hand), camera.model_dump(mode="json"), options, motion))
         self.pending: int | None = None
         self.use_shm = use_shm

@@ -211,6 +211,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, log_location: str) -> int:
+    _positive("--frames", args.frames)
+    _positive("--duration", args.duration)
+    if args.stats_interval < 0:
+        raise UsageError(f"--stats-interval must be >= 0 (got {args.stats_interval})")
+    if not args.sinks_failed_exit >= 0:
+        raise UsageError(f"--sinks-failed-exit must be >= 0 seconds (got {args.sinks_failed_exit})")
+    if not args.warm_up >= 0:
+        raise UsageError(f"--warm-up must be >= 0 seconds (got {args.warm_up})")
+    if args.source.partition(":")[0] == "synthetic" and not args.render_in_process:
+        from glovedrv.capture.render_spawn import start_render_process
+
+        start_render_process()  # first thing: the stand-in camera's process imports while the daemon loads
+
     from glovedrv import exiting
     from glovedrv.daemon import Components, Daemon, DaemonConfig, socket_path
     from glovedrv.daemon.control import ensure_not_running
@@ -221,14 +234,6 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     from glovedrv.profile.io import load_camera_profile, load_hand_profile
     from glovedrv.settings import Settings
 
-    _positive("--frames", args.frames)
-    _positive("--duration", args.duration)
-    if args.stats_interval < 0:
-        raise UsageError(f"--stats-interval must be >= 0 (got {args.stats_interval})")
-    if not args.sinks_failed_exit >= 0:
-        raise UsageError(f"--sinks-failed-exit must be >= 0 seconds (got {args.sinks_failed_exit})")
-    if not args.warm_up >= 0:
-        raise UsageError(f"--warm-up must be >= 0 seconds (got {args.warm_up})")
     if args.verbose == 0:  # the periodic statistics line is INFO: show it unless asked to be quiet
         logging.getLogger("glovedrv.daemon").setLevel(logging.INFO)
         # and the first-run posture-model build (~25 s during the warm-up), so start-up does not look hung
@@ -241,10 +246,6 @@ def _run(args: argparse.Namespace, log_location: str) -> int:
     control_path = None if args.no_control else socket_path(args.instance)
     if control_path is not None:
         ensure_not_running(control_path)  # before anything slow: a second daemon fails at once
-    if args.source.partition(":")[0] == "synthetic" and not args.render_in_process:
-        from glovedrv.capture.synthetic import start_render_process
-
-        start_render_process()  # the stand-in camera's process imports while the plugins and profiles load
     first, *others = args.profile or [None]
     hand_name, camera_name = resolve_profiles(first, args.camera)
     current: dict[str, Any] = {"profiles": [hand_name, *others], "camera": camera_name}
