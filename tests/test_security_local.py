@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_daemon_doubles import PipelineDouble, SourceDouble
@@ -162,7 +163,14 @@ def test_yaml_is_only_ever_safe_loaded():
                    for k in node.keywords):
                 bad.append(f"{p}:{node.lineno} unsafe Loader=")
     assert not bad, bad
-    assert sum(1 for _p, t in _sources() for _n, o, n in _calls(t) if o == "yaml" and n == "safe_load") >= 2
+    # every file is read through glovedrv.profile.io.safe_load (yaml.safe_load, or the same safe constructor on
+    # libyaml's parser), whose loader constructs plain data only
+    from glovedrv.profile.io import SAFE_LOADER
+
+    assert issubclass(SAFE_LOADER, yaml.constructor.SafeConstructor)
+    assert not issubclass(SAFE_LOADER, yaml.constructor.FullConstructor)
+    assert sum(1 for _p, t in _sources() for _n, o, n in _calls(t) if o == "yaml" and n == "safe_load") >= 1
+    assert sum(1 for _p, t in _sources() for _n, _o, n in _calls(t) if n == "safe_load") >= 3
 
 
 def test_no_shell_eval_or_pickle_on_input():

@@ -33,12 +33,19 @@ MAX_PROFILE_BYTES = 256 * 1024
 
 # PyYAML's safe loader with libyaml's parser where PyYAML has it: the same safe constructor and results, parsed
 # ~10x faster than in pure Python (a profile, the demo motion and a table set's metadata: ~0.1 s less at start-up)
-SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+SAFE_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def safe_load(text: str) -> Any:
-    """``yaml.safe_load(text)``, with libyaml's parser when PyYAML was built with it."""
-    return yaml.load(text, Loader=SAFE_LOADER)  # noqa: S506 - a safe loader
+    """What ``yaml.safe_load(text)`` gives (the safe constructor: plain data only, tags refused), parsed by libyaml
+    when PyYAML was built with it: the one way glovedrv reads YAML."""
+    if SAFE_LOADER is yaml.SafeLoader:
+        return yaml.safe_load(text)
+    loader = SAFE_LOADER(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")  # a plain profile name, no path
