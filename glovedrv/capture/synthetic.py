@@ -24,20 +24,19 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
-import multiprocessing
 import os
-import signal
 import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from multiprocessing import shared_memory
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.capture import render_spawn
 from glovedrv.capture.two_hands import (
     TWO_HAND_MOTIONS,
     Hands,
@@ -67,17 +66,24 @@ RENDER_NICE = 10  # the render process's niceness increment: a real camera costs
 OPTION_KEYS = ("seed", "noise_sigma", "blur_px", "brightness", "background", "scale", "markers", "aruco", "sleeve")
 
 
-def _render_worker(conn: Any, hand_data: Any, camera_data: dict[str, Any],
-                   options: RenderOptions, motion: Motion | HandsMotion | None = None,
-                   end_process: bool = False) -> None:
-    """Child process: render ``(seq, pose or motion time s, shm name or None)`` requests until ``None``
-    or the parent goes away (a motion time is turned into a pose here, with ``motion``); then, with
-    ``end_process``, the process ends at once (``os._exit``).
+def _render_worker(conn: Any, end_process: bool = False) -> None:
+    """Child process: wait for the set-up ``(hand data, camera data, RenderOptions, motion or None)``, then
+    render ``(seq, pose or motion time s, shm name or None)`` requests until ``None`` or the parent goes
+    away (a motion time is turned into a pose here, with ``motion``); then, with ``end_process``, the
+    process ends at once (``os._exit``).
 
     With a shared-memory block named in the request (and big enough), the image goes there and
     the answer carries only ``("shm", shape, dtype)`` in its place; otherwise the image is pickled.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops us (also when started off its main thread)
+    try:
+        setup = conn.recv()  # (started before the daemon knew what to render: glovedrv.capture.render_spawn)
+    except (EOFError, OSError):
+        setup = None
+    if setup is None:
+        if end_process:
+            _end_process()
+        return
+    hand_data, camera_data, options, motion = setup
     niced = False  # the stand-in camera yields the CPU to the daemon it feeds -- once its first frame is out,
     # so that on a busy machine the daemon's start-up does not wait seconds for a low-priority first render
     camera = CameraProfile.model_validate(camera_data)
@@ -153,24 +159,6 @@ def _tight_timer_slack() -> None:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1000, 0, 0, 0)
 
 
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored inside the block (main thread only; elsewhere a no-op).
-
-    A child process started meanwhile keeps that disposition across exec, so a Ctrl-C in the
-    terminal (sent to the whole process group) does not print a KeyboardInterrupt traceback from
-    the child, even while it is still importing.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
 CLOSE_WAIT_S = 0.1  # how long a closing source waits for its render process before terminating it
 
 
@@ -185,14 +173,8 @@ class _RenderProcess:
 
     def __init__(self, hand: Hands, camera: CameraProfile, options: RenderOptions,
                  motion: Motion | HandsMotion | None = None, use_shm: bool = True) -> None:
-        mp = multiprocessing.get_context("spawn")  # never fork a process that has threads
-        self.conn, child = mp.Pipe()
-        self.proc = mp.Process(target=_render_worker, name="glovedrv-synthetic-render", daemon=True,
-                               args=(child, dump_hands(hand), camera.model_dump(mode="json"), options,
-                                     motion, True))
-        with _sigint_ignored():  # the child inherits "ignore": a Ctrl-C stops the parent, which stops it
-            self.proc.start()
-        child.close()
+        self.proc, self.conn = render_spawn.take()  # started first thing by `glovedrv run`, else now
+        self.conn.send((dump_hands(hand), camera.model_dump(mode="json"), options, motion))
         self.pending: int | None = None
         self.use_shm = use_shm
         self.shm: shared_memory.SharedMemory | None = None
@@ -296,19 +278,20 @@ class SyntheticSource:
         return None if self.loop else self.motion.frame_count
 
     def prestart(self) -> None:
-        """Start the render process now (it takes ~1 s to import and render its first frame), so that happens
-        while the daemon warms its pipeline up instead of after; :meth:`open` then only waits for it."""
+        """Start the render process now and ask it for frame 0 (it takes ~1 s to import and render that frame),
+        so that happens while the daemon warms its pipeline up instead of after; :meth:`open` then only waits
+        for it. (Frame 0 shows motion time 0 whenever it is rendered; the clock starts at :meth:`open`.)"""
         if self._process and self._worker is None:
             self._worker = _RenderProcess(self.hand, self.camera, self.options, self.motion)
+            self._worker.request(0, float(self.time_of(0)))
 
     def open(self) -> None:
         self._state = SourceState.OPENING
         if self._process:
             self.prestart()
             assert self._worker is not None
-            # the clock starts once the child renders (its start-up takes ~1 s): a paced source
-            # would otherwise begin a second behind and deliver a burst of late frames
-            self._worker.request(0, float(self.time_of(0)))
+            # the clock starts once the child has rendered frame 0 (asked for by prestart; its start-up takes
+            # ~1 s): a paced source would otherwise begin a second behind and deliver a burst of late frames
             self._worker.wait_ready(START_TIMEOUT_S)
         else:
             self._cam = make_camera(self.hand, self.camera, self.options)
