@@ -37,7 +37,14 @@ def mp_from_pip(prof: HandProfile, pip: npt.ArrayLike) -> Arr:
 def dip_ratios(prof: HandProfile) -> Arr:
     """(4,) DIP / PIP of each long finger: its ``coupling.<finger>.dip_from_pip``, else ``synergies.dip_per_pip``."""
     k = prof.synergies.dip_per_pip
-    return np.array([c.dip_from_pip if (c := getattr(prof.coupling, f)) is not None else k for f in FINGERS[1:]])
+    return np.array([c.dip_from_pip if (c := getattr(prof.coupling, f)) is not None and c.dip_from_pip is not None
+                     else k for f in FINGERS[1:]])
+
+
+def own_dip_ratios(prof: HandProfile) -> tuple[bool, bool, bool, bool]:
+    """Whether each long finger's ``coupling`` gives its own ``dip_from_pip`` (else the shared ratio)."""
+    return tuple((c := getattr(prof.coupling, f)) is not None and c.dip_from_pip is not None  # type: ignore[return-value]
+                 for f in FINGERS[1:])
 
 
 def mp_from_pip_fingers(prof: HandProfile, pip: npt.ArrayLike) -> Arr:

@@ -187,10 +187,11 @@ MP_FROM_PIP_RANGE = (0.0, 1.6)  # MP / PIP slopes seen on real hands: 0.3..1.5
 
 
 class FingerCoupling(_Strict):
-    """One long finger's own coupling, slopes through 0 (deg per deg): DIP = dip_from_pip * PIP and,
-    along the grasp synergy, MP flexion = mp_from_pip * PIP (``glovedrv setup`` fits them)."""
+    """One long finger's own coupling, slopes through 0 (deg per deg): along the grasp synergy, MP flexion
+    = mp_from_pip * PIP (``glovedrv setup`` fits it from the calibration fist) and DIP = dip_from_pip * PIP
+    (null: the shared ``synergies.dip_per_pip``; setup leaves it so, the dorsal view does not carry it)."""
 
-    dip_from_pip: Annotated[float, Field(ge=DIP_FROM_PIP_RANGE[0], le=DIP_FROM_PIP_RANGE[1])]
+    dip_from_pip: Annotated[float, Field(ge=DIP_FROM_PIP_RANGE[0], le=DIP_FROM_PIP_RANGE[1])] | None = None
     mp_from_pip: Annotated[float, Field(ge=MP_FROM_PIP_RANGE[0], le=MP_FROM_PIP_RANGE[1])]
 
 

@@ -50,10 +50,11 @@ CUES_S: tuple[tuple[float, str], ...] = (
 
 def calibration_frames(hand: HandProfile, camera: CameraProfile, *, seed: int = 0, fps: float | None = None,
                        jitter: Callable[[npt.NDArray[np.uint8], np.random.Generator], npt.NDArray[np.uint8]]
-                       | None = None) -> Iterator[Frame]:
+                       | None = None, spans_s: Sequence[tuple[float, float]] | None = None) -> Iterator[Frame]:
     """The calibration motion performed by ``hand`` (its own proportions and couplings) in front of the
-    synthetic camera, ``fps`` (default the motion's); ``jitter`` varies each image (lighting, noise).
-    Frames carry the renderer's ground truth; timestamps follow the motion."""
+    synthetic camera, ``fps`` (default the motion's); ``jitter`` varies each image (lighting, noise);
+    ``spans_s``: only the frames inside these (start, end) seconds. Frames carry the renderer's ground
+    truth; timestamps follow the motion."""
     from glovedrv.render import RenderOptions, SyntheticCamera
     from glovedrv.render.motion import load_motion
 
@@ -64,6 +65,8 @@ def calibration_frames(hand: HandProfile, camera: CameraProfile, *, seed: int = 
     n = int(np.floor(motion.duration_s * rate + 1e-9)) + 1
     for i in range(n):
         t = i / rate
+        if spans_s is not None and not any(a <= t <= b for a, b in spans_s):
+            continue
         p = motion.pose_at(t)
         res = cam.render(Pose(p.angles_deg, p.wrist, hand.hand), seq=i)
         img = res.image if jitter is None else jitter(res.image, rng)

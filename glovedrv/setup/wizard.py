@@ -14,6 +14,7 @@ flag left open, and only when stdin is a terminal):
 5. calibrate -- on by default (``--no-calibrate-hand`` skips it): the built-in ``calibration`` motion
    captured (rendered for ``--synthetic-hand`` on the synthetic camera; :mod:`glovedrv.setup.calibrate_hand`);
    its open flat hand fits the hand's scale and finger lengths (:mod:`glovedrv.setup.calibrate_size`)
+   and its fist each long finger's MP vs PIP coupling (:mod:`glovedrv.setup.calibrate_coupling`)
    before the tables are built; after the tables, the posture prior is rebuilt for the final geometry and
    each finger's curl range set from the capture's open hand and fist;
 6. tables  -- the table set rendered for the final hand (``glovedrv.estimation.tablegen``), stored in
@@ -460,7 +461,12 @@ def run_setup(opts: SetupOptions, *, store: ProfileStore | None = None, say: Say
         from glovedrv.setup.calibrate_hand import phase_masks
         from glovedrv.setup.calibrate_size import step_hand_size
 
-        hand, w = step_hand_size(calib, phase_masks([fr.timestamp_ns for fr in calib])[0], hand, camera, say)
+        open_mask, fist_mask = phase_masks([fr.timestamp_ns for fr in calib])
+        hand, w = step_hand_size(calib, open_mask, hand, camera, say)
+        notes += w
+        from glovedrv.setup.calibrate_coupling import step_coupling
+
+        hand, w = step_coupling(calib, open_mask, fist_mask, hand, camera, say)
         notes += w
     hand, tables_dir = step_tables(opts, hand, camera, store, say)
     if calib is not None:

@@ -45,11 +45,11 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.hookspecs import Register, hookimpl
-from glovedrv.joints import FINGERS, MP_ABD
+from glovedrv.joints import MP_ABD
 from glovedrv.kinematics import HandFk, HandGeometry
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
-from glovedrv.synergy import dip_ratios
+from glovedrv.synergy import dip_ratios, own_dip_ratios
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -249,8 +249,8 @@ class OutlineStrategy:
         k = np.repeat(np.asarray(s.dip_ratios, dtype=float)[None], s.grid_steps * s.grid_steps, axis=0).ravel()
         out = np.zeros((4, k.size))
         own = dip_ratios(hand)
-        for j, f in enumerate(FINGERS[1:]):
-            if getattr(hand.coupling, f) is not None:
+        for j, has in enumerate(own_dip_ratios(hand)):
+            if has:
                 out[j] = -0.5 * ((k - own[j]) / s.sigma_coupling) ** 2
         return out
 
@@ -259,8 +259,8 @@ class OutlineStrategy:
         s = self.settings
         c = np.repeat(np.asarray(s.clench_deg, dtype=float)[None], 4, axis=0)
         own = dip_ratios(hand)
-        for j, f in enumerate(FINGERS[1:]):
-            if getattr(hand.coupling, f) is not None:
+        for j, has in enumerate(own_dip_ratios(hand)):
+            if has:
                 c[j, 2] = own[j] * c[j, 1]
         q = (((self.postures[..., [0, 2, 3]] - c[:, None, :]) / np.asarray(s.clench_sigma_deg)) ** 2).sum(axis=-1)
         return _normalised(-0.5 * q)
