@@ -30,11 +30,15 @@ def prof():
 
 
 @pytest.fixture(scope="module")
-def holds(prof):
+def cam():
+    return load_camera_profile("webcam_640x480")
+
+
+@pytest.fixture(scope="module")
+def holds(prof, cam):
     """Features of the open-hand and fist holds of the calibration motion performed by a hand with its own
     couplings, read with a profile that has none."""
     user = _with(prof, coupling={f: {"dip_from_pip": TRUE_DIP[f], "mp_from_pip": TRUE_MP[f]} for f in LONG})
-    cam = load_camera_profile("webcam_640x480")
     fe = FrontEnd(prof, cam)
     op, fi = [], []
     for fr in calibration_frames(user, cam, fps=10, seed=3, spans_s=OPEN_HOLDS_S + FIST_HOLD_S):
@@ -43,9 +47,9 @@ def holds(prof):
     return op, fi
 
 
-def test_the_fist_recovers_each_fingers_mp_coupling(prof, holds):
+def test_the_fist_recovers_each_fingers_mp_coupling(prof, cam, holds):
     op, fi = holds
-    fit = fit_coupling(op, fi, prof)
+    fit = fit_coupling(op, fi, prof, cam)
     assert all(n >= 5 for n in fit.frames), fit
     got = dict(zip(LONG, fit.mp_from_pip, strict=True))
     for f in LONG:
@@ -61,18 +65,18 @@ def test_the_fist_recovers_each_fingers_mp_coupling(prof, holds):
     assert np.allclose(dip_ratios(out), prof.synergies.dip_per_pip)
 
 
-def test_an_open_hand_instead_of_a_fist_is_not_fitted(prof, holds):
+def test_an_open_hand_instead_of_a_fist_is_not_fitted(prof, cam, holds):
     op, _ = holds
-    fit = fit_coupling(op, op, prof)
+    fit = fit_coupling(op, op, prof, cam)
     out, changes, warnings = apply_coupling(prof, fit)
     assert not changes and len(warnings) == 4 and all("tight fist" in w for w in warnings)
     assert out.coupling == prof.coupling
 
 
-def test_too_few_fist_frames_keep_the_coupling_and_a_typed_in_dip_ratio_is_kept(prof, holds):
+def test_too_few_fist_frames_keep_the_coupling_and_a_typed_in_dip_ratio_is_kept(prof, cam, holds):
     op, fi = holds
     typed = _with(prof, coupling={"ring": {"dip_from_pip": 0.8, "mp_from_pip": 1.3}})
-    out, changes, warnings = apply_coupling(typed, fit_coupling(op, fi[:3], typed))
+    out, changes, warnings = apply_coupling(typed, fit_coupling(op, fi[:3], typed, cam))
     assert not changes and all("need 5" in w for w in warnings)
     assert out.coupling.ring.mp_from_pip == 1.3
     fit = CouplingFit((60.0, 70.0, 80.0, 50.0), (2.0,) * 4, (0.0,) * 4, (9,) * 4, (False,) * 4)

@@ -28,15 +28,21 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
+from glovedrv.features.aruco import camera_matrix
+from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.joints import DIP, MP_FLEX, PIP
 from glovedrv.limits import limit_arrays
 from glovedrv.profile.models import MP_FROM_PIP_RANGE, CameraProfile, HandProfile
 from glovedrv.synergy import dip_ratios
 from glovedrv.types import Features, Frame
+
+if TYPE_CHECKING:
+    from glovedrv.temporal.outline import OutlineModel
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +53,10 @@ MP_STEP_DEG = 0.5
 MIN_FRAMES = 5
 MIN_FIST_MP_DEG = 20.0
 MAX_SPREAD_DEG = 15.0  # interquartile range of the per-frame fist MP readings
+START_MP_DEG = 60.0  # the neighbours' MP before the first pass
+NEIGHBOUR_PASSES = 3
+TIE_MM = 0.5
+THUMB_MARGIN_MM = 5.0  # a seen thumb tip this close below a strip's reading may be what it reads
 
 
 @dataclass(frozen=True)
@@ -79,22 +89,65 @@ def _candidates(hand: HandProfile) -> tuple[npt.NDArray[np.float64], npt.NDArray
     return cand, mp
 
 
-def _reach(f: Features) -> npt.NDArray[np.float64] | None:
+def _reach(f: Features, camera: CameraProfile, sectors: FingerSectors, tip_radius_mm: float,
+           ) -> npt.NDArray[np.float64] | None:
+    """(4,) a frame's long-finger readings; NaN where the thumb's seen tip (its marker, ``tip_radius_mm``)
+    reaches into the strip as far as the reading (in a fist the thumb can lie across a finger's knuckle)."""
     if f.marker is None or f.finger_reach_mm is None:
         return None
-    return np.asarray(f.finger_reach_mm, dtype=float)[1:]
+    r = np.asarray(f.finger_reach_mm, dtype=float)[1:].copy()
+    if bool(f.tip_visible[0]):
+        k = camera_matrix(camera, f.image_size[0])
+        xy = plane_points(np.asarray(f.tips_px[0:1], dtype=float), f.marker.rotation, f.marker.position_mm,
+                          k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+        if np.isfinite(xy).all():
+            for j, row in enumerate(ROWS):
+                along, across = sectors.along_across(xy[0], row)
+                if abs(float(across)) < sectors.half_width_mm[row] + tip_radius_mm and \
+                        float(along) + tip_radius_mm >= r[j] - THUMB_MARGIN_MM:
+                    r[j] = np.nan
+    return r
 
 
-def fit_coupling(open_features: Sequence[Features], fist_features: Sequence[Features],
-                 hand: HandProfile) -> CouplingFit:
+def _fist_mp(model: OutlineModel, cand: npt.NDArray[np.float64], mp: npt.NDArray[np.float64],
+             target_mm: npt.NDArray[np.float64], rotation: npt.NDArray[np.float64],
+             position_mm: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(4,) one fist frame's MP reading per long finger. A strip's predicted reach is the farthest of the
+    finger's own candidate and its neighbours' capsules at their current readings (a curled little
+    finger's strip also holds the ring finger's knuckle), so the readings are refined together,
+    :data:`NEIGHBOUR_PASSES` times. Where several MP values explain the reading within :data:`TIE_MM`
+    (the neighbours' capsules, or the knuckle's own sphere, cover the strip), the reading is their median."""
+    own = model.own_reach(ROWS, cand, rotation, position_mm)  # (4, n)
+    cur = np.full(4, START_MP_DEG)
+    pose = np.zeros((5, 4))
+    pose[1:, PIP], pose[1:, DIP] = cand[:, 0, PIP], cand[:, 0, DIP]
+    mask = ~np.eye(4, dtype=bool)
+    for _ in range(NEIGHBOUR_PASSES):
+        pose[1:, MP_FLEX] = cur
+        strips = model.hand_reach(pose, rotation, position_mm)[1:, 1:]  # (finger, strip)
+        other = np.where(mask, strips, -np.inf).max(axis=0)
+        err = np.abs(np.maximum(own, other[:, None]) - target_mm[:, None])
+        err = np.where(np.isfinite(err), err, np.inf)
+        ok = err <= err.min(axis=1, keepdims=True) + TIE_MM
+        cur = np.array([float(np.median(mp[j][ok[j]])) for j in range(4)])
+    return cur
+
+
+def fit_coupling(open_features: Sequence[Features], fist_features: Sequence[Features], hand: HandProfile,
+                 camera: CameraProfile) -> CouplingFit:
     """Each long finger's fist MP from the outline's reach (module docstring), for the geometry of ``hand``."""
     from glovedrv.temporal.outline import OutlineModel
 
     model = OutlineModel(hand)
+    tip_r = float(hand.markers.tips.radius_mm)
+
+    def reach(f: Features) -> npt.NDArray[np.float64] | None:
+        return _reach(f, camera, model.sectors, tip_r)
+
     flat = np.zeros((4, 1, 4))
     offsets = []
     for f in open_features:
-        r = _reach(f)
+        r = reach(f)
         if r is not None:
             offsets.append(r - model.own_reach(ROWS, flat, f.marker.rotation, f.marker.position_mm)[:, 0])  # type: ignore[union-attr]
     off = np.zeros(4)
@@ -105,13 +158,10 @@ def fit_coupling(open_features: Sequence[Features], fist_features: Sequence[Feat
     cand, mp = _candidates(hand)
     readings: list[npt.NDArray[np.float64]] = []
     for f in fist_features:
-        r = _reach(f)
-        if r is None:
-            continue
-        pred = model.own_reach(ROWS, cand, f.marker.rotation, f.marker.position_mm)  # type: ignore[union-attr]
-        err = np.abs(pred - (r - off)[:, None])
-        best = mp[np.arange(4), np.argmin(np.where(np.isfinite(err), err, np.inf), axis=1)]
-        readings.append(np.where(np.isfinite(r), best, np.nan))
+        r = reach(f)
+        if r is not None:
+            best = _fist_mp(model, cand, mp, r - off, f.marker.rotation, f.marker.position_mm)  # type: ignore[union-attr]
+            readings.append(np.where(np.isfinite(r), best, np.nan))
     a = np.asarray(readings, dtype=float).reshape(-1, 4)
     med, spread, count, top = [], [], [], []
     for j in range(4):
@@ -174,7 +224,7 @@ def step_coupling(frames: Sequence[Frame], open_mask: Sequence[bool], fist_mask:
         for fr, is_fist in chosen:
             (fist_f if is_fist else open_f).append(fe.extract(fr))
             bar.update(1)
-    fit = fit_coupling(open_f, fist_f, hand)
+    fit = fit_coupling(open_f, fist_f, hand, camera)
     out, changes, warnings = apply_coupling(hand, fit)
     for w in warnings:
         say(f"  warning: {w}")

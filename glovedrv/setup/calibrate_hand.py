@@ -7,10 +7,9 @@ prior exist, the capture is estimated with them and each finger's **0..1 curl ra
 (:func:`curl_ranges`): the median flexion sum the estimator reports in the open-hand holds is curl 0,
 in the fist hold curl 1 (``curl_range`` in the profile; the OSC and OpenGloves mappings read it).
 
-Per-finger couplings (``coupling`` in the profile) are not fitted from this capture: with the tips in
-view, a tip on its camera ray leaves the split of flexion between MP, PIP and DIP free, and the tip
-trajectories of couplings far apart (DIP/PIP 0.45 vs 0.85) lie within 1 mm of each other over PIP
-0..75 deg, while the dorsal view loses a tip marker at about 20 deg PIP (docs/setup.md).
+The capture's open-hand holds also fit the hand's size (:mod:`glovedrv.setup.calibrate_size`) and its
+fist each long finger's MP vs PIP coupling (:mod:`glovedrv.setup.calibrate_coupling`), before the
+tables are built.
 """
 
 from __future__ import annotations
