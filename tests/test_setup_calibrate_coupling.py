@@ -116,3 +116,31 @@ def test_bad_coupling_exits_2_with_one_line(prof, tmp_path, capsys):
     rc = main(["profile", "show", str(p)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "coupling.little.mp_from_pip" in err and str(p) in err, err
+
+
+@pytest.mark.slow
+def test_setup_on_a_synthetic_hand_with_its_own_coupling_stores_it(prof, tmp_path, monkeypatch, capsys):
+    """`glovedrv setup NAME --source synthetic --synthetic-hand H --measure-hand --yes` on a hand whose YAML
+    carries its own coupling: the saved profile has each long finger's MP / PIP near the hand's. The posture
+    prior's build is stubbed out (as in the curl-range test): it does not take part in the fit."""
+    from glovedrv.cli.main import main
+    from glovedrv.setup import calibrate_steps
+    from glovedrv.temporal import posture
+
+    monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
+    monkeypatch.setattr(calibrate_steps, "rebuild_priors", lambda *a, **k: None)
+    monkeypatch.setattr(posture.PostureStrategy, "warm_up", lambda self: None)
+    user = _with(prof, name="carl",
+                 coupling={f: {"dip_from_pip": TRUE_DIP[f], "mp_from_pip": TRUE_MP[f]} for f in LONG})
+    hp = tmp_path / "carl.yaml"
+    save_profile(user, hp)
+    rc = main(["setup", "carl", "--source", "synthetic", "--synthetic-hand", str(hp), "--measure-hand", "--yes",
+               "--no-tables", "--frames", "12", "--calibration-fps", "6"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "coupling: index MP/PIP" in out, out
+    got = load_hand_profile("carl").coupling
+    for f in LONG:
+        c = getattr(got, f)
+        assert c is not None and c.dip_from_pip is None, (f, got)
+        assert c.mp_from_pip == pytest.approx(TRUE_MP[f], abs=0.06), (f, got)
