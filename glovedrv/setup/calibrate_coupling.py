@@ -12,7 +12,11 @@ distal phalanges fold back under the proximal one):
    model's capsules leave off (a few mm), taken off the fist's readings;
 2. **fist MP** -- per fist frame and finger, the MP (over the finger's ``mp_flex`` range, step
    :data:`MP_STEP_DEG`) whose predicted reach at PIP :data:`PIP_FIST_DEG` comes closest to the
-   corrected reading; the median over the fist hold's frames;
+   corrected reading; the prediction is the farthest of the finger's own capsules and its neighbours'
+   at their readings (refined together a few times), and where several MP values explain the reading
+   (a neighbour or the knuckle covers the strip) the reading is their median. A strip into which the
+   thumb's seen tip reaches about as far as the reading is not read in that frame (the thumb may lie
+   across the knuckle). The median over the fist hold's frames;
 3. **coupling** -- ``mp_from_pip = fist MP / PIP_FIST_DEG``: the grasp synergy's MP = k PIP, clamped
    to the MP range, then passes through the fist that was seen.
 
