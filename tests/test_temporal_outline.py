@@ -117,6 +117,31 @@ def test_a_finger_curled_to_its_knuckle_leans_to_a_clenched_pip(hand, camera):
     assert abs(got[0] - 75.0) < 12.0
 
 
+def test_a_fist_leans_to_the_clench_more_than_one_curled_finger_among_half_bent_ones(hand, camera):
+    """With the hand-level clench on (``clench_from_pip_deg``, off by default): the same curled middle
+    finger, answered at PIP 80, is lifted further
+    toward a clench when the other long fingers are answered clenched (a fist) than when they are answered
+    half bent (a ball grasp), where the prior keeps its flat share."""
+    from glovedrv.temporal.outline import OutlineSettings
+
+    on = OutlineSettings(clench_from_pip_deg=76.0)
+    truth = _pose(75.0, 100.0, 60.0)
+    f, _ = _features(hand, camera, truth)
+    got = {}
+    for name, others in (("fist", [75.0, 0.0, 98.0, 60.0]), ("ball", [40.0, 0.0, 45.0, 25.0])):
+        answers = truth.copy()
+        answers[1:] = others
+        answers[2] = [75.0, 0.0, 80.0, 50.0]
+        ctx = _context(hand, f, answers, ["ik"] * 5)
+        got[name] = OutlineStrategy(hand, camera, on).estimate(ctx, [2])[2].angles_deg
+    assert got["fist"][2] > 94.0
+    assert got["fist"][2] > got["ball"][2] + 4.0
+    strat = OutlineStrategy(hand, camera, on)
+    share = [strat.clench_weight(p) for p in (45.0, 76.0, 92.0)]
+    assert abs(share[0] - strat.settings.clench_share_min) < 0.01 and share[0] < share[1] < share[2]
+    assert share[2] > 0.95
+
+
 def test_a_calibrated_coupling_sets_the_dip_of_an_unseen_distal_segment(hand, camera):
     """With the finger's own DIP / PIP in the profile (setup's calibration), a clenched finger's DIP -- under
     the palm, no evidence -- follows it rather than the real-hand range's middle."""
@@ -164,8 +189,14 @@ def test_a_hidden_thumbs_guess_does_not_hide_a_curled_finger(hand, camera):
     assert model.hand_reach(answers, f.marker.rotation, f.marker.position_mm)[0, 3] > f.finger_reach_mm[3] + 10
     got = {}
     for uncertain in (True, False):
-        strat = OutlineStrategy(hand, camera, OutlineSettings(uncertain_thumb=uncertain))
+        # the clenched component off: the likelihood alone, which the thumb hypothesis changes
+        strat = OutlineStrategy(hand, camera, OutlineSettings(uncertain_thumb=uncertain, clench_share=0.0))
         ctx = _context(hand, f, answers, ["table", "ik", "ik", "table", "table"])
         got[uncertain] = strat.estimate(ctx, [3])[3].angles_deg[0]
     assert abs(got[True] - 75.0) < 6.0
     assert abs(got[True] - 75.0) < abs(got[False] - 75.0) - 3.0
+
+
+def test_the_clench_share_is_flat_by_default(hand, camera):
+    strat = OutlineStrategy(hand, camera)
+    assert strat.clench_weight(45.0) == strat.clench_weight(95.0) == strat.settings.clench_share_min == 0.3

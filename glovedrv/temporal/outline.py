@@ -24,9 +24,11 @@ answer becomes the posterior mean over a fixed set of whole-finger candidates (M
 ranges x DIP / PIP over real hands' 0.2-1.0): likelihood ``exp(-((predicted - measured / ratio) /
 sigma_mm)^2 / 2)`` with the other fingers at their answers (a hidden thumb's reach into a strip may
 or may not be there: the closer prediction counts), prior a mixture of a Gaussian about the answer
-in MP and PIP and a clenched finger (real hands' tight fist). DIP / PIP is flat over the candidates
-or, for a finger whose coupling the profile holds (calibrated in setup), about that ratio. The answer
-keeps its strategy's ``source``; ``extra["outline_move_deg"]`` says how far it moved (MP, PIP, DIP).
+in MP and PIP and a clenched finger (real hands' tight fist), the clench's share 0.3 (optionally rising
+toward 1 when the long fingers' answers average PIP past ~76: ``clench_from_pip_deg``). DIP / PIP is flat
+over the candidates or, for a finger whose coupling the profile holds (calibrated in setup), about that
+ratio. The answer keeps its strategy's ``source``; ``extra["outline_move_deg"]`` says how far it moved
+(MP, PIP, DIP).
 Each hidden finger gets its own flexion; DIP and MP are not fixed ratios of PIP.
 """
 
@@ -72,9 +74,16 @@ class OutlineSettings:
     sigma_prior_mp_deg: float = 40.0
     sigma_prior_pip_deg: float = 10.0
     sigma_coupling: float = 0.1
-    # the second component, this share: a clenched finger (real hands' tight fist: MP 60-90, PIP 95-110,
-    # DIP 40-75) -- a finger curled so far that its reading is its knuckle is often clenched
-    clench_share: float = 0.3
+    # the second component: a clenched finger (real hands' tight fist: MP 60-90, PIP 95-110, DIP 40-75) -- a
+    # finger curled so far that its reading is its knuckle is often clenched. A clench is the whole hand's: its
+    # share rises from clench_share_min to clench_share along a logistic (centre, width) in the mean PIP of the
+    # four long fingers' answers, so a fist leans to it and a curled finger beside extended or half-bent ones
+    # (scissors, a ball grasp) keeps the flat share; clench_from_pip_deg None (the default): always
+    # clench_share_min. 76 / 4 reads tight fists better but a loose fist (PIP 80) as tight (docs/temporal.md)
+    clench_share_min: float = 0.3
+    clench_share: float = 1.0
+    clench_from_pip_deg: float | None = None
+    clench_width_deg: float = 4.0
     clench_deg: tuple[float, float, float] = (75.0, 100.0, 57.5)  # MP, PIP, DIP centre ...
     clench_sigma_deg: tuple[float, float, float] = (9.0, 6.0, 10.0)  # ... and spread
     # a hidden thumb's answer is a guess: a strip it would reach into may be explained by it or not
@@ -266,9 +275,10 @@ class OutlineStrategy:
         return _normalised(-0.5 * q)
 
     def _posterior(self, rows: list[int], start: Arr, target: Arr, other: Arr, cut: Arr, rot: Arr, pos: Arr,
-                   other_sure: Arr | None) -> Arr:
+                   other_sure: Arr | None, hand_pip_deg: float) -> Arr:
         """(R, 4) posterior-mean postures of fingers ``rows`` from ``start`` (R, 4): the reading's likelihood over
-        the candidate postures times the prior (module docstring). Where ``cut`` (R,) the reading is a lower
+        the candidate postures times the prior (module docstring; ``hand_pip_deg``: the long fingers' mean
+        answered PIP, :meth:`clench_weight`). Where ``cut`` (R,) the reading is a lower
         bound only (the strip runs into the image border: the hand reaches at least that far)."""
         s = self.settings
         r_a = np.asarray(rows)
@@ -286,10 +296,19 @@ class OutlineStrategy:
             miss = np.where(np.abs(m2) < np.abs(miss), m2, miss)
         q = ((cand[..., 0] - start[:, None, 0]) / s.sigma_prior_mp_deg) ** 2 \
             + ((cand[..., 2] - start[:, None, 2]) / s.sigma_prior_pip_deg) ** 2
-        prior = (1 - s.clench_share) * _normalised(self._fixed_prior[r_a - 1] - 0.5 * q) \
-            + s.clench_share * self._clench[r_a - 1]
+        share = self.clench_weight(hand_pip_deg)
+        prior = (1 - share) * _normalised(self._fixed_prior[r_a - 1] - 0.5 * q) + share * self._clench[r_a - 1]
         w = prior * np.exp(-0.5 * (miss / s.sigma_mm) ** 2)
         return (w[..., None] * cand).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)[:, None]
+
+    def clench_weight(self, hand_pip_deg: float) -> float:
+        """The clenched component's share of the prior when the long fingers' answers average PIP
+        ``hand_pip_deg``."""
+        s = self.settings
+        if s.clench_from_pip_deg is None:
+            return s.clench_share_min
+        rise = 1.0 / (1.0 + math.exp(-(hand_pip_deg - s.clench_from_pip_deg) / s.clench_width_deg))
+        return s.clench_share_min + (s.clench_share - s.clench_share_min) * rise
 
     def _near_border(self, border: Arr | None, tip_px: Arr) -> bool:
         """The finger's outline may be cut by the image border (a reading that says nothing of its length)."""
@@ -375,7 +394,7 @@ class OutlineStrategy:
         sure = None
         if s.uncertain_thumb and not vis[0]:
             sure = np.where(np.eye(5, dtype=bool) | (np.arange(5) == 0)[:, None], -np.inf, contrib).max(axis=0)[r_a]
-        moves = self._posterior(rows, start, target, other, cut, rot, pos, sure) - start
+        moves = self._posterior(rows, start, target, other, cut, rot, pos, sure, float(cur[1:, 2].mean())) - start
         self._memo = (tuple(rows), cur, reach.copy(), np.asarray(pos, dtype=float).copy(),
                       np.asarray(rot, dtype=float).copy(), tuple(self.ratio(r) for r in rows), moves)
         return self._answers(answers, rows, cur, moves)
