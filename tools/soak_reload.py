@@ -74,7 +74,7 @@ def wait_datagrams(sock: socket.socket, n: int, timeout_s: float) -> bool:
     return True
 
 
-def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
+def soak(reloads: int, edit: bool, between: int = 3, timeout_s: float = 120.0) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="glovedrv-soak-reload-"))
     prof = yaml.safe_load((builtin_profiles_dir() / "default_right.yaml").read_text())
     hand = tmp / "hand.yaml"
@@ -98,7 +98,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
                 prof["fingers"]["index"]["lengths_mm"]["proximal"] = round(45.81 + 0.01 * (i + 1), 2)
                 hand.write_text(yaml.safe_dump(prof, sort_keys=False))
             answers.append(request({"cmd": "reload"}, path=rt / "soak.sock", timeout_s=timeout_s))
-            if not wait_datagrams(sock, 3, timeout_s):
+            if not wait_datagrams(sock, between, timeout_s):
                 raise RuntimeError(f"no datagrams after reload {i + 1}")
             sample = proc_status(proc.pid)
             st = request({"cmd": "status"}, path=rt / "soak.sock", timeout_s=timeout_s)["status"]
@@ -133,7 +133,7 @@ def soak(reloads: int, edit: bool, timeout_s: float = 120.0) -> dict:
     one_shot_max = {n: max(s["one_shot"][n] for s in samples) for n in ONE_SHOT_THREADS} if samples else {}
     one_shot_ok = all(v <= 2 for v in one_shot_max.values())
     return {
-        "reloads": reloads, "edit": edit, "ok_answers": sum(1 for a in answers if a.get("ok")),
+        "reloads": reloads, "edit": edit, "between": between, "ok_answers": sum(1 for a in answers if a.get("ok")),
         "unchanged_answers": sum(1 for a in answers if a.get("unchanged")),
         "rss_mib_first": round(raw[0], 1) if raw else None, "rss_mib_last": round(raw[-1], 1) if raw else None,
         "trees_mib_max": max(s["trees_mib"] for s in samples) if samples else None,
@@ -167,9 +167,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reloads", type=int, default=100)
     ap.add_argument("--edit", action="store_true", help="change the profile's geometry before every reload")
+    ap.add_argument("--between", type=int, default=3, metavar="N",
+                    help="datagrams to wait for after each reload (default 3; 30 = one second of stream)")
     ap.add_argument("--json", action="store_true", help="print one JSON object only")
     args = ap.parse_args()
-    r = soak(args.reloads, args.edit)
+    r = soak(args.reloads, args.edit, max(1, args.between))
     rss_growth = (r["rss_mib_last_third"] - r["rss_mib_first_third"]) / r["rss_mib_first_third"]
     ok = abs(rss_growth) <= 0.05 and r["threads_last"] <= r["threads_first"] and r["one_shot_threads_ok"] \
         and r["sigterm_stopped_s"] <= 3.0 \
