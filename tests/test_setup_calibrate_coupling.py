@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
+from test_setup_calibrate_hand import run_synthetic_setup
 
 from glovedrv.errors import ProfileError
 from glovedrv.features.frontend import FrontEnd
-from glovedrv.profile.io import load_camera_profile, load_hand_profile, save_profile
+from glovedrv.profile.io import load_hand_profile, save_profile
 from glovedrv.profile.models import HandProfile
 from glovedrv.setup.calibrate_coupling import LONG, CouplingFit, apply_coupling, fit_coupling
 from glovedrv.setup.calibrate_hand import FIST_HOLD_S, OPEN_HOLDS_S, calibration_frames
@@ -25,13 +26,13 @@ def _with(prof: HandProfile, **update) -> HandProfile:
 
 
 @pytest.fixture(scope="module")
-def prof():
-    return load_hand_profile("default_right")
+def prof(hand):
+    return hand  # the built-in right hand (conftest)
 
 
 @pytest.fixture(scope="module")
-def cam():
-    return load_camera_profile("webcam_640x480")
+def cam(camera):
+    return camera
 
 
 @pytest.fixture(scope="module")
@@ -123,20 +124,9 @@ def test_setup_on_a_synthetic_hand_with_its_own_coupling_stores_it(prof, tmp_pat
     """`glovedrv setup NAME --source synthetic --synthetic-hand H --measure-hand --yes` on a hand whose YAML
     carries its own coupling: the saved profile has each long finger's MP / PIP near the hand's. The posture
     prior's build is stubbed out (as in the curl-range test): it does not take part in the fit."""
-    from glovedrv.cli.main import main
-    from glovedrv.setup import calibrate_steps
-    from glovedrv.temporal import posture
-
-    monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
-    monkeypatch.setattr(calibrate_steps, "rebuild_priors", lambda *a, **k: None)
-    monkeypatch.setattr(posture.PostureStrategy, "warm_up", lambda self: None)
     user = _with(prof, name="carl",
                  coupling={f: {"dip_from_pip": TRUE_DIP[f], "mp_from_pip": TRUE_MP[f]} for f in LONG})
-    hp = tmp_path / "carl.yaml"
-    save_profile(user, hp)
-    rc = main(["setup", "carl", "--source", "synthetic", "--synthetic-hand", str(hp), "--measure-hand", "--yes",
-               "--no-tables", "--frames", "12", "--calibration-fps", "6"])
-    out = capsys.readouterr().out
+    rc, out = run_synthetic_setup(monkeypatch, tmp_path, capsys, "carl", user, fps=6)
     assert rc == 0, out
     assert "coupling: index MP/PIP" in out, out
     got = load_hand_profile("carl").coupling

@@ -100,10 +100,9 @@ def test_schema_rejects_bad_couplings_and_curl_ranges(prof, tmp_path):
     assert back.coupling.index.dip_from_pip == 0.8 and back.curl_range.index.fist_deg == 200
 
 
-def test_setup_on_a_synthetic_hand_writes_the_calibration(tmp_path, monkeypatch, capsys):
-    """`glovedrv setup NAME --source synthetic --synthetic-hand H --measure-hand --yes` runs the calibration
-    capture (on by default) and stores each finger's curl range. The posture prior's build (half a minute)
-    is stubbed out here: the estimator then answers hidden fingers from its fallbacks, enough for the range."""
+def run_synthetic_setup(monkeypatch, tmp_path, capsys, name: str, hand, *, fps: int) -> tuple[int, str]:
+    """`glovedrv setup NAME --source synthetic --synthetic-hand H --measure-hand --yes --no-tables` on ``hand``
+    (saved to a file), with the posture prior's build (half a minute) stubbed out: the exit code and stdout."""
     from glovedrv.cli.main import main
     from glovedrv.setup import calibrate_steps
     from glovedrv.temporal import posture
@@ -111,14 +110,21 @@ def test_setup_on_a_synthetic_hand_writes_the_calibration(tmp_path, monkeypatch,
     monkeypatch.setenv("GLOVEDRV_HOME", str(tmp_path / "home"))
     monkeypatch.setattr(calibrate_steps, "rebuild_priors", lambda *a, **k: None)
     monkeypatch.setattr(posture.PostureStrategy, "warm_up", lambda self: None)
+    hp = tmp_path / f"{hand.name}.yaml"
+    save_profile(hand, hp)
+    rc = main(["setup", name, "--source", "synthetic", "--synthetic-hand", str(hp), "--measure-hand", "--yes",
+               "--no-tables", "--frames", "12", "--calibration-fps", str(fps)])
+    return rc, capsys.readouterr().out
+
+
+def test_setup_on_a_synthetic_hand_writes_the_calibration(tmp_path, monkeypatch, capsys):
+    """`glovedrv setup NAME --source synthetic --synthetic-hand H --measure-hand --yes` runs the calibration
+    capture (on by default) and stores each finger's curl range. The posture prior's build (half a minute)
+    is stubbed out here: the estimator then answers hidden fingers from its fallbacks, enough for the range."""
     from glovedrv.profile.scale import scaled
 
     hand = scaled(load_hand_profile("default_right"), 205.0, 95.0, name="big")
-    hp = tmp_path / "big.yaml"
-    save_profile(hand, hp)
-    rc = main(["setup", "gus", "--source", "synthetic", "--synthetic-hand", str(hp), "--measure-hand", "--yes",
-               "--no-tables", "--frames", "12", "--calibration-fps", "5"])
-    out = capsys.readouterr().out
+    rc, out = run_synthetic_setup(monkeypatch, tmp_path, capsys, "gus", hand, fps=5)
     assert rc == 0, out
     prof = load_hand_profile("gus")
     assert "calibration:" in out and "curl range: set for" in out
