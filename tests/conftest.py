@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 
 from glovedrv.kinematics import HandGeometry
 from glovedrv.profile import load_camera_profile, load_hand_profile
+
+
+def pytest_configure(config):
+    """A suite started in the background of a non-interactive shell (`nohup pytest &`, a CI step) inherits SIGINT
+    ignored, and so would every daemon and command the tests start and then interrupt with Ctrl-C: give this
+    process Python's own handler back, which its children do not inherit (they start with the default)."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from multiprocessing import shared_memory
 
 import numpy as np
@@ -130,7 +131,9 @@ def test_a_render_process_started_before_the_source_is_the_one_it_uses(hand, cam
             assert fb is not None and fb.seq == fa.seq
             np.testing.assert_array_equal(fa.image, fb.image)
     spare.join(5.0)
-    assert spare.exitcode == 0
+    # ended with its source: it quits when told, or (niced, mid-render on a loaded machine) is terminated
+    # after the source's short wait
+    assert spare.exitcode in (0, -signal.SIGTERM)
 
 
 def test_a_render_process_never_set_up_ends_when_told(hand, camera):
