@@ -157,3 +157,17 @@ def test_a_render_process_that_died_before_use_is_replaced(hand, camera):
     with SyntheticSource(hand, camera, load_motion("grasp_ball", hand), process=True) as b:
         assert b._worker.proc is not dead and not syn._SPARE
         assert b.read(5.0) is not None
+
+
+def test_a_waiting_render_process_whose_pipe_broke_after_the_check_is_replaced(hand, camera, monkeypatch):
+    from glovedrv.capture import render_spawn as syn
+
+    proc, conn = syn.spawn()
+    conn.close()  # as if it had died between take()'s check and the set-up: sending fails
+    monkeypatch.setattr(syn, "take", lambda: (proc, conn))
+    motion = load_motion("grasp_ball", hand)
+    with SyntheticSource(hand, camera, motion, process=True) as b:
+        assert b._worker.proc is not proc
+        assert b.read(5.0) is not None
+    proc.join(5.0)
+    assert not proc.is_alive()  # the broken one was not left behind

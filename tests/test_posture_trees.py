@@ -176,3 +176,22 @@ def test_a_set_of_tips_seen_only_in_passing_gets_no_tree():
     assert ts.wait_idle(60)
     assert ts.keys() == [(0,)] and ts.built == 1  # (1, 2): 24 asks in all, never BUILD_AFTER of the last RECENT_ASKS
     assert isinstance(ts.get((1, 2), lambda: _blocks(data), live=True), BruteKnn)
+
+
+def test_a_failing_first_tree_build_is_logged_and_the_prior_keeps_answering(hand, camera, tmp_path, monkeypatch,
+                                                                           caplog):
+    from glovedrv.temporal.posture import PREFETCH, PostureStrategy
+
+    model = pm.posture_model_for(hand, camera, n=150, cache_dir=tmp_path)
+    strat = PostureStrategy(hand, model)
+
+    def no_memory(self, *a, **k):
+        raise MemoryError("double: no memory for the first trees")
+
+    monkeypatch.setattr(type(strat._trees), "prebuild", no_memory)
+    with caplog.at_level("ERROR", logger="glovedrv.temporal.posture"):
+        strat.prebuild()
+        assert strat.trees_ready.wait(60)  # said, though nothing was built: nobody waits forever
+    assert "building the first posture k-d trees failed" in caplog.text
+    assert strat.model is model and not any(k in strat._trees for k in PREFETCH)
+    assert strat._tree(PREFETCH[0]) is not None  # a frame still gets an answer (brute force, a tree later)

@@ -22,11 +22,15 @@ def test_thread_census_counts_one_shot_workers_apart_from_long_lived_threads():
         release.set()
         for t in workers:
             t.join(5)
-    assert "glovedrv-posture-trees" in ONE_SHOT_THREADS
-    assert now["total"] == before["total"] + 3
-    assert now["long_lived"] == before["long_lived"] + 2  # the tree builder is not long-lived
-    assert now["by_name"]["glovedrv-sink[udp]"] == before["by_name"].get("glovedrv-sink[udp]", 0) + 1
-    assert now["by_name"]["Thread"] >= 1 and not any(n.startswith("Thread-") for n in now["by_name"])
+    # (threads earlier tests left behind may end meanwhile: only the names started here are compared)
+    def n(census, name):
+        return census["by_name"].get(name, 0)
+
+    assert "glovedrv-posture-trees" in ONE_SHOT_THREADS and "glovedrv-sink[udp]" not in ONE_SHOT_THREADS
+    assert n(now, "glovedrv-posture-trees") >= 1 and n(now, "glovedrv-sink[udp]") == n(before, "glovedrv-sink[udp]") + 1
+    one_shot = sum(n(now, name) for name in ONE_SHOT_THREADS)
+    assert now["long_lived"] == now["total"] - one_shot  # the tree builder is counted apart
+    assert n(now, "Thread") >= 1 and not any(name.startswith("Thread-") for name in now["by_name"])
 
 
 def test_the_trees_census_answers_while_a_posture_model_build_holds_the_build_lock():

@@ -190,7 +190,8 @@ def test_a_hidden_thumbs_guess_does_not_hide_a_curled_finger(hand, camera):
     got = {}
     for uncertain in (True, False):
         # the clenched component off: the likelihood alone, which the thumb hypothesis changes
-        strat = OutlineStrategy(hand, camera, OutlineSettings(uncertain_thumb=uncertain, clench_share=0.0))
+        off = OutlineSettings(uncertain_thumb=uncertain, clench_share_min=0.0, clench_share=0.0)
+        strat = OutlineStrategy(hand, camera, off)
         ctx = _context(hand, f, answers, ["table", "ik", "ik", "table", "table"])
         got[uncertain] = strat.estimate(ctx, [3])[3].angles_deg[0]
     assert abs(got[True] - 75.0) < 6.0

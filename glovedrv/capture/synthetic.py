@@ -173,8 +173,17 @@ class _RenderProcess:
 
     def __init__(self, hand: Hands, camera: CameraProfile, options: RenderOptions,
                  motion: Motion | HandsMotion | None = None, use_shm: bool = True) -> None:
+        setup = (dump_hands(hand), camera.model_dump(mode="json"), options, motion)
         self.proc, self.conn = render_spawn.take()  # started first thing by `glovedrv run`, else now
-        self.conn.send((dump_hands(hand), camera.model_dump(mode="json"), options, motion))
+        try:
+            self.conn.send(setup)
+        except (OSError, ValueError):  # the waiting process died since it was checked: a new one
+            self.conn.close()
+            self.proc.join(0.1)
+            if self.proc.is_alive():
+                self.proc.terminate()
+            self.proc, self.conn = render_spawn.spawn()
+            self.conn.send(setup)
         self.pending: int | None = None
         self.use_shm = use_shm
         self.shm: shared_memory.SharedMemory | None = None

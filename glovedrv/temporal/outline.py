@@ -305,9 +305,10 @@ class OutlineStrategy:
         """The clenched component's share of the prior when the long fingers' answers average PIP
         ``hand_pip_deg``."""
         s = self.settings
-        if s.clench_from_pip_deg is None:
+        if s.clench_from_pip_deg is None or not math.isfinite(hand_pip_deg):
             return s.clench_share_min
-        rise = 1.0 / (1.0 + math.exp(-(hand_pip_deg - s.clench_from_pip_deg) / s.clench_width_deg))
+        z = max(-50.0, min(50.0, (hand_pip_deg - s.clench_from_pip_deg) / s.clench_width_deg))
+        rise = 1.0 / (1.0 + math.exp(-z))
         return s.clench_share_min + (s.clench_share - s.clench_share_min) * rise
 
     def _near_border(self, border: Arr | None, tip_px: Arr) -> bool:

@@ -293,13 +293,18 @@ class PostureStrategy:
     def _go_live(self, trees: TreeSet) -> None:
         """Build the trees of :data:`PREFETCH` that fit the budget, on the caller's thread; then :attr:`trees_ready`."""
         self._live = True
-        if not self._stop.is_set():
-            got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
-            log.debug("posture k-d trees built for a live stream: %s", got)
+        try:
+            if not self._stop.is_set():
+                got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
+                log.debug("posture k-d trees built for a live stream: %s", got)
+        except Exception:  # noqa: BLE001 - a frame that needs a missing tree builds it later, brute force meanwhile
+            log.exception("building the first posture k-d trees failed; they are built when a frame needs them")
+        finally:
             self.trees_ready.set()
 
     def wait_trees(self, timeout_s: float | None = None) -> bool:
-        """Block until the trees of :meth:`prebuild` and those a frame queued are built; False on timeout."""
+        """Block until the trees of :meth:`prebuild` and those a frame queued are built; False on timeout. (While the
+        model still loads in the background, its loader builds them: this does not wait for that.)"""
         end = None if timeout_s is None else time.monotonic() + timeout_s
         t = self._prebuilder
         if t is not None:

@@ -226,13 +226,14 @@ class TreeSet:
         trees already built (a key that does not fit is skipped: a later frame that needs it builds it in the
         background). From then on the set keeps to its budget (live). ``stop`` set ends it before the next tree.
         Returns the keys of ``keys`` that are built."""
+        keys = list(keys)
         with self._lock:
             self.live = True
         for key in keys:
             if (stop is not None and stop.is_set()) or self._stop.is_set():
                 break
             with self._lock:
-                if key in self._trees:
+                if key in self._trees or key in self._pending:  # built, or being built for a frame that asked
                     continue
                 used = self._used()
             blocks = columns(key)
