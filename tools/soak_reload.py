@@ -139,10 +139,9 @@ def soak(reloads: int, edit: bool, between: int = 3, timeout_s: float = 120.0) -
         "trees_mib_max": max(s["trees_mib"] for s in samples) if samples else None,
         # RSS beside the trees: single samples still swing by a few MiB (the brute-force columns of sets of
         # fingers not built yet, allocator pages): "flat" compares the medians of the first and the last third
-        "rss_mib_first_third": round(statistics.median(rss[:max(1, len(rss) // 3)]), 1) if rss else None,
-        "rss_mib_last_third": round(statistics.median(rss[-max(1, len(rss) // 3):]), 1) if rss else None,
-        "raw_rss_mib_first_third": round(statistics.median(raw[:max(1, len(raw) // 3)]), 1) if raw else None,
-        "raw_rss_mib_last_third": round(statistics.median(raw[-max(1, len(raw) // 3):]), 1) if raw else None,
+        "rss_mib_first_third": _third_median(rss, first=True), "rss_mib_last_third": _third_median(rss, first=False),
+        "raw_rss_mib_first_third": _third_median(raw, first=True),
+        "raw_rss_mib_last_third": _third_median(raw, first=False),
         "rss_mib_min": round(min(rss), 1) if rss else None, "rss_mib_max": round(max(rss), 1) if rss else None,
         "threads_first": threads[0] if threads else None, "threads_last": threads[-1] if threads else None,
         "threads_max": max(threads) if threads else None, "one_shot_threads_max": one_shot_max,
@@ -152,6 +151,14 @@ def soak(reloads: int, edit: bool, between: int = 3, timeout_s: float = 120.0) -
         "sigterm_stopped_s": round(stopped_s, 2), "sigterm_exit_s": round(exit_s, 2), "exit_code": code,
         "log": str(tmp / "daemon.log"),
     }
+
+
+def _third_median(values: list[float], *, first: bool) -> float | None:
+    """The median of the first (or the last) third of ``values`` (at least one), rounded; None when empty."""
+    if not values:
+        return None
+    k = max(1, len(values) // 3)
+    return round(statistics.median(values[:k] if first else values[-k:]), 1)
 
 
 def _stopped_after(log_path: Path, sigterm_wall: float) -> float:
