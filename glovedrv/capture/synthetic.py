@@ -162,6 +162,15 @@ def _tight_timer_slack() -> None:
 CLOSE_WAIT_S = 0.1  # how long a closing source waits for its render process before terminating it
 
 
+def _stop_render_process(proc: Any) -> None:
+    """Let a render process end: it ends at once unless mid-render (niced: slow on a loaded machine); after
+    :data:`CLOSE_WAIT_S` it is terminated (a frame nobody will read is not worth waiting for) and reaped."""
+    proc.join(CLOSE_WAIT_S)
+    if proc.is_alive():
+        proc.terminate()
+        proc.join(1.0)
+
+
 class _RenderProcess:
     """A render worker process (spawned, daemonic) and the pipe to it.
 
@@ -179,9 +188,7 @@ class _RenderProcess:
             self.conn.send(setup)
         except (OSError, ValueError):  # the waiting process died since it was checked: a new one
             self.conn.close()
-            self.proc.join(0.1)
-            if self.proc.is_alive():
-                self.proc.terminate()
+            _stop_render_process(self.proc)
             self.proc, self.conn = render_spawn.spawn()
             self.conn.send(setup)
         self.pending: int | None = None
@@ -229,10 +236,7 @@ class _RenderProcess:
             self.conn.send(None)
         except (OSError, ValueError):
             pass
-        self.proc.join(CLOSE_WAIT_S)  # it ends at once unless mid-render (niced: slow on a loaded machine)
-        if self.proc.is_alive():
-            self.proc.terminate()  # a frame nobody will read: not worth waiting for
-            self.proc.join(1.0)
+        _stop_render_process(self.proc)
         self.conn.close()
         if self.shm is not None:
             self.shm.close()
