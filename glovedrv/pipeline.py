@@ -9,7 +9,8 @@ use. Every part comes from the plugin registry (:func:`glovedrv.plugins.collect`
 - every registered occlusion strategy (``glovedrv_register_occlusion_strategies``), each wrapped so a
   strategy that raises is logged with its name, skipped for that frame (the combiner moves on to the
   next strategy) and disabled after ``MAX_STRATEGY_FAILURES`` consecutive failures;
-- the combiner policy named by the ``policy`` setting (``glovedrv_register_policies``): a
+- the combiner policy named by the ``policy`` setting, else by the hand profile's ``policy`` key, else
+  ``best`` (:func:`policy_name`; hook ``glovedrv_register_policies``): a
   :class:`~glovedrv.temporal.combiner.CombinerPolicy` (run by the temporal combiner) or a factory
   of a whole :class:`~glovedrv.estimation.strategy.Combiner`;
 - the table set for the hand profile (:func:`glovedrv.estimation.tables.find_tables`);
@@ -111,14 +112,27 @@ def build_strategies(ctx: ComponentContext, registry: Any) -> dict[str, Occlusio
     return out
 
 
-def build_combiner(ctx: ComponentContext, registry: Any, name: str) -> Combiner:
-    """The combiner of the policy registered as ``name`` (a CombinerPolicy or a factory ``(ctx) -> Combiner``)."""
+DEFAULT_POLICY = "best"
+
+
+def policy_name(ctx: ComponentContext) -> str:
+    """The combiner policy a pipeline for ``ctx`` runs: the ``policy`` setting (``--policy``), else the hand
+    profile's ``policy`` key, else :data:`DEFAULT_POLICY`."""
+    return ctx.settings.policy or ctx.hand.policy or DEFAULT_POLICY
+
+
+def build_combiner(ctx: ComponentContext, registry: Any, name: str | None = None) -> Combiner:
+    """The combiner of the policy registered as ``name`` (default :func:`policy_name`): a CombinerPolicy
+    or a factory ``(ctx) -> Combiner``."""
     from glovedrv.temporal.combiner import CombinerPolicy, TemporalCombiner
 
+    if name is None:
+        name = policy_name(ctx)
     policy = registry.policies.get(name)
     if policy is None:
         known = ", ".join(sorted(registry.policies)) or "none (no policy plugin loaded)"
-        raise PluginError(f"setting policy: unknown combiner policy {name!r} (available: {known})")
+        where = "setting policy" if ctx.settings.policy else f"hand profile {ctx.hand.name!r}: key policy"
+        raise PluginError(f"{where}: unknown combiner policy {name!r} (available: {known})")
     if isinstance(policy, CombinerPolicy):
         return TemporalCombiner(policy)
     return policy(ctx)  # type: ignore[no-any-return]
@@ -318,7 +332,7 @@ def online_size(ctx: ComponentContext) -> HandSize | None:
     but ``thesis``)."""
     on = ctx.settings.online_size
     if on is None:
-        on = ctx.settings.policy != "thesis"
+        on = policy_name(ctx) != "thesis"
     return HandSize(ctx.hand, ctx.camera) if on else None
 
 
@@ -340,7 +354,7 @@ def build_pipeline(ctx: ComponentContext, registry: Any, *, tables: TableSet | N
     if factory is None:
         known = ", ".join(sorted(registry.extractors)) or "none"
         raise PluginError(f"no feature extractor named {name!r} is registered (available: {known})")
-    combiner = build_combiner(ctx, registry, ctx.settings.policy)
+    combiner = build_combiner(ctx, registry)
     extractor = factory(ctx)
     strategies = build_strategies(ctx, registry)
     if not strategies:

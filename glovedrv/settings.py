@@ -26,7 +26,8 @@ class Settings:
     Estimation (:mod:`glovedrv.pipeline`):
 
     - ``policy``: the combiner policy by name (hook ``glovedrv_register_policies``): ``best``,
-      ``thesis``, ``tables`` or a plugin's (``--policy``).
+      ``thesis``, ``tables`` or a plugin's (``--policy``); None: the hand profile's ``policy``,
+      else ``best`` (:func:`glovedrv.pipeline.policy_name`).
     - ``extractor``: the feature extractor by name (hook ``glovedrv_register_feature_extractors``).
     - ``tables``: a table-set directory to use instead of the profile's (``estimate --tables``).
     - ``filter``: the output stage's One Euro filter on / off; None: the profile's
@@ -59,7 +60,7 @@ class Settings:
     source's flat render options, e.g. ``noise_sigma``).
     """
 
-    policy: str = "best"
+    policy: str | None = None
     extractor: str = "default"
     tables: str | None = None
     filter: bool | None = None

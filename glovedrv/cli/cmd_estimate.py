@@ -39,9 +39,9 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="one JSON object per frame on stdout (the default output)")
     p.add_argument("--overlay", metavar="DIR", help="write a debug overlay image per frame into DIR")
     p.add_argument("--fps", type=float, help="frame rate the frames were taken at (default: the camera profile's)")
-    p.add_argument("--policy", default="best", metavar="NAME",
-                   help="combiner policy by name: best (default), thesis (the thesis-faithful combination), "
-                        "tables (per frame only), or one a plugin registers")
+    p.add_argument("--policy", metavar="NAME",
+                   help="combiner policy by name: best, thesis (the thesis-faithful combination), tables (per "
+                        "frame only), or one a plugin registers (default: the hand profile's policy, else best)")
     p.add_argument("--tables", metavar="DIR", help="table set to use (default: the profile's)")
     p.add_argument("--no-filter", action="store_true", help="do not smooth the output (One Euro filter off)")
     p.add_argument("--independent", action="store_true",

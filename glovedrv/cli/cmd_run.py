@@ -62,8 +62,9 @@ def add_arguments(p: Any, *, sinks: bool = True) -> None:
     p.add_argument("--render-in-process", action="store_true",
                    help="synthetic source: render in the daemon's own process (default: a child process, "
                         "so rendering does not compete with estimation, as a real camera would not)")
-    p.add_argument("--policy", default="best", metavar="NAME",
-                   help="combiner policy by name: best (default), thesis, tables, or one a plugin registers")
+    p.add_argument("--policy", metavar="NAME",
+                   help="combiner policy by name: best, thesis, tables, or one a plugin registers (default: the "
+                        "hand profile's policy, else best)")
     p.add_argument("--pipeline", choices=("estimator", "truth"), default="estimator",
                    help="'truth' echoes the synthetic ground truth instead of estimating (diagnostics, benchmarks)")
     p.add_argument("--warm-up", type=float, default=30.0, metavar="SECONDS", dest="warm_up",

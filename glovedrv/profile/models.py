@@ -63,6 +63,7 @@ class ThumbSegments(_Strict):
 
 
 Splay = Annotated[float, Field(ge=-90.0, le=90.0)]
+PolicyName = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")]
 
 
 class FingerGeometry(_Strict):
@@ -344,6 +345,7 @@ class HandProfile(_Strict):
     markers: Markers = Markers()
     skin: Skin = Skin()
     tables: str | None = None  # table-set directory (relative to the profile file) or None
+    policy: PolicyName | None = None  # combiner policy by name (glovedrv_register_policies); None: best
     temporal: TemporalSettings = TemporalSettings()  # glovedrv.temporal settings (docs/temporal.md)
 
     @model_validator(mode="before")

@@ -21,7 +21,7 @@ Fit of one finger (:func:`fit_finger`), over the last n history frames ``j = 0..
 Cubics have degree ``min(3, n - 1)``; inputs are centred and scaled before fitting so the normal
 equations stay well conditioned. Evaluation never goes more than ``max_extrapolation_s`` past the
 newest history frame (a cubic diverges quickly outside its data), and results are clamped to the
-profile's limits by the caller (:func:`glovedrv.temporal.util.clamp_finger`).
+profile's limits by the caller (:meth:`glovedrv.limits.JointLimits.clamp_finger`).
 """
 
 from __future__ import annotations

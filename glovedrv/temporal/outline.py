@@ -129,7 +129,7 @@ class OutlineModel:
 
     def long_finger_joints(self, rows: Sequence[int], angles_deg: Arr) -> Arr:
         """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip);
-        :func:`glovedrv.temporal.util.finger_points` for several fingers at once."""
+        :func:`glovedrv.kinematics.finger_points` for several fingers at once."""
         t = np.asarray(angles_deg, dtype=float)
         u, v = self.flexion_plane(rows, t)
         du, dv = self._plane_axes(rows, t[..., 1])
