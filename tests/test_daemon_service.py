@@ -13,7 +13,7 @@ from glovedrv.cli.main import main
 @pytest.fixture
 def xdg(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
-    monkeypatch.setenv("GLOVEDRV_NO_SYSTEMCTL", "1")
+    monkeypatch.setattr("glovedrv.cli.cmd_service._systemctl", lambda: None)  # never the real systemctl
     return tmp_path / "cfg" / "systemd" / "user"
 
 

@@ -151,7 +151,7 @@ def test_cameras_command_without_cameras_says_so(monkeypatch, capsys):
 
 def test_service_install_writes_the_profile_camera(alice, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
-    monkeypatch.setenv("GLOVEDRV_NO_SYSTEMCTL", "1")
+    monkeypatch.setattr("glovedrv.cli.cmd_service._systemctl", lambda: None)  # never the real systemctl
     # a camera profile of alice's own, as setup from a camera source saves it
     from glovedrv.profile.io import load_camera_profile
     from glovedrv.profile.store import ProfileStore

@@ -24,7 +24,7 @@ from typing import Any
 
 import cv2
 
-from glovedrv.capture.devices import opencv_quiet
+from glovedrv.capture.devices import default_factory, opencv_quiet
 from glovedrv.capture.devices import parse_camera_spec as parse_device
 from glovedrv.capture.images import frame_problem
 from glovedrv.errors import CaptureError
@@ -46,13 +46,6 @@ class ReconnectPolicy:
     backoff_factor: float = 2.0
     backoff_max_s: float = 1.0  # <= 1 s: streaming resumes within a second of the camera returning
     max_reopen_attempts: int | None = None  # None = keep trying
-
-
-def default_factory(device: int | str) -> Any:
-    """cv2.VideoCapture; a V4L2 device path goes to the V4L2 backend (CAP_ANY would try FFmpeg first)."""
-    if isinstance(device, str) and device.startswith("/dev/video"):
-        return cv2.VideoCapture(device, cv2.CAP_V4L2)
-    return cv2.VideoCapture(device)
 
 
 class CameraSource:

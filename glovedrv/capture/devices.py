@@ -98,9 +98,16 @@ def video_nodes(dev_dir: str = "/dev") -> list[tuple[int, str]]:
     return sorted(found)
 
 
-def _open(device: int | str) -> Any:
-    from glovedrv.capture.camera import default_factory
+def default_factory(device: int | str) -> Any:
+    """cv2.VideoCapture; a V4L2 device path goes to the V4L2 backend (CAP_ANY would try FFmpeg first)."""
+    import cv2
 
+    if isinstance(device, str) and device.startswith("/dev/video"):
+        return cv2.VideoCapture(device, cv2.CAP_V4L2)
+    return cv2.VideoCapture(device)
+
+
+def _open(device: int | str) -> Any:
     with opencv_quiet():
         return default_factory(device)
 

@@ -2,7 +2,7 @@
 
 The unit goes to ``$XDG_CONFIG_HOME/systemd/user/glovedrv.service`` (default
 ``~/.config``). systemctl is only run with ``--now`` (and only if it exists);
-otherwise the commands to run are printed. ``GLOVEDRV_NO_SYSTEMCTL=1`` never runs it.
+otherwise the commands to run are printed; ``status`` asks it whether the unit is active.
 """
 
 from __future__ import annotations
@@ -98,8 +98,6 @@ def unit_text(args: argparse.Namespace) -> str:
 
 
 def _systemctl() -> str | None:
-    if os.environ.get("GLOVEDRV_NO_SYSTEMCTL"):
-        return None
     return shutil.which("systemctl")
 
 
@@ -153,6 +151,6 @@ def run(args: argparse.Namespace) -> int:
         res = subprocess.run([exe, "--user", "is-active", name], capture_output=True, text=True, check=False)
         print(f"systemd: {res.stdout.strip() or res.stderr.strip() or 'unknown'}")
     else:
-        print("systemd: systemctl not found (or GLOVEDRV_NO_SYSTEMCTL set); check with "
+        print("systemd: systemctl not found; check with "
               f"`systemctl --user status {name}`")
     return 0 if path.exists() else 1
