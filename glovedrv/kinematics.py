@@ -24,6 +24,12 @@ In each finger's base frame the straight finger lies along +y, flexion turns
 it toward +z (the palm side) and, for long fingers, positive ``mp_abd`` toward
 +x (the thumb side). The profile places each base frame in the hand frame by
 ``base_mm`` and ``base_splay_deg``; a left hand is the mirror image (x -> -x).
+
+What is here: :func:`forward` (every joint of many hands, hand frame) and its per-frame fast paths
+(:func:`finger_points`, :class:`HandFk`), the generic chains they are tested against
+(:func:`forward_reference`), the thesis's closed forms (eq. 2.4, 2.5), and one chain in its own base
+frame for the inverse kinematics (:func:`plane_tip`, :func:`finger_tip_base`, :func:`thumb_tip_base`,
+:func:`thumb_frames`; :mod:`glovedrv.ik`).
 """
 
 from __future__ import annotations
@@ -98,15 +104,22 @@ class HandGeometry:
 
 def _chain(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
            theta: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Origins of frames 0..5 of a batch of modified-DH chains.
+    """Origins of frames 0..5 of a batch of modified-DH chains: (..., 6, 3), frame 0 (base) first."""
+    return _chain_frames(alpha, a, theta)[0]
+
+
+def _chain_frames(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
+                  theta: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Origins of frames 0..5 and z axes of frames 1..5 of a batch of modified-DH chains.
 
     ``alpha``: (5,) radians; ``a``: (..., 5) mm; ``theta``: (..., 5) radians.
-    Returns (..., 6, 3): frame 0 (base) origin, then frames 1..5.
+    Returns (..., 6, 3) origins -- frame 0 (base), then frames 1..5 -- and (..., 5, 3) joint axes.
     """
     batch = theta.shape[:-1]
     rmat = np.broadcast_to(np.eye(3), (*batch, 3, 3)).copy()
     p = np.zeros((*batch, 3))
     out = np.empty((*batch, 6, 3))
+    axes = np.empty((*batch, 5, 3))
     out[..., 0, :] = 0.0
     c_all, s_all = np.cos(theta), np.sin(theta)
     for i in range(5):
@@ -120,7 +133,8 @@ def _chain(alpha: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
         col1 = rmat[..., :, 1] * c - rmat[..., :, 0] * s
         rmat = np.stack([col0, col1, rmat[..., :, 2]], axis=-1)
         out[..., i + 1, :] = p
-    return out
+        axes[..., i, :] = rmat[..., :, 2]
+    return out, axes
 
 
 def dh_finger_tips_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -138,13 +152,19 @@ def dh_finger_tips_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np
     return o[..., [0, 3, 4, 5], :]
 
 
-def dh_thumb_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Thumb chain in its base frame: (..., 4) degrees [cm_palmar, cm_radial, mp, ip] -> (..., 4, 3) CM, MP, IP, tip."""
+def _thumb_dh(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]
+              ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The thumb rows of Table 2.4: (a, theta), each (..., 5), for (..., 4) degrees and (..., 3) lengths."""
     t = np.radians(angles)
     zeros = np.zeros(t.shape[:-1])
     theta = np.stack([t[..., CM_RADIAL], t[..., CM_PALMAR] - np.pi / 2, t[..., T_MP], t[..., T_IP], zeros], axis=-1)
     lengths = np.broadcast_to(lengths, (*t.shape[:-1], 3))
-    a = np.stack([zeros, zeros, lengths[..., 0], lengths[..., 1], lengths[..., 2]], axis=-1)
+    return np.stack([zeros, zeros, lengths[..., 0], lengths[..., 1], lengths[..., 2]], axis=-1), theta
+
+
+def dh_thumb_base(angles: npt.NDArray[np.float64], lengths: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Thumb chain in its base frame: (..., 4) degrees [cm_palmar, cm_radial, mp, ip] -> (..., 4, 3) CM, MP, IP, tip."""
+    a, theta = _thumb_dh(angles, lengths)
     o = _chain(_THUMB_ALPHA, a, theta)
     return o[..., [0, 3, 4, 5], :]
 
@@ -262,6 +282,51 @@ def closed_form_thumb_tip(cm_palmar: npt.ArrayLike, cm_radial: npt.ArrayLike, mp
     z = (l1 * (s4 * s3 * np.cos(a7) + c4 * np.sin(a7)) + l2 * (s4 * s3 * np.cos(t2) + c4 * np.sin(t2))
          + l3 * s4 * s3)
     return np.stack([x, y, z], axis=-1)
+
+
+# ---------------------------------------------------------------- one finger in its base frame (the IK's)
+
+def segment_lengths(lengths: Arr) -> tuple[Arr, Arr, Arr]:
+    """[L3, L2, L1] of (..., 3) lengths, or of (F, 3, 1) lengths (broadcasting over a trailing axis)."""
+    if lengths.ndim == 3:
+        return lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    return lengths[..., 0], lengths[..., 1], lengths[..., 2]
+
+
+def plane_tip(m: Arr, p: Arr, d: Arr, lengths: Arr) -> tuple[Arr, Arr]:
+    """A three-link chain's tip in its flexion plane for joint angles ``m``, ``p``, ``d`` (radians): u along
+    the straight chain, v toward the palm. Long fingers: MP, PIP, DIP; the thumb: 0, MP, IP."""
+    l3, l2, l1 = segment_lengths(lengths)
+    a2, a3 = m + p, m + p + d
+    return (l3 * np.cos(m) + l2 * np.cos(a2) + l1 * np.cos(a3),
+            l3 * np.sin(m) + l2 * np.sin(a2) + l1 * np.sin(a3))
+
+
+def finger_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
+    """Long-finger tip (..., 3) in its base frame for (..., 4) [mp_flex, mp_abd, pip, dip] degrees, lengths (..., 3)."""
+    t = np.radians(angles_deg)
+    u, v = plane_tip(t[..., MP_FLEX], t[..., PIP], t[..., DIP], lengths)
+    ab = t[..., MP_ABD]
+    return np.stack([np.sin(ab) * u, np.cos(ab) * u, v], axis=-1)
+
+
+def thumb_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
+    """Thumb tip (..., 3) in the thumb base frame for (..., 4) degrees; lengths [L03, L02, L01]."""
+    t = np.radians(angles_deg)
+    cm, r, mp, ip = t[..., CM_PALMAR], t[..., CM_RADIAL], t[..., T_MP], t[..., T_IP]
+    l3, l2, l1 = lengths[0], lengths[1], lengths[2]
+    u = l3 + l2 * np.cos(mp) + l1 * np.cos(mp + ip)
+    v = l2 * np.sin(mp) + l1 * np.sin(mp + ip)
+    cr, sr, sp = np.cos(r), np.sin(r), np.sin(cm)
+    return np.stack([u * cr * sp - v * sr, u * np.cos(cm), u * sr * sp + v * cr], axis=-1)
+
+
+def thumb_frames(angles_deg: Arr, lengths: Arr) -> tuple[Arr, Arr]:
+    """Joint origins and axes (..., 5, 3) in the thumb's base frame: CM radial, CM palmar, MP, IP, tip
+    (the chain of :func:`dh_thumb_base`; the thumb's CCD turns about these axes). axes[..., 4] is unused."""
+    a, theta = _thumb_dh(np.asarray(angles_deg, dtype=float), np.asarray(lengths, dtype=float))
+    origins, axes = _chain_frames(_THUMB_ALPHA, a, theta)
+    return origins[..., 1:, :], axes
 
 
 # ---------------------------------------------------------------- per-frame fast paths (tests compare them)

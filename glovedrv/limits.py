@@ -19,8 +19,9 @@ What happens to a joint that is not a finite number is the caller's choice (``no
 - ``"keep"``: NaN stays NaN (a marker of "not set" that a later step fills), inf the nearer bound.
 
 In the frame's path the combiner's answers are clamped once, where they become an estimate
-(:meth:`glovedrv.pipeline.EstimationPipeline.estimate_features`); strategies clamp only their own
-intermediate candidates, and the output stage re-applies the same limits after its filter.
+(:meth:`glovedrv.pipeline.EstimationPipeline.estimate_features`); strategies and solvers clamp only
+their own intermediate candidates, and the output stage (:class:`glovedrv.temporal.hold.OutputStage`)
+applies the same limits once more after its filter, which can leave the narrowed abduction range.
 """
 
 from __future__ import annotations
@@ -80,6 +81,12 @@ class JointLimits:
         mid = self.mid[r, MP_ABD]
         return np.minimum(self.lo[r, MP_ABD] + shrink, mid), np.maximum(self.hi[r, MP_ABD] - shrink, mid)
 
+    def abduction_bounds1(self, row: int, mp_flex_deg: float) -> tuple[float, float]:
+        """:meth:`abduction_bounds` of one long finger ``row`` (1..4) on plain floats (the same arithmetic)."""
+        shrink = self.narrow_slope * max(mp_flex_deg - self.narrow_start, 0.0)
+        mid = self._mid_abd[row]
+        return min(self._lo_abd[row] + shrink, mid), max(self._hi_abd[row] - shrink, mid)
+
     def _narrow(self, a: Arr, lo_abd: Arr, hi_abd: Arr, mid_abd: Arr) -> None:
         """eq. 2.1 in place on (..., 4) long-finger rows."""
         shrink = self.narrow_slope * np.maximum(a[..., MP_FLEX] - self.narrow_start, 0.0)
@@ -113,15 +120,11 @@ class JointLimits:
         if not np.isfinite(a).all():
             a = np.where(np.isfinite(a), a, self.mid)
         a = np.minimum(np.maximum(a, self.lo), self.hi)
-        start, slope = self.narrow_start, self.narrow_slope
         rows = a.tolist()
         for r in range(1, 5):
             mp = rows[r][MP_FLEX]
-            if mp > start:  # below the start the range is not narrowed (and a is already within it)
-                shrink = slope * (mp - start)
-                mid = self._mid_abd[r]
-                alo = min(self._lo_abd[r] + shrink, mid)
-                ahi = max(self._hi_abd[r] - shrink, mid)
+            if mp > self.narrow_start:  # below the start the range is not narrowed (and a is already within it)
+                alo, ahi = self.abduction_bounds1(r, mp)
                 v = rows[r][MP_ABD]
                 c = min(max(v, alo), ahi)
                 if c != v:
@@ -130,7 +133,6 @@ class JointLimits:
 
     def clamp_rows(self, rows: list[list[float]], nonfinite: NonFinite = "lower") -> list[list[float]]:
         """:meth:`clamp` of five rows of four plain floats (the estimate's assembly; the same arithmetic)."""
-        start, slope = self.narrow_start, self.narrow_slope
         out = []
         for i, (r, lo, hi) in enumerate(zip(rows, self._lo_l, self._hi_l, strict=True)):
             if len(r) != 4:
@@ -141,9 +143,7 @@ class JointLimits:
                 r = [lw if x != x else x for x, lw in zip(r, lo, strict=True)]
             row = [h if x > h else (lw if x < lw else x) for x, lw, h in zip(r, lo, hi, strict=True)]
             if i:
-                shrink = slope * max(row[MP_FLEX] - start, 0.0)
-                mid = self._mid_abd[i]
-                alo, ahi = min(lo[MP_ABD] + shrink, mid), max(hi[MP_ABD] - shrink, mid)
+                alo, ahi = self.abduction_bounds1(i, row[MP_FLEX])
                 x = row[MP_ABD]
                 row[MP_ABD] = ahi if x > ahi else (alo if x < alo else x)
             out.append(row)
@@ -166,9 +166,7 @@ class JointLimits:
         lo, hi, mid = self._lo_l[row], self._hi_l[row], self._mid_l[row]
         out = [min(max(x if math.isfinite(x) else mid[c], lo[c]), hi[c]) for c, x in enumerate(v)]
         if row > 0:
-            shrink = self.narrow_slope * max(out[MP_FLEX] - self.narrow_start, 0.0)
-            alo = min(lo[MP_ABD] + shrink, mid[MP_ABD])
-            ahi = max(hi[MP_ABD] - shrink, mid[MP_ABD])
+            alo, ahi = self.abduction_bounds1(row, out[MP_FLEX])
             out[MP_ABD] = min(max(out[MP_ABD], alo), ahi)
         return np.array(out)
 

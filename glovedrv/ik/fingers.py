@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import DIP, MP_ABD, MP_FLEX, PIP
-from glovedrv.kinematics import HandGeometry
+from glovedrv.kinematics import HandGeometry, finger_tip_base, plane_tip, segment_lengths
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import poly
@@ -210,24 +210,9 @@ class FingerModel:
         return self.limits.abduction_bounds(idx + 1, mp_deg)
 
 
-def _split(lengths: Arr) -> tuple[Arr, Arr, Arr]:
-    """[L3, L2, L1] of (..., 3) lengths, or of (F, 3, 1) lengths (broadcasting over a trailing axis)."""
-    if lengths.ndim == 3:
-        return lengths[:, 0], lengths[:, 1], lengths[:, 2]
-    return lengths[..., 0], lengths[..., 1], lengths[..., 2]
-
-
-def plane_tip(m: Arr, p: Arr, d: Arr, lengths: Arr) -> tuple[Arr, Arr]:
-    """Tip in the finger plane (u along the straight finger, v toward the palm); radians."""
-    l3, l2, l1 = _split(lengths)
-    a2, a3 = m + p, m + p + d
-    return (l3 * np.cos(m) + l2 * np.cos(a2) + l1 * np.cos(a3),
-            l3 * np.sin(m) + l2 * np.sin(a2) + l1 * np.sin(a3))
-
-
 def _dist2(p: Arr, lengths: Arr, k: float) -> Arr:
     """Squared MP-to-tip distance with DIP = k PIP (independent of MP), p radians."""
-    l3, l2, l1 = _split(lengths)
+    l3, l2, l1 = segment_lengths(lengths)
     return (l3 * l3 + l2 * l2 + l1 * l1 + 2 * l3 * l2 * np.cos(p) + 2 * l3 * l1 * np.cos((1 + k) * p)
             + 2 * l2 * l1 * np.cos(k * p))
 
@@ -237,20 +222,12 @@ def bend_for_reach(p: Arr, dist2_mm2: Arr, lengths: Arr, k: float, steps: int) -
     joint (the distal one turning k p) that puts the tip at that squared distance from the chain's root;
     lengths (F, 3), or one chain's (3,), [L3, L2, L1]. The long fingers' PIP (DIP = k PIP) and the thumb's
     MP (IP = k MP)."""
-    l3, l2, l1 = _split(lengths)
+    l3, l2, l1 = segment_lengths(lengths)
     for _ in range(steps):
         f = _dist2(p, lengths, k) - dist2_mm2
         df = -2 * (l3 * l2 * np.sin(p) + l3 * l1 * (1 + k) * np.sin((1 + k) * p) + l2 * l1 * k * np.sin(k * p))
         p = p - f / np.where(np.abs(df) > 1e-9, df, -1e-9)
     return p
-
-
-def finger_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
-    """Tip (..., 3) in the base frame for (..., 4) [mp_flex, mp_abd, pip, dip] degrees, lengths (..., 3)."""
-    t = np.radians(angles_deg)
-    u, v = plane_tip(t[..., MP_FLEX], t[..., PIP], t[..., DIP], lengths)
-    ab = t[..., MP_ABD]
-    return np.stack([np.sin(ab) * u, np.cos(ab) * u, v], axis=-1)
 
 
 # ---------------------------------------------------------------- step 1: the 3-D tip
@@ -430,9 +407,8 @@ def solve_analytic1(model: FingerModel, f: int, gx: float, gy: float, gz: float,
         ang, err = solve_analytic(model, np.array([f]), np.array([[gx, gy, gz]]), newton_steps)
         return ang[0].tolist(), float(err[0])
     mp_deg = math.degrees(m)
-    shrink = model.narrow_slope * max(mp_deg - model.narrow_start, 0.0)
-    mid = 0.5 * (lo[MP_ABD] + hi[MP_ABD])
-    abd_deg = min(max(math.degrees(abd), min(lo[MP_ABD] + shrink, mid)), max(hi[MP_ABD] - shrink, mid))
+    alo, ahi = model.limits.abduction_bounds1(f + 1, mp_deg)
+    abd_deg = min(max(math.degrees(abd), alo), ahi)
     pip_deg = math.degrees(p)
     dip_deg = min(max(k * pip_deg, lo[DIP]), hi[DIP])
     # residual with the (possibly clamped) angles

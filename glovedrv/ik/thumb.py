@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, T_IP, T_MP
-from glovedrv.kinematics import HandGeometry
+from glovedrv.kinematics import HandGeometry, plane_tip, thumb_frames, thumb_tip_base
 from glovedrv.limits import JointLimits, limit_arrays
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import poly
@@ -106,12 +106,25 @@ class ThumbSynergy:
         mp = self.mp(cm)
         return np.asarray(cm, dtype=float) + mp + self.ip(mp)
 
+    def mp1(self, cm: float) -> float:
+        """Scalar :meth:`mp` (the per-frame paths)."""
+        a, b, c = self.mp_cubic
+        return min(max(((a * cm + b) * cm + c) * cm, self._lo_l[T_MP]), self._hi_l[T_MP])  # type: ignore[attr-defined]
+
+    def ip1(self, mp: float) -> float:
+        """Scalar :meth:`ip`."""
+        return min(max(self.k_ip * mp, self._lo_l[T_IP]), self._hi_l[T_IP])  # type: ignore[attr-defined]
+
+    def radial1(self, total: float) -> float:
+        """Scalar :meth:`radial`."""
+        ra, rb, rc, rd = self.radial_cubic
+        r = ((ra * total + rb) * total + rc) * total + rd
+        return min(max(r, self._lo_l[CM_RADIAL]), self._hi_l[CM_RADIAL])  # type: ignore[attr-defined]
+
     def total1(self, cm: float) -> float:
         """Scalar :meth:`total`."""
-        a, b, c = self.mp_cubic
-        lo, hi = self._lo_l, self._hi_l  # type: ignore[attr-defined]
-        mp = min(max(((a * cm + b) * cm + c) * cm, lo[T_MP]), hi[T_MP])
-        return cm + mp + min(max(self.k_ip * mp, lo[T_IP]), hi[T_IP])
+        mp = self.mp1(cm)
+        return cm + mp + self.ip1(mp)
 
     def cm_from_total(self, total: float) -> float:
         """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
@@ -143,13 +156,9 @@ class ThumbSynergy:
 def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
     """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
     cm = syn.cm_from_total(total_deg)
-    a, b, c = syn.mp_cubic
-    lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
-    mp = min(max(((a * cm + b) * cm + c) * cm, lo[T_MP]), hi[T_MP])
-    ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
-    ra, rb, rc, rd = syn.radial_cubic
-    t = cm + mp + ip
-    return np.array([cm, min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL]), mp, ip])
+    mp = syn.mp1(cm)
+    ip = syn.ip1(mp)
+    return np.array([cm, syn.radial1(cm + mp + ip), mp, ip])
 
 
 def _solve_small(h: list[list[float]], b: list[float]) -> list[float]:
@@ -170,48 +179,6 @@ def _solve_small(h: list[list[float]], b: list[float]) -> list[float]:
     return [x0, x1, x2]
 
 
-# ---------------------------------------------------------------- thumb FK in its base frame
-
-def thumb_tip_base(angles_deg: Arr, lengths: Arr) -> Arr:
-    """Thumb tip (..., 3) in the thumb base frame for (..., 4) degrees; lengths [L03, L02, L01]."""
-    t = np.radians(angles_deg)
-    cm, r, mp, ip = t[..., CM_PALMAR], t[..., CM_RADIAL], t[..., T_MP], t[..., T_IP]
-    l3, l2, l1 = lengths[0], lengths[1], lengths[2]
-    u = l3 + l2 * np.cos(mp) + l1 * np.cos(mp + ip)
-    v = l2 * np.sin(mp) + l1 * np.sin(mp + ip)
-    cr, sr, sp = np.cos(r), np.sin(r), np.sin(cm)
-    return np.stack([u * cr * sp - v * sr, u * np.cos(cm), u * sr * sp + v * cr], axis=-1)
-
-
-def thumb_frames(angles_deg: Arr, lengths: Arr) -> tuple[Arr, Arr]:
-    """Joint origins and axes (..., 5, 3) in the base frame: CM radial, CM palmar, MP, IP, tip.
-
-    The modified-DH chain of Table 2.4 (kinematics.py); axes[..., 4] is unused.
-    """
-    t = np.radians(angles_deg)
-    batch = t.shape[:-1]
-    theta = np.stack([t[..., CM_RADIAL], t[..., CM_PALMAR] - np.pi / 2, t[..., T_MP], t[..., T_IP],
-                      np.zeros(batch)], axis=-1)
-    alpha = np.radians([90.0, 90.0, -90.0, 0.0, 0.0])
-    a = [0.0, 0.0, lengths[0], lengths[1], lengths[2]]
-    rmat = np.broadcast_to(np.eye(3), (*batch, 3, 3)).copy()
-    p = np.zeros((*batch, 3))
-    origins = np.empty((*batch, 5, 3))
-    axes = np.empty((*batch, 5, 3))
-    for i in range(5):
-        p = p + rmat[..., :, 0] * a[i]
-        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
-        rx = np.array([[1.0, 0, 0], [0, ca, -sa], [0, sa, ca]])
-        rmat = rmat @ rx
-        c, s = np.cos(theta[..., i])[..., None], np.sin(theta[..., i])[..., None]
-        col0 = rmat[..., :, 0] * c + rmat[..., :, 1] * s
-        col1 = rmat[..., :, 1] * c - rmat[..., :, 0] * s
-        rmat = np.stack([col0, col1, rmat[..., :, 2]], axis=-1)
-        origins[..., i, :] = p
-        axes[..., i, :] = rmat[..., :, 2]
-    return origins, axes
-
-
 # ---------------------------------------------------------------- closed form to a point
 
 THUMB_REACH_SAMPLES = 301  # MP samples of the reach curve that start the Newton solve
@@ -221,8 +188,6 @@ THUMB_NEWTON_STEPS = 3
 def thumb_reach_curve(limits: JointLimits, lengths: Arr) -> tuple[Arr, Arr]:
     """(MP samples (S,) radians over the MP range, |tip - CM|^2 (S,) mm^2 at each, IP = k MP): the start of
     :func:`solve_thumb_analytic`'s distance equation (build once per profile)."""
-    from glovedrv.ik.fingers import plane_tip
-
     k_ip = limits.ip_per_mp
     grid = np.radians(np.linspace(float(limits.lo[0, T_MP]), float(limits.hi[0, T_MP]), THUMB_REACH_SAMPLES))
     u, v = plane_tip(np.zeros_like(grid), grid, k_ip * grid, np.asarray(lengths, dtype=float))
@@ -241,7 +206,7 @@ def solve_thumb_analytic(limits: JointLimits, lengths: Arr, goal_base: Arr,
     Results are clamped (:meth:`JointLimits.clamp_thumb`); returns the angles and the tip's distance to
     each goal, mm.
     """
-    from glovedrv.ik.fingers import bend_for_reach, plane_tip
+    from glovedrv.ik.fingers import bend_for_reach
 
     q = np.asarray(goal_base, dtype=float)
     lengths = np.asarray(lengths, dtype=float)  # (3,) [L03, L02, L01]
@@ -318,18 +283,11 @@ class ThumbModel:
     def _angles1(self, q0: float, q1: float) -> tuple[float, float, float, float]:
         """Scalar :meth:`angles` (the per-frame path)."""
         syn = self.syn
-        a, b, c = syn.mp_cubic
-        lo, hi = syn._lo_l, syn._hi_l  # type: ignore[attr-defined]
         if self.radial_mode == "solved":
-            mp = min(max(((a * q0 + b) * q0 + c) * q0, lo[T_MP]), hi[T_MP])
-            ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
-            return q0, q1, mp, ip
-        mp = q1
-        ip = min(max(syn.k_ip * mp, lo[T_IP]), hi[T_IP])
-        ra, rb, rc, rd = syn.radial_cubic
-        t = q0 + mp + ip
-        rad = min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL])
-        return q0, rad, mp, ip
+            mp = syn.mp1(q0)
+            return q0, q1, mp, syn.ip1(mp)
+        ip = syn.ip1(q1)
+        return q0, syn.radial1(q0 + q1 + ip), q1, ip
 
     def _tip1(self, ang: tuple[float, float, float, float]) -> tuple[float, float, float]:
         """Scalar :func:`thumb_tip_base`."""

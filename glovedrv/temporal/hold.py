@@ -3,9 +3,10 @@
 :class:`OutputStage` is the last per-frame step before the sinks. It takes the estimator's answer
 (or None when the frame had no marker) and returns the estimate to send:
 
-- a hand present: the angles pass through the One Euro filter (:mod:`glovedrv.temporal.filters`),
-  are sanitised (NaN / inf -> the last good value, then clamped to the profile's limits) and kept as
-  "last good";
+- a hand present: the angles are sanitised (NaN / inf -> the last good value), pass through the One
+  Euro filter (:mod:`glovedrv.temporal.filters`), are clamped to the profile's limits -- once, after
+  the filter, which can leave the abduction narrowing (eq. 2.1) where the pose moves fast -- and kept
+  as "last good";
 - no marker: for ``no_hand_after_s`` the last good pose is held with every finger's confidence
   multiplied by ``0.5 ** (age / half_life_s)`` and source ``hold``; after that the estimate has
   ``hand_present=False``, confidence 0 and source ``none`` (angles: still the last pose, so a consumer
@@ -72,24 +73,30 @@ class OutputStage:
         self._t_seen_s: float | None = None
         self._present = False
 
-    def sanitise(self, angles_deg: npt.ArrayLike) -> AnglesDeg:
+    def finite(self, angles_deg: npt.ArrayLike) -> AnglesDeg:
+        """(5, 4) angles with NaN / inf replaced by the last good value (a wrong shape: the last good pose)."""
         a = np.asarray(angles_deg, dtype=float)
         if a.shape != (5, 4):
             log.warning("estimate angles have shape %s, expected (5, 4); holding the last pose", a.shape)
             return self._last.copy()
         if not np.isfinite(a).all():
             a = np.where(np.isfinite(a), a, self._last)
-        return self.limits.clamp(a)
+        return a
+
+    def sanitise(self, angles_deg: npt.ArrayLike) -> AnglesDeg:
+        """:meth:`finite`, clamped to the profile's limits (a new array)."""
+        return self.limits.clamp(self.finite(angles_deg))
 
     def process(self, estimate: Estimate | None, *, seq: int, timestamp_ns: int) -> Estimate:
         """The estimate to emit for frame ``seq``: ``estimate`` is None when no hand (marker) was seen."""
         t = timestamp_ns / 1e9
         if estimate is not None and estimate.hand_present:
-            a = self.sanitise(estimate.angles_deg)
             if not self._present:
                 self.filter.reset()  # the hand came back: do not glide from the stale pose
-            if self.filtering:
-                a = self.limits.clamp(self.filter.filter(t, a))
+            if self.filtering:  # the output stage's one clamp: after the filter
+                a = self.limits.clamp(self.filter.filter(t, self.finite(estimate.angles_deg)))
+            else:
+                a = self.sanitise(estimate.angles_deg)
             self._last, self._t_seen_s, self._present = a, t, True
             fingers = {f: _clean(estimate.fingers.get(f)) for f in FINGERS}
             self._last_conf = {f: s.confidence for f, s in fingers.items()}
