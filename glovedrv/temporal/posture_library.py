@@ -11,18 +11,19 @@
 - *gestures* (one third of the library): pointing, V / scissors, "rock on", three fingers, ... --
   each of the four fingers extended or folded, uniform over the 14 mixed patterns (all folded / all
   extended are the synergy grasps' ends), a folded finger's PIP and MP a half-normal 10 deg short of
-  their limits, an extended one's 10 deg above 0 (DIP = k PIP, perturbed). The grasp families keep
-  their earlier 45 : 35 ratio. Without this family the prior said "neighbours move together" and
-  pulled a V sign's folded ring and little fingers toward the extended index and middle;
+  their limits, an extended one's 10 deg above 0 (DIP = k PIP, perturbed). The two grasp families
+  share the rest 45 : 35. The gestures are there because the grasp families alone say "neighbours
+  move together", which pulls a V sign's folded ring and little fingers toward the extended index
+  and middle;
 - optionally (``limit_shares``, off by default), *limit dwelling*: the four fingers clenched a
   few degrees short of their flexion limits (DIP 0.85-1.25 x the synergy, as a tight fist presses
   it), or flat near 0. Real hands rest at the ends of
   their ranges far more often than a uniform draw over the range says (a clenched fist is at the
   flexion limits, an open hand at 0; power grasps are the most used grasps in daily tasks, Bullock
   et al., IEEE Trans. Haptics 2013), and at the fist end the silhouette no longer changes, so
-  there the prior decides. The a-priori shares :data:`LIMIT_SHARES` (10 % fist, 5 % flat) made
-  fists better and half-bent hands worse, net neutral on the held-out bench and worse on the
-  development bench (docs/temporal.md), so the default model is built without them;
+  there the prior decides. The a-priori shares :data:`LIMIT_SHARES` (10 % fist, 5 % flat) trade
+  better fists for worse half-bent hands (docs/temporal.md, "The clenched fist"), so the default model
+  is built without them;
 - the thumb, independent of the fingers: CM palmar uniform, MP from its synergy with noise, IP = k MP
   (perturbed), CM radial from eq. 4.8 with noise.
 
@@ -55,8 +56,8 @@ from glovedrv.synergy import (
 Arr = npt.NDArray[np.float64]
 
 LIBRARY_SIZE = 100_000
-# synergy grasps, wraps, gestures: the two grasp families keep their earlier 45 : 35 ratio, the gestures
-# get one third (docs/temporal.md, "The library")
+# synergy grasps, wraps, gestures: the gestures get one third, the two grasp families share the rest 45 : 35
+# (docs/temporal.md, "The library")
 FAMILY_SHARES = (0.375, 0.2917, 0.3333)
 # gestures: half-normal scatter (deg) of a folded finger's PIP / MP short of their limits, of an extended
 # one's above 0
