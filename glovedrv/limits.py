@@ -179,16 +179,39 @@ class JointLimits:
         a[:, MP_ABD] = np.clip(a[:, MP_ABD], alo, ahi)
         return a
 
+    # ---------------------------------------------------------------- the thumb's couplings
+
+    def thumb_ip(self, mp_deg: npt.ArrayLike) -> Arr:
+        """eq. 2.3: the thumb's IP = k MP (``synergies.ip_per_mp``), within the IP range; degrees."""
+        return np.clip(self.ip_per_mp * np.asarray(mp_deg, dtype=float), self.lo[0, T_IP], self.hi[0, T_IP])
+
+    def thumb_radial(self, total_deg: npt.ArrayLike) -> Arr:
+        """eq. 4.8: CM radial from the thumb's total angle T = CM palmar + MP + IP, within its range; degrees."""
+        ra, rb, rc, rd = self.thumb_radial_cubic
+        t = np.asarray(total_deg, dtype=float)
+        return np.clip(((ra * t + rb) * t + rc) * t + rd, self.lo[0, CM_RADIAL], self.hi[0, CM_RADIAL])
+
+    def thumb_ip1(self, mp_deg: float) -> float:
+        """:meth:`thumb_ip` on a plain float (the per-frame paths; the same arithmetic)."""
+        ip = self.ip_per_mp * mp_deg
+        lo, hi = self._lo_l[0][T_IP], self._hi_l[0][T_IP]
+        return hi if ip > hi else (lo if ip < lo else ip)
+
+    def thumb_radial1(self, total_deg: float) -> float:
+        """:meth:`thumb_radial` on a plain float (the same arithmetic)."""
+        ra, rb, rc, rd = self.thumb_radial_cubic
+        t = total_deg
+        r = ((ra * t + rb) * t + rc) * t + rd
+        lo, hi = self._lo_l[0][CM_RADIAL], self._hi_l[0][CM_RADIAL]
+        return hi if r > hi else (lo if r < lo else r)
+
     def clamp_thumb(self, angles_deg: Arr, radial_from_total: bool = False) -> Arr:
         """Clamp (..., 4) thumb angles (a new array) to their ranges, then couple them (module docstring):
-        IP = k MP, and with ``radial_from_total`` CM radial = eq. 4.8 of T = CM palmar + MP + IP."""
-        lo, hi = self.lo[0], self.hi[0]
-        a = np.clip(angles_deg, lo, hi)
-        a[..., T_IP] = np.clip(self.ip_per_mp * a[..., T_MP], lo[T_IP], hi[T_IP])
+        IP = k MP (:meth:`thumb_ip`), and with ``radial_from_total`` CM radial from T (:meth:`thumb_radial`)."""
+        a = np.clip(angles_deg, self.lo[0], self.hi[0])
+        a[..., T_IP] = self.thumb_ip(a[..., T_MP])
         if radial_from_total:
-            ra, rb, rc, rd = self.thumb_radial_cubic
-            t = a[..., CM_PALMAR] + a[..., T_MP] + a[..., T_IP]
-            a[..., CM_RADIAL] = np.clip(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL], hi[CM_RADIAL])
+            a[..., CM_RADIAL] = self.thumb_radial(a[..., CM_PALMAR] + a[..., T_MP] + a[..., T_IP])
         return a
 
     def clamp_thumb1(self, a: list[float], radial_from_total: bool = False) -> list[float]:
@@ -197,15 +220,10 @@ class JointLimits:
         for j in range(4):
             x = a[j]
             a[j] = hi[j] if x > hi[j] else (lo[j] if x < lo[j] else x)
-        ip = self.ip_per_mp * a[T_MP]
-        a[T_IP] = hi[T_IP] if ip > hi[T_IP] else (lo[T_IP] if ip < lo[T_IP] else ip)
+        a[T_IP] = self.thumb_ip1(a[T_MP])
         if radial_from_total:
-            ra, rb, rc, rd = self.thumb_radial_cubic
-            t = a[CM_PALMAR] + a[T_MP] + a[T_IP]
-            r = ((ra * t + rb) * t + rc) * t + rd
-            a[CM_RADIAL] = hi[CM_RADIAL] if r > hi[CM_RADIAL] else (lo[CM_RADIAL] if r < lo[CM_RADIAL] else r)
+            a[CM_RADIAL] = self.thumb_radial1(a[CM_PALMAR] + a[T_MP] + a[T_IP])
         return a
-
 
 def clamp(angles_deg: AnglesDeg, prof: HandProfile, nonfinite: NonFinite = "keep") -> AnglesDeg:
     """``JointLimits.from_profile(prof).clamp(angles_deg, nonfinite)``, for one-off use (NaN stays NaN)."""

@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.joints import CM_PALMAR, CM_RADIAL, DIP, FINGERS, MP_ABD, MP_FLEX, PIP, T_IP, T_MP, AnglesDeg
-from glovedrv.limits import clamp, limit_arrays
+from glovedrv.limits import JointLimits, clamp, limit_arrays
 from glovedrv.profile.models import HandProfile
 
 Arr = npt.NDArray[np.float64]
@@ -67,9 +67,8 @@ def thumb_mp_from_cm(prof: HandProfile, cm_palmar: npt.ArrayLike) -> Arr:
 
 
 def thumb_radial_from_total(prof: HandProfile, total: npt.ArrayLike) -> Arr:
-    """eq. 4.8, clamped to the CM radial range."""
-    lo, hi = prof.limits_deg.thumb.cm_radial
-    return np.clip(poly(prof.synergies.thumb_radial_from_total, total), lo, hi)
+    """eq. 4.8, clamped to the CM radial range (:meth:`glovedrv.limits.JointLimits.thumb_radial`)."""
+    return JointLimits.from_profile(prof).thumb_radial(total)
 
 
 def fill_synergies(angles: AnglesDeg, prof: HandProfile) -> AnglesDeg:

@@ -86,45 +86,33 @@ class ThumbSynergy:
         return cls(tuple(s.thumb_mp_from_cm), tuple(s.thumb_radial_from_total),  # type: ignore[arg-type]
                    float(s.ip_per_mp), lo[0].copy(), hi[0].copy())
 
-    def __post_init__(self) -> None:  # plain floats for the scalar paths
+    def __post_init__(self) -> None:
         object.__setattr__(self, "lo", np.asarray(self.lo, dtype=float))
         object.__setattr__(self, "hi", np.asarray(self.hi, dtype=float))
-        object.__setattr__(self, "_lo_l", self.lo.tolist())
+        object.__setattr__(self, "_lo_l", self.lo.tolist())  # plain floats for the scalar paths
         object.__setattr__(self, "_hi_l", self.hi.tolist())
+        lo5, hi5 = np.zeros((5, 4)), np.zeros((5, 4))  # the long fingers' rows are not used here
+        lo5[0], hi5[0] = self.lo, self.hi
+        object.__setattr__(self, "limits", JointLimits(lo5, hi5, 0.0, 0.0, self.k_ip, self.radial_cubic))
 
     def mp(self, cm: npt.ArrayLike) -> Arr:
+        """eq. 4.6: MP from CM palmar, within the MP range."""
         return np.clip(poly(list(self.mp_cubic), cm), self.lo[T_MP], self.hi[T_MP])
 
-    def ip(self, mp: npt.ArrayLike) -> Arr:
-        return np.clip(self.k_ip * np.asarray(mp, dtype=float), self.lo[T_IP], self.hi[T_IP])
-
-    def radial(self, total: npt.ArrayLike) -> Arr:
-        return np.clip(poly(list(self.radial_cubic), total), self.lo[CM_RADIAL], self.hi[CM_RADIAL])
-
     def total(self, cm: npt.ArrayLike) -> Arr:
-        """T on the synergy as a function of CM palmar (with the clamps)."""
+        """T on the synergy as a function of CM palmar (with the clamps; IP = k MP, :meth:`JointLimits.thumb_ip`)."""
         mp = self.mp(cm)
-        return np.asarray(cm, dtype=float) + mp + self.ip(mp)
+        return np.asarray(cm, dtype=float) + mp + self.limits.thumb_ip(mp)  # type: ignore[attr-defined]
 
     def mp1(self, cm: float) -> float:
         """Scalar :meth:`mp` (the per-frame paths)."""
         a, b, c = self.mp_cubic
         return min(max(((a * cm + b) * cm + c) * cm, self._lo_l[T_MP]), self._hi_l[T_MP])  # type: ignore[attr-defined]
 
-    def ip1(self, mp: float) -> float:
-        """Scalar :meth:`ip`."""
-        return min(max(self.k_ip * mp, self._lo_l[T_IP]), self._hi_l[T_IP])  # type: ignore[attr-defined]
-
-    def radial1(self, total: float) -> float:
-        """Scalar :meth:`radial`."""
-        ra, rb, rc, rd = self.radial_cubic
-        r = ((ra * total + rb) * total + rc) * total + rd
-        return min(max(r, self._lo_l[CM_RADIAL]), self._hi_l[CM_RADIAL])  # type: ignore[attr-defined]
-
     def total1(self, cm: float) -> float:
         """Scalar :meth:`total`."""
         mp = self.mp1(cm)
-        return cm + mp + self.ip1(mp)
+        return cm + mp + self.limits.thumb_ip1(mp)  # type: ignore[attr-defined]
 
     def cm_from_total(self, total: float) -> float:
         """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
@@ -157,8 +145,9 @@ def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
     """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
     cm = syn.cm_from_total(total_deg)
     mp = syn.mp1(cm)
-    ip = syn.ip1(mp)
-    return np.array([cm, syn.radial1(cm + mp + ip), mp, ip])
+    lim = syn.limits  # type: ignore[attr-defined]
+    ip = lim.thumb_ip1(mp)
+    return np.array([cm, lim.thumb_radial1(cm + mp + ip), mp, ip])
 
 
 def _solve_small(h: list[list[float]], b: list[float]) -> list[float]:
@@ -277,17 +266,17 @@ class ThumbModel:
             rad = params[..., 1]
         else:
             mp = params[..., 1]
-            rad = self.syn.radial(cm + mp + self.syn.ip(mp))
-        return np.stack([cm, rad, mp, self.syn.ip(mp)], axis=-1)
+            rad = self.limits.thumb_radial(cm + mp + self.limits.thumb_ip(mp))
+        return np.stack([cm, rad, mp, self.limits.thumb_ip(mp)], axis=-1)
 
     def _angles1(self, q0: float, q1: float) -> tuple[float, float, float, float]:
         """Scalar :meth:`angles` (the per-frame path)."""
-        syn = self.syn
+        lim = self.limits
         if self.radial_mode == "solved":
-            mp = syn.mp1(q0)
-            return q0, q1, mp, syn.ip1(mp)
-        ip = syn.ip1(q1)
-        return q0, syn.radial1(q0 + q1 + ip), q1, ip
+            mp = self.syn.mp1(q0)
+            return q0, q1, mp, lim.thumb_ip1(mp)
+        ip = lim.thumb_ip1(q1)
+        return q0, lim.thumb_radial1(q0 + q1 + ip), q1, ip
 
     def _tip1(self, ang: tuple[float, float, float, float]) -> tuple[float, float, float]:
         """Scalar :func:`thumb_tip_base`."""
