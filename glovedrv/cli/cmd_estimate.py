@@ -50,7 +50,7 @@ def register(sub: Any) -> None:
                         "(docs/temporal.md, cuts)")
     p.add_argument("--online-size", action=argparse.BooleanOptionalAction, default=None,
                    help="learn the hand's size against the profile from frames with visible fingertips "
-                        "(default: on, except with --policy thesis; docs/setup.md)")
+                        "(default: on, except under the thesis policy; docs/setup.md)")
     p.add_argument("--plugins-dir", metavar="DIR", help="load loose *.py plugins from DIR")
     p.set_defaults(func=run)
 
