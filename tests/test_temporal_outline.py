@@ -124,7 +124,7 @@ def test_a_fist_leans_to_the_clench_more_than_one_curled_finger_among_half_bent_
     half bent (a ball grasp), where the prior keeps its flat share."""
     from glovedrv.temporal.outline import OutlineSettings
 
-    on = OutlineSettings(clench_from_pip_deg=76.0)
+    on = OutlineSettings(clench_from_pip_deg=76.0, fist_hypothesis=None)  # the share alone, no hand hypotheses
     truth = _pose(75.0, 100.0, 60.0)
     f, _ = _features(hand, camera, truth)
     got = {}
@@ -140,6 +140,33 @@ def test_a_fist_leans_to_the_clench_more_than_one_curled_finger_among_half_bent_
     share = [strat.clench_weight(p) for p in (45.0, 76.0, 92.0)]
     assert abs(share[0] - strat.settings.clench_share_min) < 0.01 and share[0] < share[1] < share[2]
     assert share[2] > 0.95
+
+
+def test_the_hands_hypotheses_lift_a_curled_finger_in_a_fist_more_than_beside_half_bent_ones(hand, camera):
+    """The same curled middle finger, answered at PIP 80: refined with the other hidden fingers of a fist (all read
+    at their knuckles) it leans to the clench; beside hidden fingers whose readings show them half bent (a ball
+    grasp) the hand's "none clenches" hypothesis wins and the clench's pull fades. Without the hypotheses
+    (``fist_hypothesis=None``) both read alike."""
+    from glovedrv.temporal.outline import OutlineSettings
+
+    stale, half = [75.0, 0.0, 80.0, 50.0], [35.0, 0.0, 45.0, 25.0]
+    fist = _pose(75.0, 100.0, 60.0)
+    ball = fist.copy()
+    ball[[1, 3, 4]] = half
+    got: dict[tuple[str, bool], float] = {}
+    for name, truth in (("fist", fist), ("ball", ball)):
+        f, _ = _features(hand, camera, truth)
+        answers = truth.copy()
+        answers[2] = stale
+        if name == "fist":
+            answers[1:] = stale
+        for hyp in (True, False):
+            st = OutlineSettings() if hyp else OutlineSettings(fist_hypothesis=None)
+            ctx = _context(hand, f, answers, ["ik"] + ["posture"] * 4)
+            got[name, hyp] = OutlineStrategy(hand, camera, st).estimate(ctx, [1, 2, 3, 4])[2].angles_deg[2]
+    assert got["fist", True] > got["ball", True] + 5.0
+    assert got["fist", True] > 85.0
+    assert abs(got["fist", False] - got["ball", False]) < 1.0
 
 
 def test_a_calibrated_coupling_sets_the_dip_of_an_unseen_distal_segment(hand, camera):
@@ -200,4 +227,4 @@ def test_a_hidden_thumbs_guess_does_not_hide_a_curled_finger(hand, camera):
 
 def test_the_clench_share_is_flat_by_default(hand, camera):
     strat = OutlineStrategy(hand, camera)
-    assert strat.clench_weight(45.0) == strat.clench_weight(95.0) == strat.settings.clench_share_min == 0.3
+    assert strat.clench_weight(45.0) == strat.clench_weight(95.0) == strat.settings.clench_share_min == 0.45

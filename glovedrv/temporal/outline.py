@@ -80,12 +80,13 @@ class OutlineSettings:
     # four long fingers' answers, so a fist leans to it and a curled finger beside extended or half-bent ones
     # (scissors, a ball grasp) keeps the flat share; clench_from_pip_deg None (the default): always
     # clench_share_min. 76 / 4 reads tight fists better but a loose fist (PIP 80) as tight (docs/temporal.md)
-    clench_share_min: float = 0.3
+    clench_share_min: float = 0.45
     clench_share: float = 1.0
     clench_from_pip_deg: float | None = None
     clench_width_deg: float = 4.0
     clench_deg: tuple[float, float, float] = (75.0, 100.0, 57.5)  # MP, PIP, DIP centre ...
     clench_sigma_deg: tuple[float, float, float] = (9.0, 6.0, 10.0)  # ... and spread
+    fist_hypothesis: float | None = 0.5
     # a hidden thumb's answer is a guess: a strip it would reach into may be explained by it or not
     uncertain_thumb: bool = True
     max_ratio: float = 1.25  # a calibration ratio beyond 1/this .. this is not recorded
@@ -297,9 +298,21 @@ class OutlineStrategy:
         q = ((cand[..., 0] - start[:, None, 0]) / s.sigma_prior_mp_deg) ** 2 \
             + ((cand[..., 2] - start[:, None, 2]) / s.sigma_prior_pip_deg) ** 2
         share = self.clench_weight(hand_pip_deg)
-        prior = (1 - share) * _normalised(self._fixed_prior[r_a - 1] - 0.5 * q) + share * self._clench[r_a - 1]
-        w = prior * np.exp(-0.5 * (miss / s.sigma_mm) ** 2)
-        return (w[..., None] * cand).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)[:, None]
+        lik = np.exp(-0.5 * (miss / s.sigma_mm) ** 2)
+        w_free = _normalised(self._fixed_prior[r_a - 1] - 0.5 * q) * lik  # (R, n) each component's weights
+        w_clench = self._clench[r_a - 1] * lik
+        w = (1 - share) * w_free + share * w_clench
+        mean = (w[..., None] * cand).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)[:, None]
+        if s.fist_hypothesis is None:
+            return mean
+        # the hand's two hypotheses: its hidden fingers may clench (each with ``share``), or none does
+        l_free, l_clench = w_free.sum(axis=1), w_clench.sum(axis=1)
+        ok = l_free > 1e-300
+        bf = np.where(ok, (1 - share) + share * l_clench / np.where(ok, l_free, 1.0), 1.0)
+        log_odds = math.log(s.fist_hypothesis / (1 - s.fist_hypothesis)) + float(np.log(np.maximum(bf, 1e-300)).sum())
+        p_fist = 1.0 / (1.0 + math.exp(-max(-50.0, min(50.0, log_odds))))
+        free = (w_free[..., None] * cand).sum(axis=1) / np.maximum(l_free, 1e-300)[:, None]
+        return p_fist * mean + (1 - p_fist) * np.where(ok[:, None], free, mean)
 
     def clench_weight(self, hand_pip_deg: float) -> float:
         """The clenched component's share of the prior when the long fingers' answers average PIP
