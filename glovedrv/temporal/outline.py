@@ -24,10 +24,21 @@ answer becomes the posterior mean over a fixed set of whole-finger candidates (M
 ranges x DIP / PIP over real hands' 0.2-1.0): likelihood ``exp(-((predicted - measured / ratio) /
 sigma_mm)^2 / 2)`` with the other fingers at their answers (a hidden thumb's reach into a strip may
 or may not be there: the closer prediction counts), prior a mixture of a Gaussian about the answer
-in MP and PIP and a clenched finger (real hands' tight fist), the clench's share 0.3 (optionally rising
+in MP and PIP and a clenched finger (real hands' tight fist), the clench's share 0.45 (optionally rising
 toward 1 when the long fingers' answers average PIP past ~76: ``clench_from_pip_deg``). DIP / PIP is flat
 over the candidates or, for a finger whose coupling the profile holds (calibrated in setup), about that
-ratio. The answer keeps its strategy's ``source``; ``extra["outline_move_deg"]`` says how far it moved
+ratio.
+
+**The hand's hypotheses.** A clench is the whole hand's, so the refined fingers are weighed together:
+either the hand's hidden fingers may clench (each with the share above) or none does (the Gaussian
+alone). Each finger's reading gives the two its marginal likelihoods (the sums of the prior-weighted
+likelihoods over the candidates); the product over the refined fingers and even prior odds
+(``fist_hypothesis``) give the hand's posterior, and each finger's answer is the two posterior means
+mixed by it. Curled fingers beside half-bent ones (a ball grasp) lose the clench's pull; four fingers
+read at their knuckles keep it. The readings cannot tell a tight fist from a loose one (their masks are
+the same): both keep the share.
+
+The answer keeps its strategy's ``source``; ``extra["outline_move_deg"]`` says how far it moved
 (MP, PIP, DIP).
 Each hidden finger gets its own flexion; DIP and MP are not fixed ratios of PIP.
 """
@@ -80,12 +91,16 @@ class OutlineSettings:
     # four long fingers' answers, so a fist leans to it and a curled finger beside extended or half-bent ones
     # (scissors, a ball grasp) keeps the flat share; clench_from_pip_deg None (the default): always
     # clench_share_min. 76 / 4 reads tight fists better but a loose fist (PIP 80) as tight (docs/temporal.md)
+    # clench_share_min 0.45 (with the hand's hypotheses; development seeds): the loose fist of the two-hands demo
+    # (MP 78, PIP 80), whose mask is a tight fist's, reads its PIP 14.5 off; 0.6 would read it 15.6 off
     clench_share_min: float = 0.45
     clench_share: float = 1.0
     clench_from_pip_deg: float | None = None
     clench_width_deg: float = 4.0
     clench_deg: tuple[float, float, float] = (75.0, 100.0, 57.5)  # MP, PIP, DIP centre ...
     clench_sigma_deg: tuple[float, float, float] = (9.0, 6.0, 10.0)  # ... and spread
+    # prior probability of the hand's "its hidden fingers may clench" hypothesis against "none clenches" (module
+    # docstring); None: no hand hypotheses, each finger's mixture alone
     fist_hypothesis: float | None = 0.5
     # a hidden thumb's answer is a guess: a strip it would reach into may be explained by it or not
     uncertain_thumb: bool = True
