@@ -62,6 +62,7 @@ class FrontEndSettings:
     track: bool = True  # after a frame with the marker, process only the hand's region (ROI) of the next frame
     track_margin: float = 0.10  # ROI = last hand box, led by its last step, grown by this x its larger side ...
     track_min_px: int = 16  # ... and at least this many processing pixels
+    track_refresh_frames: int = 0  # a whole frame after this many tracked ones in a row (0: only when needed)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None) -> FrontEndSettings:
@@ -133,6 +134,7 @@ class FrontEnd:
         self._can_track = isinstance(self.denoiser, Denoiser) and isinstance(self.segmenter, Segmenter)
         self.last_roi: Roi | None = None  # the ROI the last frame was processed in (None = whole frame)
         self.roi_fallbacks = 0  # frames redone on the whole frame because the hand reached the ROI's edge
+        self._tracked_run = 0  # tracked frames since the last whole one
         self._raw_canvas, self._blob_canvas = RoiCanvas(), RoiCanvas()  # tracked frames' raw / blob masks
         self._k_cache: tuple[int, npt.NDArray[np.float64]] | None = None  # (frame width, camera matrix)
         self._quad_memo: tuple[MarkerPose, int, npt.NDArray[np.float64]] | None = None  # this frame's marker quad
@@ -151,6 +153,7 @@ class FrontEnd:
         self._lost_for[:] = 0
         self._hand_box = None
         self._prev_box = None
+        self._tracked_run = 0
 
     def learn_background(self, image: npt.NDArray[np.uint8]) -> None:
         """Use ``image`` (the scene without the hand, full resolution BGR) for background subtraction."""
@@ -170,7 +173,7 @@ class FrontEnd:
         t0 = time.perf_counter()
         image = frame.image
         self._check(image, f"frame {frame.seq} from {frame.source or 'source'}")
-        roi = self._track_roi(image.shape) if self._hand_box is not None else None
+        roi = self._track_roi(image.shape) if self._hand_box is not None and not self._refresh_due() else None
         prep = self.denoiser(image, roi) if roi is not None else self.denoiser(image)
         t1 = time.perf_counter()
         marker = self._detect_marker(prep)
@@ -186,9 +189,10 @@ class FrontEnd:
         reach = self._reach(prep, marker, hand)
         t4 = time.perf_counter()
         self.last_roi = prep.roi
+        self._tracked_run = self._tracked_run + 1 if prep.roi is not None else 0
         self._prev_marker = marker
         track = self.settings.track and self._can_track
-        box = self._box(prep, marker, hand.bbox, mask.shape) if track else None
+        box = self._box(prep, marker, hand.bbox, mask.shape, tips.tips_px[tips.visible]) if track else None
         self._prev_box = self._hand_box if box is not None else None
         self._hand_box = box
         self._update_tracks(tips.tips_px, tips.visible)
@@ -240,10 +244,10 @@ class FrontEnd:
             raw = self.segmenter.raw_mask(prep.small, prep.hsv, roi=prep.roi,
                                           out=self._raw_canvas.take(shape, prep.roi))
             if isinstance(self.tip_detector, TipDetector):
-                blobs = self._blob_canvas.take(shape, (0, 0, 0, 0))
-                tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw, blobs_out=blobs)
-                x, y, w, h = cv2.boundingRect(tips.blobs)
-                self._blob_canvas.mark((x, y, x + w, y + h))  # what the next frame must clear
+                # the tips are searched inside the ROI only: that is what the next frame must clear
+                blobs = self._blob_canvas.take(shape, prep.roi)
+                tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw, blobs_out=blobs,
+                                                support_box=prep.roi)
             else:
                 tips = self.tip_detector.detect(prep, marker, self._prev_tips, raw)
         else:
@@ -253,6 +257,11 @@ class FrontEnd:
         return tips, self._silhouette(prep, marker, raw, tips.blobs), t3
 
     # ------------------------------------------------------------ tracking
+
+    def _refresh_due(self) -> bool:
+        """The ``track_refresh_frames`` safety net: a whole frame after that many tracked frames in a row."""
+        n = self.settings.track_refresh_frames
+        return n > 0 and self._tracked_run >= n
 
     def _track_roi(self, shape: tuple[int, ...]) -> Roi | None:
         """The last hand box grown by the tracking margin (processing resolution), or None."""
@@ -297,9 +306,10 @@ class FrontEnd:
                     or (x1 < w and x + bw > x1 - g) or (y1 < h and y + bh > y1 - g))
 
     def _box(self, prep: Prepared, marker: MarkerPose | None, bbox: tuple[int, int, int, int],
-             shape: tuple[int, ...]) -> Roi | None:
-        """The hand's box in this frame (mask box ``bbox`` and marker quad), the next frame's ROI seed;
-        None without marker."""
+             shape: tuple[int, ...], tips_px: npt.NDArray[np.float64] | None = None) -> Roi | None:
+        """The hand's box in this frame (mask box ``bbox``, marker quad and the visible tips ``tips_px``,
+        full-resolution (k, 2): a tip whose finger is cut off the hand's mask still lies in it), the next
+        frame's ROI seed; None without marker."""
         if marker is None:
             return None
         lx, ly, hx, hy = self._quad_box(prep, marker)
@@ -307,6 +317,10 @@ class FrontEnd:
         x, y, bw, bh = bbox
         if bw and bh:
             lx, ly, hx, hy = min(lx, x), min(ly, y), max(hx, x + bw), max(hy, y + bh)
+        if tips_px is not None and len(tips_px):
+            for tx, ty in prep.to_small(tips_px).tolist():
+                lx, ly, hx, hy = min(lx, math.floor(tx)), min(ly, math.floor(ty)), \
+                    max(hx, math.ceil(tx) + 1), max(hy, math.ceil(ty) + 1)
         h, w = shape[:2]
         x0, y0 = int(max(0, lx)), int(max(0, ly))
         x1, y1 = int(min(w, hx)), int(min(h, hy))
@@ -361,19 +375,20 @@ class FrontEnd:
             cv2.fillConvexPoly(extra, np.round(quad * 16).astype(np.int32), 255, cv2.LINE_8, 4)
             q = prep.to_small(marker.corners_px.mean(axis=0))
             seed = (float(q[0]) - x0, float(q[1]) - y0)
-        part = self.segmenter.finish(raw, small, extra, seed)
+        part, outline = self.segmenter.finish_outlined(raw, small, extra, seed)
         if prep.roi is None:
             mask = part
         else:
             mask = np.zeros(prep.small_shape, np.uint8)
             mask[y0:y0 + part.shape[0], x0:x0 + part.shape[1]] = part
-        bx, by, bw, bh = cv2.boundingRect(part)
+        # the kept component's box is its outline's (every pixel lies inside it)
+        bx, by, bw, bh = cv2.boundingRect(part if outline is None else outline)
         hand = _Hand(mask, part, (x0, y0), (bx + x0, by + y0, bw, bh) if bw and bh else (0, 0, 0, 0), None)
         if marker is None:
             return hand
         fx, fy, cx, cy = self._intrinsics(prep, x0, y0)
         sil = silhouette_features(part, marker.rotation, marker.position_mm, self.marker_center_mm,
-                                  fx, fy, cx, cy, pixel_scale=prep.scale)
+                                  fx, fy, cx, cy, pixel_scale=prep.scale, outline=outline)
         return hand._replace(features=sil)
 
 

@@ -28,6 +28,8 @@ from glovedrv.types import MaskBuffer, SilhouetteFeatures
 
 log = logging.getLogger(__name__)
 
+Outline = npt.NDArray[np.int32]  # (k, 1, 2) a contour as cv2.findContours gives it, pixel x, y
+
 _EMPTY = SilhouetteFeatures(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float("nan"))
 
 
@@ -85,14 +87,19 @@ def _cos_pitch_roll(rotation: npt.NDArray[np.float64]) -> tuple[float, float]:
 
 def hull_geometry(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
                   marker_center_mm: npt.ArrayLike, fx: float, fy: float, cx: float, cy: float,
-                  ) -> tuple[int, HullGeometry | None]:
-    """Pixel count and the hull / h-w construction of ``mask``; ``(0, None)`` for an empty mask."""
+                  outline: npt.NDArray[np.int32] | None = None) -> tuple[int, HullGeometry | None]:
+    """Pixel count and the hull / h-w construction of ``mask``; ``(0, None)`` for an empty mask.
+
+    ``outline``: the mask's outer contour when the caller has it (:meth:`Segmenter.finish_outlined`: the one
+    contour of a single component, ``CHAIN_APPROX_SIMPLE``), so it is not traced again."""
     count = cv2.countNonZero(mask)
     if count == 0:
         return 0, None
-    # the hull of the outer contours' pixels is the hull of all pixels, ~20x cheaper to get
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    pts = contours[0] if len(contours) == 1 else np.concatenate(contours)
+    if outline is not None:
+        pts = outline
+    else:  # the hull of the outer contours' pixels is the hull of all pixels, ~20x cheaper to get
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        pts = contours[0] if len(contours) == 1 else np.concatenate(contours)
     hull = cv2.convexHull(pts).reshape(-1, 2).astype(np.float64)
     r = np.asarray(rotation, dtype=np.float64)
     c_cam = r @ np.asarray(marker_center_mm, dtype=np.float64) + np.asarray(position_mm, dtype=np.float64)
@@ -113,7 +120,8 @@ def hull_geometry(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.Ar
 
 def silhouette_features(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: npt.ArrayLike,
                         marker_center_mm: npt.ArrayLike, fx: float, fy: float, cx: float, cy: float,
-                        *, pixel_scale: float = 1.0) -> SilhouetteFeatures:
+                        *, pixel_scale: float = 1.0,
+                        outline: npt.NDArray[np.int32] | None = None) -> SilhouetteFeatures:
     """docs/method.md §7 and §9 features of a hand silhouette.
 
     :param mask: (h, w) uint8, non-zero = hand.
@@ -124,10 +132,11 @@ def silhouette_features(mask: MaskBuffer, rotation: npt.ArrayLike, position_mm: 
     :param fx, fy, cx, cy: pinhole intrinsics in the mask's pixel units.
     :param pixel_scale: size of one mask pixel in output pixels (2 for a half-resolution mask of
         a full-resolution frame), so ``*_px`` figures are in the frame's pixels.
+    :param outline: the mask's outer contour if already traced (see :func:`hull_geometry`); same features.
     :returns: area (px, px*d^2, mm^2), hull perimeter (px, px*d, mm), h1+h2, w1+w2 (px) and
         aspect = (h / |cos pitch|) / (w / |cos roll|). An empty mask gives zeros and NaN aspect.
     """
-    count, g = hull_geometry(mask, rotation, position_mm, marker_center_mm, fx, fy, cx, cy)
+    count, g = hull_geometry(mask, rotation, position_mm, marker_center_mm, fx, fy, cx, cy, outline)
     if g is None:
         return _EMPTY
     r = np.asarray(rotation, dtype=np.float64)
@@ -260,6 +269,11 @@ class Segmenter:
                seed_px: tuple[float, float] | None = None) -> MaskBuffer:
         """``extra``: pixels that are hand whatever their colour (marker pixels); ``seed_px``:
         the projected marker centre (processing resolution) that picks the hand component."""
+        return self.finish_outlined(raw, bgr_small, extra, seed_px)[0]
+
+    def finish_outlined(self, raw: MaskBuffer, bgr_small: npt.NDArray[np.uint8], extra: MaskBuffer | None = None,
+                        seed_px: tuple[float, float] | None = None) -> tuple[MaskBuffer, Outline | None]:
+        """:meth:`finish`, and the kept component's outer contour (``keep: all`` or an empty mask: None)."""
         s = self.settings
         mask = raw if extra is None else cv2.bitwise_or(raw, extra)
         if self._open is not None:
@@ -269,8 +283,8 @@ class Segmenter:
         if s.edge_refine:
             mask = refine_edges(bgr_small, mask, s.edge_window_px, s.edge_min_contrast, s.edge_alpha)
         if s.keep == "all":
-            return mask
-        return keep_component(mask, seed_px if s.keep == "marker" else None, s.fill_holes_px)
+            return mask, None
+        return keep_component_outlined(mask, seed_px if s.keep == "marker" else None, s.fill_holes_px)
 
     def __call__(self, bgr_small: npt.NDArray[np.uint8], hsv_small: npt.NDArray[np.uint8],
                  extra: MaskBuffer | None = None, seed_px: tuple[float, float] | None = None) -> MaskBuffer:
@@ -340,9 +354,19 @@ def refine_edges(bgr: npt.NDArray[np.uint8], mask: MaskBuffer, window: int = 5, 
 def keep_component(mask: MaskBuffer, seed_px: tuple[float, float] | None, fill_holes_px: float = 0.0) -> MaskBuffer:
     """The connected component under ``seed_px`` (else the largest), its holes smaller than
     ``fill_holes_px`` pixels filled (noise), larger ones (between touching fingers) kept."""
+    return keep_component_outlined(mask, seed_px, fill_holes_px)[0]
+
+
+def keep_component_outlined(mask: MaskBuffer, seed_px: tuple[float, float] | None,
+                            fill_holes_px: float = 0.0) -> tuple[MaskBuffer, Outline | None]:
+    """:func:`keep_component` and the kept component's outer contour (None for an empty mask).
+
+    The contour is the one ``cv2.findContours(result, RETR_EXTERNAL, CHAIN_APPROX_SIMPLE)`` traces: the
+    result's pixels all lie inside it (the component, its filled holes, and islands in its kept holes), and a
+    border is traced from the same first pixel through the same neighbours whatever lies outside it."""
     contours, hier = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
-        return mask
+        return mask, None
     outer = [i for i in range(len(contours)) if hier[0, i, 3] < 0]
     pick = -1
     if seed_px is not None and len(outer) > 1:
@@ -357,10 +381,11 @@ def keep_component(mask: MaskBuffer, seed_px: tuple[float, float] | None, fill_h
     cv2.drawContours(keep, contours, pick, 255, -1)
     holes = [i for i in range(len(contours)) if hier[0, i, 3] == pick]
     big = [contours[i] for i in holes if cv2.contourArea(contours[i]) >= fill_holes_px]
+    outline = contours[pick]
     if len(big) == len(holes):
-        return cv2.bitwise_and(keep, mask)  # no hole to fill: the component as segmented
+        return cv2.bitwise_and(keep, mask), outline  # no hole to fill: the component as segmented
     if not big:
-        return keep
+        return keep, outline
     hole_area = np.zeros(mask.shape, np.uint8)
     cv2.drawContours(hole_area, big, -1, 255, -1)
-    return cv2.bitwise_and(keep, cv2.bitwise_or(mask, cv2.bitwise_not(hole_area)))
+    return cv2.bitwise_and(keep, cv2.bitwise_or(mask, cv2.bitwise_not(hole_area))), outline

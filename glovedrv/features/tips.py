@@ -99,10 +99,14 @@ class TipDetector:
     def detect(self, prep: Prepared, marker: MarkerPose | None,
                prev_tips: npt.NDArray[np.float64] | None = None,
                support: npt.NDArray[np.uint8] | None = None,
-               blobs_out: npt.NDArray[np.uint8] | None = None) -> TipResult:
+               blobs_out: npt.NDArray[np.uint8] | None = None,
+               support_box: tuple[int, int, int, int] | None = None) -> TipResult:
         """``support``: the hand-colour mask at processing resolution (skin); a tip marker sits on a
         fingertip, so a blob with no skin around it is rejected. ``blobs_out``: an all-zero (h, w)
-        uint8 buffer (processing resolution) to draw :attr:`TipResult.blobs` into instead of a new one."""
+        uint8 buffer (processing resolution) to draw :attr:`TipResult.blobs` into instead of a new one.
+        ``support_box`` (``x0, y0, x1, y1``, processing px; with ``support``): the only part of the frame
+        that was processed (the front end's tracking ROI: ``support`` and ``prep.hsv`` are zero outside it);
+        the tips are searched inside it only, and blobs are drawn inside it only."""
         st = self.settings
         k = prep.scale
         r_lo, r_hi = self._radius_bounds(marker, prep.full.shape[1])
@@ -116,13 +120,14 @@ class TipDetector:
         prev_xy = prev_tips.tolist() if prev_tips is not None else None
         if support is not None:
             # tip markers touch skin: search the bounding box of the hand-coloured pixels only
-            bx, by, bw, bh = cv2.boundingRect(support)
+            lx, ly, hx, hy = support_box if support_box is not None else (0, 0, *support.shape[::-1])
+            bx, by, bw, bh = cv2.boundingRect(support[ly:hy, lx:hx])
             if bw == 0 or bh == 0:
                 return TipResult(tips, vis, blobs)
+            bx, by = bx + lx, by + ly
             mg = int(math.ceil(r_hi / k)) + 3
-            H, W = support.shape
-            x0, y0 = max(0, bx - mg), max(0, by - mg)
-            hsv, off = prep.hsv[y0:min(H, by + bh + mg), x0:min(W, bx + bw + mg)], (x0, y0)
+            x0, y0 = max(lx, bx - mg), max(ly, by - mg)
+            hsv, off = prep.hsv[y0:min(hy, by + bh + mg), x0:min(hx, bx + bw + mg)], (x0, y0)
         for i in range(5):
             lo, hi, wraps = self.ranges[i]
             m = in_hsv_range(hsv, lo, hi, wraps)
