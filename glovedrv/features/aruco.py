@@ -212,10 +212,18 @@ class _GraySource:
             self._prep = src
             self.shape = (int(src.full.shape[0]), int(src.full.shape[1]))
 
+    _last: tuple[int, int, int, int, npt.NDArray[np.uint8]] | None = None  # the last region converted
+
     def region(self, x0: int, y0: int, x1: int, y1: int) -> npt.NDArray[np.uint8]:
         if self._arr is not None:
             return self._arr[y0:y1, x0:x1]
-        return self._prep.gray_region(x0, y0, x1, y1)
+        last = self._last
+        if last is not None and last[0] <= x0 and last[1] <= y0 and x1 <= last[2] and y1 <= last[3]:
+            # inside the region converted last (the corners' edge box inside the box they were found in)
+            return last[4][y0 - last[1]:y1 - last[1], x0 - last[0]:x1 - last[0]]
+        g = self._prep.gray_region(x0, y0, x1, y1)
+        self._last = (x0, y0, x1, y1, g)
+        return g
 
     def whole(self) -> npt.NDArray[np.uint8]:
         return self._arr if self._arr is not None else self._prep.gray
