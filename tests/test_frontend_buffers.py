@@ -24,8 +24,7 @@ def test_canvas_clears_only_the_previous_roi_and_reallocates_on_a_new_shape():
     a[1:4, 1:4] = 7
     b = c.take((8, 10), (5, 5, 9, 8))
     assert b is a and not b.any()  # the old ROI was cleared, the same memory reused
-    b[0, 0] = 1  # written outside the ROI given: mark() says so
-    c.mark((0, 0, 1, 1))
+    b[6:8, 5:9] = 3
     assert not c.take((8, 10), (2, 2, 3, 3)).any()
     d = c.take((4, 4, 3), (0, 0, 2, 2))
     assert d.shape == (4, 4, 3) and not d.any()

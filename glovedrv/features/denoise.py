@@ -101,10 +101,6 @@ class RoiCanvas:
         self._dirty = roi
         return buf
 
-    def mark(self, roi: Roi) -> None:
-        """Say what the last user actually wrote (when it was not the ``roi`` given to :meth:`take`)."""
-        self._dirty = roi
-
 
 class Denoiser:
     """Replaceable first stage: ``Denoiser(settings)(image, roi=None) -> Prepared``.
