@@ -41,6 +41,55 @@ def test_brute_force_finds_the_trees_neighbours_in_the_trees_order():
         assert brute._last[1] is ranked  # the ball around the last query reuses its ranking: no second pass
 
 
+def _offset_data(n=20000, seed=2):
+    """Columns like the posture prior's: far from the origin (log area / tolerance ~ 200), different spreads, and
+    clusters (many near-equal distances)."""
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(40, 9)) * 3.0
+    data = centres[rng.integers(0, 40, n)] + rng.normal(size=(n, 9)) * np.array([0.3, 1, 2, 0.5, 4, 1, 1, 0.2, 3])
+    return data + np.array([210.0, -180.0, 12.0, 0, 0, 5.0, 0, 0, 1.0])
+
+
+def test_brute_force_ranking_stays_within_its_rounding_bound():
+    data = _offset_data()
+    brute = BruteKnn(_blocks(data, (5, 2, 2)))
+    for q in data[::997] + np.random.default_rng(3).normal(size=(len(data[::997]), data.shape[1])):
+        approx, tol = brute._ranking(q)
+        exact = ((data - q) ** 2).sum(axis=1)
+        assert approx.dtype == np.float32 and 0 < tol < 0.05
+        assert np.abs(approx.astype(np.float64) - exact).max() <= tol
+
+
+def test_brute_force_matches_the_tree_on_offset_clustered_columns():
+    data = _offset_data()
+    tree, brute = cKDTree(data, leafsize=64), BruteKnn(_blocks(data, (5, 2, 1, 1)))
+    for q in data[::499] + np.random.default_rng(4).normal(size=(len(data[::499]), data.shape[1])) * 0.5:
+        for k in (1, 64, 200):
+            d_t, i_t = tree.query(q, k=k)
+            d_b, i_b = brute.query(q, k=k)
+            np.testing.assert_array_equal(np.atleast_1d(i_b), np.atleast_1d(i_t))
+            np.testing.assert_allclose(d_b, np.atleast_1d(d_t), rtol=1e-12)
+
+
+def test_brute_force_ranks_every_row_exactly_when_rounding_could_hide_a_neighbour():
+    data = _offset_data(n=3000)
+    tree, brute = cKDTree(data), BruteKnn(_blocks(data, (5, 4)))
+    brute._tol_scale = 1e3  # a bound this wide covers every candidate: only ranking all rows exactly is safe
+    seen = []
+    exact = brute._exact
+    brute._exact = lambda rows, q: (seen.append(len(rows)), exact(rows, q))[1]
+    q = data[17] + 0.1
+    np.testing.assert_array_equal(brute.query(q, k=64)[1], tree.query(q, k=64)[1])
+    assert seen[-1] == len(data)
+
+
+def test_brute_force_on_fewer_rows_than_candidates_ranks_them_all():
+    data = _data(n=100)
+    tree, brute = cKDTree(data), BruteKnn(_blocks(data))
+    q = data[3] * 0.5
+    np.testing.assert_array_equal(brute.query(q, k=64)[1], tree.query(q, k=64)[1])
+
+
 def test_batch_use_builds_on_the_callers_thread():
     ts = TreeSet()
     t = ts.get((0,), lambda: _blocks(_data()))

@@ -33,6 +33,8 @@ LEAF_SIZE = 64
 # live: trees kept per model, about three of 100 000 postures (10-15 columns each)
 TREE_BUDGET_BYTES = 32 * 2 ** 20
 BRUTE_SPARE = 64  # brute force: candidates ranked exactly beyond the k asked for
+SAMPLE_STRIDE = 16  # brute force: every this-many-th row's rank sets the threshold of the candidates
+CENTRE_STRIDE = 64  # brute force: the columns are centred on the mean of every this-many-th row
 # live: a missing tree is built once BUILD_AFTER of the last RECENT_ASKS frames asked for it (brute force until then),
 # so a set of tips that lasts a few frames, as fingers pass in front of one another, gets none: its tree would replace
 # one the stream keeps coming back to. On the demo motion's sets of seen tips at 30 fps, with the 32 MiB budget and
@@ -66,65 +68,88 @@ class ColumnBlocks:
         return self.rows(key)
 
 
-def row_norms(block: Arr) -> Arr:
-    """(N,) squared norms of the rows of ``block`` (N, d)."""
-    return np.einsum("ij,ij->i", block, block)
-
-
 class BruteKnn:
     """Exact nearest neighbours over ``data`` (:class:`ColumnBlocks`) by brute force, with the part of cKDTree's
     interface that :class:`~glovedrv.temporal.knn_cache.CoherentKnn` and the posture prior use (``n``, ``data``,
     ``query``, ``query_ball_point``).
 
-    Every row is ranked by ``|x|^2 - 2 x.q`` (one product per column block, no copy of the columns); the
-    distances of the leading candidates are then computed exactly from ``x - q``, and when rounding could have
-    left a nearer row out, every row is (never in practice). The neighbours and their order are the tree's;
-    distances may differ from the tree's in the last bits. The last query's ranking is kept, so the ball around
-    it that :meth:`~glovedrv.temporal.knn_cache.CoherentKnn.prepare` cuts between frames costs no second pass."""
+    Every row is ranked by ``|x|^2 - 2 x.q + |q|^2`` in float32, from a transposed copy of the columns centred on
+    a sample's mean (one product over all columns, without a BLAS thread pool); the rows ranked below a threshold
+    read off every :data:`SAMPLE_STRIDE`-th row's rank hold at least the candidates asked for, and the distances
+    of the leading candidates are then computed exactly (float64) from the columns themselves. The float32
+    ranking is off by at most ``tol`` (a bound from its rounding); when that could have left a nearer row out,
+    every row is ranked exactly (never in practice). The neighbours and their order are the tree's; distances
+    may differ from the tree's in the last bits. The last query's ranking is kept, so the ball around it that
+    :meth:`~glovedrv.temporal.knn_cache.CoherentKnn.prepare` cuts between frames costs no second pass."""
 
     def __init__(self, data: ColumnBlocks) -> None:
         self.data = data
         self.n = data.n
-        self._sq = sum((row_norms(b) for b in data.blocks[1:]), row_norms(data.blocks[0]))  # (N,) |x|^2
+        # centred (the distances do not change), so the float32 terms are small beside the distances that matter
+        centre = np.concatenate([b[::CENTRE_STRIDE].mean(axis=0) for b in data.blocks])
+        cols = np.empty((data.width, self.n), dtype=np.float32)
+        at = 0
+        for b in data.blocks:
+            w = b.shape[1]
+            np.subtract(b.T, centre[at:at + w, None], out=cols[at:at + w], casting="same_kind")
+            at += w
+        self._centre, self._cols = centre, cols
+        self._sq = np.einsum("ji,ji->i", cols, cols)  # (N,) |x - centre|^2, float32
         self._sq_max = float(self._sq.max(initial=0.0))
-        self._last: tuple[Arr, Arr, float] | None = None  # (query, its ranking, tol): replaced whole, never edited
+        # the rounding of the ranking: float32 terms of D products and sums, and the cast of x and q (each within
+        # eps32 relative), bounded by (D + 4) eps32 (|x|^2 + 2 |x| |q| + |q|^2) <= 2 (D + 4) eps32 (|x|^2 + |q|^2);
+        # twice that again for margin
+        self._tol_scale = 4.0 * (data.width + 4) * float(np.finfo(np.float32).eps)
+        self._last: tuple[Arr, Any, float] | None = None  # (query, its ranking, tol): replaced whole, never edited
 
     def _exact(self, rows: npt.NDArray[np.intp], q: Arr) -> Arr:
         diff = self.data.rows(rows) - q
         return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
-    def _ranking(self, q: Arr) -> tuple[Arr, float]:
-        """(N,) |x - q|^2 up to rounding (within ``tol``), and ``tol``."""
+    def _ranking(self, q: Arr) -> tuple[Any, float]:
+        """(N,) |x - q|^2 up to rounding (within ``tol``, float32), and ``tol``."""
         last = self._last
         if last is not None and np.array_equal(last[0], q):
             return last[1], last[2]
-        dot = np.zeros(self.n)
-        at = 0
-        for b in self.data.blocks:  # einsum, not BLAS: a threaded product on a busy 2-core machine was ~4x slower
-            w = b.shape[1]
-            dot += np.einsum("ij,j->i", b, q[at:at + w])
-            at += w
-        qq = float(q @ q)
-        # |x|^2 - 2 x.q + |q|^2 is off by a few ulps of its largest term (~1e-16 relative): 1e-12 is a wide margin
-        approx, tol = self._sq - 2.0 * dot + qq, 1e-12 * (self._sq_max + qq + 1.0)
+        qc = (q - self._centre).astype(np.float32)
+        qq = float(qc @ qc)
+        # einsum, not BLAS: a threaded product on a busy 2-core machine was ~4x slower
+        approx = self._sq - np.float32(2.0) * np.einsum("j,ji->i", qc, self._cols)
+        approx += np.float32(qq)
+        tol = self._tol_scale * (self._sq_max + qq + 1.0)
         self._last = (q.copy(), approx, tol)
         return approx, tol
+
+    def _candidates(self, approx: Any, m: int) -> npt.NDArray[np.intp]:
+        """``m`` rows of the least ``approx``: those below the ``m``-th least of every :data:`SAMPLE_STRIDE`-th row
+        (at least ``m``: the sampled rows themselves), the least ``m`` of them."""
+        sample = approx[::SAMPLE_STRIDE]
+        rows = None
+        if len(sample) > m:
+            rows = np.flatnonzero(approx <= np.partition(sample, m - 1)[m - 1])
+            if len(rows) < m:  # (only with NaN in the ranking)
+                rows = None
+        if rows is None:
+            return np.argpartition(approx, m - 1)[:m]
+        return rows[np.argpartition(approx[rows], m - 1)[:m]] if len(rows) > m else rows
 
     def query(self, q: Arr, k: int = 1) -> tuple[Arr, npt.NDArray[np.intp]]:
         q = np.asarray(q, dtype=np.float64)
         k = min(int(k), self.n)
         approx, tol = self._ranking(q)
         m = min(self.n, k + BRUTE_SPARE)
-        rows = np.argpartition(approx, m - 1)[:m] if self.n > m else np.arange(self.n)
+        rows = self._candidates(approx, m) if self.n > m else np.arange(self.n)
         d = self._exact(rows, q)
         order = np.argsort(d, kind="stable")[:k]
-        if m < self.n and float(d[order[-1]]) ** 2 + 2.0 * tol >= float(approx[rows].max()):
+        # a row left out ranks at least the candidates' worst: its distance^2 is at least that - tol
+        if m < self.n and not float(d[order[-1]]) ** 2 + 2.0 * tol < float(approx[rows].max()):
             rows = np.arange(self.n)  # a row left out might be as near: rank them all exactly
             d = self._exact(rows, q)
             order = np.argsort(d, kind="stable")[:k]
         return d[order], rows[order]
 
-    def query_ball_point(self, q: Arr, r: float) -> npt.NDArray[np.intp]:
+    def query_ball_point(self, q: Arr, r: float, return_sorted: bool | None = None) -> npt.NDArray[np.intp]:
+        """The rows within ``r`` of ``q``, ascending (``return_sorted`` is accepted as cKDTree's; they are always)."""
         q = np.asarray(q, dtype=np.float64)
         approx, tol = self._ranking(q)
         rows = np.flatnonzero(approx <= r * r + 2.0 * tol)
