@@ -6,13 +6,14 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
 from test_daemon_doubles import FAST, ListSink, PipelineDouble, SourceDouble
 
 from glovedrv.cli.cmd_status import format_status
 from glovedrv.daemon import Daemon, DaemonConfig
 from glovedrv.temporal import posture_model as pm
-from glovedrv.temporal.posture_trees import BUILD_AFTER, BruteKnn, ColumnBlocks, TreeSet, tree_bytes
+from glovedrv.temporal.posture_trees import BUILD_AFTER, BruteKnn, ColumnBlocks, ColumnStore, TreeSet, tree_bytes
 
 
 def _data(n=3000, d=7, seed=0):
@@ -88,6 +89,23 @@ def test_brute_force_on_fewer_rows_than_candidates_ranks_them_all():
     tree, brute = cKDTree(data), BruteKnn(_blocks(data))
     q = data[3] * 0.5
     np.testing.assert_array_equal(brute.query(q, k=64)[1], tree.query(q, k=64)[1])
+
+
+def test_brute_force_of_any_set_reads_one_shared_store():
+    data = _offset_data(n=6000)
+    blocks = [np.ascontiguousarray(data[:, a:b]) for a, b in ((0, 5), (5, 7), (7, 8), (8, 9))]
+    store = ColumnStore(blocks)
+    made = store.ready()
+    assert store.ready() is made and made[1].shape == (9, 6000) and made[1].dtype == np.float32
+    for pick in ((0, 2), (0, 1, 3), (0, 3, 2)):  # any subset, in any order
+        cols = ColumnBlocks([blocks[i] for i in pick], store)
+        dense = cols.dense()
+        tree, brute = cKDTree(dense), BruteKnn(cols)
+        assert brute._cols is made[1]  # no copy of the columns per set
+        for q in dense[::701] + 0.3:
+            np.testing.assert_array_equal(brute.query(q, k=64)[1], tree.query(q, k=64)[1])
+    with pytest.raises(ValueError, match="not in the given store"):
+        ColumnBlocks([blocks[0], data[:, :2]], store)
 
 
 def test_batch_use_builds_on_the_callers_thread():

@@ -89,7 +89,7 @@ from glovedrv.temporal.posture_model import (
     posture_model_for,
     trees_for,
 )
-from glovedrv.temporal.posture_trees import ColumnBlocks, TreeSet
+from glovedrv.temporal.posture_trees import ColumnBlocks, ColumnStore, TreeSet
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -154,13 +154,23 @@ def _weighted_median(values: Arr, w: Arr) -> Arr:
     return values[order[pick, cols], cols]
 
 
-def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...]) -> ColumnBlocks:
+def _columns(base: Arr, per: list[Arr], hidden: list[Arr] | None, answered: tuple[int, ...],
+             store: ColumnStore | None = None) -> ColumnBlocks:
     """The k-d tree's data for a set of answered fingers: base features, the answered fingers' columns,
-    then (when the model has a visibility curve) the other fingers' P(hidden) columns."""
+    then (when the model has a visibility curve) the other fingers' P(hidden) columns (``store``: one holding
+    them all, for the brute force)."""
     cols = [base, *(per[r] for r in answered)]
     if hidden is not None:
         cols += [hidden[r] for r in range(5) if r not in answered]
-    return ColumnBlocks(cols)
+    return ColumnBlocks(cols, store)
+
+
+def _store(base: Arr, per: list[Arr], hidden: list[Arr] | None) -> ColumnStore:
+    """Every block :func:`_columns` may use, finger by finger (its answered columns, then its P(hidden) column)."""
+    blocks = [base]
+    for r in range(5):
+        blocks += [per[r]] + ([hidden[r]] if hidden is not None else [])
+    return ColumnStore(blocks)
 
 
 class PostureStrategy:
@@ -231,6 +241,7 @@ class PostureStrategy:
         # one set of trees per model and process (the query space depends only on the model)
         trees = trees_for(model)
         self._base, self._per_finger, self._hidden, self._trees = base, per, hid, trees
+        self._store = _store(base, per, hid)  # its matrix is made when a live stream starts (or first needed)
         if prebuild or self._live:
             self._go_live(trees)
         self._tf = np.asarray(total_flexion_pt(a, self.prof), dtype=float)
@@ -295,6 +306,7 @@ class PostureStrategy:
         self._live = True
         try:
             if not self._stop.is_set():
+                self._store.ready()  # the brute force's columns (8 MB), so a frame's first brute force copies none
                 got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
                 log.debug("posture k-d trees built for a live stream: %s", got)
         except Exception:  # noqa: BLE001 - a frame that needs a missing tree builds it later, brute force meanwhile
@@ -315,7 +327,7 @@ class PostureStrategy:
         return self._trees.wait_idle(left) if self._trees is not None else True
 
     def _columns_for(self, answered: tuple[int, ...]) -> ColumnBlocks:
-        return _columns(self._base, self._per_finger, self._hidden, answered)
+        return _columns(self._base, self._per_finger, self._hidden, answered, self._store)
 
     def reset(self) -> None:
         self._knn.reset()

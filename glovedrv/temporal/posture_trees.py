@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict, deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -45,15 +45,59 @@ RECENT_ASKS = 12
 BRUTE_KEEP = 2  # live: brute-force columns kept for sets of fingers asked for but not built
 
 
+class ColumnStore:
+    """Every column block the sets of a model are made of, centred on a sample's mean, as one transposed float32
+    matrix (W, N), made once on first need (:meth:`ready`; thread-safe): the brute force of any set of answered
+    fingers reads it in place, so a set met for the first time costs no copy of its columns."""
+
+    def __init__(self, blocks: Sequence[Arr]) -> None:
+        self.blocks = list(blocks)
+        self._first: dict[int, int] = {}  # id(block) -> its first row in the matrix
+        at = 0
+        for b in self.blocks:
+            self._first.setdefault(id(b), at)
+            at += int(b.shape[1])
+        self.width = at
+        self.n = int(self.blocks[0].shape[0])
+        self.nbytes = 4 * self.width * self.n
+        self._lock = threading.Lock()
+        self._made: tuple[Arr, Any] | None = None
+
+    def first_row(self, block: Arr) -> int | None:
+        """The matrix row of ``block``'s first column (None: not one of this store's blocks)."""
+        return self._first.get(id(block))
+
+    def ready(self) -> tuple[Arr, Any]:
+        """(centre (W,) float64, columns (W, N) float32: each block's columns minus their centre, transposed)."""
+        made = self._made
+        if made is None:
+            with self._lock:
+                made = self._made
+                if made is None:
+                    centre = np.concatenate([b[::CENTRE_STRIDE].mean(axis=0) for b in self.blocks])
+                    cols = np.empty((self.width, self.n), dtype=np.float32)
+                    at = 0
+                    for b in self.blocks:
+                        w = b.shape[1]
+                        np.subtract(b.T, centre[at:at + w, None], out=cols[at:at + w], casting="same_kind")
+                        at += w
+                    made = self._made = (centre, cols)
+        return made
+
+
 class ColumnBlocks:
     """The (N, D) query columns of one tree as the blocks they are made of (each (N, d_i), side by side): brute
-    force reads them in place, :meth:`dense` stacks them for a tree."""
+    force reads them in place (from ``store`` when given: a :class:`ColumnStore` holding every one of them),
+    :meth:`dense` stacks them for a tree."""
 
-    def __init__(self, blocks: list[Arr]) -> None:
+    def __init__(self, blocks: list[Arr], store: ColumnStore | None = None) -> None:
         self.blocks = blocks
         self.n = int(blocks[0].shape[0])
         self.width = sum(int(b.shape[1]) for b in blocks)
         self.nbytes = 8 * self.n * self.width
+        if store is not None and any(store.first_row(b) is None for b in blocks):
+            raise ValueError("ColumnBlocks: a block is not in the given store")
+        self.store = store
 
     def dense(self) -> Arr:
         return np.column_stack(self.blocks)
@@ -85,21 +129,27 @@ class BruteKnn:
     def __init__(self, data: ColumnBlocks) -> None:
         self.data = data
         self.n = data.n
+        store = data.store
+        if store is None:  # its own store: the blocks in order (the same block twice has two places)
+            store = ColumnStore(data.blocks)
+            firsts = list(np.cumsum([0, *(b.shape[1] for b in data.blocks)])[:-1])
+        else:
+            firsts = [store.first_row(b) for b in data.blocks]
         # centred (the distances do not change), so the float32 terms are small beside the distances that matter
-        centre = np.concatenate([b[::CENTRE_STRIDE].mean(axis=0) for b in data.blocks])
-        cols = np.empty((data.width, self.n), dtype=np.float32)
-        at = 0
-        for b in data.blocks:
-            w = b.shape[1]
-            np.subtract(b.T, centre[at:at + w, None], out=cols[at:at + w], casting="same_kind")
-            at += w
-        self._centre, self._cols = centre, cols
-        self._sq = np.einsum("ji,ji->i", cols, cols)  # (N,) |x - centre|^2, float32
-        self._sq_max = float(self._sq.max(initial=0.0))
-        # the rounding of the ranking: float32 terms of D products and sums, and the cast of x and q (each within
-        # eps32 relative), bounded by (D + 4) eps32 (|x|^2 + 2 |x| |q| + |q|^2) <= 2 (D + 4) eps32 (|x|^2 + |q|^2);
+        centre, cols = store.ready()
+        self._pos = np.concatenate([np.arange(a, a + b.shape[1]) for a, b in zip(firsts, data.blocks, strict=True)])
+        self._centre, self._cols = centre[self._pos], cols  # the query goes to rows _pos, the others stay 0
+        sq = np.zeros(self.n, dtype=np.float32)
+        for a, b in zip(firsts, data.blocks, strict=True):
+            part = cols[a:a + b.shape[1]]
+            sq += np.einsum("ji,ji->i", part, part)
+        self._sq = sq  # (N,) |x - centre|^2 over this set's columns, float32
+        self._sq_max = float(sq.max(initial=0.0))
+        # the rounding of the ranking: float32 terms of W products and sums, and the cast of x and q (each within
+        # eps32 relative), bounded by (W + 4) eps32 (|x|^2 + 2 |x| |q| + |q|^2) <= 2 (W + 4) eps32 (|x|^2 + |q|^2);
         # twice that again for margin
-        self._tol_scale = 4.0 * (data.width + 4) * float(np.finfo(np.float32).eps)
+        self._tol_scale = 4.0 * (store.width + 4) * float(np.finfo(np.float32).eps)
+        self._q = np.zeros(store.width, dtype=np.float32)
         self._last: tuple[Arr, Any, float] | None = None  # (query, its ranking, tol): replaced whole, never edited
 
     def _exact(self, rows: npt.NDArray[np.intp], q: Arr) -> Arr:
@@ -111,7 +161,8 @@ class BruteKnn:
         last = self._last
         if last is not None and np.array_equal(last[0], q):
             return last[1], last[2]
-        qc = (q - self._centre).astype(np.float32)
+        qc = self._q.copy()
+        qc[self._pos] = q - self._centre
         qq = float(qc @ qc)
         # einsum, not BLAS: a threaded product on a busy 2-core machine was ~4x slower
         approx = self._sq - np.float32(2.0) * np.einsum("j,ji->i", qc, self._cols)
