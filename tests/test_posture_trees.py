@@ -114,6 +114,21 @@ def test_batch_use_builds_on_the_callers_thread():
     assert isinstance(t, cKDTree) and (0,) in ts and ts.get((0,), lambda: 1 / 0) is t
 
 
+def test_batch_use_of_large_columns_answers_by_brute_force_until_the_set_keeps_coming(monkeypatch):
+    import glovedrv.temporal.posture_trees as pt
+
+    data = _data()
+    monkeypatch.setattr(pt, "BUILD_NOW_BYTES", data.nbytes - 1)  # these columns count as large
+    ts, tree = TreeSet(), cKDTree(data)
+    q = data[11] + 0.05
+    asks = [ts.get((3,), lambda: _blocks(data)) for _ in range(BUILD_AFTER - 1)]
+    assert all(isinstance(a, BruteKnn) for a in asks) and len({id(a) for a in asks}) == 1 and (3,) not in ts
+    np.testing.assert_array_equal(asks[0].query(q, k=64)[1], tree.query(q, k=64)[1])
+    built = ts.get((3,), lambda: 1 / 0)  # the BUILD_AFTER-th ask: built now, on this thread, from the same columns
+    assert isinstance(built, cKDTree) and (3,) in ts and ts._worker is None
+    np.testing.assert_array_equal(built.query(q, k=64)[1], tree.query(q, k=64)[1])
+
+
 def test_live_use_answers_by_brute_force_until_the_background_tree_is_ready():
     ts = TreeSet()
     data = _data()

@@ -7,7 +7,9 @@ dropped first). A live stream (the daemon) has the trees it is likely to need fi
 on a background thread while its source opens (:meth:`TreeSet.prebuild`); a tree it needs later is built on a
 background thread once frames keep asking for it, while :class:`BruteKnn` answers the same exact k-nearest
 query by brute force over the same columns, so no frame waits for a build. Batch use (``glovedrv estimate``,
-the benches, tests) builds a missing tree on the caller's thread.
+the benches, tests) builds a missing tree on the caller's thread: at once for a small model, and for a large
+one once frames keep asking for it (a set of tips met for a few frames is answered by brute force, which costs
+about twice a tree query, instead of a ~60 ms build).
 """
 
 from __future__ import annotations
@@ -35,14 +37,18 @@ TREE_BUDGET_BYTES = 32 * 2 ** 20
 BRUTE_SPARE = 64  # brute force: candidates ranked exactly beyond the k asked for
 SAMPLE_STRIDE = 16  # brute force: every this-many-th row's rank sets the threshold of the candidates
 CENTRE_STRIDE = 64  # brute force: the columns are centred on the mean of every this-many-th row
-# live: a missing tree is built once BUILD_AFTER of the last RECENT_ASKS frames asked for it (brute force until then),
+# a missing tree is built once BUILD_AFTER of the last RECENT_ASKS frames asked for it (brute force until then),
 # so a set of tips that lasts a few frames, as fingers pass in front of one another, gets none: its tree would replace
 # one the stream keeps coming back to. On the demo motion's sets of seen tips at 30 fps, with the 32 MiB budget and
 # the trees of PREFETCH (glovedrv/temporal/posture.py) built at start: 2 trees built (and 2 dropped) per 24 s loop
 # and 28 of its 720 frames answered by brute force; counting every ask since the start instead, 8-9 and 32
 BUILD_AFTER = 6
 RECENT_ASKS = 12
-BRUTE_KEEP = 2  # live: brute-force columns kept for sets of fingers asked for but not built
+BRUTE_KEEP = 2  # brute-force columns kept for sets of fingers asked for but not built
+# batch: a missing tree over at most this many bytes of columns is built at once (a few ms; the 300-posture models of
+# tests); a larger one (the shipped models' 100 000 postures: ~10 MB, ~60 ms to build on a quiet machine) only once
+# BUILD_AFTER of the last RECENT_ASKS frames asked for it, brute force answering until then
+BUILD_NOW_BYTES = 1 << 20
 
 
 class ColumnStore:
@@ -219,7 +225,9 @@ class TreeSet:
 
     ``get(key, columns, live)`` returns the tree for ``key``, building it from ``columns()`` (the (N, D) query
     columns, :class:`ColumnBlocks`) when missing: on the caller's thread, or with ``live`` on a background
-    thread, returning a :class:`BruteKnn` over the same columns until it is ready. Once used live, the set keeps
+    thread, returning a :class:`BruteKnn` over the same columns until it is ready (either way, for columns over
+    :data:`BUILD_NOW_BYTES`, only once :data:`BUILD_AFTER` of the last :data:`RECENT_ASKS` calls asked for
+    ``key``: brute force until then). Once used live, the set keeps
     to its budget (a batch caller then rebuilds a dropped tree: the same tree, the same answers). Thread-safe.
     """
 
@@ -269,8 +277,7 @@ class TreeSet:
 
     def get(self, key: Key, columns: Callable[[], ColumnBlocks], live: bool = False) -> Any:
         with self._lock:
-            if live:
-                self._recent.append(key)
+            self._recent.append(key)
             t = self._trees.get(key)
             if t is not None:
                 self._trees.move_to_end(key)
@@ -278,10 +285,10 @@ class TreeSet:
             brute = self._pending.get(key)
             if brute is not None:
                 return brute
-            brute = self._brutes.get(key) if live else None
+            brute = self._brutes.get(key)
         if brute is None:
             data = columns()
-            if not live:
+            if not live and data.nbytes <= BUILD_NOW_BYTES:  # small: the tree costs less than a brute-force pass
                 return self._insert(key, _build(data.dense()))
             brute = BruteKnn(data)
         with self._lock:
@@ -292,7 +299,10 @@ class TreeSet:
                     self._brutes.popitem(last=False)
                 return brute
             self._brutes.pop(key, None)
-            brute = self._pending.setdefault(key, brute)
+            if live:
+                brute = self._pending.setdefault(key, brute)
+        if not live:  # batch: the caller waits for its tree (the same neighbours as the brute force gave)
+            return self._insert(key, _build(brute.data.dense()))
         self._enqueue(key, lambda: brute.data)
         return brute
 
