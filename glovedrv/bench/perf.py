@@ -17,7 +17,10 @@ Figures (each run in a child process of the interpreter under test, so both side
 - ``daemon``: ``python -m glovedrv.bench.daemon --pipeline estimator --repeats 1`` -- capture -> datagram
   latency p50 / p99 (ms) and CPU % of one core at 30 fps;
 - ``estimate``: ``glovedrv estimate --json`` on 120 frames of the ``hidden_motion`` motion (hidden fingers), PNG
-  decode included: the time per frame once it runs (between the output lines of frame 20 and the last), ms.
+  decode included: the time per frame once it runs (between the output lines of frame 20 and the last), ms;
+- ``knn``: the posture prior's exact 64-nearest search over the shipped model of ``default_right`` (100 000
+  postures), for sets of seen tips with no k-d tree (the brute force: the first frame of a set, and the next
+  ones) and with one, ms per query (median over 5 sets x 40 queries near model postures).
 
 ``--against REV`` checks REV out into a temporary git worktree and runs it with this interpreter and REV's source
 first on ``PYTHONPATH`` (so the same dependencies); ``--against PATH`` takes another checkout's Python instead.
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import re
 import shutil
@@ -43,7 +47,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-FIGURES = ("start", "start_inproc", "fresh", "rss", "daemon", "estimate")
+FIGURES = ("start", "start_inproc", "fresh", "rss", "daemon", "estimate", "knn")
 # (figure key, label, unit, target) in table order
 ROWS = (
     ("start_s", "run -> first datagram, caches warm", "s", "<= 1.0"),
@@ -55,6 +59,9 @@ ROWS = (
     ("lat_p99", "capture -> datagram p99", "ms", "<= 6"),
     ("cpu_pct", "daemon CPU at 30 fps", "% core", "<= 10"),
     ("estimate_ms", "estimate per frame, hidden fingers", "ms", "<= 3"),
+    ("knn_first_ms", "k-NN, a set's first frame without tree", "ms", "-"),
+    ("knn_brute_ms", "k-NN, its next frames (brute force)", "ms", "-"),
+    ("knn_tree_ms", "k-NN with a k-d tree", "ms", "-"),
 )
 FRAMES, SKIP_FRAMES = 120, 20  # estimate: frames rendered, and the first ones left out (history filling)
 TIMEOUT_S = 300.0
@@ -193,6 +200,51 @@ def estimate_marginal(side: Side, frames: Path) -> dict[str, float]:
     return {"estimate_ms": 1e3 * (stamps[-1] - stamps[SKIP_FRAMES]) / (FRAMES - 1 - SKIP_FRAMES)}
 
 
+# run by the interpreter under test: only names both sides have (PostureStrategy._columns_for, BruteKnn, _build)
+KNN_CHILD = r"""
+import json, statistics, time
+import numpy as np
+from glovedrv.profile.io import load_camera_profile, load_hand_profile
+from glovedrv.temporal.posture import PostureStrategy
+from glovedrv.temporal.posture_model import posture_model_for
+from glovedrv.temporal import posture_trees as pt
+hand, cam = load_hand_profile("default_right"), load_camera_profile("webcam_640x480")
+strat = PostureStrategy(hand, posture_model_for(hand, cam))
+store = getattr(strat, "_store", None)
+if store is not None:
+    store.ready()  # as a live stream's warm-up makes it
+rng = np.random.default_rng(0)
+first, brute, tree = [], [], []
+for key in [(0, 1), (0, 3, 4), (2,), (), (0, 1, 2, 3)]:
+    cols = strat._columns_for(key)
+    dense = cols.dense()
+    qs = [dense[i] + rng.normal(0, 0.3, dense.shape[1]) for i in rng.integers(0, len(dense), 40)]
+    kd = pt._build(dense)
+    for q in qs:
+        t0 = time.process_time()
+        b = pt.BruteKnn(cols)
+        b.query(q, 64)
+        first.append(time.process_time() - t0)
+        t0 = time.process_time()
+        b.query(q + 1e-3, 64)
+        brute.append(time.process_time() - t0)
+        t0 = time.process_time()
+        kd.query(q, 64)
+        tree.append(time.process_time() - t0)
+print(json.dumps({"knn_first_ms": 1e3 * statistics.median(first), "knn_brute_ms": 1e3 * statistics.median(brute),
+                  "knn_tree_ms": 1e3 * statistics.median(tree)}))
+"""
+
+
+def knn_times(side: Side) -> dict[str, float]:
+    """The posture prior's k-NN per query, without and with a k-d tree (figure ``knn``), ms of CPU."""
+    out = subprocess.run([side.python, "-c", KNN_CHILD], env=side.environ(), capture_output=True, text=True,
+                         timeout=TIMEOUT_S)
+    if out.returncode != 0:
+        raise RuntimeError(f"{side.name}: the k-NN timing failed: {out.stderr[-500:]}")
+    return {k: float(v) for k, v in json.loads(out.stdout.strip().splitlines()[-1]).items()}
+
+
 @contextlib.contextmanager
 def against(spec: str) -> Iterator[Side]:
     """The side to compare with: another interpreter (a path), or a git revision in a temporary worktree."""
@@ -234,6 +286,8 @@ def measure(fig: str, side: Side, args: argparse.Namespace, frames: Path | None)
         return daemon_rss(side, args.seconds)
     if fig == "daemon":
         return daemon_latency(side, args.seconds)
+    if fig == "knn":
+        return knn_times(side)
     assert frames is not None
     return estimate_marginal(side, frames)
 

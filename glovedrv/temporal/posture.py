@@ -306,7 +306,7 @@ class PostureStrategy:
         self._live = True
         try:
             if not self._stop.is_set():
-                self._store.ready()  # the brute force's columns (8 MB), so a frame's first brute force copies none
+                self._store.ready()  # the brute force's columns (12 MB), so a set's first brute force copies none
                 got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
                 log.debug("posture k-d trees built for a live stream: %s", got)
         except Exception:  # noqa: BLE001 - a frame that needs a missing tree builds it later, brute force meanwhile

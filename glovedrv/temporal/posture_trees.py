@@ -53,28 +53,31 @@ BUILD_NOW_BYTES = 1 << 20
 
 class ColumnStore:
     """Every column block the sets of a model are made of, centred on a sample's mean, as one transposed float32
-    matrix (W, N), made once on first need (:meth:`ready`; thread-safe): the brute force of any set of answered
-    fingers reads it in place, so a set met for the first time costs no copy of its columns."""
+    matrix (W, N) with each block's squared row norms, made once on first need (:meth:`ready`; thread-safe): the
+    brute force of any set of answered fingers reads it in place, so a set met for the first time costs no copy
+    of its columns and no pass over them."""
 
     def __init__(self, blocks: Sequence[Arr]) -> None:
         self.blocks = list(blocks)
-        self._first: dict[int, int] = {}  # id(block) -> its first row in the matrix
+        self._where: dict[int, tuple[int, int]] = {}  # id(block) -> (its first row in the matrix, its index)
         at = 0
-        for b in self.blocks:
-            self._first.setdefault(id(b), at)
+        for i, b in enumerate(self.blocks):
+            self._where.setdefault(id(b), (at, i))
             at += int(b.shape[1])
         self.width = at
         self.n = int(self.blocks[0].shape[0])
-        self.nbytes = 4 * self.width * self.n
+        self.nbytes = 4 * (self.width + len(self.blocks)) * self.n
         self._lock = threading.Lock()
-        self._made: tuple[Arr, Any] | None = None
+        self._made: tuple[Arr, Any, list[Any]] | None = None
 
     def first_row(self, block: Arr) -> int | None:
         """The matrix row of ``block``'s first column (None: not one of this store's blocks)."""
-        return self._first.get(id(block))
+        got = self._where.get(id(block))
+        return None if got is None else got[0]
 
-    def ready(self) -> tuple[Arr, Any]:
-        """(centre (W,) float64, columns (W, N) float32: each block's columns minus their centre, transposed)."""
+    def ready(self) -> tuple[Arr, Any, list[Any]]:
+        """(centre (W,) float64, columns (W, N) float32: each block's columns minus their centre, transposed,
+        and per block the (N,) float32 squared norms of its rows there)."""
         made = self._made
         if made is None:
             with self._lock:
@@ -82,13 +85,20 @@ class ColumnStore:
                 if made is None:
                     centre = np.concatenate([b[::CENTRE_STRIDE].mean(axis=0) for b in self.blocks])
                     cols = np.empty((self.width, self.n), dtype=np.float32)
+                    norms = []
                     at = 0
                     for b in self.blocks:
-                        w = b.shape[1]
-                        np.subtract(b.T, centre[at:at + w, None], out=cols[at:at + w], casting="same_kind")
+                        w = int(b.shape[1])
+                        part = cols[at:at + w]
+                        np.subtract(b.T, centre[at:at + w, None], out=part, casting="same_kind")
+                        norms.append(np.einsum("ji,ji->i", part, part))
                         at += w
-                    made = self._made = (centre, cols)
+                    made = self._made = (centre, cols, norms)
         return made
+
+    def norms(self, block: Arr) -> Any:
+        """(N,) float32 squared norms of ``block``'s centred rows."""
+        return self.ready()[2][self._where[id(block)][1]]
 
 
 class ColumnBlocks:
@@ -138,17 +148,18 @@ class BruteKnn:
         store = data.store
         if store is None:  # its own store: the blocks in order (the same block twice has two places)
             store = ColumnStore(data.blocks)
-            firsts = list(np.cumsum([0, *(b.shape[1] for b in data.blocks)])[:-1])
+            firsts = [int(a) for a in np.cumsum([0, *(b.shape[1] for b in data.blocks)])[:-1]]
+            norms = store.ready()[2]
         else:
-            firsts = [store.first_row(b) for b in data.blocks]
+            firsts = [store.first_row(b) for b in data.blocks]  # type: ignore[misc]
+            norms = [store.norms(b) for b in data.blocks]
         # centred (the distances do not change), so the float32 terms are small beside the distances that matter
-        centre, cols = store.ready()
+        centre, cols, _ = store.ready()
         self._pos = np.concatenate([np.arange(a, a + b.shape[1]) for a, b in zip(firsts, data.blocks, strict=True)])
         self._centre, self._cols = centre[self._pos], cols  # the query goes to rows _pos, the others stay 0
-        sq = np.zeros(self.n, dtype=np.float32)
-        for a, b in zip(firsts, data.blocks, strict=True):
-            part = cols[a:a + b.shape[1]]
-            sq += np.einsum("ji,ji->i", part, part)
+        sq = norms[0].copy()
+        for v in norms[1:]:
+            sq += v
         self._sq = sq  # (N,) |x - centre|^2 over this set's columns, float32
         self._sq_max = float(sq.max(initial=0.0))
         # the rounding of the ranking: float32 terms of W products and sums, and the cast of x and q (each within
