@@ -154,8 +154,5 @@ class CoherentKnn:
             return  # no new query since the block was cut
         m = min(max(self.grow * max(self._steps, default=self.cap), self.floor), self.cap)
         r = dk + 2.0 * m
-        # unsorted, then sorted here: the same ascending indices as ``return_sorted=True``, which cost ~0.25 ms
-        # more per cut (of ~0.7 ms) on the demo motion's queries
-        idx = np.sort(np.asarray(tree.query_ball_point(q, r * (1.0 + 1e-9) + 1e-12, return_sorted=False),
-                                 dtype=np.intp))
+        idx = np.asarray(tree.query_ball_point(q, r * (1.0 + 1e-9) + 1e-12), dtype=np.intp)
         self._block = _Block(tree, key, q, m, idx, np.ascontiguousarray(tree.data[idx]), r, True)

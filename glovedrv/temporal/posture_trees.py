@@ -216,8 +216,7 @@ class BruteKnn:
             order = np.argsort(d, kind="stable")[:k]
         return d[order], rows[order]
 
-    def query_ball_point(self, q: Arr, r: float, return_sorted: bool | None = None) -> npt.NDArray[np.intp]:
-        """The rows within ``r`` of ``q``, ascending (``return_sorted`` is accepted as cKDTree's; they are always)."""
+    def query_ball_point(self, q: Arr, r: float) -> npt.NDArray[np.intp]:
         q = np.asarray(q, dtype=np.float64)
         approx, tol = self._ranking(q)
         rows = np.flatnonzero(approx <= r * r + 2.0 * tol)
