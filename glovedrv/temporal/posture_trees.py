@@ -133,8 +133,9 @@ class BruteKnn:
     interface that :class:`~glovedrv.temporal.knn_cache.CoherentKnn` and the posture prior use (``n``, ``data``,
     ``query``, ``query_ball_point``).
 
-    Every row is ranked by ``|x|^2 - 2 x.q + |q|^2`` in float32, from a transposed copy of the columns centred on
-    a sample's mean (one product over all columns, without a BLAS thread pool); the rows ranked below a threshold
+    Every row is ranked by ``|x|^2 - 2 x.q + |q|^2`` in float32, from the columns centred on a sample's mean and
+    transposed (``data.store``, a :class:`ColumnStore` shared by every set of the model, else one of its own; one
+    product over all its columns, without a BLAS thread pool); the rows ranked below a threshold
     read off every :data:`SAMPLE_STRIDE`-th row's rank hold at least the candidates asked for, and the distances
     of the leading candidates are then computed exactly (float64) from the columns themselves. The float32
     ranking is off by at most ``tol`` (a bound from its rounding); when that could have left a nearer row out,
