@@ -3,8 +3,6 @@ within a memory budget; and the daemon streams while a posture model is still be
 
 from __future__ import annotations
 
-import os
-import sys
 import threading
 
 import numpy as np
@@ -140,27 +138,6 @@ def test_live_use_answers_by_brute_force_until_the_background_tree_is_ready():
     t = ts.get((1, 2), lambda: 1 / 0, live=True)
     assert isinstance(t, cKDTree)
     np.testing.assert_array_equal(t.data, data)
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread niceness is Linux's")
-def test_live_trees_are_built_at_a_lower_priority_than_the_frames(monkeypatch):
-    import glovedrv.temporal.posture_trees as pt
-
-    seen = []
-    build = pt._build
-
-    def spy(data):
-        seen.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
-        return build(data)
-
-    monkeypatch.setattr(pt, "_build", spy)
-    mine = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-    ts = TreeSet()
-    for _ in range(BUILD_AFTER):
-        ts.get((4,), lambda: _blocks(_data()), live=True)
-    assert ts.wait_idle(60) and (4,) in ts
-    assert seen == [min(mine + pt.BUILD_NICE, 19)]
-    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == mine  # the caller's own is left alone
 
 
 def test_live_trees_keep_to_the_budget_least_recently_used_first():

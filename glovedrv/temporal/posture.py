@@ -89,7 +89,7 @@ from glovedrv.temporal.posture_model import (
     posture_model_for,
     trees_for,
 )
-from glovedrv.temporal.posture_trees import ColumnBlocks, ColumnStore, TreeSet, lower_thread_priority
+from glovedrv.temporal.posture_trees import ColumnBlocks, ColumnStore, TreeSet
 from glovedrv.temporal.util import fast_replace
 
 log = logging.getLogger(__name__)
@@ -289,20 +289,15 @@ class PostureStrategy:
 
     def prebuild(self) -> None:
         """Get ready for a live stream (the daemon's warm-up, before it opens its source): the trees of
-        :data:`PREFETCH` are built now on a background thread while the source opens (about 0.05 s each and the
+        :data:`PREFETCH` are built now on a background thread, while the source opens (about 0.05 s each and the
         import of ``scipy.spatial`` on a quiet machine; :attr:`trees_ready` is set when done); returns at once.
         From now on a k-d tree a frame needs is built on a background thread, exact brute force answering
         meanwhile (:mod:`glovedrv.temporal.posture_trees`). Without a model yet (it is loading in the background),
-        the loader builds the trees before it publishes the model. The background threads run at a lower priority
-        (:data:`~glovedrv.temporal.posture_trees.BUILD_NICE`): the frames come first."""
+        the loader builds the trees before it publishes the model."""
         self._live = True
         trees = self._trees
         if self.model is not None and trees is not None:
-            def work() -> None:
-                lower_thread_priority()  # the stream's first frames come first
-                self._go_live(trees)
-
-            t = threading.Thread(target=work, name="glovedrv-posture-trees", daemon=True)
+            t = threading.Thread(target=self._go_live, args=(trees,), name="glovedrv-posture-trees", daemon=True)
             self._prebuilder = t
             t.start()
 

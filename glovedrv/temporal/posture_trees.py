@@ -14,10 +14,7 @@ about twice a tree query, instead of a ~60 ms build).
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import os
-import sys
 import threading
 from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
@@ -52,20 +49,6 @@ BRUTE_KEEP = 2  # brute-force columns kept for sets of fingers asked for but not
 # tests); a larger one (the shipped models' 100 000 postures: ~10 MB, ~60 ms to build on a quiet machine) only once
 # BUILD_AFTER of the last RECENT_ASKS frames asked for it, brute force answering until then
 BUILD_NOW_BYTES = 1 << 20
-
-
-BUILD_NICE = 10  # live: the niceness a background tree build adds to its own thread (the frames' thread keeps 0)
-
-
-def lower_thread_priority(nice: int = BUILD_NICE) -> None:
-    """Linux: add ``nice`` to the calling thread's niceness (only its own: a thread is a task there), so a background
-    build on a busy 2-core machine gives way to the thread estimating frames instead of delaying them. No-op
-    elsewhere, or when not allowed."""
-    if not sys.platform.startswith("linux") or nice <= 0:
-        return
-    with contextlib.suppress(OSError, AttributeError):
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, min(os.getpriority(os.PRIO_PROCESS, tid) + nice, 19))
 
 
 class ColumnStore:
@@ -373,7 +356,6 @@ class TreeSet:
                 self._worker.start()
 
     def _work(self) -> None:
-        lower_thread_priority()
         while True:
             with self._lock:
                 if not self._queue or self._stop.is_set():
