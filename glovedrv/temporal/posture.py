@@ -293,10 +293,15 @@ class PostureStrategy:
         import of ``scipy.spatial`` on a quiet machine; :attr:`trees_ready` is set when done); returns at once.
         From now on a k-d tree a frame needs is built on a background thread, exact brute force answering
         meanwhile (:mod:`glovedrv.temporal.posture_trees`). Without a model yet (it is loading in the background),
-        the loader builds the trees before it publishes the model."""
+        the loader builds the trees before it publishes the model. The brute force's columns (12 MB, about 5 ms)
+        are made here, before the stream: its memory is there from the first frame on."""
         self._live = True
         trees = self._trees
         if self.model is not None and trees is not None:
+            try:
+                self._store.ready()
+            except Exception:  # noqa: BLE001 - a brute force makes them when first needed
+                log.exception("making the posture prior's brute-force columns failed")
             t = threading.Thread(target=self._go_live, args=(trees,), name="glovedrv-posture-trees", daemon=True)
             self._prebuilder = t
             t.start()
@@ -306,7 +311,7 @@ class PostureStrategy:
         self._live = True
         try:
             if not self._stop.is_set():
-                self._store.ready()  # the brute force's columns (12 MB), so a set's first brute force copies none
+                self._store.ready()  # (made by prebuild() unless the model was loading): no copy at a set's first ask
                 got = trees.prebuild(PREFETCH, self._columns_for, self._stop)
                 log.debug("posture k-d trees built for a live stream: %s", got)
         except Exception:  # noqa: BLE001 - a frame that needs a missing tree builds it later, brute force meanwhile
