@@ -68,6 +68,7 @@ DEFAULT_PLUGINS: tuple[str, ...] = (  # built-in plugins: each module holds its 
     "glovedrv.temporal.outline",
     "glovedrv.temporal.strategies",
     "glovedrv.temporal.posture",
+    "glovedrv.temporal.thumb_prior",
     "glovedrv.temporal.combiner",
 )
 

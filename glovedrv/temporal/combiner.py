@@ -82,8 +82,9 @@ class CombinerPolicy:
 
 
 THESIS_POLICY = CombinerPolicy()
-BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"), stale=("aspect_table", "posture", "table"),
-                             size_adapt=True, held=("hold",), refine=("outline",))
+BEST_POLICY = CombinerPolicy(recent=("shadow_plus", "continuation_plus"),
+                             stale=("aspect_prior", "aspect_table", "posture", "table"), size_adapt=True,
+                             held=("hold",), refine=("outline",))
 # per frame only (no temporal strategies, out_of_view included): IK for visible tips, the tables for hidden
 # ones, else hold
 TABLES_POLICY = CombinerPolicy(recent=(), out_of_view=())

@@ -1,0 +1,133 @@
+"""Beyond the thesis: the hidden thumb's joints from its aspect-table reading under a real-hand grasp prior.
+
+The thesis reads the hidden thumb's total angle T = CM palmar + MP + IP from the aspect tables (§9,
+:class:`glovedrv.estimation.strategies.AspectTableStrategy`) and splits it along the synergies (eq. 4.7,
+4.6, 2.3). Two things make that split wrong on real hands:
+
+- once the thumb lies behind the palm, narrowing the silhouette no further, the aspect stops telling T
+  apart (a thumb opposed around a ball reads as far curled as one folded into a fist); the reading is
+  weak evidence there, not a measurement;
+- real thumbs do not follow IP = 4/3 MP or the MP(CM) cubic: a thumb opposed around an object keeps
+  its MP and IP part-way while CM palmar is large; a thumb folded onto curled fingers bends them more.
+
+``aspect_prior`` (policy ``best``, in place of ``aspect_table``) keeps the aspect reading as evidence and
+gives the joints as the posterior mean under a prior of two Gaussian components over (CM palmar, MP, IP):
+
+- **relaxed**: a thumb beside the open hand (CM 20, MP 10, IP 10; sd 10, 8, 8);
+- **opposed**: a thumb behind the palm, CM palmar 55 (sd 12); its MP and IP (sd 10 and 12) between
+  "around an object" (MP 25, IP 20) and "folded onto curled fingers" (MP 40, IP 40), by how far the two
+  most curled long fingers are bent in the previous estimate: their mean PIP from 60 (a hand around an
+  object) to 90 degrees (fingers folded) moves the means from the first to the second.
+
+The reading is T_a with a standard deviation of 30 degrees. Each component's posterior given T_a is the
+Gaussian update along the sum (``mu + var * (T_a - sum(mu)) / (sum(var) + sd_a^2)``); the components are
+weighted by their prior weight (1/2 each) times how well each explains T_a. CM radial follows eq. 4.8 of
+the answer's T (:meth:`glovedrv.ik.thumb.ThumbSynergy.radial`), as in the thesis. The constants are set
+from how real hands grasp, not fitted: none was chosen on the frames any figure reports.
+
+The answer's ``source`` stays ``aspect_table`` (the aspect tables are its evidence); ``extra`` holds the
+reading (``thumb_total_deg``), ``opposed_weight`` (0..1) and ``fold`` (0 around an object .. 1 folded).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from glovedrv.estimation.strategies import AspectTableStrategy
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.hookspecs import Register, hookimpl
+from glovedrv.ik.thumb import ThumbSynergy
+from glovedrv.joints import CM_PALMAR, PIP, T_IP, T_MP
+from glovedrv.profile.models import HandProfile
+from glovedrv.settings import Settings
+
+log = logging.getLogger(__name__)
+
+NAME = "aspect_prior"
+
+Triple = tuple[float, float, float]  # (CM palmar, MP, IP), degrees
+
+
+@dataclass(frozen=True)
+class ThumbPriorSettings:
+    """The prior's constants (degrees; docs/temporal.md, "Hidden thumb: a grasp prior")."""
+
+    reading_sd_deg: float = 30.0  # the aspect table's T as evidence
+    relaxed_mean_deg: Triple = (20.0, 10.0, 10.0)
+    relaxed_sd_deg: Triple = (10.0, 8.0, 8.0)
+    opposed_object_deg: Triple = (55.0, 25.0, 20.0)  # behind the palm, around an object
+    opposed_folded_deg: Triple = (55.0, 40.0, 40.0)  # behind the palm, folded onto curled fingers
+    opposed_sd_deg: Triple = (12.0, 10.0, 12.0)
+    relaxed_weight: float = 0.5  # prior weight of the relaxed component (the opposed one has the rest)
+    object_pip_deg: float = 60.0  # mean PIP of the two most curled long fingers: around an object ...
+    folded_pip_deg: float = 90.0  # ... folded
+
+
+def fold_of(angles_deg: Any, s: ThumbPriorSettings) -> float:
+    """0 (the long fingers around an object) .. 1 (folded) from a (5, 4) estimate: the mean PIP of the two
+    most curled long fingers between ``object_pip_deg`` and ``folded_pip_deg``."""
+    pips = sorted((float(angles_deg[r][PIP]) for r in range(1, 5)), reverse=True)
+    c = 0.5 * (pips[0] + pips[1])
+    return min(max((c - s.object_pip_deg) / (s.folded_pip_deg - s.object_pip_deg), 0.0), 1.0)
+
+
+def posterior(total_deg: float, fold: float, s: ThumbPriorSettings) -> tuple[np.ndarray, float]:
+    """(CM palmar, MP, IP) (3,) degrees, the posterior mean given the reading ``total_deg``, and the
+    opposed component's posterior weight."""
+    obj = np.asarray(s.opposed_object_deg)
+    opp = obj + fold * (np.asarray(s.opposed_folded_deg) - obj)
+    comps = ((s.relaxed_weight, np.asarray(s.relaxed_mean_deg), np.asarray(s.relaxed_sd_deg) ** 2),
+             (1.0 - s.relaxed_weight, opp, np.asarray(s.opposed_sd_deg) ** 2))
+    means, logw = [], []
+    for w, mu, var in comps:
+        v = float(var.sum()) + s.reading_sd_deg ** 2  # variance of the reading under this component
+        r = total_deg - float(mu.sum())
+        means.append(mu + var * (r / v))
+        logw.append(math.log(max(w, 1e-12)) - 0.5 * (r * r / v + math.log(v)))
+    top = max(logw)
+    p = [math.exp(x - top) for x in logw]
+    p_opp = p[1] / (p[0] + p[1])
+    return (1.0 - p_opp) * means[0] + p_opp * means[1], p_opp
+
+
+class AspectPriorStrategy:
+    """Hidden thumb: the aspect tables' T as evidence under the grasp prior (module docstring)."""
+
+    name = NAME
+
+    def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None,
+                 prior: ThumbPriorSettings | None = None) -> None:
+        self.aspect = AspectTableStrategy(hand, settings)
+        self.syn = ThumbSynergy.from_profile(hand)
+        self.prior = prior or ThumbPriorSettings()
+
+    def reset(self) -> None:
+        pass
+
+    def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
+        got = self.aspect.estimate(ctx, fingers)
+        a = got.get(0)
+        if a is None:
+            return {}
+        total = float(a.extra["thumb_total_deg"])
+        fold = fold_of(ctx.history[-1].angles_deg, self.prior) if ctx.history else 0.5
+        m, p_opp = posterior(total, fold, self.prior)
+        lo, hi = self.syn.lo, self.syn.hi
+        cm = min(max(float(m[0]), float(lo[CM_PALMAR])), float(hi[CM_PALMAR]))
+        mp = min(max(float(m[1]), float(lo[T_MP])), float(hi[T_MP]))
+        ip = min(max(float(m[2]), float(lo[T_IP])), float(hi[T_IP]))
+        ang = np.array([cm, float(self.syn.radial(cm + mp + ip)), mp, ip])
+        return {0: FingerAnswer(ang, "aspect_table", a.confidence,
+                                {"thumb_total_deg": total, "opposed_weight": p_opp, "fold": fold})}
+
+
+@hookimpl
+def glovedrv_register_occlusion_strategies(register: Register) -> None:
+    """Built-in plugin: ``aspect_prior``, ``AspectPriorStrategy(ctx.hand, ctx.settings)``."""
+    register(NAME, lambda ctx: AspectPriorStrategy(ctx.hand, ctx.settings))
