@@ -59,7 +59,7 @@ def test_folded_fingers_bend_the_thumbs_mp_and_ip():
     assert folded[0] < around[0]  # the same reading: less of it left to CM palmar
 
 
-def test_fold_of_the_two_most_curled_long_fingers():
+def test_fold_of_the_long_fingers():
     a = np.zeros((5, 4))
     a[1:, PIP] = [5.0, 10.0, 95.0, 90.0]  # scissors: ring and little folded
     assert fold_of(a, S) == 1.0
@@ -67,6 +67,10 @@ def test_fold_of_the_two_most_curled_long_fingers():
     assert fold_of(a, S) == 0.0
     a[1:, PIP] = [70.0, 80.0, 70.0, 60.0]
     assert fold_of(a, S) == pytest.approx((75.0 - 60.0) / 30.0)
+    a[1:, PIP] = [5.0, 10.0, 70.0, 66.0]  # a gesture: two fingers out, two part-way folded
+    assert fold_of(a, S) == pytest.approx(min((68.0 - 7.5 - 20.0) / 30.0, 1.0))
+    a[1:, PIP] = [5.0, 10.0, 45.0, 40.0]
+    assert fold_of(a, S) == pytest.approx((42.5 - 7.5 - 20.0) / 30.0)
 
 
 def pipeline(hand, camera, tables, stale):

@@ -15,9 +15,11 @@ gives the joints as the posterior mean under a prior of two Gaussian components 
 
 - **relaxed**: a thumb beside the open hand (CM 20, MP 10, IP 10; sd 10, 8, 8);
 - **opposed**: a thumb behind the palm, CM palmar 55 (sd 12); its MP and IP (sd 10 and 12) between
-  "around an object" (MP 25, IP 20) and "folded onto curled fingers" (MP 40, IP 40), by how far the two
-  most curled long fingers are bent in the previous estimate: their mean PIP from 60 (a hand around an
-  object) to 90 degrees (fingers folded) moves the means from the first to the second.
+  "around an object" (MP 25, IP 20) and "folded onto curled fingers" (MP 40, IP 40), by the long fingers'
+  previous estimate: around an object all four are part-way; in a fist the thumb folds onto the curled
+  fingers, in a gesture (some fingers out, the others folded) it holds the folded ones down. So the means
+  move from the first to the second as the two most curled fingers' mean PIP goes from 60 to 90 degrees,
+  or as their mean exceeds that of the two least curled by 20 to 50 degrees, whichever is further.
 
 The reading is T_a with a standard deviation of 30 degrees. Each component's posterior given T_a is the
 Gaussian update along the sum (``mu + var * (T_a - sum(mu)) / (sum(var) + sd_a^2)``); the components are
@@ -67,14 +69,20 @@ class ThumbPriorSettings:
     relaxed_weight: float = 0.5  # prior weight of the relaxed component (the opposed one has the rest)
     object_pip_deg: float = 60.0  # mean PIP of the two most curled long fingers: around an object ...
     folded_pip_deg: float = 90.0  # ... folded
+    gesture_spread_deg: float = 20.0  # the two most curled long fingers this much more bent than the others: a gesture
 
 
 def fold_of(angles_deg: Any, s: ThumbPriorSettings) -> float:
-    """0 (the long fingers around an object) .. 1 (folded) from a (5, 4) estimate: the mean PIP of the two
-    most curled long fingers between ``object_pip_deg`` and ``folded_pip_deg``."""
+    """0 (the long fingers around an object) .. 1 (folded) from a (5, 4) estimate: the larger of how far the
+    two most curled long fingers are bent (their mean PIP from ``object_pip_deg`` to ``folded_pip_deg``) and
+    how far apart they are from the two least curled (the difference of the two means from
+    ``gesture_spread_deg`` to that + ``folded_pip_deg`` - ``object_pip_deg``: a gesture's folded fingers)."""
     pips = sorted((float(angles_deg[r][PIP]) for r in range(1, 5)), reverse=True)
-    c = 0.5 * (pips[0] + pips[1])
-    return min(max((c - s.object_pip_deg) / (s.folded_pip_deg - s.object_pip_deg), 0.0), 1.0)
+    top, low = 0.5 * (pips[0] + pips[1]), 0.5 * (pips[2] + pips[3])
+    span = s.folded_pip_deg - s.object_pip_deg
+    tight = (top - s.object_pip_deg) / span
+    gesture = (top - low - s.gesture_spread_deg) / span
+    return min(max(tight, gesture, 0.0), 1.0)
 
 
 def posterior(total_deg: float, fold: float, s: ThumbPriorSettings) -> tuple[np.ndarray, float]:
