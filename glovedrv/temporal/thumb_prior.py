@@ -45,7 +45,7 @@ from glovedrv.estimation.strategies import AspectTableStrategy
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.ik.thumb import ThumbSynergy
-from glovedrv.joints import CM_PALMAR, PIP, T_IP, T_MP
+from glovedrv.joints import CM_PALMAR, CM_RADIAL, PIP, T_IP, T_MP
 from glovedrv.profile.models import HandProfile
 from glovedrv.settings import Settings
 
@@ -77,7 +77,8 @@ def fold_of(angles_deg: Any, s: ThumbPriorSettings) -> float:
     two most curled long fingers are bent (their mean PIP from ``object_pip_deg`` to ``folded_pip_deg``) and
     how far apart they are from the two least curled (the difference of the two means from
     ``gesture_spread_deg`` to that + ``folded_pip_deg`` - ``object_pip_deg``: a gesture's folded fingers)."""
-    pips = sorted((float(angles_deg[r][PIP]) for r in range(1, 5)), reverse=True)
+    rows = angles_deg.tolist() if isinstance(angles_deg, np.ndarray) else angles_deg
+    pips = sorted((float(rows[r][PIP]) for r in range(1, 5)), reverse=True)
     top, low = 0.5 * (pips[0] + pips[1]), 0.5 * (pips[2] + pips[3])
     span = s.folded_pip_deg - s.object_pip_deg
     tight = (top - s.object_pip_deg) / span
@@ -85,23 +86,23 @@ def fold_of(angles_deg: Any, s: ThumbPriorSettings) -> float:
     return min(max(tight, gesture, 0.0), 1.0)
 
 
-def posterior(total_deg: float, fold: float, s: ThumbPriorSettings) -> tuple[np.ndarray, float]:
-    """(CM palmar, MP, IP) (3,) degrees, the posterior mean given the reading ``total_deg``, and the
-    opposed component's posterior weight."""
-    obj = np.asarray(s.opposed_object_deg)
-    opp = obj + fold * (np.asarray(s.opposed_folded_deg) - obj)
-    comps = ((s.relaxed_weight, np.asarray(s.relaxed_mean_deg), np.asarray(s.relaxed_sd_deg) ** 2),
-             (1.0 - s.relaxed_weight, opp, np.asarray(s.opposed_sd_deg) ** 2))
+def posterior(total_deg: float, fold: float, s: ThumbPriorSettings) -> tuple[Triple, float]:
+    """(CM palmar, MP, IP) degrees, the posterior mean given the reading ``total_deg``, and the opposed
+    component's posterior weight. Plain floats: three joints, two components."""
+    opp = tuple(o + fold * (f - o) for o, f in zip(s.opposed_object_deg, s.opposed_folded_deg, strict=True))
+    comps = ((s.relaxed_weight, s.relaxed_mean_deg, s.relaxed_sd_deg),
+             (1.0 - s.relaxed_weight, opp, s.opposed_sd_deg))
     means, logw = [], []
-    for w, mu, var in comps:
-        v = float(var.sum()) + s.reading_sd_deg ** 2  # variance of the reading under this component
-        r = total_deg - float(mu.sum())
-        means.append(mu + var * (r / v))
+    for w, mu, sd in comps:
+        var = [x * x for x in sd]
+        v = var[0] + var[1] + var[2] + s.reading_sd_deg ** 2  # variance of the reading under this component
+        r = total_deg - (mu[0] + mu[1] + mu[2])
+        k = r / v
+        means.append([m + vj * k for m, vj in zip(mu, var, strict=True)])
         logw.append(math.log(max(w, 1e-12)) - 0.5 * (r * r / v + math.log(v)))
-    top = max(logw)
-    p = [math.exp(x - top) for x in logw]
-    p_opp = p[1] / (p[0] + p[1])
-    return (1.0 - p_opp) * means[0] + p_opp * means[1], p_opp
+    p_opp = 1.0 / (1.0 + math.exp(min(logw[0] - logw[1], 700.0)))
+    m0, m1 = means
+    return (m0[0] + p_opp * (m1[0] - m0[0]), m0[1] + p_opp * (m1[1] - m0[1]), m0[2] + p_opp * (m1[2] - m0[2])), p_opp
 
 
 class AspectPriorStrategy:
@@ -114,6 +115,7 @@ class AspectPriorStrategy:
         self.aspect = AspectTableStrategy(hand, settings)
         self.syn = ThumbSynergy.from_profile(hand)
         self.prior = prior or ThumbPriorSettings()
+        self._lo, self._hi = self.syn.lo.tolist(), self.syn.hi.tolist()
 
     def reset(self) -> None:
         pass
@@ -126,11 +128,14 @@ class AspectPriorStrategy:
         total = float(a.extra["thumb_total_deg"])
         fold = fold_of(ctx.history[-1].angles_deg, self.prior) if ctx.history else 0.5
         m, p_opp = posterior(total, fold, self.prior)
-        lo, hi = self.syn.lo, self.syn.hi
-        cm = min(max(float(m[0]), float(lo[CM_PALMAR])), float(hi[CM_PALMAR]))
-        mp = min(max(float(m[1]), float(lo[T_MP])), float(hi[T_MP]))
-        ip = min(max(float(m[2]), float(lo[T_IP])), float(hi[T_IP]))
-        ang = np.array([cm, float(self.syn.radial(cm + mp + ip)), mp, ip])
+        lo, hi = self._lo, self._hi
+        cm = min(max(m[0], lo[CM_PALMAR]), hi[CM_PALMAR])
+        mp = min(max(m[1], lo[T_MP]), hi[T_MP])
+        ip = min(max(m[2], lo[T_IP]), hi[T_IP])
+        t = cm + mp + ip
+        ra, rb, rc, rd = self.syn.radial_cubic  # eq. 4.8, as ThumbSynergy.radial on one value
+        radial = min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL])
+        ang = np.array([cm, radial, mp, ip])
         return {0: FingerAnswer(ang, "aspect_table", a.confidence,
                                 {"thumb_total_deg": total, "opposed_weight": p_opp, "fold": fold})}
 
