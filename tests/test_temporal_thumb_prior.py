@@ -14,19 +14,19 @@ from glovedrv.pipeline import EstimationPipeline, build_strategies
 from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.synergy import grasp_pose
 from glovedrv.temporal.combiner import BEST_POLICY, THESIS_POLICY, CombinerPolicy, TemporalCombiner
-from glovedrv.temporal.thumb_prior import AspectPriorStrategy, ThumbPriorSettings, fold_of, posterior
+from glovedrv.temporal.thumb_prior import AspectPriorStrategy, ThumbPriorSettings, hand_state, posterior
 
 S = ThumbPriorSettings()
 REG = collect(get_plugin_manager(load_entrypoints=False))
 
 
-def brute_posterior(total, fold, s=S, step=1.5):
+def brute_posterior(total, fold, tucked, s=S, step=1.5):
     """The posterior mean by summing the mixture prior x the reading's likelihood over a fine grid."""
     g = np.arange(-60.0, 160.0, step)
     cm, mp, ip = np.meshgrid(g, g, g, indexing="ij")
-    obj, fol = np.asarray(s.opposed_object_deg), np.asarray(s.opposed_folded_deg)
+    obj, fol, tuck = (np.asarray(x) for x in (s.object_deg, s.folded_deg, s.tucked_deg))
     comps = ((s.relaxed_weight, np.asarray(s.relaxed_mean_deg), np.asarray(s.relaxed_sd_deg)),
-             (1 - s.relaxed_weight, obj + fold * (fol - obj), np.asarray(s.opposed_sd_deg)))
+             (1 - s.relaxed_weight, obj + fold * (fol - obj) + tucked * (tuck - obj), np.asarray(s.palm_sd_deg)))
     dens = []
     for w, mu, sd in comps:
         z = sum(((x - m) / d) ** 2 for x, m, d in zip((cm, mp, ip), mu, sd, strict=True))
@@ -38,40 +38,47 @@ def brute_posterior(total, fold, s=S, step=1.5):
     return mean, wts[1].sum() / tot
 
 
-@pytest.mark.parametrize(("total", "fold"), [(40.0, 0.0), (95.0, 0.3), (120.0, 1.0), (170.0, 0.6)])
-def test_posterior_is_the_mixture_posterior_mean(total, fold):
-    got, p_opp = posterior(total, fold, S)
-    want, p_want = brute_posterior(total, fold)
+@pytest.mark.parametrize(("total", "fold", "tucked"),
+                         [(40.0, 0.0, 0.0), (95.0, 0.3, 0.0), (120.0, 1.0, 0.0), (170.0, 0.6, 0.0), (160.0, 0.0, 1.0)])
+def test_posterior_is_the_mixture_posterior_mean(total, fold, tucked):
+    got, p_opp = posterior(total, fold, tucked, S)
+    want, p_want = brute_posterior(total, fold, tucked)
     assert np.abs(got - want).max() < 0.3
     assert p_opp == pytest.approx(p_want, abs=0.01)
 
 
 def test_the_reading_chooses_the_component():
-    relaxed, p_low = posterior(40.0, 0.5, S)
-    opposed, p_high = posterior(150.0, 0.5, S)
+    relaxed, p_low = posterior(40.0, 0.5, 0.0, S)
+    opposed, p_high = posterior(150.0, 0.5, 0.0, S)
     assert p_low < 0.2 < 0.95 < p_high
     assert relaxed[0] < 30.0 < 50.0 < opposed[0]
 
 
 def test_folded_fingers_bend_the_thumbs_mp_and_ip():
-    around, _ = posterior(120.0, 0.0, S)
-    folded, _ = posterior(120.0, 1.0, S)
+    around, _ = posterior(120.0, 0.0, 0.0, S)
+    folded, _ = posterior(120.0, 1.0, 0.0, S)
     assert folded[1] > around[1] + 5 and folded[2] > around[2] + 5
     assert folded[0] < around[0]  # the same reading: less of it left to CM palmar
+    tucked, _ = posterior(160.0, 0.0, 1.0, S)  # behind an open hand: across the palm
+    assert all(t > f + 4 for t, f in zip(tucked, posterior(160.0, 1.0, 0.0, S)[0], strict=True))
 
 
-def test_fold_of_the_long_fingers():
+def test_hand_state_of_the_long_fingers():
     a = np.zeros((5, 4))
+    a[1:, PIP] = [5.0, 3.0, 8.0, 4.0]  # straight: a hidden thumb is tucked into the palm
+    assert hand_state(a, S) == (0.0, 1.0)
+    a[1:, PIP] = [5.0, 3.0, 20.0, 20.0]
+    assert hand_state(a, S)[1] == pytest.approx(0.5)
     a[1:, PIP] = [5.0, 10.0, 95.0, 90.0]  # scissors: ring and little folded
-    assert fold_of(a, S) == 1.0
+    assert hand_state(a, S)[0] == 1.0
     a[1:, PIP] = 50.0  # around an object
-    assert fold_of(a, S) == 0.0
+    assert hand_state(a, S)[0] == 0.0
     a[1:, PIP] = [70.0, 80.0, 70.0, 60.0]
-    assert fold_of(a, S) == pytest.approx((75.0 - 60.0) / 30.0)
+    assert hand_state(a, S)[0] == pytest.approx((75.0 - 60.0) / 30.0)
     a[1:, PIP] = [5.0, 10.0, 70.0, 66.0]  # a gesture: two fingers out, two part-way folded
-    assert fold_of(a, S) == pytest.approx(min((68.0 - 7.5 - 20.0) / 30.0, 1.0))
+    assert hand_state(a, S)[0] == pytest.approx(min((68.0 - 7.5 - 20.0) / 30.0, 1.0))
     a[1:, PIP] = [5.0, 10.0, 45.0, 40.0]
-    assert fold_of(a, S) == pytest.approx((42.5 - 7.5 - 20.0) / 30.0)
+    assert hand_state(a, S)[0] == pytest.approx((42.5 - 7.5 - 20.0) / 30.0)
 
 
 def pipeline(hand, camera, tables, stale):
@@ -91,7 +98,7 @@ def test_hidden_thumb_end_to_end(hand, geom, camera):
     st = first.fingers["thumb"]
     assert st.source == "aspect_table" and not st.visible
     t = first.angles_deg[0]
-    want, _ = posterior(150.0, 0.5, S)  # no history yet: halfway between around an object and folded
+    want, _ = posterior(150.0, 0.5, 0.0, S)  # no history yet: halfway between around an object and folded
     assert np.allclose(t[[0, 2, 3]], np.clip(want, 0, [90, 60, 80]), atol=1e-6)
     assert np.isfinite(first.angles_deg).all()
     assert t[1] == pytest.approx(float(ThumbSynergy.from_profile(hand).radial(t[0] + t[2] + t[3])))  # eq. 4.8
