@@ -19,7 +19,8 @@ it can; later strategies see the earlier answers in ``ctx.answers``):
    answer is kept rather than switching to the tables.
 4. **stale** hidden tips (hidden longer, or the silhouette changed: the hand did something the
    history cannot know): the per-frame tables, ``aspect_table`` (thumb) then ``table``; a posture
-   prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it.
+   prior (``posture``, :mod:`glovedrv.temporal.posture`) first when the policy lists it, and for the
+   thumb the aspect reading under a grasp prior (``aspect_prior``, :mod:`glovedrv.temporal.thumb_prior`).
 5. whatever is still unanswered: ``hold`` (the estimator's).
 
 Policy ``size_adapt`` (``best``): before the stale group, the frame's silhouette features are divided
