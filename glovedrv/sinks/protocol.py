@@ -56,6 +56,7 @@ KNOWN_SOURCE_CODES: dict[str, int] = {
     "shadow_plus": 11,
     "out_of_view": 12,
     "outline": 13,  # reserved: the outline refiner keeps the source of the answer it refines
+    "aspect_prior": 14,  # reserved: the hidden thumb's grasp prior answers with source aspect_table
 }
 OTHER_CODE = 255  # any source name not in the table (a third-party strategy)
 SOURCE_CODES: dict[str, int] = {**KNOWN_SOURCE_CODES, "other": OTHER_CODE}
