@@ -116,6 +116,15 @@ def test_declines_without_tables(hand, geom, camera):
     assert AspectPriorStrategy(hand).estimate  # built from the profile alone
 
 
+def test_declines_a_non_finite_reading(hand, geom, camera, monkeypatch):
+    from glovedrv.estimation.strategy import FingerAnswer
+
+    strat = AspectPriorStrategy(hand)
+    monkeypatch.setattr(strat.aspect, "estimate", lambda ctx, fingers: {
+        0: FingerAnswer(np.zeros(4), "aspect_table", 0.5, {"thumb_total_deg": float("nan")})})
+    assert strat.estimate(None, [0]) == {}
+
+
 def test_policies():
     assert BEST_POLICY.stale[:2] == ("aspect_prior", "aspect_table")
     assert "aspect_prior" not in THESIS_POLICY.names()

@@ -62,7 +62,7 @@ Triple = tuple[float, float, float]  # (CM palmar, MP, IP), degrees
 
 @dataclass(frozen=True)
 class ThumbPriorSettings:
-    """The prior's constants (degrees; docs/temporal.md, "Hidden thumb: a grasp prior")."""
+    """The prior's constants (degrees; docs/temporal.md, "the hidden thumb's grasp prior")."""
 
     reading_sd_deg: float = 30.0  # the aspect table's T as evidence
     relaxed_mean_deg: Triple = (20.0, 10.0, 10.0)
@@ -132,6 +132,8 @@ class AspectPriorStrategy:
         if a is None:
             return {}
         total = float(a.extra["thumb_total_deg"])
+        if not math.isfinite(total):
+            return {}
         fold, tucked = hand_state(ctx.history[-1].angles_deg, self.prior) if ctx.history else (0.5, 0.0)
         m, p_palm = posterior(total, fold, tucked, self.prior)
         lo, hi = self._lo, self._hi
