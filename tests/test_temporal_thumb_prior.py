@@ -8,8 +8,8 @@ import pytest
 from test_estimation_estimator import const_set, features
 
 from glovedrv.hookspecs import ComponentContext
-from glovedrv.ik.thumb import ThumbSynergy
 from glovedrv.joints import PIP
+from glovedrv.limits import JointLimits
 from glovedrv.pipeline import EstimationPipeline, build_strategies
 from glovedrv.plugins import collect, get_plugin_manager
 from glovedrv.synergy import grasp_pose
@@ -101,7 +101,7 @@ def test_hidden_thumb_end_to_end(hand, geom, camera):
     want, _ = posterior(150.0, 0.5, 0.0, S)  # no history yet: halfway between around an object and folded
     assert np.allclose(t[[0, 2, 3]], np.clip(want, 0, [90, 60, 80]), atol=1e-6)
     assert np.isfinite(first.angles_deg).all()
-    assert t[1] == pytest.approx(float(ThumbSynergy.from_profile(hand).radial(t[0] + t[2] + t[3])))  # eq. 4.8
+    assert t[1] == pytest.approx(float(JointLimits.from_profile(hand).thumb_radial(t[0] + t[2] + t[3])))  # eq. 4.8
     second = pipe.estimate_features(features(folded, geom, camera, vis, seq=1))  # now the folded fingers count
     assert second.angles_deg[0, 2] > t[2] and second.angles_deg[0, 3] > t[3]
     # the synergy split (IP = 4/3 MP) is not what comes out, though the reading is the same

@@ -27,7 +27,7 @@ gives the joints as the posterior mean under a prior of two Gaussian components 
 The reading is T_a with a standard deviation of 30 degrees. Each component's posterior given T_a is the
 Gaussian update along the sum (``mu + var * (T_a - sum(mu)) / (sum(var) + sd_a^2)``); the components are
 weighted by their prior weight (1/2 each) times how well each explains T_a. CM radial follows eq. 4.8 of
-the answer's T (as :meth:`glovedrv.ik.thumb.ThumbSynergy.radial`), as in the thesis. The constants are set
+the answer's T (:meth:`glovedrv.limits.JointLimits.thumb_radial1`), as in the thesis. The constants are set
 from how real hands hold their thumbs, not fitted: none was chosen on the frames any figure reports.
 
 The answer's ``source`` stays ``aspect_table`` (the aspect tables are its evidence); ``extra`` holds the
@@ -48,8 +48,8 @@ import numpy as np
 from glovedrv.estimation.strategies import AspectTableStrategy
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.hookspecs import Register, hookimpl
-from glovedrv.ik.thumb import ThumbSynergy
-from glovedrv.joints import CM_PALMAR, CM_RADIAL, PIP, T_IP, T_MP
+from glovedrv.joints import CM_PALMAR, PIP, T_IP, T_MP
+from glovedrv.limits import JointLimits
 from glovedrv.profile.models import HandProfile
 from glovedrv.settings import Settings
 
@@ -119,9 +119,9 @@ class AspectPriorStrategy:
     def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None,
                  prior: ThumbPriorSettings | None = None) -> None:
         self.aspect = AspectTableStrategy(hand, settings)
-        self.syn = ThumbSynergy.from_profile(hand)
+        self.limits = JointLimits.from_profile(hand)
         self.prior = prior or ThumbPriorSettings()
-        self._lo, self._hi = self.syn.lo.tolist(), self.syn.hi.tolist()
+        self._lo, self._hi = self.limits.lo[0].tolist(), self.limits.hi[0].tolist()
 
     def reset(self) -> None:
         pass
@@ -140,10 +140,7 @@ class AspectPriorStrategy:
         cm = min(max(m[0], lo[CM_PALMAR]), hi[CM_PALMAR])
         mp = min(max(m[1], lo[T_MP]), hi[T_MP])
         ip = min(max(m[2], lo[T_IP]), hi[T_IP])
-        t = cm + mp + ip
-        ra, rb, rc, rd = self.syn.radial_cubic  # eq. 4.8, as ThumbSynergy.radial on one value
-        radial = min(max(((ra * t + rb) * t + rc) * t + rd, lo[CM_RADIAL]), hi[CM_RADIAL])
-        ang = np.array([cm, radial, mp, ip])
+        ang = np.array([cm, self.limits.thumb_radial1(cm + mp + ip), mp, ip])  # eq. 4.8
         return {0: FingerAnswer(ang, "aspect_table", a.confidence,
                                 {"thumb_total_deg": total, "opposed_weight": p_palm, "fold": fold,
                                  "tucked": tucked})}
