@@ -57,6 +57,12 @@ def test_the_frame_cache_round_trips_features_without_pickle(tmp_path, hand, cam
     (tmp_path / "p.npz").write_bytes(pickle.dumps(data))
     assert _cache.load(tmp_path / "p.npz") is None
     assert _cache.load(tmp_path / "missing.npz") is None
+    # a truncated entry (a writer killed mid-file) reads as missing, and is rebuilt
+    whole = (tmp_path / "e.npz").read_bytes()
+    for cut in (len(whole) // 2, 40):
+        (tmp_path / "t.npz").write_bytes(whole[:cut])
+        assert _cache.load(tmp_path / "t.npz") is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e.npz", "p.npz", "t.npz"]  # no temporary file left
     assert "_cache" not in bench.available()
 
 

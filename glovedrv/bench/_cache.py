@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -66,23 +68,29 @@ def _decode(node: Any, arrays: Any) -> Any:
 
 
 def save(path: Path, data: Any) -> None:
-    """Write ``data`` to ``path`` (``.npz``), replacing it whole."""
+    """Write ``data`` to ``path`` (``.npz``), replacing it whole. Each writer has its own temporary file,
+    so two benches filling the same entry at once leave one whole entry, never a mix of both."""
     arrays: dict[str, np.ndarray] = {}
     meta = json.dumps(_encode(data, arrays))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("wb") as fh:
-        np.savez(fh, **arrays, **{_META: np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)})
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays, **{_META: np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)})
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def load(path: Path) -> Any | None:
-    """The entry at ``path``, or None when there is none or it cannot be read (it is then rebuilt)."""
+    """The entry at ``path``, or None when there is none or it cannot be read -- missing, truncated, not an
+    ``.npz`` (it is then rebuilt)."""
     if not path.is_file():
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         return _decode(json.loads(arrays.pop(_META).tobytes().decode("utf-8")), arrays)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile):
         return None
