@@ -9,7 +9,8 @@ distal phalanges fold back under the proximal one):
 
 1. **offset** -- per finger, the median over the open-hand holds of measured minus predicted reach of
    the flat finger (:class:`glovedrv.temporal.outline.OutlineModel`): what segmentation and the
-   model's capsules leave off (a few mm), taken off the fist's readings;
+   model's capsules leave off (a few mm); :data:`FIST_OFFSET_SHARE` of it is taken off the fist's
+   readings (part of the open hand's offset is the tip marker, which is not skin);
 2. **fist MP** -- per fist frame and finger, the MP (over the finger's ``mp_flex`` range, step
    :data:`MP_STEP_DEG`) whose predicted reach at PIP :data:`PIP_FIST_DEG` comes closest to the
    corrected reading; the prediction is the farthest of the finger's own capsules and its neighbours'
@@ -61,6 +62,10 @@ START_MP_DEG = 60.0  # the neighbours' MP before the first pass
 NEIGHBOUR_PASSES = 3
 TIE_MM = 0.5
 THUMB_MARGIN_MM = 5.0  # a seen thumb tip this close below a strip's reading may be what it reads
+# share of the open hand's reach offset taken off the fist's readings: the open strip ends short of the
+# model's fingertip partly because the tip marker is not skin, which a fist's knuckle edge does not have
+# (rendered fists of the development hands read 55-80 % of their open hands' offset)
+FIST_OFFSET_SHARE = 0.6
 
 
 @dataclass(frozen=True)
@@ -164,7 +169,7 @@ def fit_coupling(open_features: Sequence[Features], fist_features: Sequence[Feat
     for f in fist_features:
         r = reach(f)
         if r is not None:
-            best = _fist_mp(model, cand, mp, r - off, f.marker.rotation, f.marker.position_mm)  # type: ignore[union-attr]
+            best = _fist_mp(model, cand, mp, r - FIST_OFFSET_SHARE * off, f.marker.rotation, f.marker.position_mm)  # type: ignore[union-attr]
             readings.append(np.where(np.isfinite(r), best, np.nan))
     a = np.asarray(readings, dtype=float).reshape(-1, 4)
     med, spread, count, top = [], [], [], []
