@@ -207,6 +207,11 @@ class HandSize:
         self.estimate = 1.0  # what the readings say
         self.scale = 1.0  # what is applied (1 within the dead band)
 
+    @property
+    def finger_envelopes(self) -> tuple[float, ...]:
+        """(5,) each finger's envelope so far (NaN: the thumb, or no reading yet)."""
+        return tuple(math.nan if e is None else float(e) for e in self._envelope)
+
     def _follow(self, row: int, value: float) -> None:
         """Finger ``row``'s reading ``value`` into its running median and envelope."""
         st = self.settings
