@@ -166,7 +166,7 @@ def bench_seed(seed: int, size: float, table_poses: int, out: Path, build: tuple
                 with est.open("w") as fh:
                     subprocess.run([sys.executable, "-m", "glovedrv", "estimate", "--profile", p, str(frames),
                                     "--json"], env=env, check=True, stdout=fh, stderr=subprocess.DEVNULL)
-            errors = hidden_errors(frames / "truth.jsonl", est, hold)
+            errors = hidden_errors(frames / "truth.jsonl", est, hold) if est.exists() else {}
             row.append(float(np.mean([abs(x) for v in errors.values() for x in v])) if errors else float("nan"))
             detail.append(f"  {p:<8} {joint_line(errors)}")
         rows[motion] = row
