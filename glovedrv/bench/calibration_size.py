@@ -28,6 +28,7 @@ from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.types import Features
 
 CATEGORIES = ("off10", "individual", "tips_out")
+PROFILE, CAMERA = "default_right", "webcam_640x480"  # the generalisation bench's defaults
 LONG = ("index", "middle", "ring", "little")
 
 
@@ -65,16 +66,14 @@ def finger_ratios(hand: HandProfile, prof: HandProfile) -> list[float]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", default="default_right")
-    ap.add_argument("--camera", default="webcam_640x480")
     ap.add_argument("--categories", default=",".join(CATEGORIES))
     ap.add_argument("--poses", default=",".join(POSES))
     ap.add_argument("--seeds", default="dev", help="'dev' (default), 'report' or a comma list")
     ap.add_argument("--cache", default=str(CACHE), help="the generalisation bench's feature cache")
     args = ap.parse_args(argv)
     seeds = {"report": REPORT_SEEDS, "dev": DEV_SEEDS}.get(args.seeds) or tuple(int(s) for s in args.seeds.split(","))
-    prof = load_hand_profile(args.profile)
-    cam = load_camera_profile(args.camera)
+    prof = load_hand_profile(PROFILE)
+    cam = load_camera_profile(CAMERA)
     print("online hand size: truth = drawn hand length / profile's (fingers: each long finger's length ratio); "
           "est@N = estimate after N frames; first = frame of the first estimate; env = each finger's envelope")
     for c in [c for c in args.categories.split(",") if c]:
