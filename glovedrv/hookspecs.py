@@ -102,9 +102,9 @@ def glovedrv_register_occlusion_strategies(register: Register) -> None:
 def glovedrv_register_policies(register: Register) -> None:
     """Register combiner policies -- who estimates which finger -- : ``register(name, policy)``.
 
-    Called once at start-up, and again when a profile is switched. The ``policy`` setting
-    (``glovedrv run --policy``, ``glovedrv estimate --policy``; ``best`` by default) selects one by
-    name. ``policy`` is either a :class:`glovedrv.temporal.combiner.CombinerPolicy` (the strategy
+    Called once at start-up, and again when a profile is switched. The policy is selected by name:
+    ``glovedrv run --policy`` / ``glovedrv estimate --policy``, else the hand profile's ``policy`` key,
+    else ``best``. ``policy`` is either a :class:`glovedrv.temporal.combiner.CombinerPolicy` (the strategy
     names of each group of fingers, run by the temporal combiner) or a factory ``policy(ctx)``
     returning a whole :class:`~glovedrv.estimation.strategy.Combiner`.
 

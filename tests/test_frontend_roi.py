@@ -109,6 +109,9 @@ def test_a_visible_tip_off_the_hand_mask_widens_the_next_roi(hand, camera, hidde
     widened = fe._box(prep, marker, (0, 0, 0, 0), prep.small_shape, far)
     assert quad_only is not None and widened is not None
     assert widened[2] == prep.small_shape[1] and widened[1] == 0 and widened[0] == quad_only[0]
+    # a tip detector (a plugin's) reporting a visible tip at NaN widens nothing and stops no frame
+    odd = np.vstack([far, [[math.nan, 5.0]]])
+    assert fe._box(prep, marker, (0, 0, 0, 0), prep.small_shape, odd) == widened
 
 
 def test_the_marker_found_in_a_crop_has_the_whole_frames_corners(hand, camera, hidden_frames):

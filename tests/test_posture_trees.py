@@ -108,6 +108,19 @@ def test_brute_force_of_any_set_reads_one_shared_store():
         ColumnBlocks([blocks[0], data[:, :2]], store)
 
 
+def test_brute_force_of_a_set_naming_one_block_twice_answers_as_the_tree():
+    data = _offset_data(n=3000)
+    blocks = [np.ascontiguousarray(data[:, a:b]) for a, b in ((0, 5), (5, 7), (7, 9))]
+    cols = ColumnBlocks([blocks[0], blocks[1], blocks[1]], ColumnStore(blocks))
+    dense = cols.dense()
+    tree, brute = cKDTree(dense), BruteKnn(cols)
+    rng = np.random.default_rng(5)
+    for q in dense[::301]:
+        q = q.copy()
+        q[5:7] += rng.normal(size=2) * 2.0  # the first copy of the repeated block off, the second not
+        np.testing.assert_array_equal(brute.query(q, k=5)[1], tree.query(q, k=5)[1])
+
+
 def test_batch_use_builds_on_the_callers_thread():
     ts = TreeSet()
     t = ts.get((0,), lambda: _blocks(_data()))

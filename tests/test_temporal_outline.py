@@ -11,7 +11,7 @@ from glovedrv.kinematics import HandGeometry, finger_points
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.scale import scaled
 from glovedrv.render.camera import SyntheticCamera
-from glovedrv.temporal.outline import OutlineModel, OutlineStrategy
+from glovedrv.temporal.outline import OutlineModel, OutlineSettings, OutlineStrategy
 from glovedrv.types import Frame
 
 WRIST = WristPose((0.0, 10.0, 380.0), (0.0, 0.0, 0.0))
@@ -228,3 +228,10 @@ def test_a_hidden_thumbs_guess_does_not_hide_a_curled_finger(hand, camera):
 def test_the_clench_share_is_flat_by_default(hand, camera):
     strat = OutlineStrategy(hand, camera)
     assert strat.clench_weight(45.0) == strat.clench_weight(95.0) == strat.settings.clench_share_min == 0.45
+
+
+@pytest.mark.parametrize("p", [0.0, 1.0, -0.5, 1.5])
+def test_a_hand_hypothesis_prior_outside_zero_to_one_is_refused_when_set(p):
+    with pytest.raises(ValueError, match="fist_hypothesis"):
+        OutlineSettings(fist_hypothesis=p)
+    assert OutlineSettings(fist_hypothesis=None).fist_hypothesis is None

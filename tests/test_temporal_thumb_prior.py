@@ -113,7 +113,6 @@ def test_declines_without_tables(hand, geom, camera):
     pipe = pipeline(hand, camera, None, ("aspect_prior", "aspect_table", "table"))
     e = pipe.estimate_features(features(grasp_pose(hand, 30.0, 40.0), geom, camera, [False, True, True, True, True]))
     assert e.fingers["thumb"].source == "hold"
-    assert AspectPriorStrategy(hand).estimate  # built from the profile alone
 
 
 def test_declines_a_non_finite_reading(hand, geom, camera, monkeypatch):

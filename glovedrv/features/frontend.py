@@ -318,6 +318,8 @@ class FrontEnd:
         if bw and bh:
             lx, ly, hx, hy = min(lx, x), min(ly, y), max(hx, x + bw), max(hy, y + bh)
         if tips_px is not None and len(tips_px):
+            tips_px = tips_px[np.isfinite(tips_px).all(axis=1)]  # a detector's NaN tip widens nothing
+        if tips_px is not None and len(tips_px):
             for tx, ty in prep.to_small(tips_px).tolist():
                 lx, ly, hx, hy = min(lx, math.floor(tx)), min(ly, math.floor(ty)), \
                     max(hx, math.ceil(tx) + 1), max(hy, math.ceil(ty) + 1)

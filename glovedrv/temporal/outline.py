@@ -116,6 +116,11 @@ class OutlineSettings:
     memo_mm: float = 1.0
     memo_rotation: float = 0.01  # largest change of a rotation-matrix element (~0.6 deg)
 
+    def __post_init__(self) -> None:
+        p = self.fist_hypothesis
+        if p is not None and not 0.0 < p < 1.0:
+            raise ValueError(f"OutlineSettings.fist_hypothesis must be None or between 0 and 1 (exclusive), not {p}")
+
 
 class OutlineModel:
     """The predicted per-strip reach of a hand pose (what :func:`finger_reach` would read).

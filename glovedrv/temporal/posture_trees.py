@@ -113,6 +113,8 @@ class ColumnBlocks:
         self.nbytes = 8 * self.n * self.width
         if store is not None and any(store.first_row(b) is None for b in blocks):
             raise ValueError("ColumnBlocks: a block is not in the given store")
+        if store is not None and len({id(b) for b in blocks}) < len(blocks):
+            store = None  # a block met twice has one place in the store: rank from a matrix of this set's own
         self.store = store
 
     def dense(self) -> Arr:
