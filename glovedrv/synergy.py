@@ -2,9 +2,19 @@
 
 All functions take and return degrees; ``angles`` is (5, 4) or (N, 5, 4) in
 the standard joint order.
+
+The thumb's synergy is one type, :class:`ThumbSynergy`: MP from CM palmar (eq. 4.6,
+:meth:`ThumbSynergy.mp`, with a plain-float form :meth:`ThumbSynergy.mp1`), IP = k MP
+(eq. 2.3) and CM radial from the total angle T (eq. 4.8) through
+:class:`glovedrv.limits.JointLimits`; :func:`thumb_from_total` inverts T = IP + MP + CM
+palmar (the cubic (1 + k)(a CM^3 + b CM^2 + c CM) + CM - T = 0, eq. 4.7) for the
+hidden thumb (§9). :func:`thumb_mp_from_cm` is :meth:`ThumbSynergy.mp` of a profile.
 """
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -61,14 +71,123 @@ def mp_from_pip_fingers(prof: HandProfile, pip: npt.ArrayLike) -> Arr:
 
 
 def thumb_mp_from_cm(prof: HandProfile, cm_palmar: npt.ArrayLike) -> Arr:
-    """eq. 4.6, clamped to the thumb MP range."""
-    lo, hi = prof.limits_deg.thumb.mp
-    return np.clip(poly(prof.synergies.thumb_mp_from_cm, cm_palmar), lo, hi)
+    """eq. 4.6, clamped to the thumb MP range (:meth:`ThumbSynergy.mp`)."""
+    return ThumbSynergy.from_profile(prof).mp(cm_palmar)
 
 
 def thumb_radial_from_total(prof: HandProfile, total: npt.ArrayLike) -> Arr:
     """eq. 4.8, clamped to the CM radial range (:meth:`glovedrv.limits.JointLimits.thumb_radial`)."""
     return JointLimits.from_profile(prof).thumb_radial(total)
+
+
+# ---------------------------------------------------------------- the thumb: eq. 4.6 - 4.8
+
+def real_cubic_roots(a: float, b: float, c: float, d: float) -> list[float]:
+    """Real roots of a x^3 + b x^2 + c x + d (closed form; degrades to quadratic / linear)."""
+    if abs(a) < 1e-14:
+        if abs(b) < 1e-14:
+            return [] if abs(c) < 1e-14 else [-d / c]
+        disc = c * c - 4 * b * d
+        if disc < 0:
+            return []
+        r = math.sqrt(disc)
+        return sorted({(-c - r) / (2 * b), (-c + r) / (2 * b)})
+    b, c, d = b / a, c / a, d / a
+    p = c - b * b / 3.0
+    q = 2 * b ** 3 / 27.0 - b * c / 3.0 + d
+    shift = -b / 3.0
+    disc = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    if disc > 1e-15:
+        s = math.sqrt(disc)
+        return [math.copysign(abs(-q / 2 + s) ** (1 / 3), -q / 2 + s)
+                + math.copysign(abs(-q / 2 - s) ** (1 / 3), -q / 2 - s) + shift]
+    if abs(p) < 1e-14:
+        return [shift]
+    r = 2.0 * math.sqrt(-p / 3.0)
+    arg = max(-1.0, min(1.0, 3.0 * q / (p * r)))
+    phi = math.acos(arg) / 3.0
+    return sorted(r * math.cos(phi - 2 * math.pi * k / 3) + shift for k in range(3))
+
+
+@dataclass(frozen=True)
+class ThumbSynergy:
+    """The thumb's synergy constants and ranges from a profile (degrees)."""
+
+    mp_cubic: tuple[float, float, float]  # eq. 4.6 [a, b, c]
+    radial_cubic: tuple[float, float, float, float]  # eq. 4.8 [a, b, c, d]
+    k_ip: float  # eq. 2.3
+    lo: Arr  # (4,) thumb joint lower limits
+    hi: Arr  # (4,)
+
+    @classmethod
+    def from_profile(cls, prof: HandProfile) -> ThumbSynergy:
+        lo, hi = limit_arrays(prof)
+        s = prof.synergies
+        return cls(tuple(s.thumb_mp_from_cm), tuple(s.thumb_radial_from_total),  # type: ignore[arg-type]
+                   float(s.ip_per_mp), lo[0].copy(), hi[0].copy())
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "lo", np.asarray(self.lo, dtype=float))
+        object.__setattr__(self, "hi", np.asarray(self.hi, dtype=float))
+        object.__setattr__(self, "_lo_l", self.lo.tolist())  # plain floats for the scalar paths
+        object.__setattr__(self, "_hi_l", self.hi.tolist())
+        lo5, hi5 = np.zeros((5, 4)), np.zeros((5, 4))  # the long fingers' rows are not used here
+        lo5[0], hi5[0] = self.lo, self.hi
+        object.__setattr__(self, "limits", JointLimits(lo5, hi5, 0.0, 0.0, self.k_ip, self.radial_cubic))
+
+    def mp(self, cm: npt.ArrayLike) -> Arr:
+        """eq. 4.6: MP from CM palmar, within the MP range."""
+        return np.clip(poly(list(self.mp_cubic), cm), self.lo[T_MP], self.hi[T_MP])
+
+    def total(self, cm: npt.ArrayLike) -> Arr:
+        """T on the synergy as a function of CM palmar (with the clamps; IP = k MP, :meth:`JointLimits.thumb_ip`)."""
+        mp = self.mp(cm)
+        return np.asarray(cm, dtype=float) + mp + self.limits.thumb_ip(mp)  # type: ignore[attr-defined]
+
+    def mp1(self, cm: float) -> float:
+        """Scalar :meth:`mp` (the per-frame paths)."""
+        a, b, c = self.mp_cubic
+        return min(max(((a * cm + b) * cm + c) * cm, self._lo_l[T_MP]), self._hi_l[T_MP])  # type: ignore[attr-defined]
+
+    def total1(self, cm: float) -> float:
+        """Scalar :meth:`total`."""
+        mp = self.mp1(cm)
+        return cm + mp + self.limits.thumb_ip1(mp)  # type: ignore[attr-defined]
+
+    def cm_from_total(self, total: float) -> float:
+        """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
+        a, b, c = self.mp_cubic
+        k1 = 1.0 + self.k_ip
+        lo, hi = self._lo_l[CM_PALMAR], self._hi_l[CM_PALMAR]  # type: ignore[attr-defined]
+        t_lo, t_hi = self.total1(lo), self.total1(hi)
+        t = min(max(float(total), min(t_lo, t_hi)), max(t_lo, t_hi))
+        roots = [r for r in real_cubic_roots(k1 * a, k1 * b, k1 * c + 1.0, -t) if lo - 1e-6 <= r <= hi + 1e-6]
+        for r in roots:
+            r = min(max(r, lo), hi)
+            if abs(self.total1(r) - t) < 0.25:  # the clamps of MP / IP did not bite
+                return r
+        tg, grid = self._inverse_grid()  # clamps bite: invert the monotone total numerically
+        return float(np.interp(t, tg, grid))
+
+    def _inverse_grid(self) -> tuple[Arr, Arr]:
+        """(T, CM) on a 0.1-degree CM grid, sorted by T (built once)."""
+        cached = self.__dict__.get("_inv_grid")
+        if cached is None:
+            grid = np.linspace(float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR]), 901)
+            tg = self.total(grid)
+            order = np.argsort(tg)
+            cached = (tg[order], grid[order])
+            object.__setattr__(self, "_inv_grid", cached)
+        return cached
+
+
+def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
+    """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
+    cm = syn.cm_from_total(total_deg)
+    mp = syn.mp1(cm)
+    lim = syn.limits  # type: ignore[attr-defined]
+    ip = lim.thumb_ip1(mp)
+    return np.array([cm, lim.thumb_radial1(cm + mp + ip), mp, ip])
 
 
 def fill_synergies(angles: AnglesDeg, prof: HandProfile) -> AnglesDeg:

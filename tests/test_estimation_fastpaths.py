@@ -7,9 +7,10 @@ import pytest
 
 from glovedrv.geometry import hand_rotation
 from glovedrv.ik import fingers as ik
-from glovedrv.ik.thumb import ThumbSynergy, _solve_small
+from glovedrv.ik.thumb import _solve_small
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import JointLimits, clamp
+from glovedrv.synergy import ThumbSynergy
 
 
 @pytest.mark.parametrize("nonfinite", ["lower", "centre"])

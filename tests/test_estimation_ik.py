@@ -9,17 +9,10 @@ import pytest
 
 from glovedrv.geometry import hand_rotation, project, to_camera
 from glovedrv.ik import fingers as ik
-from glovedrv.ik.thumb import (
-    ThumbModel,
-    ThumbSynergy,
-    real_cubic_roots,
-    thumb_frames,
-    thumb_from_total,
-    thumb_tip_base,
-)
+from glovedrv.ik.thumb import ThumbModel, thumb_frames, thumb_tip_base
 from glovedrv.kinematics import HandGeometry, dh_thumb_base, forward
 from glovedrv.limits import clamp
-from glovedrv.synergy import grasp_pose
+from glovedrv.synergy import ThumbSynergy, grasp_pose, real_cubic_roots, thumb_from_total
 
 ROWS = np.arange(1, 5)
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from glovedrv.ik.thumb import ThumbModel, ThumbSynergy, thumb_from_total
+from glovedrv.ik.thumb import ThumbModel
 from glovedrv.limits import JointLimits
+from glovedrv.synergy import ThumbSynergy, poly, thumb_from_total, thumb_mp_from_cm
 
 
 def test_abduction_bounds_on_plain_floats_equal_the_vectorised_rule(hand):
@@ -36,3 +37,14 @@ def test_the_thumb_solvers_use_the_limits_couplings(hand, geom):
     ang = tm.angles(params)
     np.testing.assert_array_equal(ang, [tm._angles1(*p) for p in params.tolist()])
     np.testing.assert_array_equal(ang, lim.clamp_thumb(ang, radial_from_total=True))  # already coupled
+
+
+def test_the_thumb_mp_synergy_has_one_form_and_its_plain_float_path_equals_it(hand):
+    syn = ThumbSynergy.from_profile(hand)
+    cm = np.random.default_rng(8).uniform(-30.0, 150.0, 400)
+    want = syn.mp(cm)
+    np.testing.assert_array_equal([syn.mp1(v) for v in cm.tolist()], want)
+    np.testing.assert_array_equal(thumb_mp_from_cm(hand, cm), want)
+    lo, hi = hand.limits_deg.thumb.mp
+    np.testing.assert_array_equal(want, np.clip(poly(hand.synergies.thumb_mp_from_cm, cm), lo, hi))  # eq. 4.6
+    assert want.min() == lo or want.max() == hi  # the range clamps in this sample

@@ -31,13 +31,13 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, wrist_
 from glovedrv.estimation.tables import TableStack
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.ik import fingers as ikm
-from glovedrv.ik.thumb import ThumbModel, ThumbSynergy, thumb_from_total
+from glovedrv.ik.thumb import ThumbModel
 from glovedrv.joints import CM_PALMAR, DIP, FINGERS, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import limit_arrays
 from glovedrv.profile.models import HandProfile
 from glovedrv.settings import Settings
-from glovedrv.synergy import dip_ratios, grasp_pose
+from glovedrv.synergy import ThumbSynergy, dip_ratios, grasp_pose, thumb_from_total
 
 log = logging.getLogger(__name__)
 
