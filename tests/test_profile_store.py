@@ -4,6 +4,7 @@ test (tests/conftest.py)."""
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from glovedrv.kinematics import HandGeometry, forward
 from glovedrv.profile.io import load_camera_profile, load_hand_profile, resolve, user_store_dir
 from glovedrv.profile.scale import anthropometric_profile
 from glovedrv.profile.store import DEFAULT_SELECTION, ProfileStore, check_name, mirrored
+from glovedrv.render.motion import resolve_motion
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -287,3 +289,32 @@ def test_import_rebases_the_table_path(tmp_path, capsys):
     assert load_hand_profile("withtables").tables == str((src_dir / "tables" / "t1").resolve())
     assert run(capsys, "import", str(src_dir / "q.yaml"), "--name", "without")[0] == 0
     assert load_hand_profile("without").tables is None
+
+
+def test_profiles_and_motions_resolve_names_and_paths_with_their_own_messages(tmp_path, monkeypatch):
+    home = tmp_path / "home"
+    monkeypatch.setenv("GLOVEDRV_HOME", str(home))
+    (home / "hands").mkdir(parents=True)
+    (home / "motions").mkdir()
+    (home / "hands" / "mine.yaml").write_text("x: 1\n")
+    (home / "motions" / "wave2.yaml").write_text("x: 1\n")
+    assert resolve("mine") == home / "hands" / "mine.yaml"
+    assert resolve_motion("wave2") == home / "motions" / "wave2.yaml"
+    assert resolve("default_right").name == "default_right.yaml"  # the built-ins after the user's store
+    folder = tmp_path / "dir.yaml"
+    folder.mkdir()
+    assert resolve(folder) == folder  # a profile path only has to exist (its loader names a folder)
+    cases = [(lambda: resolve(tmp_path / "gone.yaml"), "file not found"),
+             (lambda: resolve("nope"), "no profile named 'nope'"),
+             (lambda: resolve("bad name!"), "invalid profile name"),
+             (lambda: resolve_motion(folder), "motion file not found"),  # a motion path must be a file
+             (lambda: resolve_motion("nope"), "no motion named 'nope' (built-ins: "),
+             (lambda: resolve_motion("bad name!"), "not a motion name")]
+    for call, msg in cases:
+        with pytest.raises(ProfileError, match=re.escape(msg)):
+            call()
+    outside = tmp_path / "outside.yaml"
+    outside.write_text("x: 1\n")
+    (home / "hands" / "link.yaml").symlink_to(outside)
+    with pytest.raises(ProfileError, match="symbolic link out of"):
+        resolve("link")

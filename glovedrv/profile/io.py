@@ -11,6 +11,7 @@ import logging
 import os
 import re
 import tempfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -137,27 +138,41 @@ def validate(model: type[M], data: Any, *, path: str) -> M:
         raise ProfileError(_describe(dict(first)) + more, path=path, key=_key_of(loc)) from None
 
 
+def resolve_file(name_or_path: str | os.PathLike[str], places: Sequence[tuple[Path, Path | None]], *,
+                 check: Callable[[str], object], missing: str, unknown: Callable[[str], str],
+                 exists: Callable[[Path], bool] = Path.exists) -> Path:
+    """A name or a path -> an existing file; every failure is a ProfileError naming ``name_or_path``.
+
+    A ``.yaml`` / ``.yml`` name, a name with a path separator or an existing file is a path (``missing``
+    if ``exists`` says it is not there). Anything else is a name: ``check`` raises on a bad one, then
+    ``<directory>/<name>.yaml`` is tried for each ``(directory, root)`` of ``places`` in order; a found file
+    must lie under ``root`` (:func:`confined`; None: not checked). ``unknown(name)`` is the message when
+    none exists. Each kind of file (profiles, motions) passes its own places and messages.
+    """
+    s = str(name_or_path)
+    p = Path(s)
+    if p.suffix in (".yaml", ".yml") or os.sep in s or p.exists():
+        if not exists(p):
+            raise ProfileError(missing, path=s)
+        return p
+    check(s)
+    for d, root in places:
+        c = d / f"{s}.yaml"
+        if exists(c):
+            return c if root is None else confined(c, root)
+    raise ProfileError(unknown(s), path=s)
+
+
 def resolve(name_or_path: str | os.PathLike[str], kind: str = "hands") -> Path:
     """A profile name (user store, then built-ins) or a path -> an existing file.
 
     ``kind`` is the store subdirectory: ``hands`` or ``cameras``.
     """
-    s = str(name_or_path)
-    p = Path(s)
-    if p.suffix in (".yaml", ".yml") or os.sep in s or p.exists():
-        if not p.exists():
-            raise ProfileError("file not found", path=s)
-        return p
-    check_name(s)
-    candidates = [user_store_dir() / kind / f"{s}.yaml", builtin_profiles_dir() / f"{s}.yaml"]
-    for c in candidates:
-        if c.exists():
-            return confined(c, c.parent.parent if c is candidates[0] else c.parent)
-    raise ProfileError(
-        f"no profile named {s!r} (looked in {candidates[0].parent} and {candidates[1].parent}; "
-        "`glovedrv profile list` shows what exists)",
-        path=s,
-    )
+    store, builtin = user_store_dir(), builtin_profiles_dir()
+    return resolve_file(name_or_path, [(store / kind, store), (builtin, builtin)], check=check_name,
+                        missing="file not found",
+                        unknown=lambda s: f"no profile named {s!r} (looked in {store / kind} and {builtin}; "
+                                          "`glovedrv profile list` shows what exists)")
 
 
 def confined(p: Path, root: Path) -> Path:

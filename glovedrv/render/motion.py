@@ -73,21 +73,15 @@ def list_motions(*, in_view: bool = False) -> list[str]:
 
 def resolve_motion(name_or_path: str | os.PathLike[str]) -> Path:
     """A motion name (user store ``motions/``, then the built-ins) or a path -> an existing file."""
-    from glovedrv.profile.io import user_store_dir
+    from glovedrv.profile.io import resolve_file, user_store_dir
 
-    s = str(name_or_path)
-    p = Path(s)
-    if p.suffix in (".yaml", ".yml") or os.sep in s or p.exists():
-        if not p.is_file():
-            raise ProfileError("motion file not found", path=s)
-        return p
-    if not s or not all(c.isalnum() or c in "_-." for c in s):
-        raise ProfileError("not a motion name (letters, digits, _ - .) or a .yaml path", path=s or "''")
-    for d in (user_store_dir() / "motions", builtin_motions_dir()):
-        c = d / f"{s}.yaml"
-        if c.is_file():
-            return c
-    raise ProfileError(f"no motion named {s!r} (built-ins: {', '.join(list_motions()) or 'none'})", path=s)
+    def check(s: str) -> None:
+        if not s or not all(c.isalnum() or c in "_-." for c in s):
+            raise ProfileError("not a motion name (letters, digits, _ - .) or a .yaml path", path=s or "''")
+
+    return resolve_file(name_or_path, [(user_store_dir() / "motions", None), (builtin_motions_dir(), None)],
+                        check=check, missing="motion file not found", exists=Path.is_file,
+                        unknown=lambda s: f"no motion named {s!r} (built-ins: {', '.join(list_motions()) or 'none'})")
 
 
 @dataclass(frozen=True)
