@@ -75,14 +75,14 @@ def test_combiner_picks_per_finger_and_passes_answers_on():
         comb.combine(ctx(features(k, vis), []), strats)
     got = comb.combine(ctx(features(5, [True, True, False, True, True]), []), strats)
     assert {r: a.source for r, a in got.items()} == {0: "ik", 1: "ik", 2: "shadow", 3: "ik", 4: "ik"}
-    assert got[2].extra["why"] == "recent"
+    assert got[2].why == "recent"
     fingers, answers_seen = strats["shadow"].calls[-1]
     assert fingers == [2] and set(answers_seen) == {0, 1, 3, 4}  # the visible answers come first
     # hidden for longer than max_age_s -> tables; the thumb goes to aspect_table, fingers to table
     t_late = 5 + int(FPS * 1.5)
     strats = strategies()
     got = comb.combine(ctx(features(t_late, [False, True, False, True, True]), []), strats)
-    assert got[2].source == "table" and got[2].extra["why"] == "stale"
+    assert got[2].source == "table" and got[2].why == "stale"
     assert got[0].source == "aspect_table"
 
 
@@ -91,12 +91,12 @@ def test_combiner_silhouette_change_and_fallbacks():
     strats = strategies(shadow=[], continuation=[])  # temporal strategies cannot answer
     comb.combine(ctx(features(0, [True] * 5), []), strats)
     got = comb.combine(ctx(features(1, [True, False, True, True, True]), []), strats)
-    assert got[1].source == "table" and got[1].extra["why"] == "recent"  # fell through to the tables
+    assert got[1].source == "table" and got[1].why == "recent"  # fell through to the tables
     comb.reset()
     strats = strategies()
     comb.combine(ctx(features(0, [True] * 5, sil(20000, 700)), []), strats)
     got = comb.combine(ctx(features(1, [True, False, True, True, True], sil(15000, 700)), []), strats)
-    assert got[1].source == "table" and got[1].extra["why"] == "silhouette"
+    assert got[1].source == "table" and got[1].why == "silhouette"
     strats = strategies(ik=[], table=[], aspect_table=[])
     got = comb.combine(ctx(features(2, [True] * 5), []), strats)
     assert all(a.source == "hold" for a in got.values())  # nothing else answered

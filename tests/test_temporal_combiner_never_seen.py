@@ -31,7 +31,7 @@ def test_stale_strategies_learn_which_hidden_fingers_were_never_seen():
     comb = TemporalCombiner(replace(BEST_POLICY, size_adapt=False))
     s = strategies()
     got = comb.combine(ctx(0, [True, True, False, False, True], {"user": 1}), s)  # 2, 3 hidden from the start
-    assert got[2].extra["why"] == "stale"
+    assert got[2].why == "stale"
     assert s["aspect_table"].seen[-1][1] == frozenset({2, 3})
     assert comb.last_never_seen == frozenset({2, 3})
     assert all(not unseen for _, unseen in s["ik"].seen)  # only the stale group is told

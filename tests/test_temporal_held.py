@@ -39,10 +39,10 @@ def test_unchanged_silhouette_keeps_the_temporal_answer_past_max_age():
     late = int(FPS * 1.5)  # hidden 1.5 s > max_age_s (1 s)
     frames = [(0, [True] * 5, 20000.0)] + [(k, HIDE, 20000.0) for k in range(1, late + 1)]
     got = run(TemporalCombiner(BEST_POLICY), strats(), frames)
-    assert got[2].source == "hold" and got[2].extra["why"] == "held"
+    assert got[2].source == "hold" and got[2].why == "held"
     # the thesis policy has no such group: the tables answer
     got = run(TemporalCombiner(THESIS_POLICY), strats(), frames)
-    assert got[2].source == "table" and got[2].extra["why"] == "stale"
+    assert got[2].source == "table" and got[2].why == "stale"
 
 
 def test_a_changed_silhouette_or_a_broken_chain_goes_to_the_tables():
@@ -50,7 +50,7 @@ def test_a_changed_silhouette_or_a_broken_chain_goes_to_the_tables():
     # the silhouette changed since the tip was last seen
     frames = [(0, [True] * 5, 20000.0)] + [(k, HIDE, 17000.0) for k in range(1, late + 1)]
     got = run(TemporalCombiner(BEST_POLICY), strats(), frames)
-    assert got[2].source == "posture" and got[2].extra["why"] == "stale"
+    assert got[2].source == "posture" and got[2].why == "stale"
     # the silhouette changed for a while and came back: the tables answered in between, the chain is broken
     frames = [(0, [True] * 5, 20000.0)] + [(k, HIDE, 17000.0 if 5 <= k < 10 else 20000.0)
                                            for k in range(1, late + 1)]
@@ -60,7 +60,7 @@ def test_a_changed_silhouette_or_a_broken_chain_goes_to_the_tables():
     # no temporal strategy could answer (no history): the tables did, so past max_age no hold either
     frames = [(0, [True] * 5, 20000.0)] + [(k, HIDE, 20000.0) for k in range(1, late + 1)]
     got = run(TemporalCombiner(BEST_POLICY), strats(shadow_plus=[], continuation_plus=[]), frames)
-    assert got[2].source == "posture" and got[2].extra["why"] == "stale"
+    assert got[2].source == "posture" and got[2].why == "stale"
     # the tip is seen again: the chain restarts
     comb = TemporalCombiner(BEST_POLICY)
     s = strats(shadow_plus=[], continuation_plus=[])
@@ -68,4 +68,4 @@ def test_a_changed_silhouette_or_a_broken_chain_goes_to_the_tables():
     s = strats()
     frames2 = [(late + 1, [True] * 5, 20000.0)] + [(k, HIDE, 20000.0) for k in range(late + 2, 2 * late + 3)]
     got = run(comb, s, frames2)
-    assert got[2].source == "hold" and got[2].extra["why"] == "held"
+    assert got[2].source == "hold" and got[2].why == "held"

@@ -157,20 +157,23 @@ def test_fingers_staying_out_while_the_others_curl_stay_open(hand, camera, regis
 
 
 def test_completed_features_grow_the_silhouette_by_what_lies_beyond_the_border():
-    from glovedrv.estimation.strategy import FingerAnswer
+    from glovedrv.estimation.strategy import BeyondBorder, FingerAnswer
     from glovedrv.temporal.out_of_view import completed_features
     from glovedrv.types import Features, SilhouetteFeatures
 
     sil = SilhouetteFeatures(100.0, 1e6, 5000.0, 40.0, 1e4, 300.0, 120.0, 100.0, 1.2)
     feats = Features(seq=0, timestamp_ns=0, image_size=(640, 480), marker=None, tips_px=np.zeros((5, 2)),
                      tip_visible=np.zeros(5, bool), silhouette=sil)
-    out = {"beyond_border_mm": 30.0, "beyond_area_mm2": 500.0, "beyond_height_px": 60.0}
-    answers = {2: FingerAnswer(np.zeros(4), SOURCE, 0.5, out), 3: FingerAnswer(np.zeros(4), "table", 0.5, out)}
+    out = BeyondBorder(length_mm=30.0, area_mm2=500.0, height_px=60.0)
+    answers = {2: FingerAnswer(np.zeros(4), SOURCE, 0.5, beyond_border=out),
+               3: FingerAnswer(np.zeros(4), "table", 0.5, beyond_border=out)}
     got = completed_features(feats, answers).silhouette
     assert got.area_mm2 == pytest.approx(5500.0) and got.area_px == pytest.approx(110.0)
     assert got.perimeter_mm == pytest.approx(360.0)  # one finger: both sides of its part beyond the border
     assert got.aspect > sil.aspect and got.height_px > sil.height_px
     assert completed_features(feats, {3: answers[3]}) is feats  # nothing out of view: unchanged
+    diag = {2: FingerAnswer(np.zeros(4), SOURCE, 0.5, {"beyond_border_mm": 30.0})}  # extra is never decided on
+    assert completed_features(feats, diag) is feats
 
 
 def test_finger_out_of_view_from_the_first_frame_answers_a_relaxed_open_finger(hand, camera, registry):

@@ -57,7 +57,7 @@ class Table:
         self.tf = float(np.asarray(total_flexion_pt(self.angles, PROF)).reshape(-1)[0])
 
     def estimate(self, c, fingers):
-        return {r: FingerAnswer(self.angles[r].copy(), "table", 0.5, {"total_flexion_pt": self.tf})
+        return {r: FingerAnswer(self.angles[r].copy(), "table", 0.5, total_flexion_pt=self.tf)
                 for r in fingers if r > 0}
 
     def reset(self):

@@ -226,7 +226,7 @@ class TableStrategy:
                 else:  # the finger's own coupling (synergy.mp_from_pip_fingers)
                     mp = min(max(lin[0] * pip, lin[1]), lin[2])
                 row = done[g] = [mp, 0.0, pip, self.k_f[i - 1] * pip]
-            out[i] = FingerAnswer(np.array(row), "table", conf, {"total_flexion_pt": tf, "finger_flexion_pct": rest})
+            out[i] = FingerAnswer(np.array(row), "table", conf, {"finger_flexion_pct": rest}, total_flexion_pt=tf)
         return out
 
 

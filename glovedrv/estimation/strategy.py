@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -32,6 +32,20 @@ if TYPE_CHECKING:
 FingerAngles = npt.NDArray[np.float64]  # (4,) degrees, one finger's joints in the joint order of docs/conventions.md
 
 
+Why = Literal["", "visible", "recent", "held", "stale", "silhouette", "fallback"]
+"""The combiner's group that answered a finger (docs/temporal.md); ``""`` before the combiner has placed it."""
+
+
+@dataclass(frozen=True)
+class BeyondBorder:
+    """The part of a long finger that reaches past the image border (an out-of-view answer): its length along
+    the finger, its area (2 x the finger's radius x the length) and the image height it would add."""
+
+    length_mm: float
+    area_mm2: float
+    height_px: float
+
+
 @dataclass(frozen=True)
 class FingerAnswer:
     """One finger's answer from one strategy.
@@ -39,14 +53,22 @@ class FingerAnswer:
     ``angles_deg``: (4,) degrees in the finger's joint order (thumb:
     cm_palmar, cm_radial, mp, ip; others: mp_flex, mp_abd, pip, dip). The
     estimator clamps them to the profile's limits afterwards.
-    ``extra`` carries strategy-specific by-products (e.g. ``tip_mm``: the 3-D tip
-    IK aimed at, hand frame; ``residual_px``) for later strategies and debugging.
+
+    What later steps decide on has a typed field: ``why``, the combiner's group that answered (set by the
+    combiner); ``total_flexion_pt``, the four-finger total flexion (0..400 pt) a table answer was read at
+    (the posture prior's saturation rule reads it); ``beyond_border``, the part of an out-of-view finger past
+    the image border (the combiner grows the silhouette by it).
+    ``extra`` is free-form diagnostics (e.g. ``goal_base_mm``: the 3-D point IK aimed at, hand frame;
+    ``residual_px``) for logs, tests and plugins; nothing in glovedrv decides on it.
     """
 
     angles_deg: FingerAngles
     source: str
     confidence: float  # 0..1
     extra: Mapping[str, Any] = field(default_factory=dict)
+    why: Why = ""
+    total_flexion_pt: float | None = None
+    beyond_border: BeyondBorder | None = None
 
 
 @dataclass(frozen=True)

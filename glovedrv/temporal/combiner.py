@@ -34,7 +34,7 @@ unrelated still. The posture prior reads it (its saturation rule, docs/temporal.
 hidden finger has been seen.
 
 Each answer keeps the ``source`` and ``confidence`` its strategy gave; the combiner adds
-``extra["why"]`` (``visible`` / ``recent`` / ``held`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
+its group as ``why`` (``visible`` / ``recent`` / ``held`` / ``stale`` / ``silhouette`` / ``fallback``). A strategy the
 registry does not have is skipped, so a policy may name optional ones.
 """
 
@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy, Why
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.temporal.out_of_view import SOURCE as OUT_OF_VIEW
 from glovedrv.temporal.out_of_view import completed_features
@@ -134,7 +134,7 @@ class TemporalCombiner:
         self._t_last: float | None = None
         self._out_seen = [False] * 5  # answered out_of_view since the start / last cut (its state was observed)
         self._chain = [False] * 5  # answered by the recent / held group every frame since its tip was last seen
-        self.last_groups: dict[int, str] = {}
+        self.last_groups: dict[int, Why] = {}
         self.last_never_seen: frozenset[int] = frozenset()  # hidden rows not seen since the start / last cut
 
     def _silhouette(self, ctx: EstimationContext) -> tuple[float, float] | None:
@@ -143,7 +143,7 @@ class TemporalCombiner:
             return None
         return float(s.area_mm2), float(s.perimeter_mm)
 
-    def groups(self, ctx: EstimationContext) -> dict[int, str]:
+    def groups(self, ctx: EstimationContext) -> dict[int, Why]:
         """Classify the five fingers for this frame (and update the per-finger memory)."""
         t = ctx.features.timestamp_ns / 1e9
         if self._t_last is not None and t < self._t_last:
@@ -153,7 +153,7 @@ class TemporalCombiner:
             ctx.hand.temporal.continuation.max_age_s
         sil = self._silhouette(ctx)
         vis = np.asarray(ctx.features.tip_visible, dtype=bool)
-        out: dict[int, str] = {}
+        out: dict[int, Why] = {}
         for r in range(5):
             if vis[r]:
                 self._t_seen[r], self._sil_seen[r] = t, sil
@@ -230,7 +230,7 @@ class TemporalCombiner:
 
     def _refine(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy],
                 answers: dict[int, FingerAnswer]) -> None:
-        rows = [r for r in range(1, 5) if r in answers and answers[r].extra.get("why") in ("stale", "silhouette")
+        rows = [r for r in range(1, 5) if r in answers and answers[r].why in ("stale", "silhouette")
                 and answers[r].source != OUT_OF_VIEW]
         for name in self.policy.refine:
             strat = strategies.get(name)
@@ -261,7 +261,7 @@ class TemporalCombiner:
             return ctx
 
     def _run(self, ctx: EstimationContext, strategies: Mapping[str, OcclusionStrategy], names: Sequence[str],
-             rows: list[int], answers: dict[int, FingerAnswer], why: Mapping[int, str]) -> None:
+             rows: list[int], answers: dict[int, FingerAnswer], why: Mapping[int, Why]) -> None:
         for name in names:
             todo = [r for r in rows if r not in answers]
             if not todo:
@@ -272,7 +272,7 @@ class TemporalCombiner:
             got = strat.estimate(fast_replace(ctx, answers=dict(answers)), todo)
             for r, ans in got.items():
                 if r in todo:
-                    answers[r] = fast_replace(ans, extra={**ans.extra, "why": why.get(r, "")})
+                    answers[r] = fast_replace(ans, why=why.get(r, ""))
 
 
 @hookimpl

@@ -64,7 +64,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glovedrv.estimation.handsize import OPEN_POSE_DEG
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.estimation.strategy import BeyondBorder, EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.geometry import project, to_camera
@@ -407,9 +407,8 @@ class OutOfViewStrategy:
             n = self._frames_out[r] = self._frames_out[r] + 1
             conf = max(s.min_confidence, ref.confidence * s.decay_per_frame ** n)
             out[r] = FingerAnswer(angles, SOURCE, conf, {
-                "frames_out_of_view": n, "border_reach_mm": border[r], "synergy_share": share,
-                "beyond_border_mm": beyond, "beyond_area_mm2": 2.0 * float(self.finger_radius_mm[r]) * beyond,
-                "beyond_height_px": beyond * px_per_mm})
+                "frames_out_of_view": n, "border_reach_mm": border[r], "synergy_share": share},
+                beyond_border=BeyondBorder(beyond, 2.0 * float(self.finger_radius_mm[r]) * beyond, beyond * px_per_mm))
         return out
 
 def held_with_neighbours(shares: Mapping[int, float]) -> dict[int, float]:
@@ -431,19 +430,19 @@ def held_with_neighbours(shares: Mapping[int, float]) -> dict[int, float]:
 
 def completed_features(features: Features, answers: Mapping[int, FingerAnswer]) -> Features:
     """``features`` with the silhouette grown by the parts of the out-of-view long fingers beyond the border
-    (their answers' ``extra``: ``beyond_border_mm``, ``beyond_area_mm2``, ``beyond_height_px``), so the silhouette
+    (their answers' :class:`~glovedrv.estimation.strategy.BeyondBorder`), so the silhouette
     strategies read a whole hand, not one the frame cuts short. Area: + each finger's part beyond the border;
     hull perimeter: + the lengths of the outermost two (one finger: twice its length); height (and aspect): + the
     longest. The same object when no long finger reaches beyond the border."""
     sil = features.silhouette
-    parts = [(r, a.extra) for r, a in sorted(answers.items()) if a.source == SOURCE and r > 0
-             and a.extra.get("beyond_border_mm", 0.0) > 0.0]
+    parts = [b for r, a in sorted(answers.items()) if a.source == SOURCE and r > 0
+             and (b := a.beyond_border) is not None and b.length_mm > 0.0]
     if sil is None or not parts or not (sil.area_mm2 > 0 and sil.perimeter_mm > 0 and sil.height_px > 0):
         return features
-    area = sil.area_mm2 + sum(float(x["beyond_area_mm2"]) for _, x in parts)
-    perim = sil.perimeter_mm + float(parts[0][1]["beyond_border_mm"]) + float(parts[-1][1]["beyond_border_mm"])
+    area = sil.area_mm2 + sum(float(b.area_mm2) for b in parts)
+    perim = sil.perimeter_mm + float(parts[0].length_mm) + float(parts[-1].length_mm)
     ka, kp = area / sil.area_mm2, perim / sil.perimeter_mm
-    kh = (sil.height_px + HEIGHT_SHARE * max(float(x["beyond_height_px"]) for _, x in parts)) / sil.height_px
+    kh = (sil.height_px + HEIGHT_SHARE * max(float(b.height_px) for b in parts)) / sil.height_px
     grown = dataclasses.replace(sil, area_px=sil.area_px * ka, area_norm=sil.area_norm * ka, area_mm2=area,
                                 hull_perimeter_px=sil.hull_perimeter_px * kp, perimeter_norm=sil.perimeter_norm * kp,
                                 perimeter_mm=perim, height_px=sil.height_px * kh, aspect=sil.aspect * kh)

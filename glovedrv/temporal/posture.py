@@ -498,7 +498,7 @@ class PostureStrategy:
         ``unseen`` (no sighting since the start / last cut) ``defer_unseen`` (docs/temporal.md, "No history")."""
         if not rows or self._tf is None:
             return []
-        tf = next((got.extra.get("total_flexion_pt") for got in fb.values()), None)
+        tf = next((got.total_flexion_pt for got in fb.values()), None)
         if tf is None or not float(tf) >= pt:
             return []
         rule = {r: self.defer_unseen if r in unseen else self.defer_saturated for r in rows}
