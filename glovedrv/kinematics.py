@@ -26,7 +26,8 @@ it toward +z (the palm side) and, for long fingers, positive ``mp_abd`` toward
 ``base_mm`` and ``base_splay_deg``; a left hand is the mirror image (x -> -x).
 
 What is here: :func:`forward` (every joint of many hands, hand frame) and its per-frame fast paths
-(:func:`finger_points`, :class:`HandFk`), the generic chains they are tested against
+(:func:`finger_points`, :class:`HandFk`; several long fingers' candidates at once: :func:`flexion_plane`,
+:func:`flexion_plane_axes`, :func:`long_finger_points`), the generic chains they are tested against
 (:func:`forward_reference`), the thesis's closed forms (eq. 2.4, 2.5), and one chain in its own base
 frame for the inverse kinematics (:func:`plane_tip`, :func:`finger_tip_base`, :func:`thumb_tip_base`,
 :func:`thumb_frames`; :mod:`glovedrv.ik`).
@@ -34,6 +35,7 @@ frame for the inverse kinematics (:func:`plane_tip`, :func:`finger_tip_base`, :f
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -364,6 +366,47 @@ def finger_points(geom: HandGeometry, row: int, angles_deg: Arr) -> Arr:
     if geom.mirror:
         pts[..., 0] *= -1.0
     return pts
+
+
+def flexion_plane(lengths: Arr, angles_deg: Arr, midpoints: bool = False) -> tuple[Arr, Arr]:
+    """Long fingers' joints in their flexion planes: (..., 4) angles [mp_flex, mp_abd, pip, dip] degrees and
+    (..., 3) segment lengths (broadcast against them) -> (u, v), each (..., 3): the PIP, DIP and tip, mm along
+    the finger's rest direction and toward the palm (abduction turns that plane about the base:
+    :func:`flexion_plane_axes`). ``midpoints``: (..., 7) -- every joint from the base, then the three segments'
+    midpoints. Candidates whose abduction alone changes share these (the many-candidate searches)."""
+    t = np.radians(np.asarray(angles_deg, dtype=float))
+    ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (..., 3) mp, mp+pip, mp+pip+dip
+    u, v = np.cumsum(lengths * np.cos(ang), axis=-1), np.cumsum(lengths * np.sin(ang), axis=-1)
+    if not midpoints:
+        return u, v
+    z = np.zeros((*u.shape[:-1], 1))
+    u, v = np.concatenate([z, u], axis=-1), np.concatenate([z, v], axis=-1)
+    return (np.concatenate([u, 0.5 * (u[..., :3] + u[..., 1:])], axis=-1),
+            np.concatenate([v, 0.5 * (v[..., :3] + v[..., 1:])], axis=-1))
+
+
+def flexion_plane_axes(base_rot: Arr, abd_deg: Arr) -> tuple[Arr, Arr]:
+    """MP abduction (R, n) degrees of R long fingers with base rotations ``base_rot`` (R, 3, 3) -> the axes
+    (du, dv) of their flexion planes in the hand frame (before a left hand's mirroring), each (R, n, 3): a point
+    (u, v) of :func:`flexion_plane` lies at base + u du + v dv."""
+    ab = np.radians(np.asarray(abd_deg, dtype=float))[..., None]
+    du = np.sin(ab) * base_rot[:, None, :, 0] + np.cos(ab) * base_rot[:, None, :, 1]
+    return du, np.broadcast_to(base_rot[:, None, :, 2], du.shape)
+
+
+def long_finger_points(geom: HandGeometry, rows: Sequence[int], angles_deg: Arr) -> Arr:
+    """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip), mm:
+    :func:`finger_points` of several long fingers at once, from :func:`flexion_plane` and
+    :func:`flexion_plane_axes`."""
+    t = np.asarray(angles_deg, dtype=float)
+    r = np.asarray(rows)
+    u, v = flexion_plane(np.asarray(geom.lengths, dtype=float)[r][:, None, :], t)
+    du, dv = flexion_plane_axes(np.asarray(geom.base_rot, dtype=float)[r], t[..., 1])
+    base = np.asarray(geom.base_pos, dtype=float)[r][:, None, None, :]
+    pts = np.empty((*t.shape[:2], 4, 3))
+    pts[:, :, 0] = base[:, :, 0]
+    pts[:, :, 1:] = base + u[..., None] * du[:, :, None, :] + v[..., None] * dv[:, :, None, :]
+    return pts * np.array([-1.0 if geom.mirror else 1.0, 1.0, 1.0])
 
 
 class HandFk:

@@ -7,7 +7,7 @@ import pytest
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.frontend import FrontEnd
-from glovedrv.kinematics import HandGeometry, finger_points
+from glovedrv.kinematics import HandGeometry, finger_points, long_finger_points
 from glovedrv.pose import Pose, WristPose
 from glovedrv.profile.scale import scaled
 from glovedrv.render.camera import SyntheticCamera
@@ -34,7 +34,7 @@ def test_batched_long_finger_joints_equal_finger_points(name):
     model = OutlineModel(load_hand_profile(name))
     a = np.random.default_rng(1).uniform([0, -20, 0, 0], [90, 20, 100, 80], (4, 7, 4))
     ref = np.stack([finger_points(model.geom, r, a[r - 1]) for r in range(1, 5)])
-    np.testing.assert_allclose(model.long_finger_joints([1, 2, 3, 4], a), ref, atol=1e-9)
+    np.testing.assert_allclose(long_finger_points(model.geom, [1, 2, 3, 4], a), ref, atol=1e-9)
 
 
 @pytest.mark.parametrize("pose", [(5.0, 5.0, 3.0), (45.0, 50.0, 30.0), (80.0, 100.0, 60.0)])

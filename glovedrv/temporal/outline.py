@@ -59,7 +59,7 @@ from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import MP_ABD
-from glovedrv.kinematics import HandFk, HandGeometry
+from glovedrv.kinematics import HandFk, HandGeometry, flexion_plane, flexion_plane_axes
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
 from glovedrv.synergy import dip_ratios, own_dip_ratios
@@ -148,39 +148,10 @@ class OutlineModel:
         """(..., 4, 3) joints -> (..., 7, 3) joints and segment midpoints."""
         return np.concatenate([joints, 0.5 * (joints[..., :3, :] + joints[..., 1:, :])], axis=-2)
 
-    def long_finger_joints(self, rows: Sequence[int], angles_deg: Arr) -> Arr:
-        """(R, n, 4) angles of long fingers ``rows`` -> (R, n, 4, 3) hand-frame joints (base, PIP, DIP, tip);
-        :func:`glovedrv.kinematics.finger_points` for several fingers at once."""
-        t = np.asarray(angles_deg, dtype=float)
-        u, v = self.flexion_plane(rows, t)
-        du, dv = self._plane_axes(rows, t[..., 1])
-        base = self._base[np.asarray(rows)][:, None, None, :]
-        pts = np.empty((*t.shape[:2], 4, 3))
-        pts[:, :, 0] = base[:, :, 0]
-        pts[:, :, 1:] = base + u[..., None] * du[:, :, None, :] + v[..., None] * dv[:, :, None, :]
-        return pts * self._sign
-
     def flexion_plane(self, rows: Sequence[int], angles_deg: Arr, midpoints: bool = False) -> tuple[Arr, Arr]:
-        """(R, n, 4) angles -> (u, v), each (R, n, 3): the PIP, DIP and tip in the finger's flexion plane, mm
-        along the finger's rest direction and toward the palm (abduction turns that plane about the base).
-        ``midpoints``: (R, n, 7) -- every joint from the base, then the segments' midpoints (:meth:`_points`)."""
-        t = np.radians(np.asarray(angles_deg, dtype=float))
-        ang = np.cumsum(t[..., [0, 2, 3]], axis=-1)  # (R, n, 3) mp, mp+pip, mp+pip+dip
-        lf = self._len[np.asarray(rows)][:, None, :]
-        u, v = np.cumsum(lf * np.cos(ang), axis=-1), np.cumsum(lf * np.sin(ang), axis=-1)
-        if not midpoints:
-            return u, v
-        z = np.zeros((*u.shape[:-1], 1))
-        u, v = np.concatenate([z, u], axis=-1), np.concatenate([z, v], axis=-1)
-        return (np.concatenate([u, 0.5 * (u[..., :3] + u[..., 1:])], axis=-1),
-                np.concatenate([v, 0.5 * (v[..., :3] + v[..., 1:])], axis=-1))
-
-    def _plane_axes(self, rows: Sequence[int], abd_deg: Arr) -> tuple[Arr, Arr]:
-        """Abduction (R, n) -> the flexion plane's axes in the hand frame (before mirroring), each (R, n, 3)."""
-        ab = np.radians(np.asarray(abd_deg, dtype=float))[..., None]
-        rb = self._rb[np.asarray(rows)]  # (R, 3, 3)
-        du = np.sin(ab) * rb[:, None, :, 0] + np.cos(ab) * rb[:, None, :, 1]
-        return du, np.broadcast_to(rb[:, None, :, 2], du.shape)
+        """:func:`glovedrv.kinematics.flexion_plane` of (R, n, 4) angles of long fingers ``rows``: (u, v), each
+        (R, n, 3), or (R, n, 7) with ``midpoints`` (in the order of :meth:`_points`)."""
+        return flexion_plane(self._len[np.asarray(rows)][:, None, :], angles_deg, midpoints)
 
     def reach_in_plane(self, rows: Sequence[int], u: Arr, v: Arr, abd_deg: Arr, rotation: Arr,
                        position_mm: Arr, points: Sequence[int] = tuple(range(7))) -> Arr:
@@ -188,7 +159,7 @@ class OutlineModel:
         each candidate's reach into its own strip (the per-frame work of a fixed candidate set). ``points``:
         which of the 7 the arrays hold (their last axis), in that order."""
         rows_a = np.asarray(rows)
-        du, dv = self._plane_axes(rows, abd_deg)
+        du, dv = flexion_plane_axes(self._rb[rows_a], abd_deg)
         b = self._base[rows_a]
         xyz = [self._sign[k] * (b[:, None, None, k] + u * du[..., k:k + 1] + v * dv[..., k:k + 1]) for k in range(3)]
         x, y, s = self._plane_xyz(*xyz, rotation, position_mm)
