@@ -18,7 +18,9 @@ What happens to a joint that is not a finite number is the caller's choice (``no
 - ``"lower"``: NaN becomes the lower limit, inf the nearer bound (the estimate's assembly);
 - ``"keep"``: NaN stays NaN (a marker of "not set" that a later step fills), inf the nearer bound.
 
-In the frame's path the combiner's answers are clamped once, where they become an estimate
+Strategies searching candidates along flexion keep them within the ranges alone (:meth:`JointLimits.clip_ranges`,
+:meth:`JointLimits.clip_joint`) and leave eq. 2.1 to that one clamp. In the frame's path the combiner's answers are
+clamped once, where they become an estimate
 (:meth:`glovedrv.pipeline.EstimationPipeline.estimate_features`); strategies and solvers clamp only
 their own intermediate candidates, and the output stage (:class:`glovedrv.temporal.hold.OutputStage`)
 applies the same limits once more after its filter, which can leave the narrowed abduction range.
@@ -169,6 +171,19 @@ class JointLimits:
             alo, ahi = self.abduction_bounds1(row, out[MP_FLEX])
             out[MP_ABD] = min(max(out[MP_ABD], alo), ahi)
         return np.array(out)
+
+    def clip_ranges(self, row: int, angles_deg: npt.ArrayLike) -> Arr:
+        """(..., 4) angles of finger ``row`` (a new array) within its joints' ranges only, without eq. 2.1 (NaN
+        stays NaN): for candidates searched along flexion, whose narrowing the one clamp of the frame applies."""
+        return np.clip(angles_deg, self.lo[row], self.hi[row])
+
+    def clip_joint(self, row: int, joint: int, values_deg: npt.ArrayLike) -> Arr:
+        """Values of one joint (column ``joint`` of finger ``row``) within that joint's range (NaN stays NaN)."""
+        return np.clip(values_deg, self.lo[row, joint], self.hi[row, joint])
+
+    def clip_joint1(self, row: int, joint: int, value_deg: float) -> float:
+        """:meth:`clip_joint` of one plain float (the per-frame paths; the same arithmetic)."""
+        return min(max(value_deg, self._lo_l[row][joint]), self._hi_l[row][joint])
 
     def clamp_fingers(self, rows: npt.ArrayLike, angles_deg: Arr) -> Arr:
         """Clamp (F, 4) angles of long fingers ``rows`` (F,) (1..4, one per line) to their ranges and eq. 2.1;

@@ -48,3 +48,19 @@ def test_the_thumb_mp_synergy_has_one_form_and_its_plain_float_path_equals_it(ha
     lo, hi = hand.limits_deg.thumb.mp
     np.testing.assert_array_equal(want, np.clip(poly(hand.synergies.thumb_mp_from_cm, cm), lo, hi))  # eq. 4.6
     assert want.min() == lo or want.max() == hi  # the range clamps in this sample
+
+
+def test_range_clips_equal_np_clip_on_the_limit_arrays_and_skip_the_narrowing(hand):
+    lim = JointLimits.from_profile(hand)
+    rng = np.random.default_rng(9)
+    for row in range(5):
+        a = rng.uniform(-60.0, 160.0, (50, 4))
+        a[0, 1] = np.nan
+        np.testing.assert_array_equal(lim.clip_ranges(row, a), np.clip(a, lim.lo[row], lim.hi[row]))
+        for j in range(4):
+            np.testing.assert_array_equal(lim.clip_joint(row, j, a[:, j]), np.clip(a[:, j], lim.lo[row, j],
+                                                                                    lim.hi[row, j]))
+            np.testing.assert_array_equal([lim.clip_joint1(row, j, v) for v in a[:, j].tolist()],
+                                          lim.clip_joint(row, j, a[:, j]))
+    bent = np.array([[90.0, lim.hi[2, 1], 40.0, 20.0]])  # MP past the narrowing's start, abduction at its maximum
+    assert lim.clip_ranges(2, bent)[0, 1] == lim.hi[2, 1] > lim.clamp_finger(2, bent)[0, 1]

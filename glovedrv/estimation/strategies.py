@@ -34,7 +34,7 @@ from glovedrv.ik import fingers as ikm
 from glovedrv.ik.thumb import ThumbModel
 from glovedrv.joints import CM_PALMAR, DIP, FINGERS, MP_FLEX, PIP, T_IP, T_MP
 from glovedrv.kinematics import HandGeometry
-from glovedrv.limits import limit_arrays
+from glovedrv.limits import JointLimits, limit_arrays
 from glovedrv.profile.models import HandProfile
 from glovedrv.settings import Settings
 from glovedrv.synergy import ThumbSynergy, dip_ratios, grasp_pose, thumb_from_total
@@ -149,7 +149,7 @@ class TableStrategy:
         lo, hi = limit_arrays(hand)
         self.full = (hi[1:, DIP] + hi[1:, PIP] + hi[1:, MP_FLEX]).tolist()  # 100 % flexion per finger, deg
         self.k = float(hand.synergies.dip_per_pip)
-        self.lo, self.hi = lo, hi
+        self.limits = JointLimits.from_profile(hand)
         self.hand = hand
         self.mp_cubic = tuple(hand.synergies.mp_from_pip)
         self.mp_lo, self.mp_hi = (float(x) for x in hand.limits_deg.index.mp_flex)  # as synergy.mp_from_pip
@@ -174,7 +174,7 @@ class TableStrategy:
     def pip_for(self, finger: int, tf_pct: float) -> float:
         """PIP (deg) of long finger ``finger`` (1..4) for flexion ``tf_pct`` (0..100 %)."""
         if self.mode == "thesis":
-            return min(max(tf_pct, self.lo[finger, PIP]), self.hi[finger, PIP])  # eq. 3.2
+            return self.limits.clip_joint1(finger, PIP, tf_pct)  # eq. 3.2
         xs, ys = self._inv[finger - 1]
         if tf_pct <= xs[0]:
             return ys[0]

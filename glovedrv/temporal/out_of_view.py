@@ -302,7 +302,7 @@ class OutOfViewStrategy:
         p = np.repeat(start[None], len(_STEPS), axis=0)
         cols = list(FLEX_COLS)
         p[:, cols] = start[cols] + _STEPS[:, None] * (end[cols] - start[cols])
-        return np.clip(p, self.limits.lo[row], self.limits.hi[row])
+        return self.limits.clip_ranges(row, p)
 
     def _reaching(self, ctx: EstimationContext, row: int, pose: Arr, target_mm: float) -> Arr:
         """``pose`` moved toward the outstretched pose just as far as its reach needs to reach ``target_mm``."""
@@ -322,7 +322,7 @@ class OutOfViewStrategy:
         pred = ref.pose_deg.copy()
         cols = list(FLEX_COLS)
         pred[cols] += self.settings.synergy_share * delta.sum(axis=0)[cols]
-        return np.clip(pred, self.limits.lo[row], self.limits.hi[row])
+        return self.limits.clip_ranges(row, pred)
 
     def _share(self, reach: Arr, target_mm: float) -> float:
         """The share of a move (its reach ``reach`` at :data:`_STEPS`) that keeps the finger reaching ``target_mm``,

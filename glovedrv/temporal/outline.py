@@ -58,7 +58,7 @@ from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
 from glovedrv.features.aruco import camera_matrix
 from glovedrv.features.outline import FingerSectors, plane_points
 from glovedrv.hookspecs import Register, hookimpl
-from glovedrv.joints import MP_ABD
+from glovedrv.joints import DIP, MP_ABD
 from glovedrv.kinematics import HandFk, HandGeometry, flexion_plane, flexion_plane_axes
 from glovedrv.limits import JointLimits
 from glovedrv.profile.models import CameraProfile, HandProfile
@@ -239,7 +239,7 @@ class OutlineStrategy:
                                      indexing="ij")
             c = np.zeros((mp.size, 4))
             c[:, 0], c[:, 2] = mp.ravel(), pip.ravel()
-            c[:, 3] = np.clip(k.ravel() * pip.ravel(), lo[r, 3], hi[r, 3])
+            c[:, 3] = self.limits.clip_joint(r + 1, DIP, k.ravel() * pip.ravel())
             out.append(c)
         return np.stack(out)
 
@@ -421,7 +421,7 @@ class OutlineStrategy:
         for i, r in enumerate(rows):
             if np.abs(moves[i]).max() < 1e-9:
                 continue
-            best = np.clip(cur[r] + moves[i], self.limits.lo[r], self.limits.hi[r])
+            best = self.limits.clip_ranges(r, cur[r] + moves[i])
             a = answers[r]
             move = (float(moves[i, 0]), float(moves[i, 2]), float(moves[i, 3]))
             out[r] = fast_replace(a, angles_deg=best, extra={**a.extra, "outline_move_deg": move})
