@@ -213,7 +213,7 @@ class EstimationPipeline:
         if wrist is None and features.marker is not None:
             wrist = features.marker.wrist()
         return EstimationContext(features, self.hand, self.geom, self.camera, {}, tuple(self.history),
-                                 self.tables, self.ctx.settings, wrist)
+                                 self.tables, self.ctx.settings, wrist, strategies=self.strategies)
 
     def estimate_features(self, features: Features) -> Estimate:
         """One frame's features -> the combined, clamped estimate (before the output stage); appended to

@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.hookspecs import ComponentContext
 from glovedrv.kinematics import HandGeometry
 from glovedrv.limits import JointLimits
 from glovedrv.pose import WristPose
 from glovedrv.profile.io import load_camera_profile, load_hand_profile
 from glovedrv.synergy import finger_flexion_pct
-from glovedrv.temporal.posture import PostureModel, PostureStrategy, build_posture_model, grasp_library
+from glovedrv.temporal.posture import (
+    PostureModel,
+    PostureStrategy,
+    build_posture_model,
+    grasp_library,
+    make_posture_strategy,
+)
 from glovedrv.types import Features, MarkerPose, SilhouetteFeatures
 
 PROF = load_hand_profile("default_right")
@@ -90,3 +99,21 @@ def test_sparse_query_leans_on_the_fallback(model):
     assert strat.estimate(no_sil, [1]) == {}
     with pytest.raises(ValueError):
         PostureStrategy(PROF)
+
+
+def test_a_named_fallback_is_the_pipelines_registered_strategy(model):
+    """``fallback="table"`` (the registered factory's) leans on the strategy of that name in ``ctx.strategies``,
+    the same answers as that strategy handed in; without one there the prior answers alone."""
+    far = SilhouetteFeatures(0, 0, 1e6, 0, 0, 1e5, 0, 0, 9.0)  # no posture looks like this: the fallback decides
+    c = ctx_for(model, 5, [False] * 5, {})
+    c = EstimationContext(Features(0, 0, (640, 480), c.features.marker, np.zeros((5, 2)), np.zeros(5, bool), far),
+                          PROF, GEOM, CAM, {}, (), None)
+    given = PostureStrategy(PROF, model, fallback=Const(33.0)).estimate(c, [1, 2])
+    named = PostureStrategy(PROF, model, fallback="table")
+    got = named.estimate(dataclasses.replace(c, strategies={"table": Const(33.0)}), [1, 2])
+    for r in (1, 2):
+        np.testing.assert_array_equal(got[r].angles_deg, given[r].angles_deg)
+    alone = named.estimate(c, [1, 2])  # no strategy named "table" in this context
+    assert not np.allclose(alone[1].angles_deg, 33.0, atol=0.1)
+    built = make_posture_strategy(ComponentContext(PROF, CAM, {"posture_model": model}))
+    assert built.fallback == "table"  # found through the registered strategies, not built beside them

@@ -84,6 +84,9 @@ class EstimationContext:
     :func:`wrist_of` then derives it).
     ``never_seen``: hidden fingers (rows) whose tips were not seen since the start or the last cut;
     the temporal combiner sets it for its stale group (empty otherwise).
+    ``strategies``: the pipeline's strategies by name (those registered through
+    ``glovedrv_register_occlusion_strategies``, the mapping the combiner runs), for a strategy that leans on
+    another (the posture prior on ``table``); empty when the context was built outside a pipeline.
     """
 
     features: Features
@@ -96,6 +99,7 @@ class EstimationContext:
     settings: Any = None  # glovedrv.settings.Settings
     wrist: WristPose | None = None
     never_seen: frozenset[int] = frozenset()
+    strategies: Mapping[str, OcclusionStrategy] = field(default_factory=dict)
 
 
 def wrist_of(ctx: EstimationContext) -> WristPose | None:

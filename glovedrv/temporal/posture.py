@@ -174,12 +174,17 @@ def _store(base: Arr, per: list[Arr], hidden: list[Arr] | None) -> ColumnStore:
 
 
 class PostureStrategy:
-    """Hidden fingers as the k-nearest-postures mean given the silhouette, the wrist and the answered fingers."""
+    """Hidden fingers as the k-nearest-postures mean given the silhouette, the wrist and the answered fingers.
+
+    ``fallback``: the strategy blended in where the library is sparse (and answering while the model loads):
+    a strategy object, or the name of one of the pipeline's registered strategies (``ctx.strategies``; the
+    registered ``posture`` uses ``"table"``); None: the prior alone."""
 
     name = "posture"
 
     def __init__(self, prof: HandProfile, model: PostureModel | None = None, *, camera: CameraProfile | None = None,
-                 k: int = 64, local_linear: bool = True, ridge: float = 1.0, fallback: OcclusionStrategy | None = None,
+                 k: int = 64, local_linear: bool = True, ridge: float = 1.0,
+                 fallback: OcclusionStrategy | str | None = None,
                  dense_distance: float = 1.5, aggregate: str = "median", defer_saturated: str = "both",
                  defer_unseen: str = "table") -> None:
         if model is None and camera is None:
@@ -336,8 +341,13 @@ class PostureStrategy:
 
     def reset(self) -> None:
         self._knn.reset()
-        if self.fallback is not None:
+        if self.fallback is not None and not isinstance(self.fallback, str):  # a registered one: its owner resets it
             self.fallback.reset()
+
+    def _fallback(self, ctx: EstimationContext) -> OcclusionStrategy | None:
+        """The strategy this one leans on: ``fallback`` itself, or the pipeline's strategy of that name."""
+        fb = self.fallback
+        return ctx.strategies.get(fb) if isinstance(fb, str) else fb
 
     def after_frame(self, history: object = None) -> None:
         """Between frames (the daemon: after the datagrams went out): cut the k-NN block around this frame's
@@ -421,7 +431,8 @@ class PostureStrategy:
         model = self.model
         if model is None:  # loaded / built when first needed, off the frame thread
             self._load_in_background()
-            return self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
+            fallback = self._fallback(ctx)
+            return fallback.estimate(ctx, hidden) if fallback is not None else {}
         # exact k-NN; near the last frame's query it is answered from a block cut between frames (after_frame)
         tree = self._tree(answered)
         dist, idx = self._knn.query(tree, answered, q)
@@ -433,7 +444,8 @@ class PostureStrategy:
         # where the library is sparse around the query, lean on the fallback (the table's equal split)
         nearest = float(dist[0])
         w_post = math.exp(-0.5 * (nearest / self.dense_distance) ** 2)
-        fb = self.fallback.estimate(ctx, hidden) if self.fallback is not None else {}
+        fallback = self._fallback(ctx)
+        fb = fallback.estimate(ctx, hidden) if fallback is not None else {}
         out: dict[int, FingerAnswer] = {}
         rules = (self.defer_saturated, self.defer_unseen)
         sat = self.saturation(ctx.tables) if fb and rules != ("off", "off") else None
@@ -544,11 +556,9 @@ def _stop_loads_at_exit() -> None:
 
 def make_posture_strategy(ctx: Any) -> PostureStrategy:
     """StrategyFactory of ``posture``: the model comes from the ``posture_model`` setting, else from the cache
-    (built in the background on first use; the table strategy answers meanwhile and where the prior is sparse)."""
-    from glovedrv.estimation.strategies import TableStrategy
-
-    return PostureStrategy(ctx.hand, ctx.settings.posture_model, camera=ctx.camera,
-                           fallback=TableStrategy(ctx.hand, ctx.settings))
+    (built in the background on first use; the registered ``table`` strategy, found in the frame's
+    ``ctx.strategies``, answers meanwhile and where the prior is sparse)."""
+    return PostureStrategy(ctx.hand, ctx.settings.posture_model, camera=ctx.camera, fallback="table")
 
 
 @hookimpl
