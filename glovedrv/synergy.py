@@ -137,7 +137,7 @@ class ThumbSynergy:
 
     def mp(self, cm: npt.ArrayLike) -> Arr:
         """eq. 4.6: MP from CM palmar, within the MP range."""
-        return np.clip(poly(list(self.mp_cubic), cm), self.lo[T_MP], self.hi[T_MP])
+        return self.limits.clip_joint(0, T_MP, poly(list(self.mp_cubic), cm))  # type: ignore[attr-defined]
 
     def total(self, cm: npt.ArrayLike) -> Arr:
         """T on the synergy as a function of CM palmar (with the clamps; IP = k MP, :meth:`JointLimits.thumb_ip`)."""
@@ -147,7 +147,7 @@ class ThumbSynergy:
     def mp1(self, cm: float) -> float:
         """Scalar :meth:`mp` (the per-frame paths)."""
         a, b, c = self.mp_cubic
-        return min(max(((a * cm + b) * cm + c) * cm, self._lo_l[T_MP]), self._hi_l[T_MP])  # type: ignore[attr-defined]
+        return self.limits.clip_joint1(0, T_MP, ((a * cm + b) * cm + c) * cm)  # type: ignore[attr-defined]
 
     def total1(self, cm: float) -> float:
         """Scalar :meth:`total`."""
