@@ -18,12 +18,12 @@ What happens to a joint that is not a finite number is the caller's choice (``no
 - ``"lower"``: NaN becomes the lower limit, inf the nearer bound (the estimate's assembly);
 - ``"keep"``: NaN stays NaN (a marker of "not set" that a later step fills), inf the nearer bound.
 
-Strategies searching candidates along flexion keep them within the ranges alone (:meth:`JointLimits.clip_ranges`,
-:meth:`JointLimits.clip_joint`) and leave eq. 2.1 to that one clamp. In the frame's path the combiner's answers are
-clamped once, where they become an estimate
+In the frame's path the combiner's answers are clamped once, where they become an estimate
 (:meth:`glovedrv.pipeline.EstimationPipeline.estimate_features`); strategies and solvers clamp only
 their own intermediate candidates, and the output stage (:class:`glovedrv.temporal.hold.OutputStage`)
 applies the same limits once more after its filter, which can leave the narrowed abduction range.
+Strategies searching candidates along flexion keep them within the ranges alone (:meth:`JointLimits.clip_ranges`,
+:meth:`JointLimits.clip_joint`) and leave eq. 2.1 to that one clamp.
 """
 
 from __future__ import annotations
