@@ -118,10 +118,11 @@ def test_declines_without_tables(hand, geom, camera):
 def test_declines_a_non_finite_reading(hand, geom, camera, monkeypatch):
     from glovedrv.estimation.strategy import FingerAnswer
 
-    strat = AspectPriorStrategy(hand)
-    monkeypatch.setattr(strat.aspect, "estimate", lambda ctx, fingers: {
-        0: FingerAnswer(np.zeros(4), "aspect_table", 0.5, {"thumb_total_deg": float("nan")})})
-    assert strat.estimate(None, [0]) == {}
+    class Reading:
+        def estimate(self, ctx, fingers):
+            return {0: FingerAnswer(np.zeros(4), "aspect_table", 0.5, thumb_total_deg=float("nan"))}
+
+    assert AspectPriorStrategy(hand, aspect=Reading()).estimate(None, [0]) == {}
 
 
 def test_policies():

@@ -133,7 +133,7 @@ class AspectTableStrategy:
             return {}
         total, conf = ts.thumb_total.lookup1(a, p, float(sil.aspect), *_tilt_keys(ctx, ts.thumb_total))
         ang = thumb_from_total(self.syn, total)
-        return {0: FingerAnswer(ang, "aspect_table", float(conf), {"thumb_total_deg": total})}
+        return {0: FingerAnswer(ang, "aspect_table", float(conf), thumb_total_deg=total)}
 
 
 class TableStrategy:

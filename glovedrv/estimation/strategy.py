@@ -56,8 +56,9 @@ class FingerAnswer:
 
     What later steps decide on has a typed field: ``why``, the combiner's group that answered (set by the
     combiner); ``total_flexion_pt``, the four-finger total flexion (0..400 pt) a table answer was read at
-    (the posture prior's saturation rule reads it); ``beyond_border``, the part of an out-of-view finger past
-    the image border (the combiner grows the silhouette by it).
+    (the posture prior's saturation rule reads it); ``thumb_total_deg``, the thumb's total angle an aspect-table
+    answer was read at (the grasp prior ``aspect_prior`` reads it); ``beyond_border``, the part of an
+    out-of-view finger past the image border (the combiner grows the silhouette by it).
     ``extra`` is free-form diagnostics (e.g. ``goal_base_mm``: the 3-D point IK aimed at, hand frame;
     ``residual_px``) for logs, tests and plugins; nothing in glovedrv decides on it.
     """
@@ -68,6 +69,7 @@ class FingerAnswer:
     extra: Mapping[str, Any] = field(default_factory=dict)
     why: Why = ""
     total_flexion_pt: float | None = None
+    thumb_total_deg: float | None = None
     beyond_border: BeyondBorder | None = None
 
 

@@ -30,8 +30,9 @@ weighted by their prior weight (1/2 each) times how well each explains T_a. CM r
 the answer's T (:meth:`glovedrv.limits.JointLimits.thumb_radial1`), as in the thesis. The constants are set
 from how real hands hold their thumbs, not fitted: none was chosen on the frames any figure reports.
 
-The answer's ``source`` stays ``aspect_table`` (the aspect tables are its evidence); ``extra`` holds the
-reading (``thumb_total_deg``), ``opposed_weight`` (0..1: the behind-the-palm component's posterior weight),
+The reading is the registered ``aspect_table`` strategy's (found in ``ctx.strategies``). The answer's
+``source`` stays ``aspect_table`` (the aspect tables are its evidence) and its ``thumb_total_deg`` is the
+reading; ``extra`` holds ``opposed_weight`` (0..1: the behind-the-palm component's posterior weight),
 ``fold`` and ``tucked`` (0..1 each, :func:`hand_state`).
 """
 
@@ -45,8 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from glovedrv.estimation.strategies import AspectTableStrategy
-from glovedrv.estimation.strategy import EstimationContext, FingerAnswer
+from glovedrv.estimation.strategy import EstimationContext, FingerAnswer, OcclusionStrategy
 from glovedrv.hookspecs import Register, hookimpl
 from glovedrv.joints import CM_PALMAR, PIP, T_IP, T_MP
 from glovedrv.limits import JointLimits
@@ -117,33 +117,32 @@ class AspectPriorStrategy:
     name = NAME
 
     def __init__(self, hand: HandProfile, settings: Settings | Mapping[str, Any] | None = None,
-                 prior: ThumbPriorSettings | None = None) -> None:
-        self.aspect = AspectTableStrategy(hand, settings)
+                 prior: ThumbPriorSettings | None = None, aspect: OcclusionStrategy | str = "aspect_table") -> None:
+        # the aspect reading: a strategy object, or the name of the pipeline's registered one (ctx.strategies)
+        self.aspect = aspect
         self.limits = JointLimits.from_profile(hand)
         self.prior = prior or ThumbPriorSettings()
-        self._lo, self._hi = self.limits.lo[0].tolist(), self.limits.hi[0].tolist()
 
     def reset(self) -> None:
         pass
 
     def estimate(self, ctx: EstimationContext, fingers: Sequence[int]) -> dict[int, FingerAnswer]:
-        got = self.aspect.estimate(ctx, fingers)
-        a = got.get(0)
-        if a is None:
+        aspect = ctx.strategies.get(self.aspect) if isinstance(self.aspect, str) else self.aspect
+        if aspect is None:
             return {}
-        total = float(a.extra["thumb_total_deg"])
+        a = aspect.estimate(ctx, fingers).get(0)
+        if a is None or a.thumb_total_deg is None:
+            return {}
+        total = float(a.thumb_total_deg)
         if not math.isfinite(total):
             return {}
         fold, tucked = hand_state(ctx.history[-1].angles_deg, self.prior) if ctx.history else (0.5, 0.0)
         m, p_palm = posterior(total, fold, tucked, self.prior)
-        lo, hi = self._lo, self._hi
-        cm = min(max(m[0], lo[CM_PALMAR]), hi[CM_PALMAR])
-        mp = min(max(m[1], lo[T_MP]), hi[T_MP])
-        ip = min(max(m[2], lo[T_IP]), hi[T_IP])
+        lim = self.limits
+        cm, mp, ip = lim.clip_joint1(0, CM_PALMAR, m[0]), lim.clip_joint1(0, T_MP, m[1]), lim.clip_joint1(0, T_IP, m[2])
         ang = np.array([cm, self.limits.thumb_radial1(cm + mp + ip), mp, ip])  # eq. 4.8
         return {0: FingerAnswer(ang, "aspect_table", a.confidence,
-                                {"thumb_total_deg": total, "opposed_weight": p_palm, "fold": fold,
-                                 "tucked": tucked})}
+                                {"opposed_weight": p_palm, "fold": fold, "tucked": tucked}, thumb_total_deg=total)}
 
 
 @hookimpl
