@@ -111,54 +111,61 @@ def real_cubic_roots(a: float, b: float, c: float, d: float) -> list[float]:
 
 @dataclass(frozen=True)
 class ThumbSynergy:
-    """The thumb's synergy constants and ranges from a profile (degrees)."""
+    """The thumb's synergy from a profile: eq. 4.6's cubic and the profile's :class:`JointLimits` (the thumb's
+    ranges, eq. 2.3's k and eq. 4.8's cubic live there); degrees."""
 
     mp_cubic: tuple[float, float, float]  # eq. 4.6 [a, b, c]
-    radial_cubic: tuple[float, float, float, float]  # eq. 4.8 [a, b, c, d]
-    k_ip: float  # eq. 2.3
-    lo: Arr  # (4,) thumb joint lower limits
-    hi: Arr  # (4,)
+    limits: JointLimits
 
     @classmethod
     def from_profile(cls, prof: HandProfile) -> ThumbSynergy:
-        lo, hi = limit_arrays(prof)
-        s = prof.synergies
-        return cls(tuple(s.thumb_mp_from_cm), tuple(s.thumb_radial_from_total),  # type: ignore[arg-type]
-                   float(s.ip_per_mp), lo[0].copy(), hi[0].copy())
+        a, b, c = prof.synergies.thumb_mp_from_cm
+        return cls((float(a), float(b), float(c)), JointLimits.from_profile(prof))
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "lo", np.asarray(self.lo, dtype=float))
-        object.__setattr__(self, "hi", np.asarray(self.hi, dtype=float))
-        object.__setattr__(self, "_lo_l", self.lo.tolist())  # plain floats for the scalar paths
-        object.__setattr__(self, "_hi_l", self.hi.tolist())
-        lo5, hi5 = np.zeros((5, 4)), np.zeros((5, 4))  # the long fingers' rows are not used here
-        lo5[0], hi5[0] = self.lo, self.hi
-        object.__setattr__(self, "limits", JointLimits(lo5, hi5, 0.0, 0.0, self.k_ip, self.radial_cubic))
+    @property
+    def lo(self) -> Arr:
+        """(4,) the thumb's joint lower limits."""
+        return self.limits.lo[0]
+
+    @property
+    def hi(self) -> Arr:
+        """(4,) the thumb's joint upper limits."""
+        return self.limits.hi[0]
+
+    @property
+    def k_ip(self) -> float:
+        """eq. 2.3: IP = k MP."""
+        return self.limits.ip_per_mp
+
+    @property
+    def radial_cubic(self) -> tuple[float, ...]:
+        """eq. 4.8 [a, b, c, d] of T."""
+        return self.limits.thumb_radial_cubic
 
     def mp(self, cm: npt.ArrayLike) -> Arr:
         """eq. 4.6: MP from CM palmar, within the MP range."""
-        return self.limits.clip_joint(0, T_MP, poly(list(self.mp_cubic), cm))  # type: ignore[attr-defined]
+        return self.limits.clip_joint(0, T_MP, poly(list(self.mp_cubic), cm))
 
     def total(self, cm: npt.ArrayLike) -> Arr:
         """T on the synergy as a function of CM palmar (with the clamps; IP = k MP, :meth:`JointLimits.thumb_ip`)."""
         mp = self.mp(cm)
-        return np.asarray(cm, dtype=float) + mp + self.limits.thumb_ip(mp)  # type: ignore[attr-defined]
+        return np.asarray(cm, dtype=float) + mp + self.limits.thumb_ip(mp)
 
     def mp1(self, cm: float) -> float:
         """Scalar :meth:`mp` (the per-frame paths)."""
         a, b, c = self.mp_cubic
-        return self.limits.clip_joint1(0, T_MP, ((a * cm + b) * cm + c) * cm)  # type: ignore[attr-defined]
+        return self.limits.clip_joint1(0, T_MP, ((a * cm + b) * cm + c) * cm)
 
     def total1(self, cm: float) -> float:
         """Scalar :meth:`total`."""
         mp = self.mp1(cm)
-        return cm + mp + self.limits.thumb_ip1(mp)  # type: ignore[attr-defined]
+        return cm + mp + self.limits.thumb_ip1(mp)
 
     def cm_from_total(self, total: float) -> float:
         """Solve eq. 4.7 for CM palmar in its range; T outside the reachable span is clamped."""
         a, b, c = self.mp_cubic
         k1 = 1.0 + self.k_ip
-        lo, hi = self._lo_l[CM_PALMAR], self._hi_l[CM_PALMAR]  # type: ignore[attr-defined]
+        lo, hi = float(self.lo[CM_PALMAR]), float(self.hi[CM_PALMAR])
         t_lo, t_hi = self.total1(lo), self.total1(hi)
         t = min(max(float(total), min(t_lo, t_hi)), max(t_lo, t_hi))
         roots = [r for r in real_cubic_roots(k1 * a, k1 * b, k1 * c + 1.0, -t) if lo - 1e-6 <= r <= hi + 1e-6]
@@ -185,7 +192,7 @@ def thumb_from_total(syn: ThumbSynergy, total_deg: float) -> Arr:
     """§9: thumb joints (4,) deg [cm_palmar, cm_radial, mp, ip] from the thumb total angle T."""
     cm = syn.cm_from_total(total_deg)
     mp = syn.mp1(cm)
-    lim = syn.limits  # type: ignore[attr-defined]
+    lim = syn.limits
     ip = lim.thumb_ip1(mp)
     return np.array([cm, lim.thumb_radial1(cm + mp + ip), mp, ip])
 
